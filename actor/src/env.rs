@@ -1,0 +1,522 @@
+//! Environments: one scene with its scenario and RNG ([`Env`]), and K of them stepped together
+//! behind one flat-buffer API ([`VecEnv`]).
+//!
+//! Buffers are laid out `[env][bodyguard][feature]`, row-major, and allocated once: a step
+//! allocates nothing. An environment that finishes an episode is reset on the spot; its
+//! terminal observation is kept in [`VecEnv::final_obs`] so a learner can bootstrap through
+//! truncation.
+
+use crate::geom::{in_arena, unit, V2};
+use crate::scenario::{self, Scenario, SimRng, UnknownScenario, WALK_FORCE};
+use crate::scene::{Scene, GUARD_MAX_FORCE, VIP};
+use crate::threat::{self, Threat};
+use bodyguard_shared::{SimConfig, ACT_DIM, COMM_DIM, MOVE_DIM, N_GUARDS, OBS_DIM, OBS_NEAREST};
+use rand::SeedableRng;
+use std::time::{Duration, Instant};
+
+/// Penalty of a bodyguard outside the ring 0.2 <= d(i, VIP) <= 0.4.
+pub const RING_PENALTY: f32 = 0.5;
+/// Inner and outer radius of the ring bodyguards are rewarded to stay in.
+pub const RING: (f32, f32) = (0.2, 0.4);
+
+/// Seed of episode `episode` of a run seeded `base` (SplitMix64 of the pair), so an episode's
+/// content depends on nothing but these two numbers.
+pub fn episode_seed(base: u64, episode: u64) -> u64 {
+    let mut z = base ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Ending {
+    /// Still running.
+    #[default]
+    Running,
+    /// The VIP reached its goal: a true terminal state.
+    GoalReached,
+    /// `max_steps` ran out: truncation, not termination.
+    TimeLimit,
+}
+
+/// Summary of one finished episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeStats {
+    /// Scenario id.
+    pub scenario: usize,
+    /// Episode number within its VecEnv's seed schedule.
+    pub episode: u64,
+    /// Steps taken.
+    pub len: u32,
+    /// mean_t RT_t: the paper's figure.
+    pub avg_rt: f32,
+    /// mean_t TT_t.
+    pub avg_tt: f32,
+    /// Did the VIP reach its goal?
+    pub goal_reached: bool,
+    /// Sum over steps of the team's mean reward.
+    pub team_return: f32,
+}
+
+/// One environment.
+pub struct Env {
+    /// The scene's state.
+    pub scene: Scene,
+    scenario: Box<dyn Scenario>,
+    scenario_id: usize,
+    cfg: SimConfig,
+    rng: SimRng,
+    episode: u64,
+    sum_rt: f64,
+    sum_tt: f64,
+    team_return: f64,
+    out_of_arena: Vec<usize>,
+    last_threat: Threat,
+}
+
+impl Env {
+    /// An environment of scenario `scenario_id` with `n_guards` bodyguards (0 or 4).
+    pub fn new(scenario_id: usize, n_guards: usize, cfg: &SimConfig) -> Self {
+        let scenario = scenario::make(scenario_id, cfg);
+        let scene = Scene::new(n_guards, scenario.layout());
+        let n = scene.len();
+        Self {
+            scene,
+            scenario,
+            scenario_id,
+            cfg: cfg.clone(),
+            rng: SimRng::seed_from_u64(0),
+            episode: 0,
+            sum_rt: 0.0,
+            sum_tt: 0.0,
+            team_return: 0.0,
+            out_of_arena: Vec::with_capacity(n),
+            last_threat: Threat::default(),
+        }
+    }
+
+    /// The scenario's id.
+    pub fn scenario_id(&self) -> usize {
+        self.scenario_id
+    }
+
+    /// The scenario's reward weights.
+    pub fn reward_weights(&self) -> (f32, f32) {
+        self.scenario.reward_weights()
+    }
+
+    /// The episode number being played.
+    pub fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    /// RT and TT at the current state.
+    pub fn threat(&self) -> Threat {
+        self.last_threat
+    }
+
+    /// Start episode `episode`, seeded with `seed`.
+    pub fn reset(&mut self, seed: u64, episode: u64) {
+        self.rng = SimRng::seed_from_u64(seed);
+        self.episode = episode;
+        self.scene.clear();
+        self.scenario.reset(&mut self.scene, &mut self.rng);
+        self.scene.rebuild_physics();
+        self.sum_rt = 0.0;
+        self.sum_tt = 0.0;
+        self.team_return = 0.0;
+        self.last_threat = self.compute_threat();
+    }
+
+    /// Stage 1: the VIP's, the bystanders' and the bodyguards' forces for this step.
+    /// `actions` holds this env's `n_guards * ACT_DIM` floats.
+    pub fn behave(&mut self, actions: &[f32]) {
+        let s = &mut self.scene;
+        let vip = s.vip();
+        let stop2 = self.cfg.vip_stop_radius * self.cfg.vip_stop_radius;
+        let blocked = s.bystander_pos().iter().any(|b| b.distance_squared(vip) < stop2);
+        s.force[VIP] = if blocked { V2::ZERO } else { WALK_FORCE * unit(s.vip_goal - vip) };
+        self.scenario.behave(s, &mut self.rng);
+        for g in 0..s.n_guards {
+            let a = &actions[g * ACT_DIM..(g + 1) * ACT_DIM];
+            let f = GUARD_MAX_FORCE * V2::new(a[1] - a[2], a[3] - a[4]);
+            let i = s.guard(g);
+            s.force[i] = f.clamp(V2::splat(-GUARD_MAX_FORCE), V2::splat(GUARD_MAX_FORCE));
+            s.comm[g].copy_from_slice(&a[MOVE_DIM..]);
+        }
+    }
+
+    /// Stage 2: physics, and respawn of whoever left the arena.
+    pub fn physics(&mut self) {
+        self.scene.physics_step(&mut self.out_of_arena);
+        for k in 0..self.out_of_arena.len() {
+            let i = self.out_of_arena[k];
+            if i == VIP {
+                // The VIP is pushed, never teleported: its walk is the episode.
+                let p = self.scene.pos[VIP].clamp(V2::splat(-1.0), V2::splat(1.0));
+                let v = self.scene.vel[VIP];
+                self.scene.teleport(VIP, p, v);
+            } else {
+                self.scenario.respawn(&mut self.scene, i, &mut self.rng);
+                self.scene.respawns += 1;
+            }
+        }
+    }
+
+    fn compute_threat(&self) -> Threat {
+        let s = &self.scene;
+        threat::threat(
+            self.cfg.cover,
+            self.cfg.threat_range,
+            s.vip(),
+            s.bystander_pos(),
+            s.guard_pos(),
+        )
+    }
+
+    /// Stage 3: threat, rewards (`n_guards` floats) and the episode's ending.
+    pub fn evaluate(&mut self, rewards: &mut [f32]) -> Ending {
+        let t = self.compute_threat();
+        self.last_threat = t;
+        let (alpha, beta) = self.scenario.reward_weights();
+        let s = &self.scene;
+        let vip = s.vip();
+        let mut team = 0.0;
+        for (g, r) in rewards.iter_mut().enumerate().take(s.n_guards) {
+            let d = s.pos[s.guard(g)].distance(vip);
+            let pen = if (RING.0..=RING.1).contains(&d) { 0.0 } else { RING_PENALTY };
+            *r = -alpha * t.residual - beta * pen;
+            team += *r;
+        }
+        self.sum_rt += t.residual as f64;
+        self.sum_tt += t.total as f64;
+        self.team_return += (team / s.n_guards.max(1) as f32) as f64;
+        if vip.distance(s.vip_goal) < self.cfg.goal_radius {
+            Ending::GoalReached
+        } else if s.t >= self.cfg.max_steps {
+            Ending::TimeLimit
+        } else {
+            Ending::Running
+        }
+    }
+
+    /// Write bodyguard `g`'s observation (SPEC section 4) into `out`, appending the scenario
+    /// one-hot when `out` is long enough to hold it.
+    pub fn observe(&self, g: usize, out: &mut [f32]) {
+        let s = &self.scene;
+        let vip = s.vip();
+        let me = s.guard(g);
+        let p = s.pos[me];
+        let mut k = 0;
+        let mut put = |v: f32| {
+            out[k] = v;
+            k += 1;
+        };
+        put(s.vel[me].x);
+        put(s.vel[me].y);
+        put(vip.x - p.x);
+        put(vip.y - p.y);
+        let nearest = nearest_to(s.bystander_pos(), vip);
+        for &(_, b) in &nearest {
+            let q = s.bystander_pos()[b];
+            put(q.x - p.x);
+            put(q.y - p.y);
+        }
+        for &(d, _) in &nearest {
+            put(d);
+        }
+        for o in (0..s.n_guards).filter(|&o| o != g) {
+            let q = s.pos[s.guard(o)];
+            put(vip.x - q.x);
+            put(vip.y - q.y);
+        }
+        for o in (0..s.n_guards).filter(|&o| o != g) {
+            for c in 0..COMM_DIM {
+                put(s.comm[o][c]);
+            }
+        }
+        debug_assert_eq!(k, OBS_DIM);
+        if out.len() > OBS_DIM {
+            let g = &mut out[OBS_DIM..];
+            g.fill(0.0);
+            g[self.scenario_id] = 1.0;
+        }
+    }
+
+    /// Statistics of the episode that just ended.
+    pub fn stats(&self, ending: Ending) -> EpisodeStats {
+        let n = self.scene.t.max(1) as f64;
+        EpisodeStats {
+            scenario: self.scenario_id,
+            episode: self.episode,
+            len: self.scene.t,
+            avg_rt: (self.sum_rt / n) as f32,
+            avg_tt: (self.sum_tt / n) as f32,
+            goal_reached: ending == Ending::GoalReached,
+            team_return: self.team_return as f32,
+        }
+    }
+
+    /// Is every entity inside the arena?
+    pub fn all_in_arena(&self) -> bool {
+        self.scene.pos.iter().all(|&p| in_arena(p))
+    }
+}
+
+/// The `OBS_NEAREST` bystanders nearest `vip`: (distance, bystander index), nearest first.
+/// Ties break by index, so the order is deterministic.
+fn nearest_to(bystanders: &[V2], vip: V2) -> [(f32, usize); OBS_NEAREST] {
+    let mut best = [(f32::INFINITY, usize::MAX); OBS_NEAREST];
+    for (b, q) in bystanders.iter().enumerate() {
+        let d = q.distance(vip);
+        if d < best[OBS_NEAREST - 1].0 {
+            let mut k = OBS_NEAREST - 1;
+            while k > 0 && best[k - 1].0 > d {
+                best[k] = best[k - 1];
+                k -= 1;
+            }
+            best[k] = (d, b);
+        }
+    }
+    best
+}
+
+/// What a [`VecEnv`] holds.
+#[derive(Debug, Clone)]
+pub struct VecEnvConfig {
+    /// Scenario id (see [`scenario::REGISTRY`]).
+    pub scenario: usize,
+    /// Number of environments K.
+    pub num_envs: usize,
+    /// Put the bodyguards in the scene (false for the `none` baseline).
+    pub with_guards: bool,
+    /// Append the scenario one-hot to observations (MAUPG).
+    pub onehot: bool,
+    /// Simulator parameters.
+    pub sim: SimConfig,
+}
+
+impl VecEnvConfig {
+    /// K environments of the named scenario, with bodyguards, no one-hot, default parameters.
+    pub fn new(scenario: &str, num_envs: usize) -> Result<Self, UnknownScenario> {
+        Ok(Self {
+            scenario: scenario::scenario_id(scenario)?,
+            num_envs,
+            with_guards: true,
+            onehot: false,
+            sim: SimConfig::default(),
+        })
+    }
+}
+
+/// Cumulative time per stage of [`VecEnv::step`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StageTimes {
+    /// Scripted behaviours and action decoding.
+    pub behaviours: Duration,
+    /// rapier2d step and respawns.
+    pub physics: Duration,
+    /// Threat, rewards, endings, resets and observations.
+    pub observe: Duration,
+}
+
+/// K environments of one scenario, stepped together.
+pub struct VecEnv {
+    envs: Vec<Env>,
+    obs_dim: usize,
+    n_guards: usize,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    endings: Vec<Ending>,
+    rt: Vec<f32>,
+    tt: Vec<f32>,
+    active: Vec<bool>,
+    finished: Vec<EpisodeStats>,
+    base_seed: u64,
+    next_episode: u64,
+    max_episodes: u64,
+    times: StageTimes,
+}
+
+/// What one [`VecEnv::step`] produced; every slice is indexed by env (and bodyguard).
+pub struct StepOut<'a> {
+    /// Observations `[K][G][obs_dim]` after the step (of the new episode where one ended).
+    pub obs: &'a [f32],
+    /// Rewards `[K][G]`.
+    pub rewards: &'a [f32],
+    /// Episode ended at this step `[K]` (goal or time limit).
+    pub dones: &'a [bool],
+    /// How it ended `[K]`: tells termination from truncation.
+    pub endings: &'a [Ending],
+    /// Residual threat RT_t `[K]`.
+    pub rt: &'a [f32],
+    /// Total threat TT_t `[K]`.
+    pub tt: &'a [f32],
+    /// Episodes that ended at this step.
+    pub finished: &'a [EpisodeStats],
+}
+
+impl VecEnv {
+    /// Build K environments. Call [`VecEnv::reset`] before stepping.
+    pub fn new(cfg: &VecEnvConfig) -> Self {
+        let k = cfg.num_envs;
+        let g = if cfg.with_guards { N_GUARDS } else { 0 };
+        let obs_dim = OBS_DIM + if cfg.onehot { scenario::N_SCENARIOS } else { 0 };
+        Self {
+            envs: (0..k).map(|_| Env::new(cfg.scenario, g, &cfg.sim)).collect(),
+            obs_dim,
+            n_guards: g,
+            obs: vec![0.0; k * g * obs_dim],
+            final_obs: vec![0.0; k * g * obs_dim],
+            rewards: vec![0.0; k * g],
+            dones: vec![false; k],
+            endings: vec![Ending::Running; k],
+            rt: vec![0.0; k],
+            tt: vec![0.0; k],
+            active: vec![true; k],
+            finished: Vec::with_capacity(k),
+            base_seed: 0,
+            next_episode: 0,
+            max_episodes: u64::MAX,
+            times: StageTimes::default(),
+        }
+    }
+
+    /// Number of environments K.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Bodyguards per environment (0 or 4).
+    pub fn n_guards(&self) -> usize {
+        self.n_guards
+    }
+
+    /// Floats per observation (37, or 41 with the one-hot).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The environments, for controllers that read the scene (QLB) and for rendering.
+    pub fn envs(&self) -> &[Env] {
+        &self.envs
+    }
+
+    /// Current observations `[K][G][obs_dim]`.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Terminal observations of envs whose `done` was set at the last step.
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+
+    /// Take the environments out (benchmarks drive scenes directly).
+    pub fn into_envs(self) -> Vec<Env> {
+        self.envs
+    }
+
+    /// Per-stage time spent in `step` since construction.
+    pub fn stage_times(&self) -> StageTimes {
+        self.times
+    }
+
+    /// Is env `k` still playing (false once `max_episodes` were handed out)?
+    pub fn is_active(&self, k: usize) -> bool {
+        self.active[k]
+    }
+
+    /// Start over: episode `k` goes to env `k`, and each later episode to whichever env
+    /// finishes first, each seeded by [`episode_seed`]`(seed, episode)`. At most
+    /// `max_episodes` are played (`None`: no limit); envs left without one go inactive.
+    pub fn reset(&mut self, seed: u64, max_episodes: Option<u64>) -> &[f32] {
+        self.base_seed = seed;
+        self.next_episode = 0;
+        self.max_episodes = max_episodes.unwrap_or(u64::MAX);
+        for k in 0..self.envs.len() {
+            self.active[k] = self.start_next(k);
+            self.write_obs(k);
+        }
+        &self.obs
+    }
+
+    fn start_next(&mut self, k: usize) -> bool {
+        if self.next_episode >= self.max_episodes {
+            return false;
+        }
+        let e = self.next_episode;
+        self.next_episode += 1;
+        self.envs[k].reset(episode_seed(self.base_seed, e), e);
+        true
+    }
+
+    fn write_obs(&mut self, k: usize) {
+        let (g, d) = (self.n_guards, self.obs_dim);
+        for i in 0..g {
+            let o = (k * g + i) * d;
+            self.envs[k].observe(i, &mut self.obs[o..o + d]);
+        }
+    }
+
+    /// Advance every active env one step with `actions` `[K][G][ACT_DIM]` (ignored for envs
+    /// without bodyguards). Inactive envs are left as they are and report `done = false`.
+    pub fn step(&mut self, actions: &[f32]) -> StepOut<'_> {
+        let (g, d) = (self.n_guards, self.obs_dim);
+        assert_eq!(actions.len(), self.envs.len() * g * ACT_DIM, "actions must be [K][G][9]");
+        self.finished.clear();
+
+        let t0 = Instant::now();
+        for (k, env) in self.envs.iter_mut().enumerate() {
+            if self.active[k] {
+                env.behave(&actions[k * g * ACT_DIM..(k + 1) * g * ACT_DIM]);
+            }
+        }
+        let t1 = Instant::now();
+        for (k, env) in self.envs.iter_mut().enumerate() {
+            if self.active[k] {
+                env.physics();
+            }
+        }
+        let t2 = Instant::now();
+        for k in 0..self.envs.len() {
+            self.dones[k] = false;
+            if !self.active[k] {
+                continue;
+            }
+            let env = &mut self.envs[k];
+            let ending = env.evaluate(&mut self.rewards[k * g..(k + 1) * g]);
+            let t = env.threat();
+            self.rt[k] = t.residual;
+            self.tt[k] = t.total;
+            self.endings[k] = ending;
+            if ending != Ending::Running {
+                self.dones[k] = true;
+                for i in 0..g {
+                    let o = (k * g + i) * d;
+                    self.envs[k].observe(i, &mut self.final_obs[o..o + d]);
+                }
+                self.finished.push(self.envs[k].stats(ending));
+                self.active[k] = self.start_next(k);
+            }
+            self.write_obs(k);
+        }
+        let t3 = Instant::now();
+        self.times.behaviours += t1 - t0;
+        self.times.physics += t2 - t1;
+        self.times.observe += t3 - t2;
+
+        StepOut {
+            obs: &self.obs,
+            rewards: &self.rewards,
+            dones: &self.dones,
+            endings: &self.endings,
+            rt: &self.rt,
+            tt: &self.tt,
+            finished: &self.finished,
+        }
+    }
+}

@@ -1,0 +1,21 @@
+//! The bodyguard crowd simulator: rapier2d scenes, the threat model, the four scenarios,
+//! and the scripted controllers (none, random, QLB).
+//!
+//! Data flow of one step of a [`env::VecEnv`]: actions `[K][4][9]` in; per env, the scenario's
+//! behaviours set forces, rapier2d integrates, the threat model scores the state; observations
+//! `[K][4][37 (+4)]`, rewards `[K][4]`, dones and RT/TT `[K]` out. Nothing is allocated per step.
+
+pub mod control;
+pub mod env;
+pub mod eval;
+pub mod geom;
+pub mod qlb;
+pub mod render;
+pub mod scenario;
+pub mod scene;
+pub mod stats;
+pub mod threat;
+pub mod bench;
+
+pub use env::{Ending, Env, EpisodeStats, VecEnv, VecEnvConfig};
+pub use scenario::{parse_scenarios, scenario_id, valid_names, Scenario, N_SCENARIOS, REGISTRY};

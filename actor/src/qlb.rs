@@ -1,0 +1,174 @@
+//! Quadrant load balancing (Bhatia et al. 2016), from the math in SPEC section 5.
+//!
+//! Each bodyguard, independently and every step: bin the threatening bystanders into the four
+//! quadrants around the VIP, visit the quadrants by decreasing threat, let the *other*
+//! bodyguards already in a quadrant absorb up to [`WORK_LOAD`] bystanders each, and serve the
+//! first quadrant whose need is left over; with nothing to serve, take a formation slot.
+
+use crate::geom::{angle_0_2pi, unit, V2};
+use crate::threat::p_attack;
+use std::f32::consts::{FRAC_PI_2, FRAC_PI_4};
+
+/// Bystanders one bodyguard can handle.
+pub const WORK_LOAD: u32 = 2;
+/// Distance from the VIP of every QLB target.
+pub const STANDOFF: f32 = 0.2;
+
+/// Quadrant 0..4 of direction `v`: [0, 90), [90, 180), [180, 270), [270, 360) degrees.
+#[inline]
+pub fn quadrant(v: V2) -> usize {
+    ((angle_0_2pi(v) / FRAC_PI_2) as usize).min(3)
+}
+
+/// Per-quadrant summary of the threat around the VIP.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Quadrants {
+    /// T_q = 1 - prod(1 - p) over the quadrant's bystanders.
+    pub threat: [f32; 4],
+    /// Bystanders within the threat range, per quadrant.
+    pub count: [u32; 4],
+    /// Sum of p(d_b) * unit(b - VIP), per quadrant.
+    pub direction: [V2; 4],
+}
+
+/// Bin the bystanders within `range` of the VIP into quadrants.
+pub fn quadrants(vip: V2, bystanders: &[V2], range: f32) -> Quadrants {
+    let mut q = Quadrants::default();
+    let mut safe = [1.0f32; 4];
+    for &b in bystanders {
+        let rel = b - vip;
+        let p = p_attack(rel.length(), range);
+        if p == 0.0 {
+            continue;
+        }
+        let k = quadrant(rel);
+        safe[k] *= 1.0 - p;
+        q.count[k] += 1;
+        q.direction[k] += p * unit(rel);
+    }
+    for k in 0..4 {
+        q.threat[k] = 1.0 - safe[k];
+    }
+    q
+}
+
+/// Which quadrant bodyguard `me` serves, or `None` when nothing needs it.
+pub fn assign(me: usize, guards: &[V2], vip: V2, q: &Quadrants) -> Option<usize> {
+    let mut order = [0usize, 1, 2, 3];
+    // Decreasing threat; ties by quadrant index, so the choice is deterministic.
+    order.sort_by(|&a, &b| q.threat[b].total_cmp(&q.threat[a]).then(a.cmp(&b)));
+    for &k in &order {
+        if q.threat[k] <= 0.0 {
+            break;
+        }
+        let others = guards
+            .iter()
+            .enumerate()
+            .filter(|&(j, &g)| j != me && quadrant(g - vip) == k)
+            .count() as u32;
+        let need = q.count[k].saturating_sub(WORK_LOAD * others);
+        if need > 0 {
+            return Some(k);
+        }
+    }
+    None
+}
+
+/// Formation slot `g` at `STANDOFF` from the VIP: front-left, front-right, behind-left,
+/// behind-right, i.e. the VIP's heading rotated by +45, -45, +135, -135 degrees.
+pub fn formation_slot(g: usize, vip: V2, heading: V2) -> V2 {
+    const ANGLES: [f32; 4] = [FRAC_PI_4, -FRAC_PI_4, 3.0 * FRAC_PI_4, -3.0 * FRAC_PI_4];
+    let h = if heading == V2::ZERO { V2::X } else { unit(heading) };
+    let a = ANGLES[g % 4];
+    let dir = V2::new(h.x * a.cos() - h.y * a.sin(), h.x * a.sin() + h.y * a.cos());
+    vip + STANDOFF * dir
+}
+
+/// Where bodyguard `me` should go.
+pub fn target(me: usize, guards: &[V2], vip: V2, heading: V2, q: &Quadrants) -> V2 {
+    match assign(me, guards, vip, q) {
+        Some(k) => vip + STANDOFF * unit(q.direction[k]),
+        None => formation_slot(me, vip, heading),
+    }
+}
+
+/// The force that moves a bodyguard at `p` towards `target`: clamp(gain (target - p), 5).
+pub fn force(p: V2, target: V2, gain: f32, max_force: f32) -> V2 {
+    (gain * (target - p)).clamp(V2::splat(-max_force), V2::splat(max_force))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(x: f32, y: f32) -> V2 {
+        V2::new(x, y)
+    }
+
+    #[test]
+    fn quadrants_by_angle() {
+        assert_eq!(quadrant(v(1.0, 0.0)), 0);
+        assert_eq!(quadrant(v(1.0, 1.0)), 0);
+        assert_eq!(quadrant(v(0.0, 1.0)), 1);
+        assert_eq!(quadrant(v(-1.0, 0.5)), 1);
+        assert_eq!(quadrant(v(-1.0, 0.0)), 2);
+        assert_eq!(quadrant(v(-1.0, -1.0)), 2);
+        assert_eq!(quadrant(v(0.0, -1.0)), 3);
+        assert_eq!(quadrant(v(1.0, -0.01)), 3);
+    }
+
+    #[test]
+    fn quadrant_threat_and_counts() {
+        let vip = v(0.0, 0.0);
+        let bs = [v(0.2, 0.1), v(0.1, 0.2), v(-0.3, 0.0), v(0.9, 0.9)];
+        let q = quadrants(vip, &bs, 0.4);
+        assert_eq!(q.count, [2, 0, 1, 0]);
+        let p0 = p_attack(v(0.2, 0.1).length(), 0.4);
+        let p1 = p_attack(v(0.1, 0.2).length(), 0.4);
+        assert!((q.threat[0] - (1.0 - (1.0 - p0) * (1.0 - p1))).abs() < 1e-6);
+        assert_eq!(q.threat[1], 0.0);
+        assert!(q.threat[2] > 0.0);
+    }
+
+    #[test]
+    fn load_balancing_with_work_load_two() {
+        let vip = v(0.0, 0.0);
+        // Three bystanders in quadrant 0, one (less threatening) in quadrant 2.
+        let bs = [v(0.15, 0.05), v(0.2, 0.1), v(0.1, 0.2), v(-0.35, -0.01)];
+        let q = quadrants(vip, &bs, 0.4);
+        assert!(q.threat[0] > q.threat[2]);
+        // Guard 1 sits in quadrant 0 and absorbs two of its three: guard 0 still serves it.
+        let guards = [v(-0.2, 0.0), v(0.1, 0.1), v(0.0, -0.2), v(0.0, -0.3)];
+        assert_eq!(assign(0, &guards, vip, &q), Some(0));
+        // With two others in quadrant 0, its need (3 - 4) is met: move on to quadrant 2.
+        let guards = [v(-0.2, 0.0), v(0.1, 0.1), v(0.1, 0.15), v(0.0, -0.3)];
+        assert_eq!(assign(0, &guards, vip, &q), Some(2));
+        // A bodyguard never counts itself: guard 1 is in quadrant 0 but still serves it,
+        // since only guard 2 (one other) is there to absorb two of three.
+        assert_eq!(assign(1, &guards, vip, &q), Some(0));
+        // The target lies 0.2 from the VIP, towards the quadrant's threat.
+        let t = target(0, &[v(-0.2, 0.0); 4], vip, v(0.0, -1.0), &q);
+        assert!((t.length() - STANDOFF).abs() < 1e-5);
+        assert_eq!(quadrant(t), 0);
+    }
+
+    #[test]
+    fn formation_slots_when_nothing_threatens() {
+        let vip = v(0.5, 0.5);
+        let q = quadrants(vip, &[v(-0.9, -0.9)], 0.4);
+        assert_eq!(q.count, [0; 4]);
+        let guards = [vip; 4];
+        let heading = v(0.0, -1.0); // walking down: front is -y, left is +x
+        let slots: Vec<V2> = (0..4).map(|g| target(g, &guards, vip, heading, &q) - vip).collect();
+        let s = STANDOFF * std::f32::consts::FRAC_1_SQRT_2;
+        let want = [v(s, -s), v(-s, -s), v(s, s), v(-s, s)];
+        for (got, want) in slots.iter().zip(want) {
+            assert!((*got - want).length() < 1e-5, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn force_is_clamped_per_axis() {
+        assert_eq!(force(v(0.0, 0.0), v(10.0, -0.1), 4.0, 5.0), v(5.0, -0.4));
+    }
+}

@@ -1,0 +1,145 @@
+//! The threat model (SPEC section 2): chance of attack, cover, residual and total threat.
+//!
+//! Pure functions over positions, so the simulator, QLB, the renderer and the tests all use
+//! the same arithmetic.
+
+use crate::geom::V2;
+use bodyguard_shared::CoverModel;
+
+/// Radius of the VIP and of every bystander.
+pub const PERSON_RADIUS: f32 = 0.05;
+/// Radius of a bodyguard, which is also its cover radius.
+pub const GUARD_RADIUS: f32 = 0.08;
+/// ln(0.01): p(d) = 0.01^(d / range) = exp(LN_001 * d / range).
+const LN_001: f32 = -4.605_170_2;
+
+/// Chance that a bystander at centre distance `d` from the VIP attacks.
+///
+/// 1 on contact (d < r_b + r_vip), 0 beyond `range`, `0.01^(d / range)` in between.
+#[inline]
+pub fn p_attack(d: f32, range: f32) -> f32 {
+    if d < 2.0 * PERSON_RADIUS {
+        1.0
+    } else if d > range {
+        0.0
+    } else {
+        (LN_001 * d / range).exp()
+    }
+}
+
+/// Distance from point `p` to the segment `a`-`b`.
+#[inline]
+pub fn point_segment_distance(p: V2, a: V2, b: V2) -> f32 {
+    let ab = b - a;
+    let len2 = ab.length_squared();
+    let t = if len2 > 0.0 { ((p - a).dot(ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (a + ab * t - p).length()
+}
+
+/// Does the bodyguard at `g` cover bystander `b` from the VIP at `vip`?
+#[inline]
+pub fn covers(model: CoverModel, b: V2, vip: V2, g: V2) -> bool {
+    match model {
+        CoverModel::Disc => point_segment_distance(g, b, vip) <= GUARD_RADIUS,
+        CoverModel::Ellipse => b.distance(g) + g.distance(vip) <= 1.01 * b.distance(vip),
+    }
+}
+
+/// Is bystander `b` covered by any of `guards`?
+#[inline]
+pub fn covered(model: CoverModel, b: V2, vip: V2, guards: &[V2]) -> bool {
+    guards.iter().any(|&g| covers(model, b, vip, g))
+}
+
+/// Residual threat RT and total threat TT of one scene at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Threat {
+    /// 1 - prod over uncovered bystanders of (1 - p).
+    pub residual: f32,
+    /// 1 - prod over all bystanders of (1 - p): what the VIP faces with no bodyguards.
+    pub total: f32,
+}
+
+/// RT and TT for a VIP at `vip`, bystanders and bodyguards at the given positions.
+pub fn threat(model: CoverModel, range: f32, vip: V2, bystanders: &[V2], guards: &[V2]) -> Threat {
+    let mut safe_all = 1.0f32;
+    let mut safe_uncovered = 1.0f32;
+    for &b in bystanders {
+        let p = p_attack(b.distance(vip), range);
+        if p == 0.0 {
+            continue;
+        }
+        safe_all *= 1.0 - p;
+        if !covered(model, b, vip, guards) {
+            safe_uncovered *= 1.0 - p;
+        }
+    }
+    Threat { residual: 1.0 - safe_uncovered, total: 1.0 - safe_all }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(x: f32, y: f32) -> V2 {
+        V2::new(x, y)
+    }
+
+    #[test]
+    fn chance_of_attack_follows_the_exponential() {
+        let r = 0.4;
+        assert!((p_attack(0.1, r) - 0.01f32.powf(0.25)).abs() < 1e-6);
+        assert!((p_attack(0.2, r) - 0.1).abs() < 1e-6);
+        assert!((p_attack(0.3, r) - 0.01f32.powf(0.75)).abs() < 1e-6);
+        assert!((p_attack(0.4, r) - 0.01).abs() < 1e-6);
+        assert_eq!(p_attack(0.4001, r), 0.0);
+        assert_eq!(p_attack(0.099, r), 1.0, "discs touching");
+        assert_eq!(p_attack(0.0, r), 1.0);
+    }
+
+    #[test]
+    fn disc_cover_on_beside_and_behind() {
+        let vip = v(0.0, 0.0);
+        let b = v(0.3, 0.0);
+        // On the line between them.
+        assert!(covers(CoverModel::Disc, b, vip, v(0.15, 0.0)));
+        // Beside the line but within the cover radius.
+        assert!(covers(CoverModel::Disc, b, vip, v(0.15, 0.079)));
+        // Beside the line, out of reach.
+        assert!(!covers(CoverModel::Disc, b, vip, v(0.15, 0.09)));
+        // Behind the VIP: the segment does not reach it.
+        assert!(!covers(CoverModel::Disc, b, vip, v(-0.15, 0.0)));
+        // Behind the bystander, past the segment's end.
+        assert!(!covers(CoverModel::Disc, b, vip, v(0.45, 0.0)));
+    }
+
+    #[test]
+    fn ellipse_cover_is_thinner_than_disc() {
+        let vip = v(0.0, 0.0);
+        let b = v(0.3, 0.0);
+        assert!(covers(CoverModel::Ellipse, b, vip, v(0.15, 0.0)));
+        assert!(covers(CoverModel::Ellipse, b, vip, v(0.15, 0.01)));
+        // Within the disc, outside the 1% ellipse.
+        assert!(covers(CoverModel::Disc, b, vip, v(0.15, 0.05)));
+        assert!(!covers(CoverModel::Ellipse, b, vip, v(0.15, 0.05)));
+        assert!(!covers(CoverModel::Ellipse, b, vip, v(-0.15, 0.0)));
+    }
+
+    #[test]
+    fn residual_threat_of_two_uncovered_bystanders() {
+        let vip = v(0.0, 0.0);
+        let bs = [v(0.2, 0.0), v(0.0, -0.3)];
+        let (p1, p2) = (p_attack(0.2, 0.4), p_attack(0.3, 0.4));
+        let t = threat(CoverModel::Disc, 0.4, vip, &bs, &[v(0.9, 0.9)]);
+        let want = 1.0 - (1.0 - p1) * (1.0 - p2);
+        assert!((t.residual - want).abs() < 1e-6);
+        assert!((t.total - want).abs() < 1e-6);
+        // Cover the first: only the second counts for RT; TT is unchanged.
+        let t = threat(CoverModel::Disc, 0.4, vip, &bs, &[v(0.1, 0.0)]);
+        assert!((t.residual - p2).abs() < 1e-6);
+        assert!((t.total - want).abs() < 1e-6);
+        // Nobody in range: zero.
+        let t = threat(CoverModel::Disc, 0.4, vip, &[v(0.9, 0.0)], &[]);
+        assert_eq!(t, Threat { residual: 0.0, total: 0.0 });
+    }
+}

@@ -1,0 +1,281 @@
+//! Subcommands and their arguments.
+
+use crate::table;
+use anyhow::{bail, Context, Result};
+use bodyguard_actor::bench::{bench_sim, SimBench};
+use bodyguard_actor::control::{scripted, ControllerKind};
+use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::render::render_episode;
+use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
+use bodyguard_shared::SimConfig;
+use clap::{Args, Parser, Subcommand};
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "bodyguard", version, about = "Robot bodyguards protecting a VIP in a crowd")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evaluate a controller: average residual threat per scenario, with 95% CIs.
+    Eval(EvalArgs),
+    /// Render one episode as an animated GIF.
+    Render(RenderArgs),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Args)]
+struct SimArgs {
+    /// TOML file of simulator parameters (SimConfig fields; unknown keys are an error).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+impl SimArgs {
+    fn load(&self) -> Result<SimConfig> {
+        match &self.config {
+            Some(p) => Ok(SimConfig::load(p)?),
+            None => Ok(SimConfig::default()),
+        }
+    }
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// none | random | qlb
+    #[arg(long, default_value = "qlb")]
+    controller: String,
+    /// A scenario name, a comma-separated list, or `all`.
+    #[arg(long, default_value = "all")]
+    scenario: String,
+    /// Episodes per scenario.
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+    /// Evaluation seed: episode e of every controller is the same scene.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print the rows as a JSON array.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Scenario name.
+    #[arg(long)]
+    scenario: String,
+    /// none | random | qlb
+    #[arg(long, default_value = "qlb")]
+    controller: String,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output GIF file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Write a frame every N steps (frames are 100 ms apart).
+    #[arg(long, default_value_t = 2)]
+    every: u32,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Simulator env-steps/s per scenario, stage split, and bare rapier2d.
+    Sim(BenchSimArgs),
+}
+
+#[derive(Args)]
+struct BenchSimArgs {
+    /// Environments per VecEnv (K).
+    #[arg(long, default_value_t = 32)]
+    envs: usize,
+    /// VecEnv steps timed per scenario (each is K env steps).
+    #[arg(long, default_value_t = 500)]
+    steps: u64,
+    /// A scenario name, a comma-separated list, or `all`.
+    #[arg(long, default_value = "all")]
+    scenario: String,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Eval(a) => eval(a),
+        Command::Render(a) => render(a),
+        Command::Bench { what: BenchCommand::Sim(a) } => bench(a),
+    }
+}
+
+fn controller_kind(s: &str) -> Result<ControllerKind> {
+    s.parse::<ControllerKind>().map_err(anyhow::Error::msg)
+}
+
+fn eval(a: EvalArgs) -> Result<()> {
+    let sim = a.sim.load()?;
+    let kind = controller_kind(&a.controller)?;
+    let scenarios = parse_scenarios(&a.scenario)?;
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let rows: Vec<EvalRow> = scenarios
+        .iter()
+        .map(|&id| {
+            // Distinct but reproducible action noise per scenario for `random`.
+            let mut c = scripted(kind, &sim, a.seed ^ (0xA5A5_0000 + id as u64));
+            let eps =
+                run_episodes(id, c.as_mut(), kind.has_guards(), false, a.episodes, a.seed, &sim);
+            summarise(id, &kind.to_string(), &eps)
+        })
+        .collect();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows_json(&rows))?);
+    } else {
+        print!("{}", eval_table(&rows));
+    }
+    Ok(())
+}
+
+fn rows_json(rows: &[EvalRow]) -> serde_json::Value {
+    rows.iter()
+        .map(|r| {
+            json!({
+                "scenario": r.scenario,
+                "controller": r.controller,
+                "episodes": r.episodes,
+                "avg_rt": r.avg_rt,
+                "avg_rt_ci95": r.avg_rt_ci95,
+                "avg_tt": r.avg_tt,
+                "goal_reached": r.goal_reached,
+                "mean_len": r.mean_len,
+            })
+        })
+        .collect()
+}
+
+fn eval_table(rows: &[EvalRow]) -> String {
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.scenario.clone(),
+                r.controller.clone(),
+                r.episodes.to_string(),
+                format!("{:.4} ± {:.4}", r.avg_rt, r.avg_rt_ci95),
+                format!("{:.4}", r.avg_tt),
+                format!("{:.2}", r.goal_reached),
+                format!("{:.1}", r.mean_len),
+            ]
+        })
+        .collect();
+    table::render(
+        &["scenario", "controller", "episodes", "avg RT (95% CI)", "avg TT", "goal", "mean len"],
+        &body,
+    )
+}
+
+fn render(a: RenderArgs) -> Result<()> {
+    let sim = a.sim.load()?;
+    let kind = controller_kind(&a.controller)?;
+    let id = bodyguard_actor::scenario_id(&a.scenario)?;
+    let file = std::fs::File::create(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut c = scripted(kind, &sim, a.seed ^ 0x5EED);
+    let label = format!("{} {}", REGISTRY[id].name, kind);
+    let s = render_episode(
+        id,
+        c.as_mut(),
+        kind.has_guards(),
+        &label,
+        a.seed,
+        &sim,
+        a.every,
+        std::io::BufWriter::new(file),
+    )
+    .with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "wrote {}: {} frames, {} steps, average residual threat {:.4}",
+        a.out.display(),
+        s.frames,
+        s.steps,
+        s.avg_rt
+    );
+    Ok(())
+}
+
+fn bench(a: BenchSimArgs) -> Result<()> {
+    let sim = a.sim.load()?;
+    let scenarios = parse_scenarios(&a.scenario)?;
+    if a.envs == 0 || a.steps == 0 {
+        bail!("--envs and --steps must be at least 1");
+    }
+    let results: Vec<SimBench> =
+        scenarios.iter().map(|&id| bench_sim(id, a.envs, a.steps, &sim)).collect();
+    if a.json {
+        let v: Vec<serde_json::Value> = results
+            .iter()
+            .map(|b| {
+                json!({
+                    "scenario": b.scenario,
+                    "num_envs": b.num_envs,
+                    "env_steps": b.env_steps,
+                    "env_steps_per_s": b.env_steps_per_s,
+                    "bare_rapier_env_steps_per_s": b.bare_rapier_env_steps_per_s,
+                    "split": b.split.iter().map(|(k, v)| (k.to_string(), json!(v)))
+                        .collect::<serde_json::Map<_, _>>(),
+                })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "simulator, one core, K = {} envs, QLB actions; unit: env step = one env advanced 0.1 s",
+        a.envs
+    );
+    let rows: Vec<Vec<String>> = results
+        .iter()
+        .map(|b| {
+            let mut r = vec![
+                b.scenario.to_string(),
+                format!("{:.0}", b.env_steps_per_s),
+                format!("{:.0}", b.bare_rapier_env_steps_per_s),
+                format!("{:.2}", b.env_steps_per_s / b.bare_rapier_env_steps_per_s),
+            ];
+            r.extend(b.split.iter().map(|(_, v)| format!("{:.1}%", 100.0 * v)));
+            r
+        })
+        .collect();
+    print!(
+        "{}",
+        table::render(
+            &[
+                "scenario",
+                "env steps/s",
+                "bare rapier/s",
+                "ratio",
+                "physics",
+                "behaviours",
+                "obs+threat+reward",
+                "controller",
+            ],
+            &rows
+        )
+    );
+    Ok(())
+}

@@ -1,0 +1,201 @@
+//! Simulator configuration. Every field has the SPEC default; a TOML file may override any
+//! of them, and an unknown key is an error (a typo must not silently fall back to a default).
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Why a configuration could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file asked for.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this schema (includes unknown keys).
+    #[error("invalid config file {path}: {message}")]
+    Parse {
+        /// The file asked for.
+        path: String,
+        /// What the parser said, with the offending key and line.
+        message: String,
+    },
+    /// A value is out of its allowed range.
+    #[error("invalid config value `{key}`: {message}")]
+    Invalid {
+        /// The dotted key.
+        key: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+/// How a bodyguard covers a bystander (SPEC section 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum CoverModel {
+    /// Bhatia et al.'s line of sight: the segment bystander-VIP passes through the
+    /// bodyguard's disc (radius 0.08).
+    #[default]
+    Disc,
+    /// The authors' Python test: d(b,k) + d(k,VIP) within 1% of d(b,VIP).
+    Ellipse,
+}
+
+/// Street scenario (Vicsek flocking) parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StreetConfig {
+    /// Vicsek neighbourhood radius (the authors' code used 1.5, the whole arena).
+    pub vicsek_radius: f32,
+    /// Vicsek heading noise amplitude: noise is uniform in [-eta/2, eta/2].
+    pub vicsek_eta: f32,
+    /// Draw each bystander's noise once per episode (the authors' code) instead of every step.
+    pub noise_per_episode: bool,
+}
+
+impl Default for StreetConfig {
+    fn default() -> Self {
+        Self { vicsek_radius: 0.3, vicsek_eta: 0.5, noise_per_episode: false }
+    }
+}
+
+/// Pie-in-the-Face scenario parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PieConfig {
+    /// Walking force of the red-carpet crowd (20x the landmark walkers' 0.1).
+    pub crowd_force: f32,
+    /// Steps the orderly bystanders wait before drifting to their nearest rope post.
+    pub wait_steps: u32,
+}
+
+impl Default for PieConfig {
+    fn default() -> Self {
+        Self { crowd_force: 2.0, wait_steps: 50 }
+    }
+}
+
+/// Everything the simulator needs; defaults are SPEC's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Episode length limit in steps (truncation, not termination).
+    pub max_steps: u32,
+    /// Distance beyond which a bystander poses no threat.
+    pub threat_range: f32,
+    /// Cover test: "disc" (default) or "ellipse".
+    pub cover: CoverModel,
+    /// The VIP stops while any bystander is within this distance (the social norm).
+    pub vip_stop_radius: f32,
+    /// The VIP reached its goal when closer than this.
+    pub goal_radius: f32,
+    /// Walkers freeze while a bodyguard is within this distance.
+    pub freeze_radius: f32,
+    /// Frozen (or blocked) steps after which a walker gives up and changes goal.
+    pub give_up_steps: u32,
+    /// Proportional gain of the QLB controller: force = clamp(gain * (target - p), 5).
+    pub qlb_gain: f32,
+    /// Street scenario parameters.
+    pub street: StreetConfig,
+    /// Pie-in-the-Face scenario parameters.
+    pub pie: PieConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            max_steps: 500,
+            threat_range: 0.4,
+            cover: CoverModel::Disc,
+            vip_stop_radius: 0.3,
+            goal_radius: 0.1,
+            freeze_radius: 0.3,
+            give_up_steps: 50,
+            qlb_gain: 4.0,
+            street: StreetConfig::default(),
+            pie: PieConfig::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Parse a `[sim]`-less TOML document holding `SimConfig` fields.
+    pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ConfigError> {
+        let cfg: SimConfig = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { path: path.to_string(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read and validate a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Reject values no scene can run with.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn positive(key: &'static str, v: f32) -> Result<(), ConfigError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid { key, message: format!("must be > 0, got {v}") })
+            }
+        }
+        if self.max_steps == 0 {
+            return Err(ConfigError::Invalid { key: "max_steps", message: "must be > 0".into() });
+        }
+        positive("threat_range", self.threat_range)?;
+        positive("vip_stop_radius", self.vip_stop_radius)?;
+        positive("goal_radius", self.goal_radius)?;
+        positive("freeze_radius", self.freeze_radius)?;
+        positive("qlb_gain", self.qlb_gain)?;
+        positive("street.vicsek_radius", self.street.vicsek_radius)?;
+        positive("pie.crowd_force", self.pie.crowd_force)?;
+        if !(self.street.vicsek_eta.is_finite() && self.street.vicsek_eta >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "street.vicsek_eta",
+                message: format!("must be >= 0, got {}", self.street.vicsek_eta),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_file_keeps_other_defaults() {
+        let cfg = SimConfig::from_toml_str("max_steps = 100\n[street]\nvicsek_eta = 0.1\n", "t")
+            .unwrap();
+        assert_eq!(cfg.max_steps, 100);
+        assert_eq!(cfg.street.vicsek_eta, 0.1);
+        assert_eq!(cfg.street.vicsek_radius, 0.3);
+        assert_eq!(cfg.cover, CoverModel::Disc);
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_naming_it() {
+        let err = SimConfig::from_toml_str("max_stepz = 100\n", "t").unwrap_err();
+        assert!(err.to_string().contains("max_stepz"), "{err}");
+        let err = SimConfig::from_toml_str("[street]\nradius = 1\n", "t").unwrap_err();
+        assert!(err.to_string().contains("radius"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_are_rejected() {
+        let err = SimConfig::from_toml_str("threat_range = -1.0\n", "t").unwrap_err();
+        assert!(err.to_string().contains("threat_range"), "{err}");
+        let err = SimConfig::from_toml_str("max_steps = 0\n", "t").unwrap_err();
+        assert!(err.to_string().contains("max_steps"), "{err}");
+        let err = SimConfig::from_toml_str("cover = \"square\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("square") || err.to_string().contains("cover"), "{err}");
+    }
+}

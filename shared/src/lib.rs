@@ -1,0 +1,31 @@
+//! What every bodyguard process agrees on.
+//!
+//! The dimensions of an observation and an action, and the simulator configuration, are
+//! shared by the simulator, the scripted controllers, the learner and (later) the wire
+//! formats: a mismatch between two processes must be impossible to express, so they live
+//! here and nowhere else.
+
+pub mod config;
+
+pub use config::{ConfigError, CoverModel, PieConfig, SimConfig, StreetConfig};
+
+/// Number of robot bodyguards (the learning agents) in every scene.
+pub const N_GUARDS: usize = 4;
+/// Number of bystanders in every scene.
+pub const N_BYSTANDERS: usize = 10;
+/// Bystanders an observation describes (the ones nearest the VIP).
+pub const OBS_NEAREST: usize = 5;
+/// Length of one communication vector.
+pub const COMM_DIM: usize = 4;
+/// Movement part of an action: no-op, +x, -x, +y, -y.
+pub const MOVE_DIM: usize = 5;
+/// One bodyguard's action: movement (5) then communication (4).
+pub const ACT_DIM: usize = MOVE_DIM + COMM_DIM;
+/// One bodyguard's observation without the scenario one-hot (SPEC section 4):
+/// own velocity (2), VIP - p_i (2), the 5 nearest bystanders relative to p_i (10), their
+/// distances to the VIP (5), VIP - p_k of the 3 others (6), the others' comm (12).
+pub const OBS_DIM: usize =
+    2 + 2 + 2 * OBS_NEAREST + OBS_NEAREST + 2 * (N_GUARDS - 1) + COMM_DIM * (N_GUARDS - 1);
+
+const _: () = assert!(OBS_DIM == 37);
+const _: () = assert!(ACT_DIM == 9);
