@@ -6,7 +6,7 @@
 //! first quadrant whose need is left over; with nothing to serve, take a formation slot.
 
 use crate::geom::{angle_0_2pi, unit, V2};
-use crate::threat::p_attack;
+use crate::threat::{p_attack, GUARD_RADIUS};
 use std::f32::consts::{FRAC_PI_2, FRAC_PI_4};
 
 /// Bystanders one bodyguard can handle.
@@ -74,22 +74,38 @@ pub fn assign(me: usize, guards: &[V2], vip: V2, q: &Quadrants) -> Option<usize>
     None
 }
 
+/// Radius of the outer screen a formation slot moves to when its own place is off the arena.
+pub const OUTER_STANDOFF: f32 = 0.38;
+
 /// Formation slot `g` at `STANDOFF` from the VIP: front-left, front-right, behind-left,
 /// behind-right, i.e. the VIP's heading rotated by +45, -45, +135, -135 degrees.
+///
+/// A VIP walking along the arena's edge has no room behind it: a slot that falls off the arena
+/// is mirrored to the front, on an outer screen at `OUTER_STANDOFF` (clear of the inner slot).
 pub fn formation_slot(g: usize, vip: V2, heading: V2) -> V2 {
     const ANGLES: [f32; 4] = [FRAC_PI_4, -FRAC_PI_4, 3.0 * FRAC_PI_4, -3.0 * FRAC_PI_4];
     let h = if heading == V2::ZERO { V2::X } else { unit(heading) };
+    let rotate = |a: f32| V2::new(h.x * a.cos() - h.y * a.sin(), h.x * a.sin() + h.y * a.cos());
     let a = ANGLES[g % 4];
-    let dir = V2::new(h.x * a.cos() - h.y * a.sin(), h.x * a.sin() + h.y * a.cos());
-    vip + STANDOFF * dir
+    let slot = vip + STANDOFF * rotate(a);
+    let lim = 1.0 - GUARD_RADIUS;
+    if slot.x.abs() <= lim && slot.y.abs() <= lim {
+        slot
+    } else {
+        let mirrored = a.signum() * std::f32::consts::PI - a;
+        vip + OUTER_STANDOFF * rotate(mirrored)
+    }
 }
 
-/// Where bodyguard `me` should go.
+/// Where bodyguard `me` should go. A target off the arena is pulled back in: an entity that
+/// leaves the arena is respawned at random, which no bodyguard would choose.
 pub fn target(me: usize, guards: &[V2], vip: V2, heading: V2, q: &Quadrants) -> V2 {
-    match assign(me, guards, vip, q) {
+    let t = match assign(me, guards, vip, q) {
         Some(k) => vip + STANDOFF * unit(q.direction[k]),
         None => formation_slot(me, vip, heading),
-    }
+    };
+    let lim = 1.0 - GUARD_RADIUS;
+    t.clamp(V2::splat(-lim), V2::splat(lim))
 }
 
 /// The force that moves a bodyguard at `p` towards `target`: clamp(gain (target - p), 5).
@@ -165,6 +181,20 @@ mod tests {
         for (got, want) in slots.iter().zip(want) {
             assert!((*got - want).length() < 1e-5, "{got:?} vs {want:?}");
         }
+    }
+
+    #[test]
+    fn slots_off_the_arena_move_to_an_outer_front_screen() {
+        // VIP against the top edge, walking down: behind is off the arena.
+        let vip = v(0.0, 1.0);
+        let heading = v(0.0, -1.0);
+        let front_left = formation_slot(0, vip, heading);
+        let behind_left = formation_slot(2, vip, heading);
+        assert!((front_left - vip).length() - STANDOFF < 1e-5);
+        assert!(((behind_left - vip).length() - OUTER_STANDOFF).abs() < 1e-5);
+        // Mirrored to the same (left, +x) side, in front (below the VIP).
+        assert!(behind_left.x > 0.0 && behind_left.y < vip.y);
+        assert!(behind_left.distance(front_left) > 2.0 * GUARD_RADIUS);
     }
 
     #[test]

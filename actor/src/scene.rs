@@ -187,16 +187,42 @@ impl Scene {
     }
 
     /// Place the bodyguards on a circle of radius 0.2 around the VIP at 90, 180, 270, 360 deg.
+    ///
+    /// A VIP that starts on the arena's edge (Shopping Mall, Pie-in-the-Face) would put a
+    /// bodyguard outside it, to be respawned at random on the first step: such a bodyguard
+    /// takes the nearest free point of the same circle inside the arena instead.
     pub fn place_guards_around_vip(&mut self) {
+        use std::f32::consts::{FRAC_PI_2, PI};
         let vip = self.vip();
+        let lim = 1.0 - GUARD_RADIUS;
+        let on_ring = |a: f32| vip + 0.2 * V2::new(a.cos(), a.sin());
+        let inside = |p: V2| p.x.abs() <= lim && p.y.abs() <= lim;
+        let mut misplaced = Vec::new();
         for g in 0..self.n_guards {
-            let a = std::f32::consts::FRAC_PI_2 * (g + 1) as f32;
+            let p = on_ring(FRAC_PI_2 * (g + 1) as f32);
             let i = self.guard(g);
-            let p = vip + 0.2 * V2::new(a.cos(), a.sin());
-            // A VIP that starts on the arena's edge (Shopping Mall, Pie-in-the-Face) would put a
-            // bodyguard outside it, to be respawned at random on the first step: keep it in.
-            let lim = 1.0 - GUARD_RADIUS;
-            self.pos[i] = p.clamp(V2::splat(-lim), V2::splat(lim));
+            self.pos[i] = p;
+            if !inside(p) {
+                misplaced.push(g);
+            }
+        }
+        for g in misplaced {
+            let i = self.guard(g);
+            let a0 = FRAC_PI_2 * (g + 1) as f32;
+            let placed: Vec<V2> = (0..self.n_guards)
+                .filter(|&o| o != g)
+                .map(|o| self.pos[self.guard(o)])
+                .collect();
+            let free = |p: V2| placed.iter().all(|q| q.distance(p) >= 2.0 * GUARD_RADIUS);
+            let step = PI / 36.0;
+            let found = (1..36)
+                .flat_map(|k| [a0 + step * k as f32, a0 - step * k as f32])
+                .map(on_ring)
+                .find(|&p| inside(p) && free(p));
+            self.pos[i] = found.unwrap_or_else(|| {
+                // No room on the circle: just inside the edge (contacts sort out the rest).
+                self.pos[i].clamp(V2::splat(-lim), V2::splat(lim))
+            });
         }
     }
 

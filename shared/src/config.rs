@@ -115,7 +115,7 @@ impl Default for SimConfig {
             goal_radius: 0.1,
             freeze_radius: 0.3,
             give_up_steps: 50,
-            qlb_gain: 4.0,
+            qlb_gain: 8.0,
             street: StreetConfig::default(),
             pie: PieConfig::default(),
         }

@@ -10,17 +10,28 @@ use rand::Rng;
 pub const ENTRY: ScenarioEntry = ScenarioEntry {
     name: "street",
     summary: "a walled street; two flocks stream past the VIP in both directions (Vicsek)",
-    make: |cfg| Box::new(Street { cfg: cfg.street.clone() }),
+    make: |cfg| Box::new(Street { cfg: cfg.street.clone(), give_up_steps: cfg.give_up_steps }),
 };
 
 const START_Y: [f32; 5] = [-0.9, -0.5, -0.1, 0.3, 0.7];
 /// The waypoints lie beyond the ends of the street.
 const WAYPOINT_Y: f32 = 1.3;
-/// Bystanders' waypoints (and re-entry points) spread over the street's width.
-const LANE_HALF_WIDTH: f32 = 0.7;
+/// Bystanders keep to their side of the street: waypoints (and re-entry points) are drawn
+/// within this distance of their starting lane, so the two sides' traffic overlaps in the
+/// middle of the street, where the VIP walks.
+const LANE_JITTER: f32 = 0.9;
+
+/// Waypoints and re-entry points stay this far from the street's centre line (clear of the
+/// wall posts at x = +-0.9).
+const STREET_HALF_WIDTH: f32 = 0.8;
+/// Below this speed towards its waypoint a bystander counts as blocked (a free walker
+/// moves at 0.04).
+const BLOCKED_SPEED: f32 = 0.01;
 
 pub struct Street {
     cfg: StreetConfig,
+    /// Blocked steps after which a bystander turns round (as the landmark walkers give up).
+    give_up_steps: u32,
 }
 
 impl Street {
@@ -42,8 +53,15 @@ impl Street {
         }
     }
 
-    fn waypoint(b: usize, rng: &mut SimRng) -> V2 {
-        V2::new(rng.random_range(-LANE_HALF_WIDTH..LANE_HALF_WIDTH), Self::direction(b) * WAYPOINT_Y)
+    /// A point of bystander `b`'s side of the street (it started at x = -0.6 or +0.6).
+    fn lane_x(b: usize, rng: &mut SimRng) -> f32 {
+        let lane = if b < 5 { -0.6 } else { 0.6 };
+        (lane + rng.random_range(-LANE_JITTER..LANE_JITTER)).clamp(-STREET_HALF_WIDTH, STREET_HALF_WIDTH)
+    }
+
+    /// A waypoint beyond the end of the street that `dir` (+1 up, -1 down) points to.
+    fn waypoint(b: usize, dir: f32, rng: &mut SimRng) -> V2 {
+        V2::new(Self::lane_x(b, rng), dir * WAYPOINT_Y)
     }
 }
 
@@ -72,7 +90,7 @@ impl Scenario for Street {
             let i = scene.bystander(b);
             let x = if b < 5 { -0.6 } else { 0.6 };
             scene.pos[i] = V2::new(x, START_Y[b % 5]);
-            let goal = Self::waypoint(b, rng);
+            let goal = Self::waypoint(b, Self::direction(b), rng);
             let d = goal - scene.pos[i];
             scene.walkers[b] = Walker {
                 goal,
@@ -109,8 +127,18 @@ impl Scenario for Street {
             *h = dir.y.atan2(dir.x) + noise;
         }
         for (b, &h) in headings.iter().enumerate() {
-            scene.walkers[b].heading = h;
-            scene.force[first + b] = WALK_FORCE * V2::new(h.cos(), h.sin());
+            let i = first + b;
+            let w = &mut scene.walkers[b];
+            w.heading = h;
+            scene.force[i] = WALK_FORCE * V2::new(h.cos(), h.sin());
+            // Vicsek walkers push straight on; one wedged against the VIP's group would stay
+            // there for good, so a bystander blocked for too long turns round.
+            let progress = scene.vel[i].dot(unit(w.goal - scene.pos[i]));
+            w.counter = if progress < BLOCKED_SPEED { w.counter + 1 } else { 0 };
+            if w.counter >= self.give_up_steps {
+                w.goal = Self::waypoint(b, -w.goal.y.signum(), rng);
+                w.counter = 0;
+            }
         }
     }
 
@@ -123,18 +151,19 @@ impl Scenario for Street {
         }
         // A bystander re-enters at the far end from its waypoint and walks the street again.
         let b = i - scene.bystander(0);
-        let dir = Self::direction(b);
+        let dir = scene.walkers[b].goal.y.signum();
         let r = scene.radius[i];
         let mut p = V2::ZERO;
         for _ in 0..64 {
-            p = V2::new(rng.random_range(-LANE_HALF_WIDTH..LANE_HALF_WIDTH), -dir * (1.0 - r));
+            p = V2::new(Self::lane_x(b, rng), -dir * (1.0 - r));
             if scene.is_free(p, r, scene.len(), i) {
                 break;
             }
         }
-        let goal = Self::waypoint(b, rng);
+        let goal = Self::waypoint(b, dir, rng);
         let w = &mut scene.walkers[b];
         w.goal = goal;
+        w.counter = 0;
         w.heading = (goal - p).y.atan2((goal - p).x);
         scene.teleport(i, p, V2::ZERO);
     }
