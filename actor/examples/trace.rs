@@ -19,14 +19,24 @@ fn main() {
         }
         let rt = out.rt[0];
         let s = &envs.envs()[0].scene;
-        if s.t % every == 0 {
+        if s.t.is_multiple_of(every) {
             let f = |v: &[bodyguard_actor::geom::V2]| {
                 v.iter().map(|p| format!("({:+.2},{:+.2})", p.x, p.y)).collect::<Vec<_>>().join(" ")
             };
-            println!("t={} rt={:.3} vip=({:+.2},{:+.2}) respawns={}", s.t, rt, s.vip().x, s.vip().y, s.respawns);
+            println!(
+                "t={} rt={:.3} vip=({:+.2},{:+.2}) respawns={}",
+                s.t,
+                rt,
+                s.vip().x,
+                s.vip().y,
+                s.respawns
+            );
             println!("  guards {}", f(s.guard_pos()));
             println!("  bys    {}", f(s.bystander_pos()));
-            println!("  modes  {:?}", s.walkers.iter().map(|w| (w.mode, w.counter)).collect::<Vec<_>>());
+            println!(
+                "  modes  {:?}",
+                s.walkers.iter().map(|w| (w.mode, w.counter)).collect::<Vec<_>>()
+            );
         }
     }
 }

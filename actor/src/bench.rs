@@ -33,7 +33,8 @@ pub struct SimBench {
 /// Time `steps` VecEnv steps of `num_envs` envs of scenario `scenario` under QLB, after
 /// `steps / 10` warm-up steps, and the bare-rapier equivalent.
 pub fn bench_sim(scenario: usize, num_envs: usize, steps: u64, sim: &SimConfig) -> SimBench {
-    let cfg = VecEnvConfig { scenario, num_envs, with_guards: true, onehot: false, sim: sim.clone() };
+    let cfg =
+        VecEnvConfig { scenario, num_envs, with_guards: true, onehot: false, sim: sim.clone() };
     let mut envs = VecEnv::new(&cfg);
     envs.reset(1, None);
     let mut qlb = QlbController::new(sim);
@@ -71,21 +72,28 @@ pub fn bench_sim(scenario: usize, num_envs: usize, steps: u64, sim: &SimConfig) 
     }
 }
 
-/// The same bodies (and walls, rope) in rapier2d, each pushed towards a fixed point with the
-/// walkers' force; no behaviours, threat, observations or resets.
+/// The same bodies (and walls, rope) in rapier2d, from the state the full simulator reached
+/// after warm-up, each held near where it stood by the walkers' force towards that point: no
+/// behaviours, threat, observations, respawns or resets. The physics cost of this many bodies
+/// with little contact, i.e. an upper bound for the simulator.
 fn bench_bare(cfg: &VecEnvConfig, steps: u64) -> f64 {
-    let mut envs = VecEnv::new(cfg);
-    envs.reset(1, None);
-    let mut envs: Vec<crate::env::Env> = envs.into_envs();
-    let goals: Vec<Vec<V2>> =
-        envs.iter().map(|e| e.scene.pos.iter().map(|p| -*p * 0.5).collect()).collect();
+    let mut venv = VecEnv::new(cfg);
+    venv.reset(1, None);
+    let mut qlb = QlbController::new(&cfg.sim);
+    let mut actions = vec![0.0; cfg.num_envs * venv.n_guards() * ACT_DIM];
+    for _ in 0..steps / 10 {
+        qlb.act(&venv, &mut actions);
+        venv.step(&actions);
+    }
+    let mut envs = venv.into_envs();
+    let anchors: Vec<Vec<V2>> = envs.iter().map(|e| e.scene.pos.clone()).collect();
     let mut out = Vec::with_capacity(32);
     let mut run = |n: u64, envs: &mut [crate::env::Env]| {
         for _ in 0..n {
-            for (e, g) in envs.iter_mut().zip(&goals) {
+            for (e, a) in envs.iter_mut().zip(&anchors) {
                 let s = &mut e.scene;
-                for i in 0..s.len() {
-                    s.force[i] = WALK_FORCE * unit(g[i] - s.pos[i]);
+                for ((f, p), a) in s.force.iter_mut().zip(&s.pos).zip(a) {
+                    *f = WALK_FORCE * unit(*a - *p);
                 }
                 s.physics_step(&mut out);
             }

@@ -5,6 +5,7 @@
 //! behaviours set forces, rapier2d integrates, the threat model scores the state; observations
 //! `[K][4][37 (+4)]`, rewards `[K][4]`, dones and RT/TT `[K]` out. Nothing is allocated per step.
 
+pub mod bench;
 pub mod control;
 pub mod env;
 pub mod eval;
@@ -15,7 +16,6 @@ pub mod scenario;
 pub mod scene;
 pub mod stats;
 pub mod threat;
-pub mod bench;
 
 pub use env::{Ending, Env, EpisodeStats, VecEnv, VecEnvConfig};
 pub use scenario::{parse_scenarios, scenario_id, valid_names, Scenario, N_SCENARIOS, REGISTRY};

@@ -46,9 +46,7 @@ pub fn quadrants(vip: V2, bystanders: &[V2], range: f32) -> Quadrants {
         q.count[k] += 1;
         q.direction[k] += p * unit(rel);
     }
-    for k in 0..4 {
-        q.threat[k] = 1.0 - safe[k];
-    }
+    q.threat = safe.map(|s| 1.0 - s);
     q
 }
 
@@ -61,11 +59,9 @@ pub fn assign(me: usize, guards: &[V2], vip: V2, q: &Quadrants) -> Option<usize>
         if q.threat[k] <= 0.0 {
             break;
         }
-        let others = guards
-            .iter()
-            .enumerate()
-            .filter(|&(j, &g)| j != me && quadrant(g - vip) == k)
-            .count() as u32;
+        let others =
+            guards.iter().enumerate().filter(|&(j, &g)| j != me && quadrant(g - vip) == k).count()
+                as u32;
         let need = q.count[k].saturating_sub(WORK_LOAD * others);
         if need > 0 {
             return Some(k);

@@ -298,7 +298,7 @@ pub fn render_episode(
         }
         let rt = out.rt[0];
         let env = &envs.envs()[0];
-        if env.scene.t % every.max(1) == 0 {
+        if env.scene.t.is_multiple_of(every.max(1)) {
             draw(&mut canvas, &env.scene, sim, label, rt);
             write(&canvas, &mut enc)?;
         }

@@ -209,10 +209,8 @@ impl Scene {
         for g in misplaced {
             let i = self.guard(g);
             let a0 = FRAC_PI_2 * (g + 1) as f32;
-            let placed: Vec<V2> = (0..self.n_guards)
-                .filter(|&o| o != g)
-                .map(|o| self.pos[self.guard(o)])
-                .collect();
+            let placed: Vec<V2> =
+                (0..self.n_guards).filter(|&o| o != g).map(|o| self.pos[self.guard(o)]).collect();
             let free = |p: V2| placed.iter().all(|q| q.distance(p) >= 2.0 * GUARD_RADIUS);
             let step = PI / 36.0;
             let found = (1..36)

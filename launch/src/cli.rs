@@ -50,7 +50,7 @@ impl SimArgs {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// none | random | qlb
+    /// none | random | qlb, or a comma-separated list of them (rows grouped by scenario).
     #[arg(long, default_value = "qlb")]
     controller: String,
     /// A scenario name, a comma-separated list, or `all`.
@@ -128,21 +128,23 @@ fn controller_kind(s: &str) -> Result<ControllerKind> {
 
 fn eval(a: EvalArgs) -> Result<()> {
     let sim = a.sim.load()?;
-    let kind = controller_kind(&a.controller)?;
+    let kinds =
+        a.controller.split(',').map(|s| controller_kind(s.trim())).collect::<Result<Vec<_>>>()?;
     let scenarios = parse_scenarios(&a.scenario)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let rows: Vec<EvalRow> = scenarios
-        .iter()
-        .map(|&id| {
-            // Distinct but reproducible action noise per scenario for `random`.
+    let mut rows: Vec<EvalRow> = Vec::new();
+    for &id in &scenarios {
+        for &kind in &kinds {
+            // Distinct but reproducible action noise per scenario for `random`; the scenes
+            // (episode seeds) are the same for every controller.
             let mut c = scripted(kind, &sim, a.seed ^ (0xA5A5_0000 + id as u64));
             let eps =
                 run_episodes(id, c.as_mut(), kind.has_guards(), false, a.episodes, a.seed, &sim);
-            summarise(id, &kind.to_string(), &eps)
-        })
-        .collect();
+            rows.push(summarise(id, &kind.to_string(), &eps));
+        }
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&rows_json(&rows))?);
     } else {

@@ -173,8 +173,8 @@ mod tests {
 
     #[test]
     fn partial_file_keeps_other_defaults() {
-        let cfg = SimConfig::from_toml_str("max_steps = 100\n[street]\nvicsek_eta = 0.1\n", "t")
-            .unwrap();
+        let cfg =
+            SimConfig::from_toml_str("max_steps = 100\n[street]\nvicsek_eta = 0.1\n", "t").unwrap();
         assert_eq!(cfg.max_steps, 100);
         assert_eq!(cfg.street.vicsek_eta, 0.1);
         assert_eq!(cfg.street.vicsek_radius, 0.3);

@@ -54,12 +54,8 @@ pub struct ScenarioEntry {
 }
 
 /// Every scenario, in one-hot order.
-pub const REGISTRY: &[ScenarioEntry] = &[
-    random_landmark::ENTRY,
-    shopping_mall::ENTRY,
-    street::ENTRY,
-    pie_in_the_face::ENTRY,
-];
+pub const REGISTRY: &[ScenarioEntry] =
+    &[random_landmark::ENTRY, shopping_mall::ENTRY, street::ENTRY, pie_in_the_face::ENTRY];
 
 /// Length of the scenario one-hot.
 pub const N_SCENARIOS: usize = REGISTRY.len();
@@ -128,8 +124,11 @@ pub fn scatter_walkers(scene: &mut Scene, lo: usize, rng: &mut SimRng) {
         let i = scene.bystander(b);
         scene.pos[i] = scene.random_free_position(i, i, rng);
         let k = random_landmark(n_l, lo, usize::MAX, rng);
-        scene.walkers[b] =
-            crate::scene::Walker { goal: scene.layout.landmarks[k], landmark: k, ..Default::default() };
+        scene.walkers[b] = crate::scene::Walker {
+            goal: scene.layout.landmarks[k],
+            landmark: k,
+            ..Default::default()
+        };
     }
 }
 

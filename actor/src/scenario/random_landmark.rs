@@ -41,7 +41,8 @@ impl Scenario for RandomLandmark {
     }
 
     fn reset(&self, scene: &mut Scene, rng: &mut SimRng) {
-        let mut draw = || V2::new(rng.random_range(-EXTENT..EXTENT), rng.random_range(-EXTENT..EXTENT));
+        let mut draw =
+            || V2::new(rng.random_range(-EXTENT..EXTENT), rng.random_range(-EXTENT..EXTENT));
         let lm = &mut scene.layout.landmarks;
         lm[0] = draw();
         lm[1] = draw();

@@ -28,8 +28,10 @@ impl Scenario for ShoppingMall {
     }
 
     fn layout(&self) -> Layout {
-        let landmarks =
-            [-0.9f32, 0.9].iter().flat_map(|&x| SHOP_Y.iter().map(move |&y| V2::new(x, y))).collect();
+        let landmarks = [-0.9f32, 0.9]
+            .iter()
+            .flat_map(|&x| SHOP_Y.iter().map(move |&y| V2::new(x, y)))
+            .collect();
         Layout { landmarks, ..Layout::default() }
     }
 

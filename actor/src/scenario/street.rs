@@ -37,7 +37,7 @@ pub struct Street {
 impl Street {
     /// Bystander `b` heads up the street (+y) when even, down when odd: half go each way.
     fn direction(b: usize) -> f32 {
-        if b % 2 == 0 {
+        if b.is_multiple_of(2) {
             1.0
         } else {
             -1.0
@@ -56,7 +56,8 @@ impl Street {
     /// A point of bystander `b`'s side of the street (it started at x = -0.6 or +0.6).
     fn lane_x(b: usize, rng: &mut SimRng) -> f32 {
         let lane = if b < 5 { -0.6 } else { 0.6 };
-        (lane + rng.random_range(-LANE_JITTER..LANE_JITTER)).clamp(-STREET_HALF_WIDTH, STREET_HALF_WIDTH)
+        (lane + rng.random_range(-LANE_JITTER..LANE_JITTER))
+            .clamp(-STREET_HALF_WIDTH, STREET_HALF_WIDTH)
     }
 
     /// A waypoint beyond the end of the street that `dir` (+1 up, -1 down) points to.

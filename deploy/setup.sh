@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Set-up for a fresh Debian 12 machine with the Rust toolchain. Idempotent: it checks the
+# toolchain, then installs from Debian's packages only what is missing.
+set -euo pipefail
+
+say() { printf 'setup: %s\n' "$*" >&2; }
+
+if ! command -v cargo >/dev/null 2>&1; then
+    say "cargo not found: install the Rust toolchain (https://rustup.rs) and re-run"
+    exit 1
+fi
+say "$(cargo --version)"
+
+# Debian packages the build needs: a C toolchain for crates that build C.
+PACKAGES=(gcc libc6-dev)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+    SUDO=""
+    if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+    say "installing ${missing[*]}"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
+else
+    say "system packages present"
+fi

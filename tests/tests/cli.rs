@@ -1,0 +1,158 @@
+//! End-to-end: the real `bodyguard` binary, spawned as a user would.
+
+use bodyguard_tests::{bin, run_ok, temp_dir};
+use std::process::Command;
+
+#[test]
+fn eval_json_has_one_row_per_scenario_and_controller_with_the_documented_keys() {
+    let out = run_ok(bin("bodyguard").args([
+        "eval",
+        "--controller",
+        "qlb,none",
+        "--scenario",
+        "street,pie-in-the-face",
+        "--episodes",
+        "3",
+        "--json",
+    ]));
+    let rows: serde_json::Value = serde_json::from_str(&out).expect("valid JSON");
+    let rows = rows.as_array().expect("array");
+    assert_eq!(rows.len(), 4);
+    let keys = [
+        "scenario",
+        "controller",
+        "episodes",
+        "avg_rt",
+        "avg_rt_ci95",
+        "avg_tt",
+        "goal_reached",
+        "mean_len",
+    ];
+    for r in rows {
+        let obj = r.as_object().expect("object");
+        assert_eq!(obj.len(), keys.len());
+        for k in keys {
+            assert!(obj.contains_key(k), "missing {k} in {r}");
+        }
+        assert_eq!(r["episodes"], 3);
+        let rt = r["avg_rt"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&rt));
+    }
+    assert_eq!(rows[0]["scenario"], "street");
+    assert_eq!(rows[0]["controller"], "qlb");
+    assert_eq!(rows[1]["controller"], "none");
+    assert_eq!(rows[1]["avg_rt"], rows[1]["avg_tt"], "no bodyguards: RT = TT");
+    assert_eq!(rows[3]["scenario"], "pie-in-the-face");
+}
+
+#[test]
+fn eval_is_reproducible_from_its_seed() {
+    let args = ["eval", "--controller", "random", "--scenario", "shopping-mall", "--episodes", "4"];
+    let a = run_ok(bin("bodyguard").args(args).args(["--seed", "5", "--json"]));
+    let b = run_ok(bin("bodyguard").args(args).args(["--seed", "5", "--json"]));
+    let c = run_ok(bin("bodyguard").args(args).args(["--seed", "6", "--json"]));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn table_output_names_every_scenario() {
+    let out = run_ok(bin("bodyguard").args(["eval", "--episodes", "1"]));
+    for s in ["random-landmark", "shopping-mall", "street", "pie-in-the-face"] {
+        assert!(out.contains(s), "{out}");
+    }
+    assert!(out.contains("avg RT (95% CI)"));
+}
+
+fn fails_with(cmd: &mut Command, needles: &[&str]) {
+    let out = cmd.output().expect("spawn");
+    assert!(!out.status.success(), "should fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    for n in needles {
+        assert!(err.contains(n), "stderr lacks {n:?}: {err}");
+    }
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    fails_with(
+        bin("bodyguard").args(["eval", "--scenario", "mall"]),
+        &[
+            "unknown scenario `mall`",
+            "random-landmark",
+            "shopping-mall",
+            "street",
+            "pie-in-the-face",
+        ],
+    );
+    fails_with(bin("bodyguard").args(["eval", "--controller", "qbl"]), &["unknown controller"]);
+    fails_with(bin("bodyguard").args(["eval", "--episodes", "0"]), &["--episodes"]);
+    let dir = temp_dir("badcfg");
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, "max_stepz = 10\n").unwrap();
+    fails_with(bin("bodyguard").args(["eval", "--config"]).arg(&cfg), &["max_stepz"]);
+    fails_with(
+        bin("bodyguard").args(["eval", "--config"]).arg(dir.join("missing.toml")),
+        &["cannot read config file"],
+    );
+}
+
+#[test]
+fn config_file_changes_the_simulation() {
+    let dir = temp_dir("cfg");
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, "max_steps = 20\n").unwrap();
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--scenario", "street", "--episodes", "2", "--json", "--config"])
+            .arg(&cfg),
+    );
+    let rows: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(rows[0]["mean_len"], 20.0);
+}
+
+#[test]
+fn render_writes_an_animated_gif() {
+    let dir = temp_dir("render");
+    let gif = dir.join("pie.gif");
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["render", "--scenario", "pie-in-the-face", "--seed", "2", "--every", "10"])
+            .arg("--out")
+            .arg(&gif),
+    );
+    assert!(out.contains("frames"), "{out}");
+    let bytes = std::fs::read(&gif).unwrap();
+    assert_eq!(&bytes[..6], b"GIF89a");
+    // Several image descriptors (0x2C after a graphic control extension) = an animation.
+    let frames = bytes.windows(2).filter(|w| w == &[0x00, 0x2C]).count();
+    assert!(frames > 5, "only {frames} frames");
+}
+
+#[test]
+fn bench_sim_emits_the_documented_json() {
+    let out = run_ok(bin("bodyguard").args([
+        "bench",
+        "sim",
+        "--envs",
+        "2",
+        "--steps",
+        "20",
+        "--scenario",
+        "all",
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert!(r["env_steps_per_s"].as_f64().unwrap() > 0.0);
+        assert!(r["bare_rapier_env_steps_per_s"].as_f64().unwrap() > 0.0);
+        let split = r["split"].as_object().unwrap();
+        for k in ["physics", "behaviours", "observation_threat_reward", "controller"] {
+            assert!(split.contains_key(k), "{k}");
+        }
+        let total: f64 = split.values().map(|x| x.as_f64().unwrap()).sum();
+        assert!((total - 1.0).abs() < 1e-9);
+    }
+}
