@@ -11,8 +11,9 @@ if ! command -v cargo >/dev/null 2>&1; then
 fi
 say "$(cargo --version)"
 
-# Debian packages the build needs: a C toolchain for crates that build C.
-PACKAGES=(gcc libc6-dev)
+# Debian packages the build needs: a C/C++ toolchain (torch-sys builds a C++ shim), libtorch
+# 1.13 for tch, and OpenBLAS (libtorch otherwise runs on the reference BLAS, about 4x slower).
+PACKAGES=(gcc g++ libc6-dev libtorch-dev libopenblas0-pthread)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -350,6 +350,8 @@ pub struct StepOut<'a> {
     pub rewards: &'a [f32],
     /// Episode ended at this step `[K]` (goal or time limit).
     pub dones: &'a [bool],
+    /// Terminal observations `[K][G][obs_dim]`, valid where `dones` is set.
+    pub final_obs: &'a [f32],
     /// How it ended `[K]`: tells termination from truncation.
     pub endings: &'a [Ending],
     /// Residual threat RT_t `[K]`.
@@ -514,6 +516,7 @@ impl VecEnv {
             obs: &self.obs,
             rewards: &self.rewards,
             dones: &self.dones,
+            final_obs: &self.final_obs,
             endings: &self.endings,
             rt: &self.rt,
             tt: &self.tt,

@@ -7,10 +7,11 @@ use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
+use bodyguard_learner::policy::PolicyController;
 use bodyguard_shared::SimConfig;
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(name = "bodyguard", version, about = "Robot bodyguards protecting a VIP in a crowd")]
@@ -25,6 +26,9 @@ enum Command {
     Eval(EvalArgs),
     /// Render one episode as an animated GIF.
     Render(RenderArgs),
+    /// Train MAUPG or MADDPG (serial mode: simulation and learning in this process), then
+    /// evaluate the policy against QLB and random.
+    Train(TrainArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -50,9 +54,13 @@ impl SimArgs {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// none | random | qlb, or a comma-separated list of them (rows grouped by scenario).
+    /// none | random | qlb | policy, or a comma-separated list (rows grouped by scenario).
+    /// `policy` needs --checkpoint.
     #[arg(long, default_value = "qlb")]
     controller: String,
+    /// Run directory whose latest checkpoint `--controller policy` evaluates.
+    #[arg(long, value_name = "RUN_DIR")]
+    checkpoint: Option<PathBuf>,
     /// A scenario name, a comma-separated list, or `all`.
     #[arg(long, default_value = "all")]
     scenario: String,
@@ -90,6 +98,37 @@ struct RenderArgs {
     sim: SimArgs,
 }
 
+#[derive(Args)]
+struct TrainArgs {
+    /// TOML file with the run's configuration (TrainConfig: top-level fields, [learn], [sim]).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// maupg | maddpg
+    #[arg(long)]
+    algo: Option<String>,
+    /// `all` or a comma-separated list of scenario names.
+    #[arg(long)]
+    scenarios: Option<String>,
+    /// Environments stepped together per scenario.
+    #[arg(long)]
+    envs_per_scenario: Option<usize>,
+    /// Wall time (90s, 10m, 1h) or env steps (500k, 5M).
+    #[arg(long)]
+    budget: Option<String>,
+    /// Run seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Episodes per scenario and controller in the final table.
+    #[arg(long)]
+    eval_episodes: Option<u64>,
+    /// Run directory (default: runs/{scenarios}__{algo}__{seed}__{time}).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Only the final table on stdout; no progress lines.
+    #[arg(long)]
+    quiet: bool,
+}
+
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Simulator env-steps/s per scenario, stage split, and bare rapier2d.
@@ -118,24 +157,75 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Eval(a) => eval(a),
         Command::Render(a) => render(a),
+        Command::Train(a) => train(a),
         Command::Bench { what: BenchCommand::Sim(a) } => bench(a),
     }
 }
 
 fn controller_kind(s: &str) -> Result<ControllerKind> {
-    s.parse::<ControllerKind>().map_err(anyhow::Error::msg)
+    s.parse::<ControllerKind>().map_err(|e| anyhow::anyhow!("{e}, policy"))
+}
+
+fn train(a: TrainArgs) -> Result<()> {
+    let mut cfg = match &a.config {
+        Some(p) => bodyguard_shared::TrainConfig::load(p)?,
+        None => bodyguard_shared::TrainConfig::default(),
+    };
+    if let Some(v) = a.algo {
+        cfg.algo = v;
+    }
+    if let Some(v) = a.scenarios {
+        cfg.scenarios = v;
+    }
+    if let Some(v) = a.envs_per_scenario {
+        cfg.envs_per_scenario = v;
+    }
+    if let Some(v) = a.budget {
+        cfg.budget = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.eval_episodes {
+        cfg.eval_episodes = v;
+    }
+    let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
+    let rows = crate::train::train(&crate::train::Run { cfg, dir }, a.quiet)?;
+    print!("{}", eval_table(&rows));
+    Ok(())
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
-    let sim = a.sim.load()?;
-    let kinds =
-        a.controller.split(',').map(|s| controller_kind(s.trim())).collect::<Result<Vec<_>>>()?;
+    let names: Vec<&str> = a.controller.split(',').map(str::trim).collect();
+    let kinds = names
+        .iter()
+        .filter(|&&n| n != "policy")
+        .map(|s| controller_kind(s))
+        .collect::<Result<Vec<_>>>()?;
+    let mut policy = if names.contains(&"policy") {
+        let dir =
+            a.checkpoint.as_ref().context("--controller policy needs --checkpoint RUN_DIR")?;
+        Some(PolicyController::load(dir)?)
+    } else {
+        None
+    };
+    // A policy is evaluated in the simulator it was trained in, unless --config says otherwise.
+    let sim = match (&policy, &a.sim.config) {
+        (Some(p), None) => p.meta.sim.clone(),
+        _ => a.sim.load()?,
+    };
     let scenarios = parse_scenarios(&a.scenario)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let mut rows: Vec<EvalRow> = Vec::new();
     for &id in &scenarios {
+        if let Some(p) = policy.as_mut() {
+            let onehot = p.onehot();
+            let label = format!("policy ({})", p.meta.algo);
+            let eps = run_episodes(id, p, true, onehot, a.episodes, a.seed, &sim);
+            rows.push(summarise(id, &label, &eps));
+        }
         for &kind in &kinds {
             // Distinct but reproducible action noise per scenario for `random`; the scenes
             // (episode seeds) are the same for every controller.
@@ -170,7 +260,7 @@ fn rows_json(rows: &[EvalRow]) -> serde_json::Value {
         .collect()
 }
 
-fn eval_table(rows: &[EvalRow]) -> String {
+pub fn eval_table(rows: &[EvalRow]) -> String {
     let body: Vec<Vec<String>> = rows
         .iter()
         .map(|r| {

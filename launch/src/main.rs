@@ -3,6 +3,7 @@
 
 mod cli;
 mod table;
+mod train;
 
 use clap::Parser;
 

@@ -199,3 +199,224 @@ mod tests {
         assert!(err.to_string().contains("square") || err.to_string().contains("cover"), "{err}");
     }
 }
+
+/// MADDPG / MAUPG hyper-parameters. Defaults are the reference implementation's
+/// (openai/maddpg) as SPEC section 6 lists them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnConfig {
+    /// Adam learning rate (actors and critics).
+    pub lr: f64,
+    /// Discount factor.
+    pub gamma: f64,
+    /// Transitions per sampled minibatch.
+    pub batch_size: usize,
+    /// Replay buffer capacity in transitions (one transition = one env step of the team).
+    pub replay_capacity: usize,
+    /// Soft target update rate.
+    pub tau: f64,
+    /// Per-agent gradient norm clip.
+    pub grad_clip: f64,
+    /// Weight of the 1e-3 * mean(logits^2) regulariser in the actor loss.
+    pub logit_reg: f64,
+    /// Updates start once the buffer holds this many transitions.
+    pub learning_starts: usize,
+    /// Sampled transitions per received env step (batch 1024 every 100 steps = 10.24).
+    pub replay_ratio: f64,
+    /// Hidden units per layer (two layers, ReLU).
+    pub hidden: usize,
+    /// Gumbel-softmax temperature for acting, target actions and the actor loss.
+    pub gumbel_temperature: f64,
+}
+
+impl Default for LearnConfig {
+    fn default() -> Self {
+        Self {
+            lr: 1e-2,
+            gamma: 0.95,
+            batch_size: 1024,
+            replay_capacity: 1_000_000,
+            tau: 0.01,
+            grad_clip: 0.5,
+            logit_reg: 1e-3,
+            learning_starts: 25_600,
+            replay_ratio: 10.24,
+            hidden: 64,
+            gumbel_temperature: 1.0,
+        }
+    }
+}
+
+impl LearnConfig {
+    /// Reject values no update can run with.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key: &'static str, v: f64| ConfigError::Invalid {
+            key,
+            message: format!("must be > 0, got {v}"),
+        };
+        for (k, v) in [
+            ("learn.lr", self.lr),
+            ("learn.tau", self.tau),
+            ("learn.grad_clip", self.grad_clip),
+            ("learn.replay_ratio", self.replay_ratio),
+            ("learn.gumbel_temperature", self.gumbel_temperature),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(k, v));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(ConfigError::Invalid {
+                key: "learn.gamma",
+                message: format!("must be in [0, 1], got {}", self.gamma),
+            });
+        }
+        for (k, v) in [
+            ("learn.batch_size", self.batch_size),
+            ("learn.replay_capacity", self.replay_capacity),
+            ("learn.hidden", self.hidden),
+        ] {
+            if v == 0 {
+                return Err(bad(k, 0.0));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A training run's configuration file (`bodyguard train --config FILE`); command-line flags
+/// override it. The run directory gets the resolved copy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// `maupg` (one policy, scenario one-hot) or `maddpg` (scenario-specific).
+    pub algo: String,
+    /// `all` or a comma-separated list of scenario names.
+    pub scenarios: String,
+    /// Environments stepped together per scenario.
+    pub envs_per_scenario: usize,
+    /// Wall time (`90s`, `10m`, `1h`) or env steps (`500k`, `5M`, `200000`).
+    pub budget: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Seconds between checkpoints (one is always written at the end).
+    pub checkpoint_every_s: f64,
+    /// Episodes per scenario and controller in the final evaluation table.
+    pub eval_episodes: u64,
+    /// Learning hyper-parameters.
+    pub learn: LearnConfig,
+    /// Simulator parameters.
+    pub sim: SimConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: "maupg".into(),
+            scenarios: "all".into(),
+            envs_per_scenario: 8,
+            budget: "3m".into(),
+            seed: 0,
+            checkpoint_every_s: 60.0,
+            eval_episodes: 50,
+            learn: LearnConfig::default(),
+            sim: SimConfig::default(),
+        }
+    }
+}
+
+/// How long a run trains.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Budget {
+    /// Wall-clock seconds.
+    Seconds(f64),
+    /// Env steps.
+    EnvSteps(u64),
+}
+
+impl Budget {
+    /// `90s`, `10m`, `1h` (time) or `500k`, `5M`, `200000` (env steps).
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        let bad = || ConfigError::Invalid {
+            key: "budget",
+            message: format!("`{s}`: expected a time like 90s, 10m, 1h or env steps like 500k, 5M"),
+        };
+        let s = s.trim();
+        let (num, unit) = s.split_at(s.find(|c: char| c.is_ascii_alphabetic()).unwrap_or(s.len()));
+        let v: f64 = num.parse().map_err(|_| bad())?;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad());
+        }
+        Ok(match unit {
+            "s" => Budget::Seconds(v),
+            "m" => Budget::Seconds(v * 60.0),
+            "h" => Budget::Seconds(v * 3600.0),
+            "" => Budget::EnvSteps(v as u64),
+            "k" | "K" => Budget::EnvSteps((v * 1e3) as u64),
+            "M" => Budget::EnvSteps((v * 1e6) as u64),
+            _ => return Err(bad()),
+        })
+    }
+}
+
+impl TrainConfig {
+    /// Read a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: p.clone(), source })?;
+        let cfg: TrainConfig = toml::from_str(&text)
+            .map_err(|e| ConfigError::Parse { path: p, message: e.to_string() })?;
+        Ok(cfg)
+    }
+
+    /// Reject values no run can use.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.sim.validate()?;
+        self.learn.validate()?;
+        Budget::parse(&self.budget)?;
+        if self.envs_per_scenario == 0 {
+            return Err(ConfigError::Invalid {
+                key: "envs_per_scenario",
+                message: "must be at least 1".into(),
+            });
+        }
+        if self.eval_episodes == 0 {
+            return Err(ConfigError::Invalid {
+                key: "eval_episodes",
+                message: "must be at least 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The resolved configuration as TOML (what the run directory keeps).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises")
+    }
+}
+
+#[cfg(test)]
+mod train_tests {
+    use super::*;
+
+    #[test]
+    fn budgets_parse() {
+        assert_eq!(Budget::parse("90s").unwrap(), Budget::Seconds(90.0));
+        assert_eq!(Budget::parse("10m").unwrap(), Budget::Seconds(600.0));
+        assert_eq!(Budget::parse("5M").unwrap(), Budget::EnvSteps(5_000_000));
+        assert_eq!(Budget::parse("200k").unwrap(), Budget::EnvSteps(200_000));
+        assert_eq!(Budget::parse("1234").unwrap(), Budget::EnvSteps(1234));
+        for bad in ["", "10x", "-5m", "0", "m"] {
+            assert!(Budget::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn train_config_round_trips_and_rejects_unknown_keys() {
+        let c = TrainConfig::default();
+        let back: TrainConfig = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+        assert!(toml::from_str::<TrainConfig>("[learn]\nlr_rate = 1.0\n").is_err());
+    }
+}

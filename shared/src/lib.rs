@@ -6,8 +6,12 @@
 //! here and nowhere else.
 
 pub mod config;
+pub mod layout;
 
-pub use config::{ConfigError, CoverModel, PieConfig, SimConfig, StreetConfig};
+pub use config::{
+    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, SimConfig, StreetConfig, TrainConfig,
+};
+pub use layout::NetLayout;
 
 /// Number of robot bodyguards (the learning agents) in every scene.
 pub const N_GUARDS: usize = 4;

@@ -1,0 +1,151 @@
+//! `bodyguard train`: the serial trainer (actors and learner in one process) with a budget,
+//! periodic checkpoints and metrics, ending in the evaluation table against QLB and random.
+
+use anyhow::{bail, Context, Result};
+use bodyguard_actor::control::{scripted, ControllerKind};
+use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
+use bodyguard_learner::policy::PolicyController;
+use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
+use bodyguard_shared::{Budget, TrainConfig};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// The resolved inputs of one run.
+pub struct Run {
+    /// The configuration (file, then flags).
+    pub cfg: TrainConfig,
+    /// Where everything goes.
+    pub dir: PathBuf,
+}
+
+/// `runs/{scenarios}__{algo}__{seed}__{unix time}` under `root`.
+pub fn default_run_dir(root: &Path, cfg: &TrainConfig) -> PathBuf {
+    let t = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let sc = cfg.scenarios.replace(',', "+");
+    root.join(format!("{sc}__{}__{}__{t}", cfg.algo, cfg.seed))
+}
+
+/// Train, checkpoint, evaluate. Returns the evaluation rows.
+pub fn train(run: &Run, quiet: bool) -> Result<Vec<EvalRow>> {
+    let cfg = &run.cfg;
+    cfg.validate()?;
+    let algo = Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
+    let scenarios = parse_scenarios(&cfg.scenarios)?;
+    let budget = Budget::parse(&cfg.budget)?;
+    if run.dir.join("checkpoints").exists() {
+        bail!("{} already holds a run (checkpoints/); choose another --run-dir", run.dir.display());
+    }
+    std::fs::create_dir_all(&run.dir)
+        .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
+    std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
+    bodyguard_learner::init_torch_threads();
+
+    let spec = TrainSpec {
+        algo,
+        scenarios: scenarios.clone(),
+        envs_per_scenario: cfg.envs_per_scenario,
+        seed: cfg.seed,
+        learn: cfg.learn.clone(),
+        sim: cfg.sim.clone(),
+    };
+    let mut t = Trainer::new(spec);
+    let mut metrics = std::fs::File::create(run.dir.join("metrics.csv"))?;
+    let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
+    writeln!(
+        metrics,
+        "wall_s,env_steps,updates,replay_len,{}",
+        names.iter().map(|n| format!("rt_{n}")).collect::<Vec<_>>().join(",")
+    )?;
+
+    let start = Instant::now();
+    let mut last_report = 0.0;
+    let mut last_ckpt = 0.0;
+    let mut last_steps = 0u64;
+    let mut last_updates = 0u64;
+    loop {
+        let wall = start.elapsed().as_secs_f64();
+        let done = match budget {
+            Budget::Seconds(s) => wall >= s,
+            Budget::EnvSteps(n) => t.env_steps >= n,
+        };
+        if done {
+            break;
+        }
+        t.step();
+        let wall = start.elapsed().as_secs_f64();
+        if wall - last_report >= 5.0 {
+            let dt = wall - last_report;
+            let rts: Vec<String> =
+                scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
+            writeln!(
+                metrics,
+                "{wall:.1},{},{},{},{}",
+                t.env_steps,
+                t.algo.updates,
+                t.replay.len(),
+                rts.join(",")
+            )?;
+            if !quiet {
+                let rt_str: Vec<String> =
+                    names.iter().zip(&rts).map(|(n, r)| format!("{n} {r}")).collect();
+                eprintln!(
+                    "[{wall:6.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  recent RT: {}",
+                    t.env_steps,
+                    (t.env_steps - last_steps) as f64 / dt,
+                    t.algo.updates,
+                    (t.algo.updates - last_updates) as f64 / dt,
+                    rt_str.join(", ")
+                );
+            }
+            last_report = wall;
+            last_steps = t.env_steps;
+            last_updates = t.algo.updates;
+        }
+        if wall - last_ckpt >= cfg.checkpoint_every_s {
+            t.save(&run.dir, wall)?;
+            last_ckpt = wall;
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    t.save(&run.dir, wall)?;
+    if !quiet {
+        eprintln!(
+            "trained {:.0}s: {} env steps, {} updates ({} skipped); checkpoint in {}",
+            wall,
+            t.env_steps,
+            t.algo.updates,
+            t.algo.skipped,
+            run.dir.join("checkpoints").display()
+        );
+    }
+    let rows = evaluate_against_baselines(&run.dir, &scenarios, cfg.eval_episodes, cfg.seed + 1)?;
+    std::fs::create_dir_all(run.dir.join("eval"))?;
+    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
+    Ok(rows)
+}
+
+/// The checkpoint's policy beside QLB and random on each scenario, on the same episodes.
+pub fn evaluate_against_baselines(
+    run_dir: &Path,
+    scenarios: &[usize],
+    episodes: u64,
+    seed: u64,
+) -> Result<Vec<EvalRow>> {
+    let mut policy = PolicyController::load(run_dir)?;
+    let sim = policy.meta.sim.clone();
+    let label = policy.meta.algo.clone();
+    let mut rows = Vec::new();
+    let onehot = policy.onehot();
+    for &id in scenarios {
+        let eps = run_episodes(id, &mut policy, true, onehot, episodes, seed, &sim);
+        rows.push(summarise(id, &label, &eps));
+        for kind in [ControllerKind::Qlb, ControllerKind::Random] {
+            let mut c = scripted(kind, &sim, seed ^ (0xA5A5_0000 + id as u64));
+            let eps = run_episodes(id, c.as_mut(), true, false, episodes, seed, &sim);
+            rows.push(summarise(id, &kind.to_string(), &eps));
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,242 @@
+//! Checkpoints: every tensor of the learner (networks, targets, Adam moments) in one
+//! safetensors file, and a JSON file beside it with the counters, seeds and resolved
+//! configuration. Both are written to a temporary name and renamed, the tensors first, so a
+//! crash mid-save leaves the previous checkpoint whole.
+
+use crate::maddpg::Maddpg;
+use crate::nets::StackedMlp;
+use bodyguard_shared::{LearnConfig, NetLayout, SimConfig};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use tch::Tensor;
+
+/// Bumped whenever the file layout changes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// No checkpoint where one was expected.
+    #[error("no checkpoint in {0} (expected checkpoints/latest.json and latest.safetensors)")]
+    Missing(String),
+    /// Reading or writing failed.
+    #[error("checkpoint I/O on {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The file exists but cannot be parsed.
+    #[error("corrupt checkpoint {path}: {message}")]
+    Corrupt {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The checkpoint holds networks of another shape than asked for.
+    #[error("checkpoint network layout mismatch: {0}")]
+    Layout(String),
+}
+
+/// The JSON half of a checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointMeta {
+    /// [`FORMAT_VERSION`] of the writer.
+    pub format_version: u32,
+    /// `maddpg` or `maupg`.
+    pub algo: String,
+    /// Scenario names trained on.
+    pub scenarios: Vec<String>,
+    /// Agents in the layout.
+    pub agents: usize,
+    /// Observation width (41 when the one-hot is appended).
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Hidden units.
+    pub hidden: usize,
+    /// Layout hash, hex.
+    pub layout_hash: String,
+    /// Does the policy take the scenario one-hot?
+    pub onehot: bool,
+    /// Updates applied.
+    pub updates: u64,
+    /// Updates skipped for non-finite losses.
+    pub skipped_updates: u64,
+    /// Env steps received.
+    pub env_steps: u64,
+    /// Adam step counters (actor, critic).
+    pub adam_steps: [i64; 2],
+    /// Run seed.
+    pub seed: u64,
+    /// Wall time trained, seconds.
+    pub wall_s: f64,
+    /// Hyper-parameters.
+    pub learn: LearnConfig,
+    /// Simulator parameters.
+    pub sim: SimConfig,
+}
+
+impl CheckpointMeta {
+    /// The layout this checkpoint's networks have.
+    pub fn layout(&self) -> NetLayout {
+        NetLayout {
+            agents: self.agents,
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            hidden: self.hidden,
+        }
+    }
+}
+
+/// `RUN_DIR/checkpoints`.
+pub fn checkpoint_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints")
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io { path: path.display().to_string(), source }
+}
+
+fn to_bytes(t: &Tensor) -> Vec<u8> {
+    let n = t.numel();
+    let mut v = vec![0f32; n];
+    t.detach().contiguous().copy_data(&mut v, n);
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn named_tensors(m: &Maddpg) -> Vec<(String, Tensor)> {
+    let mut out = Vec::new();
+    let mut add = |prefix: &str, names: &[String], ts: &[Tensor]| {
+        for (n, t) in names.iter().zip(ts) {
+            out.push((format!("{prefix}{n}"), t.shallow_clone()));
+        }
+    };
+    add("", &m.actor.names, &m.actor.params);
+    add("", &m.critic.names, &m.critic.params);
+    add("target.", &m.target_actor.names, &m.target_actor.params);
+    add("target.", &m.target_critic.names, &m.target_critic.params);
+    add("adam.m.", &m.actor.names, &m.actor_opt.m);
+    add("adam.v.", &m.actor.names, &m.actor_opt.v);
+    add("adam.m.", &m.critic.names, &m.critic_opt.m);
+    add("adam.v.", &m.critic.names, &m.critic_opt.v);
+    out
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    let f = std::fs::File::open(&tmp).map_err(io(&tmp))?;
+    f.sync_all().map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// Write `m` and `meta` as the run's latest checkpoint.
+pub fn save(run_dir: &Path, m: &Maddpg, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
+    let dir = checkpoint_dir(run_dir);
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let tensors = named_tensors(m);
+    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
+        .iter()
+        .map(|(n, t)| (n.clone(), to_bytes(t), t.size().iter().map(|&d| d as usize).collect()))
+        .collect();
+    let views: Vec<(String, TensorView<'_>)> = bytes
+        .iter()
+        .map(|(n, b, s)| {
+            let v = TensorView::new(Dtype::F32, s.clone(), b).expect("sizes agree by construction");
+            (n.clone(), v)
+        })
+        .collect();
+    let info = HashMap::from([("layout_hash".to_string(), meta.layout_hash.clone())]);
+    let st = dir.join("latest.safetensors");
+    let data = safetensors::tensor::serialize(views, &Some(info)).map_err(|e| {
+        CheckpointError::Corrupt { path: st.display().to_string(), message: e.to_string() }
+    })?;
+    write_atomic(&st, &data)?;
+    let json = serde_json::to_vec_pretty(meta).expect("meta serialises");
+    write_atomic(&dir.join("latest.json"), &json)
+}
+
+/// Read the run's latest checkpoint's metadata.
+pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+    let path = checkpoint_dir(run_dir).join("latest.json");
+    if !path.exists() {
+        return Err(CheckpointError::Missing(run_dir.display().to_string()));
+    }
+    let text = std::fs::read(&path).map_err(io(&path))?;
+    let meta: CheckpointMeta = serde_json::from_slice(&text).map_err(|e| {
+        CheckpointError::Corrupt { path: path.display().to_string(), message: e.to_string() }
+    })?;
+    if meta.format_version != FORMAT_VERSION {
+        return Err(CheckpointError::Corrupt {
+            path: path.display().to_string(),
+            message: format!(
+                "format version {} (this build reads {FORMAT_VERSION})",
+                meta.format_version
+            ),
+        });
+    }
+    if meta.layout_hash != format!("{:016x}", meta.layout().hash()) {
+        return Err(CheckpointError::Layout(format!(
+            "{} records hash {} for its own layout, which hashes to {:016x}",
+            path.display(),
+            meta.layout_hash,
+            meta.layout().hash()
+        )));
+    }
+    Ok(meta)
+}
+
+/// Load every tensor of the run's latest checkpoint into `m`, whose layout must match.
+pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(), CheckpointError> {
+    let path = checkpoint_dir(run_dir).join("latest.safetensors");
+    if !path.exists() {
+        return Err(CheckpointError::Missing(run_dir.display().to_string()));
+    }
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    let corrupt =
+        |message: String| CheckpointError::Corrupt { path: path.display().to_string(), message };
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
+    let targets = named_tensors(m);
+    for (name, dst) in targets {
+        if actor_only && !name.starts_with("actor.") {
+            continue;
+        }
+        let view = st.tensor(&name).map_err(|e| corrupt(format!("{name}: {e}")))?;
+        let want: Vec<usize> = dst.size().iter().map(|&d| d as usize).collect();
+        if view.shape() != want.as_slice() || view.dtype() != Dtype::F32 {
+            return Err(CheckpointError::Layout(format!(
+                "{name} is {:?} {:?} in the file, {want:?} F32 here",
+                view.shape(),
+                view.dtype()
+            )));
+        }
+        let vals: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if vals.iter().any(|v| !v.is_finite()) {
+            return Err(corrupt(format!("{name} holds non-finite values")));
+        }
+        let mut dst = dst;
+        tch::no_grad(|| {
+            let src = Tensor::of_slice(&vals).reshape(&dst.size());
+            dst.copy_(&src);
+        });
+    }
+    Ok(())
+}
+
+/// The actor networks of a checkpoint, for evaluation.
+pub fn load_actor(run_dir: &Path) -> Result<(CheckpointMeta, StackedMlp), CheckpointError> {
+    let meta = load_meta(run_dir)?;
+    let mut m = Maddpg::new(meta.layout(), meta.learn.clone(), 0);
+    load_into(run_dir, &mut m, true)?;
+    Ok((meta, m.actor))
+}

@@ -1,0 +1,21 @@
+//! MADDPG and MAUPG on tch (libtorch 1.13): the replay buffer, the four agents' networks
+//! stacked into batched tensors, the update, target networks, a hand-written Adam (so its
+//! moments can be checkpointed), safetensors checkpoints, and the learned policy as a
+//! controller for evaluation.
+//!
+//! The algorithm reads top to bottom in [`maddpg::Maddpg::update`].
+
+pub mod adam;
+pub mod checkpoint;
+pub mod gumbel;
+pub mod maddpg;
+pub mod nets;
+pub mod policy;
+pub mod replay;
+pub mod serial;
+
+/// Use one intra-op thread: on 2 cores, parallelism comes from processes.
+pub fn init_torch_threads() {
+    tch::set_num_threads(1);
+    tch::set_num_interop_threads(1);
+}

@@ -1,0 +1,218 @@
+//! Serial mode: actors and learner in one process (Sample Factory's idea), for tests,
+//! debugging, and boxes where the process split is not worth it. One `VecEnv` per scenario
+//! trained on, stepped in turn; every env step goes into the replay buffer; updates run
+//! whenever the replay ratio allows.
+
+use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT_VERSION};
+use crate::maddpg::Maddpg;
+use crate::replay::{Replay, Transition};
+use bodyguard_actor::env::Ending;
+use bodyguard_actor::scenario::{N_SCENARIOS, REGISTRY};
+use bodyguard_actor::{VecEnv, VecEnvConfig};
+use bodyguard_shared::{LearnConfig, NetLayout, SimConfig, ACT_DIM, N_GUARDS, OBS_DIM};
+use std::path::Path;
+
+/// Which algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Algo {
+    /// Scenario-specific MADDPG: observations without the one-hot.
+    Maddpg,
+    /// MAUPG: observations carry the scenario one-hot.
+    Maupg,
+}
+
+impl Algo {
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Maddpg => "maddpg",
+            Algo::Maupg => "maupg",
+        }
+    }
+
+    /// Parse `maddpg` / `maupg`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "maddpg" => Ok(Algo::Maddpg),
+            "maupg" => Ok(Algo::Maupg),
+            _ => Err(format!("unknown algorithm `{s}`; valid: maupg, maddpg")),
+        }
+    }
+
+    /// Does the policy see the scenario one-hot?
+    pub fn onehot(self) -> bool {
+        self == Algo::Maupg
+    }
+}
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainSpec {
+    /// Algorithm.
+    pub algo: Algo,
+    /// Scenario ids.
+    pub scenarios: Vec<usize>,
+    /// Environments per scenario.
+    pub envs_per_scenario: usize,
+    /// Run seed (networks, replay sampling, episode seeds).
+    pub seed: u64,
+    /// Hyper-parameters.
+    pub learn: LearnConfig,
+    /// Simulator parameters.
+    pub sim: SimConfig,
+}
+
+impl TrainSpec {
+    /// The network layout this spec trains.
+    pub fn layout(&self) -> NetLayout {
+        let obs_dim = OBS_DIM + if self.algo.onehot() { N_SCENARIOS } else { 0 };
+        NetLayout { agents: N_GUARDS, obs_dim, act_dim: ACT_DIM, hidden: self.learn.hidden }
+    }
+}
+
+/// Smoothed recent residual threat of one scenario's finished episodes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Recent {
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Exponential moving average (weight 0.1) of the episodes' average RT.
+    pub avg_rt: f64,
+}
+
+/// The serial trainer.
+pub struct Trainer {
+    /// What it trains.
+    pub spec: TrainSpec,
+    /// The networks.
+    pub algo: Maddpg,
+    /// Replay buffer.
+    pub replay: Replay,
+    envs: Vec<VecEnv>,
+    prev_obs: Vec<f32>,
+    actions: Vec<f32>,
+    /// Env steps taken (one per env per step).
+    pub env_steps: u64,
+    /// Transitions sampled by updates.
+    pub sampled: u64,
+    /// Recent RT per scenario id.
+    pub recent: [Recent; N_SCENARIOS],
+}
+
+impl Trainer {
+    /// Fresh networks and empty replay.
+    pub fn new(spec: TrainSpec) -> Self {
+        let layout = spec.layout();
+        let algo = Maddpg::new(layout, spec.learn.clone(), spec.seed);
+        let replay =
+            Replay::new(spec.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, spec.seed);
+        let envs = spec
+            .scenarios
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| {
+                let mut v = VecEnv::new(&VecEnvConfig {
+                    scenario: id,
+                    num_envs: spec.envs_per_scenario,
+                    with_guards: true,
+                    onehot: spec.algo.onehot(),
+                    sim: spec.sim.clone(),
+                });
+                v.reset(spec.seed.wrapping_mul(1000).wrapping_add(i as u64), None);
+                v
+            })
+            .collect();
+        let row = spec.envs_per_scenario * N_GUARDS;
+        Self {
+            prev_obs: vec![0.0; row * layout.obs_dim],
+            actions: vec![0.0; row * ACT_DIM],
+            spec,
+            algo,
+            replay,
+            envs,
+            env_steps: 0,
+            sampled: 0,
+            recent: [Recent::default(); N_SCENARIOS],
+        }
+    }
+
+    /// Step every scenario's envs once (exploring), store the transitions, then run the updates
+    /// the replay ratio allows. Returns the number of updates run.
+    pub fn step(&mut self) -> u64 {
+        let d = self.spec.layout().obs_dim;
+        let (a_row, o_row) = (N_GUARDS * ACT_DIM, N_GUARDS * d);
+        for v in &mut self.envs {
+            self.prev_obs.copy_from_slice(v.obs());
+            self.algo.act(&self.prev_obs, true, &mut self.actions);
+            let scenario = v.envs()[0].scenario_id() as u8;
+            let out = v.step(&self.actions);
+            for k in 0..out.dones.len() {
+                let next = if out.dones[k] { out.final_obs } else { out.obs };
+                self.replay.push(&Transition {
+                    obs: &self.prev_obs[k * o_row..(k + 1) * o_row],
+                    act: &self.actions[k * a_row..(k + 1) * a_row],
+                    rew: &out.rewards[k * N_GUARDS..(k + 1) * N_GUARDS],
+                    next_obs: &next[k * o_row..(k + 1) * o_row],
+                    terminal: out.endings[k] == Ending::GoalReached,
+                    scenario,
+                });
+            }
+            for e in out.finished {
+                let r = &mut self.recent[e.scenario];
+                r.avg_rt = if r.episodes == 0 {
+                    e.avg_rt as f64
+                } else {
+                    0.9 * r.avg_rt + 0.1 * e.avg_rt as f64
+                };
+                r.episodes += 1;
+            }
+            self.env_steps += out.dones.len() as u64;
+        }
+        self.run_due_updates()
+    }
+
+    /// Updates until the sampled transitions catch up with `replay_ratio * env_steps`.
+    fn run_due_updates(&mut self) -> u64 {
+        let cfg = &self.spec.learn;
+        if self.replay.len() < cfg.learning_starts.max(cfg.batch_size) {
+            return 0;
+        }
+        let mut n = 0;
+        let batch = cfg.batch_size as u64;
+        while (self.sampled + batch) as f64 <= cfg.replay_ratio * self.env_steps as f64 {
+            let b = self.replay.sample(cfg.batch_size);
+            self.algo.update(&b);
+            self.sampled += batch;
+            n += 1;
+        }
+        n
+    }
+
+    /// The checkpoint metadata for the current state.
+    pub fn meta(&self, wall_s: f64) -> CheckpointMeta {
+        let l = self.spec.layout();
+        CheckpointMeta {
+            format_version: FORMAT_VERSION,
+            algo: self.spec.algo.name().to_string(),
+            scenarios: self.spec.scenarios.iter().map(|&i| REGISTRY[i].name.to_string()).collect(),
+            agents: l.agents,
+            obs_dim: l.obs_dim,
+            act_dim: l.act_dim,
+            hidden: l.hidden,
+            layout_hash: format!("{:016x}", l.hash()),
+            onehot: self.spec.algo.onehot(),
+            updates: self.algo.updates,
+            skipped_updates: self.algo.skipped,
+            env_steps: self.env_steps,
+            adam_steps: [self.algo.actor_opt.t, self.algo.critic_opt.t],
+            seed: self.spec.seed,
+            wall_s,
+            learn: self.spec.learn.clone(),
+            sim: self.spec.sim.clone(),
+        }
+    }
+
+    /// Write the run's latest checkpoint.
+    pub fn save(&self, run_dir: &Path, wall_s: f64) -> Result<(), CheckpointError> {
+        checkpoint::save(run_dir, &self.algo, &self.meta(wall_s))
+    }
+}
