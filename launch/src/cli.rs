@@ -1,6 +1,7 @@
 //! Subcommands and their arguments.
 
 use crate::table;
+use crate::train::launcher;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::bench::{bench_sim, SimBench};
 use bodyguard_actor::control::{scripted, ControllerKind};
@@ -26,9 +27,11 @@ enum Command {
     Eval(EvalArgs),
     /// Render one episode as an animated GIF.
     Render(RenderArgs),
-    /// Train MAUPG or MADDPG (serial mode: simulation and learning in this process), then
-    /// evaluate the policy against QLB and random.
+    /// Train MAUPG or MADDPG: a learner and N actor processes over iceoryx2 (or --serial),
+    /// then evaluate the policy against QLB and random.
     Train(TrainArgs),
+    /// Switch a running actor to another scenario (its next episodes come from it).
+    Swap(SwapArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -111,7 +114,7 @@ struct TrainArgs {
     scenarios: Option<String>,
     /// Environments stepped together per scenario.
     #[arg(long)]
-    envs_per_scenario: Option<usize>,
+    envs_per_actor: Option<usize>,
     /// Wall time (90s, 10m, 1h) or env steps (500k, 5M).
     #[arg(long)]
     budget: Option<String>,
@@ -124,9 +127,28 @@ struct TrainArgs {
     /// Run directory (default: runs/{scenarios}__{algo}__{seed}__{time}).
     #[arg(long)]
     run_dir: Option<PathBuf>,
+    /// Actor processes (scenarios assigned round-robin).
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Serial mode: simulation and learning in this one process, no IPC.
+    #[arg(long)]
+    serial: bool,
     /// Only the final table on stdout; no progress lines.
     #[arg(long)]
     quiet: bool,
+}
+
+#[derive(Args)]
+struct SwapArgs {
+    /// The run directory of a running `bodyguard train`.
+    #[arg(long)]
+    run: PathBuf,
+    /// Actor index.
+    #[arg(long)]
+    actor: u32,
+    /// Scenario name.
+    #[arg(long)]
+    scenario: String,
 }
 
 #[derive(Subcommand)]
@@ -158,6 +180,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval(a),
         Command::Render(a) => render(a),
         Command::Train(a) => train(a),
+        Command::Swap(a) => launcher::swap(&a.run, a.actor, &a.scenario),
         Command::Bench { what: BenchCommand::Sim(a) } => bench(a),
     }
 }
@@ -177,8 +200,11 @@ fn train(a: TrainArgs) -> Result<()> {
     if let Some(v) = a.scenarios {
         cfg.scenarios = v;
     }
-    if let Some(v) = a.envs_per_scenario {
-        cfg.envs_per_scenario = v;
+    if let Some(v) = a.actors {
+        cfg.actors = v;
+    }
+    if let Some(v) = a.envs_per_actor {
+        cfg.envs_per_actor = v;
     }
     if let Some(v) = a.budget {
         cfg.budget = v;
@@ -190,7 +216,7 @@ fn train(a: TrainArgs) -> Result<()> {
         cfg.eval_episodes = v;
     }
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
-    let rows = crate::train::train(&crate::train::Run { cfg, dir }, a.quiet)?;
+    let rows = crate::train::train(&crate::train::Run { cfg, dir }, a.serial, a.quiet)?;
     print!("{}", eval_table(&rows));
     Ok(())
 }

@@ -53,7 +53,7 @@ pub struct TrainSpec {
     /// Scenario ids.
     pub scenarios: Vec<usize>,
     /// Environments per scenario.
-    pub envs_per_scenario: usize,
+    pub envs_per_actor: usize,
     /// Run seed (networks, replay sampling, episode seeds).
     pub seed: u64,
     /// Hyper-parameters.
@@ -77,6 +77,30 @@ pub struct Recent {
     pub episodes: u64,
     /// Exponential moving average (weight 0.1) of the episodes' average RT.
     pub avg_rt: f64,
+}
+
+/// Checkpoint metadata for networks `m` trained under `spec`.
+pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> CheckpointMeta {
+    let l = spec.layout();
+    CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        algo: spec.algo.name().to_string(),
+        scenarios: spec.scenarios.iter().map(|&i| REGISTRY[i].name.to_string()).collect(),
+        agents: l.agents,
+        obs_dim: l.obs_dim,
+        act_dim: l.act_dim,
+        hidden: l.hidden,
+        layout_hash: format!("{:016x}", l.hash()),
+        onehot: spec.algo.onehot(),
+        updates: m.updates,
+        skipped_updates: m.skipped,
+        env_steps,
+        adam_steps: [m.actor_opt.t, m.critic_opt.t],
+        seed: spec.seed,
+        wall_s,
+        learn: spec.learn.clone(),
+        sim: spec.sim.clone(),
+    }
 }
 
 /// The serial trainer.
@@ -112,7 +136,7 @@ impl Trainer {
             .map(|(i, &id)| {
                 let mut v = VecEnv::new(&VecEnvConfig {
                     scenario: id,
-                    num_envs: spec.envs_per_scenario,
+                    num_envs: spec.envs_per_actor,
                     with_guards: true,
                     onehot: spec.algo.onehot(),
                     sim: spec.sim.clone(),
@@ -121,7 +145,7 @@ impl Trainer {
                 v
             })
             .collect();
-        let row = spec.envs_per_scenario * N_GUARDS;
+        let row = spec.envs_per_actor * N_GUARDS;
         Self {
             prev_obs: vec![0.0; row * layout.obs_dim],
             actions: vec![0.0; row * ACT_DIM],
@@ -189,26 +213,7 @@ impl Trainer {
 
     /// The checkpoint metadata for the current state.
     pub fn meta(&self, wall_s: f64) -> CheckpointMeta {
-        let l = self.spec.layout();
-        CheckpointMeta {
-            format_version: FORMAT_VERSION,
-            algo: self.spec.algo.name().to_string(),
-            scenarios: self.spec.scenarios.iter().map(|&i| REGISTRY[i].name.to_string()).collect(),
-            agents: l.agents,
-            obs_dim: l.obs_dim,
-            act_dim: l.act_dim,
-            hidden: l.hidden,
-            layout_hash: format!("{:016x}", l.hash()),
-            onehot: self.spec.algo.onehot(),
-            updates: self.algo.updates,
-            skipped_updates: self.algo.skipped,
-            env_steps: self.env_steps,
-            adam_steps: [self.algo.actor_opt.t, self.algo.critic_opt.t],
-            seed: self.spec.seed,
-            wall_s,
-            learn: self.spec.learn.clone(),
-            sim: self.spec.sim.clone(),
-        }
+        meta_for(&self.spec, &self.algo, self.env_steps, wall_s)
     }
 
     /// Write the run's latest checkpoint.

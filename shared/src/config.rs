@@ -293,8 +293,12 @@ pub struct TrainConfig {
     pub algo: String,
     /// `all` or a comma-separated list of scenario names.
     pub scenarios: String,
-    /// Environments stepped together per scenario.
-    pub envs_per_scenario: usize,
+    /// Actor processes (scenarios are assigned round-robin).
+    pub actors: usize,
+    /// Environments each actor steps together (K). In serial mode: per scenario.
+    pub envs_per_actor: usize,
+    /// Learner updates between weight broadcasts.
+    pub publish_every: u64,
     /// Wall time (`90s`, `10m`, `1h`) or env steps (`500k`, `5M`, `200000`).
     pub budget: String,
     /// Run seed.
@@ -314,7 +318,9 @@ impl Default for TrainConfig {
         Self {
             algo: "maupg".into(),
             scenarios: "all".into(),
-            envs_per_scenario: 8,
+            actors: 2,
+            envs_per_actor: 8,
+            publish_every: 10,
             budget: "3m".into(),
             seed: 0,
             checkpoint_every_s: 60.0,
@@ -375,9 +381,18 @@ impl TrainConfig {
         self.sim.validate()?;
         self.learn.validate()?;
         Budget::parse(&self.budget)?;
-        if self.envs_per_scenario == 0 {
+        if self.actors == 0 {
+            return Err(ConfigError::Invalid { key: "actors", message: "must be at least 1".into() });
+        }
+        if self.publish_every == 0 {
             return Err(ConfigError::Invalid {
-                key: "envs_per_scenario",
+                key: "publish_every",
+                message: "must be at least 1".into(),
+            });
+        }
+        if self.envs_per_actor == 0 {
+            return Err(ConfigError::Invalid {
+                key: "envs_per_actor",
                 message: "must be at least 1".into(),
             });
         }

@@ -6,6 +6,7 @@
 //! here and nowhere else.
 
 pub mod config;
+pub mod ipc;
 pub mod layout;
 
 pub use config::{

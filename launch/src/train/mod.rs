@@ -12,6 +12,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
+pub mod launcher;
+
 /// The resolved inputs of one run.
 pub struct Run {
     /// The configuration (file, then flags).
@@ -27,25 +29,44 @@ pub fn default_run_dir(root: &Path, cfg: &TrainConfig) -> PathBuf {
     root.join(format!("{sc}__{}__{}__{t}", cfg.algo, cfg.seed))
 }
 
-/// Train, checkpoint, evaluate. Returns the evaluation rows.
-pub fn train(run: &Run, quiet: bool) -> Result<Vec<EvalRow>> {
+/// Train (distributed unless `serial`), checkpoint, evaluate. Returns the evaluation rows.
+pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     let cfg = &run.cfg;
     cfg.validate()?;
+    Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
+    let scenarios = parse_scenarios(&cfg.scenarios)?;
+    if run.dir.join("checkpoints").exists() {
+        bail!(
+            "{} already holds a run (checkpoints/); choose another --run-dir",
+            run.dir.display()
+        );
+    }
+    std::fs::create_dir_all(run.dir.join("logs"))
+        .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
+    std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
+    if serial {
+        train_serial(run, quiet)?;
+    } else {
+        crate::train::launcher::launch(run, &scenarios, quiet)?;
+    }
+    let rows = evaluate_against_baselines(&run.dir, &scenarios, cfg.eval_episodes, cfg.seed + 1)?;
+    std::fs::create_dir_all(run.dir.join("eval"))?;
+    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
+    Ok(rows)
+}
+
+/// Serial mode: simulation and learning in this process.
+fn train_serial(run: &Run, quiet: bool) -> Result<()> {
+    let cfg = &run.cfg;
     let algo = Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
     let scenarios = parse_scenarios(&cfg.scenarios)?;
     let budget = Budget::parse(&cfg.budget)?;
-    if run.dir.join("checkpoints").exists() {
-        bail!("{} already holds a run (checkpoints/); choose another --run-dir", run.dir.display());
-    }
-    std::fs::create_dir_all(&run.dir)
-        .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
-    std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
     bodyguard_learner::init_torch_threads();
 
     let spec = TrainSpec {
         algo,
         scenarios: scenarios.clone(),
-        envs_per_scenario: cfg.envs_per_scenario,
+        envs_per_actor: cfg.envs_per_actor,
         seed: cfg.seed,
         learn: cfg.learn.clone(),
         sim: cfg.sim.clone(),
@@ -120,10 +141,7 @@ pub fn train(run: &Run, quiet: bool) -> Result<Vec<EvalRow>> {
             run.dir.join("checkpoints").display()
         );
     }
-    let rows = evaluate_against_baselines(&run.dir, &scenarios, cfg.eval_episodes, cfg.seed + 1)?;
-    std::fs::create_dir_all(run.dir.join("eval"))?;
-    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
-    Ok(rows)
+    Ok(())
 }
 
 /// The checkpoint's policy beside QLB and random on each scenario, on the same episodes.

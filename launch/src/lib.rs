@@ -1,0 +1,8 @@
+//! The bodyguard processes: the user-facing CLI (`bodyguard`), and the two roles it spawns,
+//! `actor` (simulation + batched policy inference, publishing transitions) and `learner`
+//! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
+
+pub mod cli;
+pub mod roles;
+pub mod table;
+pub mod train;

@@ -1,0 +1,192 @@
+//! The learner role: drain every transition batch the actors published (checking layout,
+//! sequence and values), keep sampled transitions at `replay_ratio` times the env steps
+//! received, broadcast the actor weights every `publish_every` updates, checkpoint every
+//! `checkpoint_every_s` and at exit.
+
+use super::{ipc, load_run_config};
+use anyhow::Result;
+use bodyguard_actor::scenario::parse_scenarios;
+use bodyguard_learner::checkpoint;
+use bodyguard_learner::maddpg::Maddpg;
+use bodyguard_learner::replay::{Replay, Transition};
+use bodyguard_learner::serial::{meta_for, TrainSpec};
+use bodyguard_shared::ipc::{self as wire, StatusMsg, WeightsHeader};
+use bodyguard_shared::{ACT_DIM, N_GUARDS};
+use clap::Parser;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// `learner` command line (the launcher fills it in).
+#[derive(Parser, Debug)]
+#[command(name = "learner", about = "bodyguard learner process")]
+pub struct LearnerArgs {
+    /// Run id (service namespace).
+    #[arg(long)]
+    pub run_id: String,
+    /// The run directory (config.toml in, checkpoints out).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+}
+
+/// Updates run before the learner looks for new transitions again.
+const UPDATES_PER_POLL: u32 = 1;
+
+/// Run until SIGINT/SIGTERM, then write the final checkpoint.
+pub fn run(a: LearnerArgs) -> Result<()> {
+    wire::quiet_logs();
+    bodyguard_learner::init_torch_threads();
+    let (cfg, algo_kind, layout) = load_run_config(&a.run_dir.join("config.toml"))?;
+    let spec = TrainSpec {
+        algo: algo_kind,
+        scenarios: parse_scenarios(&cfg.scenarios)?,
+        envs_per_actor: cfg.envs_per_actor,
+        seed: cfg.seed,
+        learn: cfg.learn.clone(),
+        sim: cfg.sim.clone(),
+    };
+    let sizing = wire::Sizing { actors: cfg.actors };
+    let node = ipc(wire::node("learner"), "learner node")?;
+    let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
+    let transitions =
+        tx.subscriber_builder().create().map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
+    let w = ipc(wire::weights(&node, &a.run_id, sizing), "open weights")?;
+    let weights = w
+        .publisher_builder()
+        .initial_max_slice_len(layout.actor_len())
+        .create()
+        .map_err(|e| anyhow::anyhow!("weights publisher: {e:?}"))?;
+    let s = ipc(wire::status(&node, &a.run_id, sizing), "open status")?;
+    let status = s
+        .publisher_builder()
+        .backpressure_strategy(wire::BACKPRESSURE)
+        .create()
+        .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
+
+    let mut m = Maddpg::new(layout, cfg.learn.clone(), cfg.seed);
+    let mut replay = Replay::new(cfg.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, cfg.seed);
+    let hash = layout.hash();
+    let row = wire::row_len(N_GUARDS, layout.obs_dim, ACT_DIM);
+    let (o, ar) = (N_GUARDS * layout.obs_dim, N_GUARDS * ACT_DIM);
+
+    let publish = |m: &Maddpg| -> Result<()> {
+        let flat = m.actor.to_flat();
+        let mut s = weights
+            .loan_slice(flat.len())
+            .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
+        *s.user_header_mut() = WeightsHeader { layout_hash: hash, version: m.updates, len: flat.len() as u64 };
+        s.payload_mut().copy_from_slice(&flat);
+        s.send().map_err(|e| anyhow::anyhow!("send weights: {e:?}"))?;
+        Ok(())
+    };
+    publish(&m)?;
+
+    let mut st = StatusMsg { role: wire::ROLE_LEARNER, ..StatusMsg::default() };
+    let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
+    let mut sampled = 0u64;
+    let mut last_published = 0u64;
+    let started = Instant::now();
+    let mut last_status = Instant::now();
+    let mut last_ckpt = Instant::now();
+    let batch = cfg.learn.batch_size as u64;
+    while node.wait(Duration::ZERO).is_ok() {
+        let mut got = 0;
+        while let Ok(Some(sample)) = transitions.receive() {
+            got += 1;
+            st.batches += 1;
+            let h = *sample.user_header();
+            let p = sample.payload();
+            let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
+            if h.seq > *expected {
+                st.dropped += h.seq - *expected;
+            }
+            *expected = h.seq + 1;
+            let shape_ok = h.layout_hash == hash
+                && h.row_len as usize == row
+                && h.obs_dim as usize == layout.obs_dim
+                && p.len() == h.rows as usize * row;
+            if !shape_ok || p.iter().any(|x| !x.is_finite()) {
+                st.rejected += 1;
+                if st.rejected <= 10 {
+                    eprintln!(
+                        "learner: rejected batch {} of actor {} (layout {:016x} vs {hash:016x}, {} floats)",
+                        h.seq,
+                        h.actor_id,
+                        h.layout_hash,
+                        p.len()
+                    );
+                }
+                continue;
+            }
+            for r in p.chunks_exact(row) {
+                replay.push(&Transition {
+                    obs: &r[..o],
+                    act: &r[o..o + ar],
+                    rew: &r[o + ar..o + ar + N_GUARDS],
+                    next_obs: &r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS],
+                    terminal: r[row - 1] > 0.5,
+                    scenario: h.scenario as u8,
+                });
+            }
+            st.env_steps += h.rows as u64;
+            if (h.scenario as usize) < st.per_scenario.len() {
+                st.per_scenario[h.scenario as usize] += h.rows as u64;
+            }
+        }
+        let mut ran = 0;
+        if replay.len() >= cfg.learn.learning_starts.max(cfg.learn.batch_size) {
+            while ran < UPDATES_PER_POLL
+                && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64
+            {
+                let b = replay.sample(cfg.learn.batch_size);
+                let u = m.update(&b);
+                if !u.applied {
+                    eprintln!("learner: skipped an update with a non-finite loss ({} so far)", m.skipped);
+                }
+                sampled += batch;
+                ran += 1;
+            }
+        }
+        if m.updates >= last_published + cfg.publish_every {
+            publish(&m)?;
+            last_published = m.updates;
+        }
+        if last_status.elapsed() >= Duration::from_millis(500) {
+            st.version = m.updates;
+            st.skipped = m.skipped;
+            st.replay_len = replay.len() as u64;
+            st.uptime_s = started.elapsed().as_secs_f64();
+            let _ = status.send_copy(st);
+            last_status = Instant::now();
+        }
+        if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_every_s {
+            checkpoint::save(&a.run_dir, &m, &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()))?;
+            last_ckpt = Instant::now();
+        }
+        if got == 0 && ran == 0 && node.wait(Duration::from_millis(1)).is_err() {
+            break;
+        }
+    }
+    // Whatever arrived after the stop request still counts as received.
+    while let Ok(Some(sample)) = transitions.receive() {
+        st.batches += 1;
+        let h = *sample.user_header();
+        let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
+        if h.seq > *expected {
+            st.dropped += h.seq - *expected;
+        }
+        *expected = h.seq + 1;
+    }
+    checkpoint::save(&a.run_dir, &m, &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()))?;
+    st.version = m.updates;
+    st.skipped = m.skipped;
+    st.replay_len = replay.len() as u64;
+    st.final_msg = 1;
+    st.uptime_s = started.elapsed().as_secs_f64();
+    let _ = status.send_copy(st);
+    eprintln!(
+        "learner: stopped after {} updates, {} env steps received; checkpoint written",
+        m.updates, st.env_steps
+    );
+    Ok(())
+}

@@ -1,0 +1,378 @@
+//! The launcher: spawns the learner and N actors, watches them (restarting a crashed actor),
+//! shows progress, stops everything at the budget or on Ctrl-C, and writes the run's
+//! metrics and summary.
+
+use anyhow::{bail, Context, Result};
+use bodyguard_actor::scenario::{scenario_id, REGISTRY};
+use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
+use bodyguard_shared::Budget;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use super::Run;
+
+/// The run id (service namespace) of a run directory: its name, made safe, plus a suffix
+/// unique to this launch.
+fn new_run_id(dir: &Path) -> String {
+    let name: String = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into())
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' })
+        .take(64)
+        .collect();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("{name}-{}-{nanos:08x}", std::process::id())
+}
+
+/// A sibling executable of the running one (`learner`, `actor`).
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the bodyguard executable")?;
+    let p = exe.with_file_name(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if !p.exists() {
+        bail!("{} not found beside {} (build with `cargo build --bins`)", p.display(), exe.display());
+    }
+    Ok(p)
+}
+
+fn log_file(run: &Run, name: &str) -> Result<(Stdio, Stdio)> {
+    let path = run.dir.join("logs").join(format!("{name}.log"));
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    Ok((Stdio::from(f.try_clone()?), Stdio::from(f)))
+}
+
+/// Debian 12's OpenBLAS 0.3.21 does not recognise some newer CPUs and falls back to its
+/// slowest kernel; on AVX-512 machines `SkylakeX` is correct and about 3x faster. An explicit
+/// setting in the environment is always kept.
+pub fn openblas_coretype() -> Option<&'static str> {
+    if std::env::var_os("OPENBLAS_CORETYPE").is_some() {
+        return None;
+    }
+    let cpu = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    cpu.lines()
+        .find(|l| l.starts_with("flags"))
+        .filter(|l| l.split_whitespace().any(|f| f == "avx512f"))
+        .map(|_| "SkylakeX")
+}
+
+fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
+    let (out, err) = log_file(run, name)?;
+    let mut cmd = Command::new(exe);
+    if let Some(core) = openblas_coretype() {
+        cmd.env("OPENBLAS_CORETYPE", core);
+    }
+    cmd.args(args)
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .with_context(|| format!("spawning {}", exe.display()))
+}
+
+struct ActorProc {
+    child: Child,
+    scenario: usize,
+    generation: u32,
+    restarts: u32,
+}
+
+fn spawn_actor(run: &Run, exe: &Path, run_id: &str, id: usize, scenario: usize, generation: u32) -> Result<Child> {
+    let args = vec![
+        "--run-id".into(),
+        run_id.into(),
+        "--config".into(),
+        run.dir.join("config.toml").display().to_string(),
+        "--actor-id".into(),
+        id.to_string(),
+        "--scenario".into(),
+        REGISTRY[scenario].name.into(),
+        "--generation".into(),
+        generation.to_string(),
+    ];
+    spawn(run, exe, &format!("actor-{id}"), &args)
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill(2) on a pid we spawned and have not reaped.
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
+}
+
+/// Wait up to `t` for `child` to exit; SIGKILL it after that.
+fn reap(child: &mut Child, t: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < t {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    false
+}
+
+/// Smoothed recent RT per scenario.
+#[derive(Default, Clone, Copy)]
+struct Recent {
+    episodes: u64,
+    avg_rt: f64,
+}
+
+/// Run the learner and actors until the budget is spent or Ctrl-C.
+pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
+    let cfg = &run.cfg;
+    let budget = Budget::parse(&cfg.budget)?;
+    wire::quiet_logs();
+    let cleaned = wire::clean_dead_nodes();
+    if cleaned > 0 && !quiet {
+        eprintln!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
+    }
+    let run_id = new_run_id(&run.dir);
+    std::fs::write(run.dir.join("run_id"), &run_id)?;
+    let sizing = wire::Sizing { actors: cfg.actors };
+    let node = wire::node("launcher").map_err(anyhow::Error::msg)?;
+    let ep = wire::episodes(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let episodes = ep.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let stp = wire::status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let status = stp.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ctl = wire::control(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let control = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+
+    let learner_exe = sibling("learner")?;
+    let actor_exe = sibling("actor")?;
+    let mut learner = spawn(
+        run,
+        &learner_exe,
+        "learner",
+        &["--run-id".into(), run_id.clone(), "--run-dir".into(), run.dir.display().to_string()],
+    )?;
+    let mut actors: Vec<ActorProc> = Vec::new();
+    for i in 0..cfg.actors {
+        let sc = scenarios[i % scenarios.len()];
+        actors.push(ActorProc {
+            child: spawn_actor(run, &actor_exe, &run_id, i, sc, 0)?,
+            scenario: sc,
+            generation: 0,
+            restarts: 0,
+        });
+    }
+
+    let mut metrics = std::fs::File::create(run.dir.join("metrics.csv"))?;
+    writeln!(
+        metrics,
+        "wall_s,env_steps,updates,replay_len,dropped_batches,{}",
+        REGISTRY.iter().map(|e| format!("rt_{}", e.name)).collect::<Vec<_>>().join(",")
+    )?;
+    let mut recent = vec![Recent::default(); REGISTRY.len()];
+    let mut learner_st = StatusMsg::default();
+    let mut actor_st: BTreeMap<u32, StatusMsg> = BTreeMap::new();
+    let start = Instant::now();
+    let mut last_report = Instant::now();
+    let mut last_steps = 0u64;
+    let mut last_updates = 0u64;
+    let mut interrupted = false;
+    let mut failure: Option<String> = None;
+    loop {
+        if node.wait(Duration::from_millis(100)).is_err() {
+            interrupted = true;
+            break;
+        }
+        while let Ok(Some(e)) = episodes.receive() {
+            let e = *e.payload();
+            let r = &mut recent[e.scenario as usize % REGISTRY.len()];
+            r.avg_rt = if r.episodes == 0 { e.avg_rt as f64 } else { 0.9 * r.avg_rt + 0.1 * e.avg_rt as f64 };
+            r.episodes += 1;
+        }
+        while let Ok(Some(s)) = status.receive() {
+            let s = *s.payload();
+            if s.role == wire::ROLE_LEARNER {
+                learner_st = s;
+            } else {
+                actor_st.insert(s.id, s);
+                if let Some(a) = actors.get_mut(s.id as usize) {
+                    a.scenario = s.scenario as usize;
+                }
+            }
+        }
+        if let Ok(Some(st)) = learner.try_wait() {
+            failure = Some(format!("the learner exited ({st}); see {}", run.dir.join("logs/learner.log").display()));
+            break;
+        }
+        for (i, a) in actors.iter_mut().enumerate() {
+            if let Ok(Some(st)) = a.child.try_wait() {
+                a.generation += 1;
+                a.restarts += 1;
+                eprintln!("actor {i} exited ({st}); restarting it on {}", REGISTRY[a.scenario].name);
+                a.child = spawn_actor(run, &actor_exe, &run_id, i, a.scenario, a.generation)?;
+            }
+        }
+        let wall = start.elapsed().as_secs_f64();
+        let done = match budget {
+            Budget::Seconds(s) => wall >= s,
+            Budget::EnvSteps(n) => learner_st.env_steps >= n,
+        };
+        if last_report.elapsed() >= Duration::from_secs(2) || done {
+            let dt = last_report.elapsed().as_secs_f64();
+            let rts: Vec<String> = recent.iter().map(|r| format!("{:.4}", r.avg_rt)).collect();
+            writeln!(
+                metrics,
+                "{wall:.1},{},{},{},{},{}",
+                learner_st.env_steps,
+                learner_st.version,
+                learner_st.replay_len,
+                actor_st.values().map(|s| s.dropped).sum::<u64>(),
+                rts.join(",")
+            )?;
+            if !quiet {
+                let shown: Vec<String> = scenarios
+                    .iter()
+                    .map(|&i| format!("{} {:.4}", REGISTRY[i].name, recent[i].avg_rt))
+                    .collect();
+                eprintln!(
+                    "[{wall:5.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  dropped {}  RT: {}",
+                    learner_st.env_steps,
+                    (learner_st.env_steps.saturating_sub(last_steps)) as f64 / dt,
+                    learner_st.version,
+                    (learner_st.version.saturating_sub(last_updates)) as f64 / dt,
+                    actor_st.values().map(|s| s.dropped).sum::<u64>(),
+                    shown.join(", ")
+                );
+            }
+            last_steps = learner_st.env_steps;
+            last_updates = learner_st.version;
+            last_report = Instant::now();
+        }
+        if done {
+            break;
+        }
+    }
+
+    // Stop the actors first (so every batch they sent can still be received), then the
+    // learner, which writes the final checkpoint.
+    let _ = control.send_copy(ControlMsg { kind: wire::CONTROL_STOP, actor: wire::ALL_ACTORS, scenario: 0, _pad: 0 });
+    for a in actors.iter_mut() {
+        if !reap(&mut a.child, Duration::from_secs(3)) {
+            eprintln!("an actor did not stop in time and was killed");
+        }
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    signal(&learner, libc::SIGTERM);
+    let learner_clean = reap(&mut learner, Duration::from_secs(30));
+    let deadline = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < deadline {
+        while let Ok(Some(s)) = status.receive() {
+            let s = *s.payload();
+            if s.role == wire::ROLE_LEARNER {
+                learner_st = s;
+            } else {
+                actor_st.insert(s.id, s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    write_summary(run, &run_id, &learner_st, &actor_st, &actors, start.elapsed().as_secs_f64())?;
+    if let Some(f) = failure {
+        bail!(f);
+    }
+    if !learner_clean {
+        bail!("the learner did not stop in time; its last checkpoint may be older than the run");
+    }
+    if interrupted && !quiet {
+        eprintln!("interrupted: stopped all processes, final checkpoint written");
+    }
+    Ok(())
+}
+
+fn write_summary(
+    run: &Run,
+    run_id: &str,
+    l: &StatusMsg,
+    actors: &BTreeMap<u32, StatusMsg>,
+    procs: &[ActorProc],
+    wall: f64,
+) -> Result<()> {
+    let a: Vec<serde_json::Value> = actors
+        .values()
+        .map(|s| {
+            json!({
+                "id": s.id,
+                "scenario": REGISTRY[s.scenario as usize % REGISTRY.len()].name,
+                "batches_sent": s.batches,
+                "batches_dropped": s.dropped,
+                "env_steps": s.env_steps,
+                "weights_version": s.version,
+                "weights_rejected": s.rejected,
+                "episodes": s.replay_len,
+                "final": s.final_msg == 1,
+                "restarts": procs.get(s.id as usize).map(|p| p.restarts).unwrap_or(0),
+            })
+        })
+        .collect();
+    let per: serde_json::Map<String, serde_json::Value> = REGISTRY
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (e.name.to_string(), json!(l.per_scenario[i])))
+        .collect();
+    let sent: u64 = actors.values().map(|s| s.batches).sum();
+    let dropped: u64 = actors.values().map(|s| s.dropped).sum();
+    let v = json!({
+        "run_id": run_id,
+        "wall_s": wall,
+        "learner": {
+            "batches_received": l.batches,
+            "batches_lost_in_transit": l.dropped,
+            "batches_rejected": l.rejected,
+            "env_steps_received": l.env_steps,
+            "updates": l.version,
+            "updates_skipped": l.skipped,
+            "replay_len": l.replay_len,
+            "env_steps_by_scenario": per,
+            "final": l.final_msg == 1,
+        },
+        "actors": a,
+        "batches_sent": sent,
+        "batches_dropped": dropped,
+        "env_steps_per_s": l.env_steps as f64 / wall.max(1e-9),
+    });
+    std::fs::write(run.dir.join("summary.json"), serde_json::to_string_pretty(&v)?)?;
+    Ok(())
+}
+
+/// `bodyguard swap`: tell actor `actor` of the run in `run_dir` to switch scenario.
+pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
+    let id = scenario_id(scenario)?;
+    let run_id = std::fs::read_to_string(run_dir.join("run_id"))
+        .with_context(|| format!("{} is not a running training run (no run_id file)", run_dir.display()))?;
+    let cfg = bodyguard_shared::TrainConfig::load(&run_dir.join("config.toml"))?;
+    if actor as usize >= cfg.actors {
+        bail!("the run has actors 0..{}; there is no actor {actor}", cfg.actors);
+    }
+    wire::quiet_logs();
+    let node = wire::node("swap").map_err(anyhow::Error::msg)?;
+    let ctl = wire::control(&node, run_id.trim(), wire::Sizing { actors: cfg.actors })
+        .map_err(anyhow::Error::msg)?;
+    let p = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let n = p
+        .send_copy(ControlMsg { kind: wire::CONTROL_SWAP, actor, scenario: id as u32, _pad: 0 })
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    if n == 0 {
+        bail!("no actor is listening on run {}: is it still running?", run_id.trim());
+    }
+    println!("actor {actor} of {} now runs {scenario}", run_id.trim());
+    Ok(())
+}

@@ -1,0 +1,51 @@
+//! Time one policy forward and one update: `cargo run --release -p bodyguard-learner --example timing`.
+use bodyguard_learner::maddpg::Maddpg;
+use bodyguard_learner::replay::{Replay, Transition};
+use bodyguard_shared::{LearnConfig, NetLayout};
+use std::time::Instant;
+
+fn main() {
+    bodyguard_learner::init_torch_threads();
+    let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
+    let mut m = Maddpg::new(layout, LearnConfig::default(), 0);
+    let mut r = Replay::new(10_000, 4, 41, 9, 0);
+    for _ in 0..5000 {
+        r.push(&Transition { obs: &[0.1; 164], act: &[0.1; 36], rew: &[0.0; 4], next_obs: &[0.1; 164], terminal: false, scenario: 0 });
+    }
+    let obs = vec![0.1f32; 8 * 164];
+    let mut out = vec![0.0f32; 8 * 36];
+    let t = Instant::now();
+    for _ in 0..1000 {
+        m.act(&obs, true, &mut out);
+    }
+    println!("act K=8: {:.1} us", t.elapsed().as_secs_f64() * 1e3);
+    let t = Instant::now();
+    for _ in 0..20 {
+        let _b = r.sample(1024);
+    }
+    println!("sample: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
+    let b = r.sample(1024);
+    let t = Instant::now();
+    for _ in 0..20 {
+        m.update(&b);
+    }
+    println!("update: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
+    use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
+    let spec = TrainSpec {
+        algo: Algo::Maddpg,
+        scenarios: vec![3],
+        envs_per_actor: 8,
+        seed: 0,
+        learn: LearnConfig { learning_starts: usize::MAX, ..LearnConfig::default() },
+        sim: bodyguard_shared::SimConfig::default(),
+    };
+    let mut tr = Trainer::new(spec);
+    let t = Instant::now();
+    for _ in 0..500 {
+        tr.step();
+    }
+    println!("trainer: {:.0} env steps/s", tr.env_steps as f64 / t.elapsed().as_secs_f64());
+}
+
+#[allow(dead_code)]
+fn unused() {}

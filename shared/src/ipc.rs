@@ -1,0 +1,285 @@
+//! The wire: service names, message types and service settings every process agrees on.
+//!
+//! Every service lives under `bodyguard/<run-id>/`, so two runs (and parallel tests) never
+//! see each other. Payload types are `#[repr(C)]`, pointer-free, and named (the type name is
+//! part of a service's identity in iceoryx2).
+//!
+//! | service        | direction          | payload                          | policy                      |
+//! |----------------|--------------------|----------------------------------|-----------------------------|
+//! | `transitions`  | actors -> learner  | `[f32]` rows + [`TransitionHeader`] | buffer 256 batches; a full buffer drops the new batch (counted by the actor) |
+//! | `weights`      | learner -> actors  | `[f32]` + [`WeightsHeader`]      | history 1, newest wins      |
+//! | `control`      | launcher -> actors | [`ControlMsg`]                   | buffer 64, no overwrite     |
+//! | `episodes`     | actors -> launcher | [`EpisodeMsg`]                   | buffer 1024, drops when full |
+//! | `status`       | all -> launcher    | [`StatusMsg`]                    | buffer 256, drops when full |
+
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::prelude::*;
+
+/// Prefix of every service of the project.
+pub const PREFIX: &str = "bodyguard";
+
+/// Batches the learner's transition buffer holds before actors' new batches are dropped.
+pub const TRANSITION_BUFFER: usize = 256;
+
+/// Header of one batch of transitions (one `VecEnv` step of one actor: K rows).
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::TransitionHeader")]
+pub struct TransitionHeader {
+    /// Layout hash of the sender's networks (must equal the learner's).
+    pub layout_hash: u64,
+    /// Per-actor batch sequence number, from 0; a gap means lost batches.
+    pub seq: u64,
+    /// Version of the weights that chose these actions.
+    pub policy_version: u64,
+    /// Actor index.
+    pub actor_id: u32,
+    /// Scenario id of every row.
+    pub scenario: u32,
+    /// Rows in the payload.
+    pub rows: u32,
+    /// Floats per row ([`row_len`]).
+    pub row_len: u32,
+    /// Observation width.
+    pub obs_dim: u32,
+    /// Restart generation of the actor (0 for its first life).
+    pub generation: u32,
+}
+
+/// Header of a weight broadcast.
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::WeightsHeader")]
+pub struct WeightsHeader {
+    /// Layout hash of the networks.
+    pub layout_hash: u64,
+    /// Updates applied when these weights were taken (monotone).
+    pub version: u64,
+    /// Floats in the payload.
+    pub len: u64,
+}
+
+/// What the launcher (or `bodyguard swap`) tells actors.
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::ControlMsg")]
+pub struct ControlMsg {
+    /// One of the `CONTROL_*` constants.
+    pub kind: u32,
+    /// Actor index, or [`ALL_ACTORS`].
+    pub actor: u32,
+    /// Scenario id for [`CONTROL_SWAP`].
+    pub scenario: u32,
+    /// Unused; keeps the layout explicit.
+    pub _pad: u32,
+}
+
+/// Control kinds.
+pub const CONTROL_SWAP: u32 = 1;
+/// Stop stepping until resumed.
+pub const CONTROL_PAUSE: u32 = 2;
+/// Resume stepping.
+pub const CONTROL_RESUME: u32 = 3;
+/// Finish the current step, publish final counters, exit.
+pub const CONTROL_STOP: u32 = 4;
+/// `ControlMsg::actor` value addressing every actor.
+pub const ALL_ACTORS: u32 = u32::MAX;
+
+/// One finished episode.
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::EpisodeMsg")]
+pub struct EpisodeMsg {
+    /// Weights version the episode ended under.
+    pub policy_version: u64,
+    /// Actor index.
+    pub actor_id: u32,
+    /// Scenario id.
+    pub scenario: u32,
+    /// Steps.
+    pub len: u32,
+    /// 1 if the VIP reached its goal.
+    pub goal_reached: u32,
+    /// mean_t RT_t.
+    pub avg_rt: f32,
+    /// mean_t TT_t.
+    pub avg_tt: f32,
+    /// Team return.
+    pub team_return: f32,
+    /// Unused.
+    pub _pad: u32,
+}
+
+/// Who sent a [`StatusMsg`].
+pub const ROLE_ACTOR: u32 = 1;
+/// The learner.
+pub const ROLE_LEARNER: u32 = 2;
+
+/// Periodic counters of an actor or the learner (the last one is sent at exit).
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::StatusMsg")]
+pub struct StatusMsg {
+    /// [`ROLE_ACTOR`] or [`ROLE_LEARNER`].
+    pub role: u32,
+    /// Actor index (0 for the learner).
+    pub id: u32,
+    /// Actor: scenario it runs now. Learner: unused.
+    pub scenario: u32,
+    /// 1 in the last message before exit.
+    pub final_msg: u32,
+    /// Actor: env steps taken. Learner: env steps received (rows accepted).
+    pub env_steps: u64,
+    /// Actor: batches sent. Learner: batches received.
+    pub batches: u64,
+    /// Actor: batches the learner's full buffer refused. Learner: batches lost in transit
+    /// (sequence gaps).
+    pub dropped: u64,
+    /// Actor: weights version in use. Learner: updates applied.
+    pub version: u64,
+    /// Learner: batches rejected (wrong layout, non-finite values). Actor: weight vectors
+    /// rejected.
+    pub rejected: u64,
+    /// Learner: transitions in the replay buffer. Actor: episodes finished.
+    pub replay_len: u64,
+    /// Learner: rows received per scenario id (up to 8 scenarios).
+    pub per_scenario: [u64; 8],
+    /// Seconds since the process started.
+    pub uptime_s: f64,
+    /// Learner: updates skipped because a loss was not finite.
+    pub skipped: u64,
+}
+
+/// Floats in one transition row: obs, action, reward, next obs, terminal flag.
+pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
+    agents * (2 * obs_dim + act_dim + 1) + 1
+}
+
+/// `bodyguard/<run>/<what>`.
+pub fn service_name(run_id: &str, what: &str) -> Result<ServiceName, String> {
+    let s = format!("{PREFIX}/{run_id}/{what}");
+    ServiceName::new(&s).map_err(|e| format!("invalid service name {s}: {e:?}"))
+}
+
+/// Quiet iceoryx2's own logging (it warns about its missing config file otherwise).
+pub fn quiet_logs() {
+    set_log_level(LogLevel::Error);
+}
+
+/// A node named after its role, for the process's whole life.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, String> {
+    let n = NodeName::new(name).map_err(|e| format!("node name {name}: {e:?}"))?;
+    NodeBuilder::new()
+        .name(&n)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(|e| format!("cannot create iceoryx2 node: {e:?}"))
+}
+
+/// Remove what dead processes (of any run) left behind, so a crashed run cannot wedge the next.
+/// Returns how many dead nodes were cleaned.
+pub fn clean_dead_nodes() -> usize {
+    let mut n = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::<ipc::Service>::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                n += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    n
+}
+
+/// How many processes a run may have, for sizing services.
+#[derive(Debug, Clone, Copy)]
+pub struct Sizing {
+    /// Actor processes.
+    pub actors: usize,
+}
+
+impl Sizing {
+    fn endpoints(&self) -> usize {
+        // Restarted actors may overlap briefly with their dead predecessor until it is
+        // cleaned up; the launcher, `swap` and the learner come on top.
+        2 * self.actors + 4
+    }
+}
+
+type PubSub<P, H> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, P, H>;
+
+/// The transitions service.
+pub fn transitions(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<[f32], TransitionHeader>, String> {
+    node.service_builder(&service_name(run_id, "transitions")?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<TransitionHeader>()
+        .max_publishers(s.endpoints())
+        .max_subscribers(4)
+        .max_nodes(s.endpoints() + 4)
+        .subscriber_max_buffer_size(TRANSITION_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(|e| format!("transitions service: {e:?}"))
+}
+
+/// The weights service.
+pub fn weights(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<[f32], WeightsHeader>, String> {
+    node.service_builder(&service_name(run_id, "weights")?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<WeightsHeader>()
+        .max_publishers(4)
+        .max_subscribers(s.endpoints())
+        .max_nodes(s.endpoints() + 4)
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| format!("weights service: {e:?}"))
+}
+
+fn fixed<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    what: &str,
+    s: Sizing,
+    buffer: usize,
+) -> Result<PubSub<T, ()>, String> {
+    node.service_builder(&service_name(run_id, what)?)
+        .publish_subscribe::<T>()
+        .max_publishers(s.endpoints())
+        .max_subscribers(s.endpoints())
+        .max_nodes(s.endpoints() + 4)
+        .subscriber_max_buffer_size(buffer)
+        .history_size(0)
+        .enable_safe_overflow(false)
+        .open_or_create()
+        .map_err(|e| format!("{what} service: {e:?}"))
+}
+
+/// The control service.
+pub fn control(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<ControlMsg, ()>, String> {
+    fixed(node, run_id, "control", s, 64)
+}
+
+/// The episodes service.
+pub fn episodes(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<EpisodeMsg, ()>, String> {
+    fixed(node, run_id, "episodes", s, 1024)
+}
+
+/// The status service.
+pub fn status(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<StatusMsg, ()>, String> {
+    fixed(node, run_id, "status", s, 256)
+}
+
+/// Publishers never block: a full subscriber buffer refuses the sample (and the sender
+/// counts it), so a slow learner slows nobody down.
+pub const BACKPRESSURE: BackpressureStrategy = BackpressureStrategy::DiscardData;
