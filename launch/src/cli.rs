@@ -136,6 +136,9 @@ struct TrainArgs {
     /// Only the final table on stdout; no progress lines.
     #[arg(long)]
     quiet: bool,
+    /// Print the final table as JSON (as `eval --json`).
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -217,7 +220,11 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
     let rows = crate::train::train(&crate::train::Run { cfg, dir }, a.serial, a.quiet)?;
-    print!("{}", eval_table(&rows));
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows_json(&rows))?);
+    } else {
+        print!("{}", eval_table(&rows));
+    }
     Ok(())
 }
 

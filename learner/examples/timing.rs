@@ -10,7 +10,14 @@ fn main() {
     let mut m = Maddpg::new(layout, LearnConfig::default(), 0);
     let mut r = Replay::new(10_000, 4, 41, 9, 0);
     for _ in 0..5000 {
-        r.push(&Transition { obs: &[0.1; 164], act: &[0.1; 36], rew: &[0.0; 4], next_obs: &[0.1; 164], terminal: false, scenario: 0 });
+        r.push(&Transition {
+            obs: &[0.1; 164],
+            act: &[0.1; 36],
+            rew: &[0.0; 4],
+            next_obs: &[0.1; 164],
+            terminal: false,
+            scenario: 0,
+        });
     }
     let obs = vec![0.1f32; 8 * 164];
     let mut out = vec![0.0f32; 8 * 36];

@@ -381,8 +381,11 @@ impl TrainConfig {
         self.sim.validate()?;
         self.learn.validate()?;
         Budget::parse(&self.budget)?;
-        if self.actors == 0 {
-            return Err(ConfigError::Invalid { key: "actors", message: "must be at least 1".into() });
+        if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
+            return Err(ConfigError::Invalid {
+                key: "actors",
+                message: format!("must be in 1..={}, got {}", crate::ipc::MAX_ACTORS, self.actors),
+            });
         }
         if self.publish_every == 0 {
             return Err(ConfigError::Invalid {

@@ -11,6 +11,7 @@
 //! | `control`      | launcher -> actors | [`ControlMsg`]                   | buffer 64, no overwrite     |
 //! | `episodes`     | actors -> launcher | [`EpisodeMsg`]                   | buffer 1024, drops when full |
 //! | `status`       | all -> launcher    | [`StatusMsg`]                    | buffer 256, drops when full |
+//! | `credit`       | learner -> actors  | [`CreditMsg`]                    | history 1, newest wins      |
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::prelude::*;
@@ -85,6 +86,28 @@ pub const CONTROL_STOP: u32 = 4;
 /// `ControlMsg::actor` value addressing every actor.
 pub const ALL_ACTORS: u32 = u32::MAX;
 
+/// Most actor processes one run may have (the credit message has a slot per actor).
+pub const MAX_ACTORS: usize = 64;
+
+/// Flow control from the learner: how many env steps each actor may have delivered. The
+/// learner grants more only while it is not behind its replay ratio, so actors wait instead
+/// of producing data that would be dropped, and leave the CPU to the learner.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::CreditMsg")]
+pub struct CreditMsg {
+    /// Env steps actor i may have delivered in total (its current generation).
+    pub allow: [u64; MAX_ACTORS],
+    /// The generation of actor i that `allow[i]` refers to.
+    pub generation: [u32; MAX_ACTORS],
+}
+
+impl Default for CreditMsg {
+    fn default() -> Self {
+        Self { allow: [0; MAX_ACTORS], generation: [0; MAX_ACTORS] }
+    }
+}
+
 /// One finished episode.
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
@@ -124,7 +147,7 @@ pub struct StatusMsg {
     pub role: u32,
     /// Actor index (0 for the learner).
     pub id: u32,
-    /// Actor: scenario it runs now. Learner: unused.
+    /// Actor: bit mask of the scenario ids it runs now. Learner: unused.
     pub scenario: u32,
     /// 1 in the last message before exit.
     pub final_msg: u32,
@@ -206,7 +229,8 @@ impl Sizing {
     }
 }
 
-type PubSub<P, H> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, P, H>;
+type PubSub<P, H> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, P, H>;
 
 /// The transitions service.
 pub fn transitions(
@@ -266,17 +290,47 @@ fn fixed<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// The control service.
-pub fn control(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<ControlMsg, ()>, String> {
+pub fn control(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<ControlMsg, ()>, String> {
     fixed(node, run_id, "control", s, 64)
 }
 
 /// The episodes service.
-pub fn episodes(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<EpisodeMsg, ()>, String> {
+pub fn episodes(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<EpisodeMsg, ()>, String> {
     fixed(node, run_id, "episodes", s, 1024)
 }
 
+/// The credit service (latest value only).
+pub fn credit(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<CreditMsg, ()>, String> {
+    node.service_builder(&service_name(run_id, "credit")?)
+        .publish_subscribe::<CreditMsg>()
+        .max_publishers(4)
+        .max_subscribers(s.endpoints())
+        .max_nodes(s.endpoints() + 4)
+        .subscriber_max_buffer_size(1)
+        .history_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| format!("credit service: {e:?}"))
+}
+
 /// The status service.
-pub fn status(node: &Node<ipc::Service>, run_id: &str, s: Sizing) -> Result<PubSub<StatusMsg, ()>, String> {
+pub fn status(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<StatusMsg, ()>, String> {
     fixed(node, run_id, "status", s, 256)
 }
 

@@ -4,11 +4,13 @@
 
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
-use bodyguard_actor::scenario::{scenario_id, N_SCENARIOS};
+use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::maddpg::act_with;
 use bodyguard_learner::nets::StackedMlp;
-use bodyguard_shared::ipc::{self as wire, ControlMsg, EpisodeMsg, StatusMsg, TransitionHeader};
+use bodyguard_shared::ipc::{
+    self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
+};
 use bodyguard_shared::{ACT_DIM, N_GUARDS};
 use clap::Parser;
 use std::path::PathBuf;
@@ -27,15 +29,21 @@ pub struct ActorArgs {
     /// This actor's index.
     #[arg(long)]
     pub actor_id: u32,
-    /// Scenario to start with.
+    /// Scenarios to run (comma-separated names): K envs of each, stepped in turn.
     #[arg(long)]
-    pub scenario: String,
+    pub scenarios: String,
     /// Restart generation (0 for the first life).
     #[arg(long, default_value_t = 0)]
     pub generation: u32,
 }
 
-fn make_env(scenario: usize, k: usize, onehot: bool, sim: &bodyguard_shared::SimConfig, seed: u64) -> VecEnv {
+fn make_env(
+    scenario: usize,
+    k: usize,
+    onehot: bool,
+    sim: &bodyguard_shared::SimConfig,
+    seed: u64,
+) -> VecEnv {
     let mut v = VecEnv::new(&VecEnvConfig {
         scenario,
         num_envs: k,
@@ -52,7 +60,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
     wire::quiet_logs();
     bodyguard_learner::init_torch_threads();
     let (cfg, algo, layout) = load_run_config(&a.config)?;
-    let mut scenario = scenario_id(&a.scenario)?;
+    let mut scenarios = parse_scenarios(&a.scenarios)?;
     let k = cfg.envs_per_actor;
     let sizing = wire::Sizing { actors: cfg.actors };
     let node = ipc(wire::node(&format!("actor-{}", a.actor_id)), "actor node")?;
@@ -64,15 +72,26 @@ pub fn run(a: ActorArgs) -> Result<()> {
         .create()
         .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
     let w = ipc(wire::weights(&node, &a.run_id, sizing), "open weights")?;
-    let weights = w.subscriber_builder().create().map_err(|e| anyhow::anyhow!("weights subscriber: {e:?}"))?;
+    let weights = w
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("weights subscriber: {e:?}"))?;
     let c = ipc(wire::control(&node, &a.run_id, sizing), "open control")?;
-    let control = c.subscriber_builder().create().map_err(|e| anyhow::anyhow!("control subscriber: {e:?}"))?;
+    let control = c
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("control subscriber: {e:?}"))?;
     let e = ipc(wire::episodes(&node, &a.run_id, sizing), "open episodes")?;
     let episodes = e
         .publisher_builder()
         .backpressure_strategy(wire::BACKPRESSURE)
         .create()
         .map_err(|e| anyhow::anyhow!("episodes publisher: {e:?}"))?;
+    let cr = ipc(wire::credit(&node, &a.run_id, sizing), "open credit")?;
+    let credit = cr
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("credit subscriber: {e:?}"))?;
     let s = ipc(wire::status(&node, &a.run_id, sizing), "open status")?;
     let status = s
         .publisher_builder()
@@ -87,7 +106,19 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let hash = layout.hash();
     let onehot = algo.onehot();
     let mut env_seed = seed;
-    let mut venv = make_env(scenario, k, onehot, &cfg.sim, env_seed);
+    let make_all = |ids: &[usize], seed: u64| -> Vec<(usize, VecEnv)> {
+        ids.iter()
+            .enumerate()
+            .map(|(j, &id)| {
+                (id, make_env(id, k, onehot, &cfg.sim, seed.wrapping_add(j as u64 * 7919)))
+            })
+            .collect()
+    };
+    let mut venvs = make_all(&scenarios, env_seed);
+    let mask = |ids: &[usize]| ids.iter().fold(0u32, |m, &i| m | (1 << i));
+    // Flow control: until the learner grants more, an actor may deliver this many env steps.
+    let mut allowed = u64::MAX;
+    let mut delivered = 0u64;
     let d = layout.obs_dim;
     let row = wire::row_len(N_GUARDS, d, ACT_DIM);
     let mut prev = vec![0.0f32; k * N_GUARDS * d];
@@ -109,10 +140,10 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 wire::CONTROL_PAUSE => paused = true,
                 wire::CONTROL_RESUME => paused = false,
                 wire::CONTROL_SWAP if (m.scenario as usize) < N_SCENARIOS => {
-                    scenario = m.scenario as usize;
+                    scenarios = vec![m.scenario as usize];
                     env_seed = env_seed.wrapping_add(0x9E37_79B9);
-                    venv = make_env(scenario, k, onehot, &cfg.sim, env_seed);
-                    eprintln!("actor {}: swapped to scenario {scenario}", a.actor_id);
+                    venvs = make_all(&scenarios, env_seed);
+                    eprintln!("actor {}: swapped to scenario {}", a.actor_id, m.scenario);
                 }
                 _ => {}
             }
@@ -124,84 +155,107 @@ pub fn run(a: ActorArgs) -> Result<()> {
         if let Some(s) = newest {
             let h = *s.user_header();
             let p = s.payload();
-            if h.layout_hash != hash || p.len() != layout.actor_len() || p.iter().any(|x| !x.is_finite()) {
+            if h.layout_hash != hash
+                || p.len() != layout.actor_len()
+                || p.iter().any(|x| !x.is_finite())
+            {
                 st.rejected += 1;
                 eprintln!(
                     "actor {}: rejected weights v{} (layout {:016x} vs {hash:016x}, len {})",
-                    a.actor_id, h.version, h.layout_hash, p.len()
+                    a.actor_id,
+                    h.version,
+                    h.layout_hash,
+                    p.len()
                 );
             } else if h.version >= st.version {
                 policy.load_flat(p);
                 st.version = h.version;
             }
         }
-        if paused {
-            if node.wait(Duration::from_millis(20)).is_err() {
+        if let Ok(Some(c)) = credit.receive() {
+            let c: &CreditMsg = c.payload();
+            let i = a.actor_id as usize;
+            if i < wire::MAX_ACTORS && c.generation[i] == a.generation {
+                allowed = c.allow[i];
+            }
+        }
+        if paused || delivered >= allowed {
+            // Paused, or ahead of what the learner can train on: leave the CPU to it.
+            let wait = if paused { 20 } else { 1 };
+            if node.wait(Duration::from_millis(wait)).is_err() {
                 break;
             }
             continue;
         }
+        for (scenario, venv) in venvs.iter_mut() {
+            let scenario = *scenario;
 
-        prev.copy_from_slice(venv.obs());
-        act_with(&policy, &layout, cfg.learn.gumbel_temperature, &prev, true, &mut actions);
-        let out = venv.step(&actions);
-        let mut sample = match publisher.loan_slice(k * row) {
-            Ok(s) => s,
-            Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
-        };
-        *sample.user_header_mut() = TransitionHeader {
-            layout_hash: hash,
-            seq,
-            policy_version: st.version,
-            actor_id: a.actor_id,
-            scenario: scenario as u32,
-            rows: k as u32,
-            row_len: row as u32,
-            obs_dim: d as u32,
-            generation: a.generation,
-        };
-        let buf = sample.payload_mut();
-        let (o, ar) = (N_GUARDS * d, N_GUARDS * ACT_DIM);
-        for e in 0..k {
-            let r = &mut buf[e * row..(e + 1) * row];
-            let next = if out.dones[e] { out.final_obs } else { out.obs };
-            r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
-            r[o..o + ar].copy_from_slice(&actions[e * ar..(e + 1) * ar]);
-            r[o + ar..o + ar + N_GUARDS].copy_from_slice(&out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
-            r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS].copy_from_slice(&next[e * o..(e + 1) * o]);
-            let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
-            r[row - 1] = if terminal { 1.0 } else { 0.0 };
-        }
-        let delivered = sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;
-        seq += 1;
-        st.batches += 1;
-        if delivered == 0 {
-            st.dropped += 1;
-        }
-        st.env_steps += k as u64;
-        for ep in out.finished {
-            st.replay_len += 1;
-            let m = EpisodeMsg {
+            prev.copy_from_slice(venv.obs());
+            act_with(&policy, &layout, cfg.learn.gumbel_temperature, &prev, true, &mut actions);
+            let out = venv.step(&actions);
+            let mut sample = match publisher.loan_slice(k * row) {
+                Ok(s) => s,
+                Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
+            };
+            *sample.user_header_mut() = TransitionHeader {
+                layout_hash: hash,
+                seq,
                 policy_version: st.version,
                 actor_id: a.actor_id,
-                scenario: ep.scenario as u32,
-                len: ep.len,
-                goal_reached: ep.goal_reached as u32,
-                avg_rt: ep.avg_rt,
-                avg_tt: ep.avg_tt,
-                team_return: ep.team_return,
-                _pad: 0,
+                scenario: scenario as u32,
+                rows: k as u32,
+                row_len: row as u32,
+                obs_dim: d as u32,
+                generation: a.generation,
             };
-            let _ = episodes.send_copy(m);
+            let buf = sample.payload_mut();
+            let (o, ar) = (N_GUARDS * d, N_GUARDS * ACT_DIM);
+            for e in 0..k {
+                let r = &mut buf[e * row..(e + 1) * row];
+                let next = if out.dones[e] { out.final_obs } else { out.obs };
+                r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
+                r[o..o + ar].copy_from_slice(&actions[e * ar..(e + 1) * ar]);
+                r[o + ar..o + ar + N_GUARDS]
+                    .copy_from_slice(&out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
+                r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS]
+                    .copy_from_slice(&next[e * o..(e + 1) * o]);
+                let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
+                r[row - 1] = if terminal { 1.0 } else { 0.0 };
+            }
+            let receivers =
+                sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;
+            seq += 1;
+            st.batches += 1;
+            if receivers == 0 {
+                st.dropped += 1;
+            } else {
+                delivered += k as u64;
+            }
+            st.env_steps += k as u64;
+            for ep in out.finished {
+                st.replay_len += 1;
+                let m = EpisodeMsg {
+                    policy_version: st.version,
+                    actor_id: a.actor_id,
+                    scenario: ep.scenario as u32,
+                    len: ep.len,
+                    goal_reached: ep.goal_reached as u32,
+                    avg_rt: ep.avg_rt,
+                    avg_tt: ep.avg_tt,
+                    team_return: ep.team_return,
+                    _pad: 0,
+                };
+                let _ = episodes.send_copy(m);
+            }
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
-            st.scenario = scenario as u32;
+            st.scenario = mask(&scenarios);
             st.uptime_s = started.elapsed().as_secs_f64();
             let _ = status.send_copy(st);
             last_status = Instant::now();
         }
     }
-    st.scenario = scenario as u32;
+    st.scenario = mask(&scenarios);
     st.final_msg = 1;
     st.uptime_s = started.elapsed().as_secs_f64();
     let _ = status.send_copy(st);

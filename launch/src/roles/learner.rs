@@ -10,7 +10,7 @@ use bodyguard_learner::checkpoint;
 use bodyguard_learner::maddpg::Maddpg;
 use bodyguard_learner::replay::{Replay, Transition};
 use bodyguard_learner::serial::{meta_for, TrainSpec};
-use bodyguard_shared::ipc::{self as wire, StatusMsg, WeightsHeader};
+use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, WeightsHeader};
 use bodyguard_shared::{ACT_DIM, N_GUARDS};
 use clap::Parser;
 use std::collections::HashMap;
@@ -27,6 +27,11 @@ pub struct LearnerArgs {
     /// The run directory (config.toml in, checkpoints out).
     #[arg(long)]
     pub run_dir: PathBuf,
+}
+
+/// Scenarios each actor steps when `scenarios` are spread round-robin over `actors`.
+pub fn scenarios_per_actor(scenarios: usize, actors: usize) -> usize {
+    scenarios.div_ceil(actors).max(1)
 }
 
 /// Updates run before the learner looks for new transitions again.
@@ -48,14 +53,19 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let sizing = wire::Sizing { actors: cfg.actors };
     let node = ipc(wire::node("learner"), "learner node")?;
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
-    let transitions =
-        tx.subscriber_builder().create().map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
+    let transitions = tx
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
     let w = ipc(wire::weights(&node, &a.run_id, sizing), "open weights")?;
     let weights = w
         .publisher_builder()
         .initial_max_slice_len(layout.actor_len())
         .create()
         .map_err(|e| anyhow::anyhow!("weights publisher: {e:?}"))?;
+    let cr = ipc(wire::credit(&node, &a.run_id, sizing), "open credit")?;
+    let credit =
+        cr.publisher_builder().create().map_err(|e| anyhow::anyhow!("credit publisher: {e:?}"))?;
     let s = ipc(wire::status(&node, &a.run_id, sizing), "open status")?;
     let status = s
         .publisher_builder()
@@ -64,7 +74,8 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
 
     let mut m = Maddpg::new(layout, cfg.learn.clone(), cfg.seed);
-    let mut replay = Replay::new(cfg.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, cfg.seed);
+    let mut replay =
+        Replay::new(cfg.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, cfg.seed);
     let hash = layout.hash();
     let row = wire::row_len(N_GUARDS, layout.obs_dim, ACT_DIM);
     let (o, ar) = (N_GUARDS * layout.obs_dim, N_GUARDS * ACT_DIM);
@@ -74,14 +85,25 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         let mut s = weights
             .loan_slice(flat.len())
             .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
-        *s.user_header_mut() = WeightsHeader { layout_hash: hash, version: m.updates, len: flat.len() as u64 };
+        *s.user_header_mut() =
+            WeightsHeader { layout_hash: hash, version: m.updates, len: flat.len() as u64 };
         s.payload_mut().copy_from_slice(&flat);
         s.send().map_err(|e| anyhow::anyhow!("send weights: {e:?}"))?;
         Ok(())
     };
     publish(&m)?;
+    // Before any batch arrived every actor may run `headroom` steps.
 
     let mut st = StatusMsg { role: wire::ROLE_LEARNER, ..StatusMsg::default() };
+    // Env steps each actor may run ahead of what has arrived here: a few of its batches, plus
+    // two updates' worth at the replay ratio.
+    let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
+    let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios
+        + (2.0 * cfg.learn.batch_size as f64 / cfg.learn.replay_ratio) as u64;
+    let mut grant = CreditMsg::default();
+    let mut received_by_actor = [0u64; wire::MAX_ACTORS];
+    grant.allow.fill(headroom);
+    let _ = credit.send_copy(grant);
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
     let mut sampled = 0u64;
     let mut last_published = 0u64;
@@ -129,6 +151,14 @@ pub fn run(a: LearnerArgs) -> Result<()> {
                 });
             }
             st.env_steps += h.rows as u64;
+            let i = h.actor_id as usize;
+            if i < wire::MAX_ACTORS {
+                if h.generation != grant.generation[i] {
+                    grant.generation[i] = h.generation;
+                    received_by_actor[i] = 0;
+                }
+                received_by_actor[i] += h.rows as u64;
+            }
             if (h.scenario as usize) < st.per_scenario.len() {
                 st.per_scenario[h.scenario as usize] += h.rows as u64;
             }
@@ -141,11 +171,22 @@ pub fn run(a: LearnerArgs) -> Result<()> {
                 let b = replay.sample(cfg.learn.batch_size);
                 let u = m.update(&b);
                 if !u.applied {
-                    eprintln!("learner: skipped an update with a non-finite loss ({} so far)", m.skipped);
+                    eprintln!(
+                        "learner: skipped an update with a non-finite loss ({} so far)",
+                        m.skipped
+                    );
                 }
                 sampled += batch;
                 ran += 1;
             }
+        }
+        let behind = replay.len() >= cfg.learn.learning_starts.max(cfg.learn.batch_size)
+            && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64;
+        if got > 0 || ran > 0 {
+            for i in 0..cfg.actors.min(wire::MAX_ACTORS) {
+                grant.allow[i] = received_by_actor[i] + if behind { 0 } else { headroom };
+            }
+            let _ = credit.send_copy(grant);
         }
         if m.updates >= last_published + cfg.publish_every {
             publish(&m)?;
@@ -160,7 +201,11 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             last_status = Instant::now();
         }
         if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_every_s {
-            checkpoint::save(&a.run_dir, &m, &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()))?;
+            checkpoint::save(
+                &a.run_dir,
+                &m,
+                &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()),
+            )?;
             last_ckpt = Instant::now();
         }
         if got == 0 && ran == 0 && node.wait(Duration::from_millis(1)).is_err() {
@@ -177,7 +222,11 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         }
         *expected = h.seq + 1;
     }
-    checkpoint::save(&a.run_dir, &m, &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()))?;
+    checkpoint::save(
+        &a.run_dir,
+        &m,
+        &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()),
+    )?;
     st.version = m.updates;
     st.skipped = m.skipped;
     st.replay_len = replay.len() as u64;

@@ -38,7 +38,11 @@ fn sibling(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the bodyguard executable")?;
     let p = exe.with_file_name(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     if !p.exists() {
-        bail!("{} not found beside {} (build with `cargo build --bins`)", p.display(), exe.display());
+        bail!(
+            "{} not found beside {} (build with `cargo build --bins`)",
+            p.display(),
+            exe.display()
+        );
     }
     Ok(p)
 }
@@ -84,12 +88,37 @@ fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
 
 struct ActorProc {
     child: Child,
-    scenario: usize,
+    scenarios: Vec<usize>,
     generation: u32,
     restarts: u32,
 }
 
-fn spawn_actor(run: &Run, exe: &Path, run_id: &str, id: usize, scenario: usize, generation: u32) -> Result<Child> {
+/// Scenarios of actor `i` of `n`: round-robin, so every scenario has an actor and, with fewer
+/// actors than scenarios, an actor steps several.
+pub fn assign(scenarios: &[usize], i: usize, n: usize) -> Vec<usize> {
+    if scenarios.len() <= n {
+        vec![scenarios[i % scenarios.len()]]
+    } else {
+        scenarios.iter().copied().skip(i).step_by(n).collect()
+    }
+}
+
+fn names(ids: &[usize]) -> String {
+    ids.iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>().join(",")
+}
+
+fn from_mask(mask: u32) -> Vec<usize> {
+    (0..REGISTRY.len()).filter(|&i| mask & (1 << i) != 0).collect()
+}
+
+fn spawn_actor(
+    run: &Run,
+    exe: &Path,
+    run_id: &str,
+    id: usize,
+    scenarios: &[usize],
+    generation: u32,
+) -> Result<Child> {
     let args = vec![
         "--run-id".into(),
         run_id.into(),
@@ -97,8 +126,8 @@ fn spawn_actor(run: &Run, exe: &Path, run_id: &str, id: usize, scenario: usize, 
         run.dir.join("config.toml").display().to_string(),
         "--actor-id".into(),
         id.to_string(),
-        "--scenario".into(),
-        REGISTRY[scenario].name.into(),
+        "--scenarios".into(),
+        names(scenarios),
         "--generation".into(),
         generation.to_string(),
     ];
@@ -163,10 +192,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
     )?;
     let mut actors: Vec<ActorProc> = Vec::new();
     for i in 0..cfg.actors {
-        let sc = scenarios[i % scenarios.len()];
+        let sc = assign(scenarios, i, cfg.actors);
         actors.push(ActorProc {
-            child: spawn_actor(run, &actor_exe, &run_id, i, sc, 0)?,
-            scenario: sc,
+            child: spawn_actor(run, &actor_exe, &run_id, i, &sc, 0)?,
+            scenarios: sc,
             generation: 0,
             restarts: 0,
         });
@@ -195,7 +224,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
         while let Ok(Some(e)) = episodes.receive() {
             let e = *e.payload();
             let r = &mut recent[e.scenario as usize % REGISTRY.len()];
-            r.avg_rt = if r.episodes == 0 { e.avg_rt as f64 } else { 0.9 * r.avg_rt + 0.1 * e.avg_rt as f64 };
+            r.avg_rt = if r.episodes == 0 {
+                e.avg_rt as f64
+            } else {
+                0.9 * r.avg_rt + 0.1 * e.avg_rt as f64
+            };
             r.episodes += 1;
         }
         while let Ok(Some(s)) = status.receive() {
@@ -205,20 +238,26 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
             } else {
                 actor_st.insert(s.id, s);
                 if let Some(a) = actors.get_mut(s.id as usize) {
-                    a.scenario = s.scenario as usize;
+                    let sc = from_mask(s.scenario);
+                    if !sc.is_empty() {
+                        a.scenarios = sc;
+                    }
                 }
             }
         }
         if let Ok(Some(st)) = learner.try_wait() {
-            failure = Some(format!("the learner exited ({st}); see {}", run.dir.join("logs/learner.log").display()));
+            failure = Some(format!(
+                "the learner exited ({st}); see {}",
+                run.dir.join("logs/learner.log").display()
+            ));
             break;
         }
         for (i, a) in actors.iter_mut().enumerate() {
             if let Ok(Some(st)) = a.child.try_wait() {
                 a.generation += 1;
                 a.restarts += 1;
-                eprintln!("actor {i} exited ({st}); restarting it on {}", REGISTRY[a.scenario].name);
-                a.child = spawn_actor(run, &actor_exe, &run_id, i, a.scenario, a.generation)?;
+                eprintln!("actor {i} exited ({st}); restarting it on {}", names(&a.scenarios));
+                a.child = spawn_actor(run, &actor_exe, &run_id, i, &a.scenarios, a.generation)?;
             }
         }
         let wall = start.elapsed().as_secs_f64();
@@ -264,7 +303,12 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
 
     // Stop the actors first (so every batch they sent can still be received), then the
     // learner, which writes the final checkpoint.
-    let _ = control.send_copy(ControlMsg { kind: wire::CONTROL_STOP, actor: wire::ALL_ACTORS, scenario: 0, _pad: 0 });
+    let _ = control.send_copy(ControlMsg {
+        kind: wire::CONTROL_STOP,
+        actor: wire::ALL_ACTORS,
+        scenario: 0,
+        _pad: 0,
+    });
     for a in actors.iter_mut() {
         if !reap(&mut a.child, Duration::from_secs(3)) {
             eprintln!("an actor did not stop in time and was killed");
@@ -311,7 +355,7 @@ fn write_summary(
         .map(|s| {
             json!({
                 "id": s.id,
-                "scenario": REGISTRY[s.scenario as usize % REGISTRY.len()].name,
+                "scenarios": from_mask(s.scenario).iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>(),
                 "batches_sent": s.batches,
                 "batches_dropped": s.dropped,
                 "env_steps": s.env_steps,
@@ -356,8 +400,9 @@ fn write_summary(
 /// `bodyguard swap`: tell actor `actor` of the run in `run_dir` to switch scenario.
 pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     let id = scenario_id(scenario)?;
-    let run_id = std::fs::read_to_string(run_dir.join("run_id"))
-        .with_context(|| format!("{} is not a running training run (no run_id file)", run_dir.display()))?;
+    let run_id = std::fs::read_to_string(run_dir.join("run_id")).with_context(|| {
+        format!("{} is not a running training run (no run_id file)", run_dir.display())
+    })?;
     let cfg = bodyguard_shared::TrainConfig::load(&run_dir.join("config.toml"))?;
     if actor as usize >= cfg.actors {
         bail!("the run has actors 0..{}; there is no actor {actor}", cfg.actors);

@@ -36,10 +36,7 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
     let scenarios = parse_scenarios(&cfg.scenarios)?;
     if run.dir.join("checkpoints").exists() {
-        bail!(
-            "{} already holds a run (checkpoints/); choose another --run-dir",
-            run.dir.display()
-        );
+        bail!("{} already holds a run (checkpoints/); choose another --run-dir", run.dir.display());
     }
     std::fs::create_dir_all(run.dir.join("logs"))
         .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;

@@ -1,0 +1,172 @@
+//! End-to-end training: the real `bodyguard`, `learner` and `actor` binaries talking over
+//! iceoryx2 (each run in its own service namespace), and the serial trainer's learning.
+
+use bodyguard_tests::{bin, run_ok, temp_dir};
+use serde_json::Value;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// A configuration small enough that updates and broadcasts happen within seconds.
+fn tiny_config(dir: &Path) -> std::path::PathBuf {
+    let p = dir.join("train.toml");
+    std::fs::write(
+        &p,
+        r#"
+envs_per_actor = 2
+publish_every = 2
+checkpoint_every_s = 1.0
+eval_episodes = 2
+[learn]
+batch_size = 64
+learning_starts = 256
+replay_ratio = 1.0
+hidden = 16
+[sim]
+max_steps = 60
+"#,
+    )
+    .unwrap();
+    p
+}
+
+fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("valid summary")
+}
+
+#[test]
+fn learner_and_two_actors_exchange_transitions_and_weights() {
+    let dir = temp_dir("e2e-train");
+    let cfg = tiny_config(&dir);
+    let run = dir.join("run");
+    run_ok(
+        bin("bodyguard")
+            .args(["train", "--config"])
+            .arg(&cfg)
+            .args(["--actors", "2", "--scenarios", "street,pie-in-the-face", "--budget", "8s"])
+            .args(["--quiet", "--run-dir"])
+            .arg(&run),
+    );
+    let s = summary(&run);
+    let sent = s["batches_sent"].as_u64().unwrap();
+    let dropped = s["batches_dropped"].as_u64().unwrap();
+    let received = s["learner"]["batches_received"].as_u64().unwrap();
+    assert!(sent > 0 && received > 0, "{s}");
+    assert_eq!(sent, received + dropped, "sent = received + dropped: {s}");
+    assert_eq!(s["learner"]["batches_rejected"], 0);
+    assert!(s["learner"]["updates"].as_u64().unwrap() > 0, "{s}");
+    assert!(s["learner"]["final"].as_bool().unwrap());
+    for a in s["actors"].as_array().unwrap() {
+        assert!(a["weights_version"].as_u64().unwrap() > 0, "weights never advanced: {a}");
+        assert!(a["final"].as_bool().unwrap());
+    }
+    let by = &s["learner"]["env_steps_by_scenario"];
+    assert!(by["street"].as_u64().unwrap() > 0 && by["pie-in-the-face"].as_u64().unwrap() > 0);
+    assert_eq!(by["shopping-mall"], 0);
+    assert!(run.join("checkpoints/latest.safetensors").exists());
+    assert!(run.join("metrics.csv").exists());
+    assert!(run.join("logs/learner.log").exists() && run.join("logs/actor-1.log").exists());
+
+    // The checkpoint evaluates, on a scenario it was never trained on too.
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--controller", "policy,qlb", "--checkpoint"])
+            .arg(&run)
+            .args(["--scenario", "shopping-mall", "--episodes", "2", "--json"]),
+    );
+    let rows: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(rows[0]["controller"], "policy (maupg)");
+    assert_eq!(rows[1]["controller"], "qlb");
+    assert_eq!(rows[0]["mean_len"], 60.0, "the run's own sim config is used");
+}
+
+#[test]
+fn swap_changes_the_scenario_of_arriving_transitions() {
+    let dir = temp_dir("e2e-swap");
+    let cfg = tiny_config(&dir);
+    let run = dir.join("run");
+    let mut child = bin("bodyguard")
+        .args(["train", "--config"])
+        .arg(&cfg)
+        .args(["--actors", "1", "--scenarios", "street", "--budget", "10s", "--quiet"])
+        .arg("--run-dir")
+        .arg(&run)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the run to come up, then swap its only actor.
+    let start = Instant::now();
+    while !run.join("run_id").exists() && start.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    let out = run_ok(bin("bodyguard").args(["swap", "--run"]).arg(&run).args([
+        "--actor",
+        "0",
+        "--scenario",
+        "shopping-mall",
+    ]));
+    assert!(out.contains("shopping-mall"), "{out}");
+    assert!(child.wait().unwrap().success());
+    let s = summary(&run);
+    let by = &s["learner"]["env_steps_by_scenario"];
+    assert!(by["street"].as_u64().unwrap() > 0, "{s}");
+    assert!(by["shopping-mall"].as_u64().unwrap() > 0, "no transitions after the swap: {s}");
+    assert_eq!(s["actors"][0]["scenarios"], serde_json::json!(["shopping-mall"]));
+}
+
+#[test]
+fn bad_training_input_is_refused_with_a_clear_error() {
+    let dir = temp_dir("e2e-bad");
+    let fail = |args: &[&str], needle: &str| {
+        let out = bin("bodyguard").args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: stderr lacks {needle:?}: {err}");
+    };
+    let run = dir.join("r").display().to_string();
+    fail(&["train", "--algo", "ppo", "--run-dir", &run], "unknown algorithm `ppo`");
+    fail(&["train", "--scenarios", "mall", "--run-dir", &run], "unknown scenario `mall`");
+    fail(&["train", "--actors", "0", "--run-dir", &run], "actors");
+    fail(&["train", "--budget", "soon", "--run-dir", &run], "budget");
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[learn]\nlearning_rate = 0.1\n").unwrap();
+    fail(&["train", "--config", cfg.to_str().unwrap(), "--run-dir", &run], "learning_rate");
+    fail(&["eval", "--controller", "policy"], "--checkpoint");
+    let missing = dir.join("nothing").display().to_string();
+    fail(&["eval", "--controller", "policy", "--checkpoint", &missing], "no checkpoint");
+    // A corrupt checkpoint is named as such.
+    let ck = dir.join("corrupt/checkpoints");
+    std::fs::create_dir_all(&ck).unwrap();
+    std::fs::write(ck.join("latest.json"), "{not json").unwrap();
+    let corrupt = dir.join("corrupt").display().to_string();
+    fail(&["eval", "--controller", "policy", "--checkpoint", &corrupt], "corrupt checkpoint");
+    fail(&["swap", "--run", &missing, "--actor", "0", "--scenario", "street"], "run_id");
+}
+
+#[test]
+fn a_short_serial_run_learns_to_beat_random() {
+    let dir = temp_dir("learn");
+    let cfg = dir.join("fast.toml");
+    std::fs::write(
+        &cfg,
+        "envs_per_actor = 8\neval_episodes = 40\n[learn]\nbatch_size = 256\nlearning_starts = 4096\nreplay_ratio = 4.0\n",
+    )
+    .unwrap();
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["train", "--serial", "--algo", "maddpg", "--scenarios", "pie-in-the-face"])
+            .args(["--budget", "200k", "--seed", "3", "--quiet", "--json", "--config"])
+            .arg(&cfg)
+            .arg("--run-dir")
+            .arg(dir.join("run")),
+    );
+    let rows: Value = serde_json::from_str(&out).unwrap();
+    let get = |c: &str| {
+        let r = rows.as_array().unwrap().iter().find(|r| r["controller"] == c).unwrap();
+        (r["avg_rt"].as_f64().unwrap(), r["avg_rt_ci95"].as_f64().unwrap())
+    };
+    let (p, pc) = get("maddpg");
+    let (r, rc) = get("random");
+    assert!(p + pc < r - rc, "policy {p:.4} ± {pc:.4} vs random {r:.4} ± {rc:.4}");
+}
