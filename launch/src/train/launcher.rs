@@ -412,12 +412,28 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     let ctl = wire::control(&node, run_id.trim(), wire::Sizing { actors: cfg.actors })
         .map_err(anyhow::Error::msg)?;
     let p = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sizing = wire::Sizing { actors: cfg.actors };
+    let stp = wire::status(&node, run_id.trim(), sizing).map_err(anyhow::Error::msg)?;
+    let status = stp.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let n = p
         .send_copy(ControlMsg { kind: wire::CONTROL_SWAP, actor, scenario: id as u32, _pad: 0 })
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     if n == 0 {
         bail!("no actor is listening on run {}: is it still running?", run_id.trim());
     }
-    println!("actor {actor} of {} now runs {scenario}", run_id.trim());
-    Ok(())
+    // A sample lives only as long as its publisher: stay until the actor reports the change.
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(10) {
+        if node.wait(Duration::from_millis(20)).is_err() {
+            bail!("interrupted before actor {actor} confirmed the swap");
+        }
+        while let Ok(Some(s)) = status.receive() {
+            let s = *s.payload();
+            if s.role == wire::ROLE_ACTOR && s.id == actor && s.scenario == 1 << id {
+                println!("actor {actor} of {} now runs {scenario}", run_id.trim());
+                return Ok(());
+            }
+        }
+    }
+    bail!("actor {actor} did not confirm the swap within 10 s")
 }
