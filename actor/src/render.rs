@@ -66,7 +66,7 @@ fn palette() -> Vec<u8> {
 }
 
 /// 3x5 glyphs, one row per 3 bits, top row first.
-fn glyph(c: char) -> [u8; 5] {
+pub fn glyph(c: char) -> [u8; 5] {
     match c.to_ascii_uppercase() {
         '0' => [7, 5, 5, 5, 7],
         '1' => [2, 6, 2, 2, 7],
@@ -112,25 +112,47 @@ fn glyph(c: char) -> [u8; 5] {
     }
 }
 
-/// An indexed-colour frame.
-struct Canvas {
-    w: usize,
-    h: usize,
-    px: Vec<u8>,
+/// An indexed-colour raster (also used for the learning-curve plots).
+pub struct Canvas {
+    /// Width in pixels.
+    pub w: usize,
+    /// Height in pixels.
+    pub h: usize,
+    /// Palette indices, row-major.
+    pub px: Vec<u8>,
 }
 
 impl Canvas {
-    fn new(w: usize, h: usize) -> Self {
+    /// A canvas filled with palette index 0.
+    pub fn new(w: usize, h: usize) -> Self {
         Self { w, h, px: vec![BG; w * h] }
     }
 
-    fn set(&mut self, x: i32, y: i32, c: u8) {
+    /// Set one pixel (clipped).
+    pub fn set(&mut self, x: i32, y: i32, c: u8) {
         if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
             self.px[y as usize * self.w + x as usize] = c;
         }
     }
 
-    fn rect(&mut self, x0: i32, y0: i32, x1: i32, y1: i32, c: u8) {
+    /// A line from (x0, y0) to (x1, y1), `width` pixels thick.
+    pub fn line(&mut self, (x0, y0): (f32, f32), (x1, y1): (f32, f32), width: i32, c: u8) {
+        let n = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as i32;
+        for k in 0..=n {
+            let t = k as f32 / n as f32;
+            let (x, y) = ((x0 + t * (x1 - x0)) as i32, (y0 + t * (y1 - y0)) as i32);
+            self.rect(
+                x - width / 2,
+                y - width / 2,
+                x - width / 2 + width,
+                y - width / 2 + width,
+                c,
+            );
+        }
+    }
+
+    /// Fill the rectangle [x0, x1) x [y0, y1) (clipped).
+    pub fn rect(&mut self, x0: i32, y0: i32, x1: i32, y1: i32, c: u8) {
         for y in y0..y1 {
             for x in x0..x1 {
                 self.set(x, y, c);
@@ -190,7 +212,8 @@ impl Canvas {
         }
     }
 
-    fn text(&mut self, x: i32, y: i32, s: &str, scale: i32, c: u8) {
+    /// Text in the 3x5 font, `scale` pixels per font pixel, top-left at (x, y).
+    pub fn text(&mut self, x: i32, y: i32, s: &str, scale: i32, c: u8) {
         for (n, ch) in s.chars().enumerate() {
             let g = glyph(ch);
             let ox = x + n as i32 * 4 * scale;

@@ -3,6 +3,7 @@
 //! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
 
 pub mod cli;
+pub mod plot;
 pub mod roles;
 pub mod table;
 pub mod train;

@@ -202,7 +202,7 @@ mod tests {
         assert_eq!(o, tags);
         let d: Vec<f32> = Vec::from(&b.done);
         for (t, d) in tags.iter().zip(d) {
-            assert_eq!(d, if (*t as usize) % 2 == 0 { 1.0 } else { 0.0 });
+            assert_eq!(d, if (*t as usize).is_multiple_of(2) { 1.0 } else { 0.0 });
         }
     }
 

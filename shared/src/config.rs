@@ -299,6 +299,9 @@ pub struct TrainConfig {
     pub envs_per_actor: usize,
     /// Learner updates between weight broadcasts.
     pub publish_every: u64,
+    /// Who chooses the actors' actions: `policy` (the learned one, exploring), or a scripted
+    /// controller, `qlb` or `random` (to test the pipeline or seed the replay).
+    pub behaviour: String,
     /// Wall time (`90s`, `10m`, `1h`) or env steps (`500k`, `5M`, `200000`).
     pub budget: String,
     /// Run seed.
@@ -321,6 +324,7 @@ impl Default for TrainConfig {
             actors: 2,
             envs_per_actor: 8,
             publish_every: 10,
+            behaviour: "policy".into(),
             budget: "3m".into(),
             seed: 0,
             checkpoint_every_s: 60.0,
@@ -385,6 +389,12 @@ impl TrainConfig {
             return Err(ConfigError::Invalid {
                 key: "actors",
                 message: format!("must be in 1..={}, got {}", crate::ipc::MAX_ACTORS, self.actors),
+            });
+        }
+        if !["policy", "qlb", "random"].contains(&self.behaviour.as_str()) {
+            return Err(ConfigError::Invalid {
+                key: "behaviour",
+                message: format!("`{}`: expected policy, qlb or random", self.behaviour),
             });
         }
         if self.publish_every == 0 {

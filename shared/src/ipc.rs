@@ -171,6 +171,10 @@ pub struct StatusMsg {
     pub uptime_s: f64,
     /// Learner: updates skipped because a loss was not finite.
     pub skipped: u64,
+    /// Actor: seconds spent stepping (policy, simulation, publishing). Learner: in updates.
+    pub busy_s: f64,
+    /// Actor: seconds of `busy_s` spent loaning, filling and sending transition samples.
+    pub publish_s: f64,
 }
 
 /// Floats in one transition row: obs, action, reward, next obs, terminal flag.

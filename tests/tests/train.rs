@@ -7,11 +7,12 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// A configuration small enough that updates and broadcasts happen within seconds.
-fn tiny_config(dir: &Path) -> std::path::PathBuf {
+fn tiny_config(dir: &Path, behaviour: &str) -> std::path::PathBuf {
     let p = dir.join("train.toml");
     std::fs::write(
         &p,
-        r#"
+        format!("behaviour = \"{behaviour}\"\n")
+            + r#"
 envs_per_actor = 2
 publish_every = 2
 checkpoint_every_s = 1.0
@@ -37,7 +38,7 @@ fn summary(dir: &Path) -> Value {
 #[test]
 fn learner_and_two_actors_exchange_transitions_and_weights() {
     let dir = temp_dir("e2e-train");
-    let cfg = tiny_config(&dir);
+    let cfg = tiny_config(&dir, "policy");
     let run = dir.join("run");
     run_ok(
         bin("bodyguard")
@@ -65,6 +66,8 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     assert_eq!(by["shopping-mall"], 0);
     assert!(run.join("checkpoints/latest.safetensors").exists());
     assert!(run.join("metrics.csv").exists());
+    assert!(run.join("eval/learning_curve.png").exists());
+    assert!(run.join("eval/table.md").exists());
     assert!(run.join("logs/learner.log").exists() && run.join("logs/actor-1.log").exists());
 
     // The checkpoint evaluates, on a scenario it was never trained on too.
@@ -83,7 +86,8 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
 #[test]
 fn swap_changes_the_scenario_of_arriving_transitions() {
     let dir = temp_dir("e2e-swap");
-    let cfg = tiny_config(&dir);
+    // QLB drives the actor: the pipeline works without any learned policy.
+    let cfg = tiny_config(&dir, "qlb");
     let run = dir.join("run");
     let mut child = bin("bodyguard")
         .args(["train", "--config"])

@@ -4,6 +4,7 @@
 
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
+use bodyguard_actor::control::{scripted as scripted_controller, Controller, ControllerKind};
 use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::maddpg::act_with;
@@ -103,6 +104,16 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let seed = cfg.seed ^ (0x00AC_7000 + ((a.actor_id as u64) << 8) + a.generation as u64);
     tch::manual_seed(seed as i64);
     let mut policy = StackedMlp::new(&layout.actor_tensors());
+    // `behaviour = "qlb" | "random"` lets a scripted controller act instead of the policy, so
+    // the pipeline can be exercised (and the replay seeded) without any learning.
+    let mut scripted: Option<Box<dyn Controller>> = match cfg.behaviour.as_str() {
+        "policy" => None,
+        other => Some(scripted_controller(
+            other.parse::<ControllerKind>().map_err(anyhow::Error::msg)?,
+            &cfg.sim,
+            seed,
+        )),
+    };
     let hash = layout.hash();
     let onehot = algo.onehot();
     let mut env_seed = seed;
@@ -187,12 +198,24 @@ pub fn run(a: ActorArgs) -> Result<()> {
             }
             continue;
         }
+        let busy = Instant::now();
         for (scenario, venv) in venvs.iter_mut() {
             let scenario = *scenario;
 
             prev.copy_from_slice(venv.obs());
-            act_with(&policy, &layout, cfg.learn.gumbel_temperature, &prev, true, &mut actions);
+            match scripted.as_mut() {
+                Some(c) => c.act(venv, &mut actions),
+                None => act_with(
+                    &policy,
+                    &layout,
+                    cfg.learn.gumbel_temperature,
+                    &prev,
+                    true,
+                    &mut actions,
+                ),
+            }
             let out = venv.step(&actions);
+            let publish = Instant::now();
             let mut sample = match publisher.loan_slice(k * row) {
                 Ok(s) => s,
                 Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
@@ -231,6 +254,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
             } else {
                 delivered += k as u64;
             }
+            st.publish_s += publish.elapsed().as_secs_f64();
             st.env_steps += k as u64;
             for ep in out.finished {
                 st.replay_len += 1;
@@ -248,6 +272,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 let _ = episodes.send_copy(m);
             }
         }
+        st.busy_s += busy.elapsed().as_secs_f64();
         if last_status.elapsed() >= Duration::from_millis(500) {
             st.scenario = mask(&scenarios);
             st.uptime_s = started.elapsed().as_secs_f64();

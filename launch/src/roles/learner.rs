@@ -168,8 +168,10 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             while ran < UPDATES_PER_POLL
                 && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64
             {
+                let t0 = Instant::now();
                 let b = replay.sample(cfg.learn.batch_size);
                 let u = m.update(&b);
+                st.busy_s += t0.elapsed().as_secs_f64();
                 if !u.applied {
                     eprintln!(
                         "learner: skipped an update with a non-finite loss ({} so far)",
@@ -183,8 +185,9 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         let behind = replay.len() >= cfg.learn.learning_starts.max(cfg.learn.batch_size)
             && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64;
         if got > 0 || ran > 0 {
-            for i in 0..cfg.actors.min(wire::MAX_ACTORS) {
-                grant.allow[i] = received_by_actor[i] + if behind { 0 } else { headroom };
+            let n = cfg.actors.min(wire::MAX_ACTORS);
+            for (allow, got) in grant.allow.iter_mut().zip(&received_by_actor).take(n) {
+                *allow = got + if behind { 0 } else { headroom };
             }
             let _ = credit.send_copy(grant);
         }

@@ -364,6 +364,9 @@ fn write_summary(
                 "episodes": s.replay_len,
                 "final": s.final_msg == 1,
                 "restarts": procs.get(s.id as usize).map(|p| p.restarts).unwrap_or(0),
+                "busy_s": s.busy_s,
+                "publish_fraction": if s.busy_s > 0.0 { s.publish_s / s.busy_s } else { 0.0 },
+                "env_steps_per_busy_s": if s.busy_s > 0.0 { s.env_steps as f64 / s.busy_s } else { 0.0 },
             })
         })
         .collect();
@@ -384,6 +387,7 @@ fn write_summary(
             "env_steps_received": l.env_steps,
             "updates": l.version,
             "updates_skipped": l.skipped,
+            "update_busy_s": l.busy_s,
             "replay_len": l.replay_len,
             "env_steps_by_scenario": per,
             "final": l.final_msg == 1,

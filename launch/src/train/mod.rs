@@ -48,6 +48,14 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     }
     let rows = evaluate_against_baselines(&run.dir, &scenarios, cfg.eval_episodes, cfg.seed + 1)?;
     std::fs::create_dir_all(run.dir.join("eval"))?;
+    let title = format!("{} RECENT RESIDUAL THREAT", cfg.algo);
+    if let Err(e) = crate::plot::learning_curve(
+        &run.dir.join("metrics.csv"),
+        &run.dir.join("eval").join("learning_curve.png"),
+        &title,
+    ) {
+        eprintln!("no learning curve: {e:#}");
+    }
     std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
     Ok(rows)
 }
