@@ -155,6 +155,23 @@ fn reap(child: &mut Child, t: Duration) -> bool {
     false
 }
 
+/// The newest counters of the learner and of every actor.
+#[derive(Default)]
+struct Counters {
+    learner: StatusMsg,
+    actors: BTreeMap<u32, StatusMsg>,
+}
+
+impl Counters {
+    fn absorb(&mut self, s: StatusMsg) {
+        if s.role == wire::ROLE_LEARNER {
+            self.learner = s;
+        } else {
+            self.actors.insert(s.id, s);
+        }
+    }
+}
+
 /// Smoothed recent RT per scenario.
 #[derive(Default, Clone, Copy)]
 struct Recent {
@@ -208,8 +225,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
         REGISTRY.iter().map(|e| format!("rt_{}", e.name)).collect::<Vec<_>>().join(",")
     )?;
     let mut recent = vec![Recent::default(); REGISTRY.len()];
-    let mut learner_st = StatusMsg::default();
-    let mut actor_st: BTreeMap<u32, StatusMsg> = BTreeMap::new();
+    let mut counters = Counters::default();
     let start = Instant::now();
     let mut last_report = Instant::now();
     let mut last_steps = 0u64;
@@ -233,10 +249,8 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
         }
         while let Ok(Some(s)) = status.receive() {
             let s = *s.payload();
-            if s.role == wire::ROLE_LEARNER {
-                learner_st = s;
-            } else {
-                actor_st.insert(s.id, s);
+            counters.absorb(s);
+            if s.role == wire::ROLE_ACTOR {
                 if let Some(a) = actors.get_mut(s.id as usize) {
                     let sc = from_mask(s.scenario);
                     if !sc.is_empty() {
@@ -263,7 +277,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
         let wall = start.elapsed().as_secs_f64();
         let done = match budget {
             Budget::Seconds(s) => wall >= s,
-            Budget::EnvSteps(n) => learner_st.env_steps >= n,
+            Budget::EnvSteps(n) => counters.learner.env_steps >= n,
         };
         if last_report.elapsed() >= Duration::from_secs(2) || done {
             let dt = last_report.elapsed().as_secs_f64();
@@ -271,10 +285,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
             writeln!(
                 metrics,
                 "{wall:.1},{},{},{},{},{}",
-                learner_st.env_steps,
-                learner_st.version,
-                learner_st.replay_len,
-                actor_st.values().map(|s| s.dropped).sum::<u64>(),
+                counters.learner.env_steps,
+                counters.learner.version,
+                counters.learner.replay_len,
+                counters.actors.values().map(|s| s.dropped).sum::<u64>(),
                 rts.join(",")
             )?;
             if !quiet {
@@ -284,16 +298,16 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
                     .collect();
                 eprintln!(
                     "[{wall:5.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  dropped {}  RT: {}",
-                    learner_st.env_steps,
-                    (learner_st.env_steps.saturating_sub(last_steps)) as f64 / dt,
-                    learner_st.version,
-                    (learner_st.version.saturating_sub(last_updates)) as f64 / dt,
-                    actor_st.values().map(|s| s.dropped).sum::<u64>(),
+                    counters.learner.env_steps,
+                    (counters.learner.env_steps.saturating_sub(last_steps)) as f64 / dt,
+                    counters.learner.version,
+                    (counters.learner.version.saturating_sub(last_updates)) as f64 / dt,
+                    counters.actors.values().map(|s| s.dropped).sum::<u64>(),
                     shown.join(", ")
                 );
             }
-            last_steps = learner_st.env_steps;
-            last_updates = learner_st.version;
+            last_steps = counters.learner.env_steps;
+            last_updates = counters.learner.version;
             last_report = Instant::now();
         }
         if done {
@@ -320,16 +334,18 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
     let deadline = Instant::now() + Duration::from_millis(500);
     while Instant::now() < deadline {
         while let Ok(Some(s)) = status.receive() {
-            let s = *s.payload();
-            if s.role == wire::ROLE_LEARNER {
-                learner_st = s;
-            } else {
-                actor_st.insert(s.id, s);
-            }
+            counters.absorb(*s.payload());
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    write_summary(run, &run_id, &learner_st, &actor_st, &actors, start.elapsed().as_secs_f64())?;
+    write_summary(
+        run,
+        &run_id,
+        &counters.learner,
+        &counters.actors,
+        &actors,
+        start.elapsed().as_secs_f64(),
+    )?;
     if let Some(f) = failure {
         bail!(f);
     }
