@@ -53,6 +53,3 @@ fn main() {
     }
     println!("trainer: {:.0} env steps/s", tr.env_steps as f64 / t.elapsed().as_secs_f64());
 }
-
-#[allow(dead_code)]
-fn unused() {}

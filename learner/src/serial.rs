@@ -7,9 +7,11 @@ use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT_VERSION};
 use crate::maddpg::Maddpg;
 use crate::replay::{Replay, Transition};
 use bodyguard_actor::env::Ending;
-use bodyguard_actor::scenario::{N_SCENARIOS, REGISTRY};
+use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS, REGISTRY};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
-use bodyguard_shared::{LearnConfig, NetLayout, SimConfig, ACT_DIM, N_GUARDS, OBS_DIM};
+use bodyguard_shared::{
+    LearnConfig, NetLayout, SimConfig, TrainConfig, ACT_DIM, N_GUARDS, OBS_DIM,
+};
 use std::path::Path;
 
 /// Which algorithm.
@@ -63,6 +65,18 @@ pub struct TrainSpec {
 }
 
 impl TrainSpec {
+    /// The spec a run configuration describes.
+    pub fn from_config(cfg: &TrainConfig) -> Result<Self, String> {
+        Ok(Self {
+            algo: Algo::parse(&cfg.algo)?,
+            scenarios: parse_scenarios(&cfg.scenarios).map_err(|e| e.to_string())?,
+            envs_per_actor: cfg.envs_per_actor,
+            seed: cfg.seed,
+            learn: cfg.learn.clone(),
+            sim: cfg.sim.clone(),
+        })
+    }
+
     /// The network layout this spec trains.
     pub fn layout(&self) -> NetLayout {
         let obs_dim = OBS_DIM + if self.algo.onehot() { N_SCENARIOS } else { 0 };
@@ -77,6 +91,14 @@ pub struct Recent {
     pub episodes: u64,
     /// Exponential moving average (weight 0.1) of the episodes' average RT.
     pub avg_rt: f64,
+}
+
+impl Recent {
+    /// Fold in one finished episode's average RT.
+    pub fn push(&mut self, avg_rt: f64) {
+        self.avg_rt = if self.episodes == 0 { avg_rt } else { 0.9 * self.avg_rt + 0.1 * avg_rt };
+        self.episodes += 1;
+    }
 }
 
 /// Checkpoint metadata for networks `m` trained under `spec`.
@@ -181,13 +203,7 @@ impl Trainer {
                 });
             }
             for e in out.finished {
-                let r = &mut self.recent[e.scenario];
-                r.avg_rt = if r.episodes == 0 {
-                    e.avg_rt as f64
-                } else {
-                    0.9 * r.avg_rt + 0.1 * e.avg_rt as f64
-                };
-                r.episodes += 1;
+                self.recent[e.scenario].push(e.avg_rt as f64);
             }
             self.env_steps += out.dones.len() as u64;
         }
@@ -197,15 +213,11 @@ impl Trainer {
     /// Updates until the sampled transitions catch up with `replay_ratio * env_steps`.
     fn run_due_updates(&mut self) -> u64 {
         let cfg = &self.spec.learn;
-        if self.replay.len() < cfg.learning_starts.max(cfg.batch_size) {
-            return 0;
-        }
         let mut n = 0;
-        let batch = cfg.batch_size as u64;
-        while (self.sampled + batch) as f64 <= cfg.replay_ratio * self.env_steps as f64 {
+        while cfg.update_due(self.sampled, self.env_steps, self.replay.len()) {
             let b = self.replay.sample(cfg.batch_size);
             self.algo.update(&b);
-            self.sampled += batch;
+            self.sampled += cfg.batch_size as u64;
             n += 1;
         }
         n

@@ -248,6 +248,15 @@ impl Default for LearnConfig {
 }
 
 impl LearnConfig {
+    /// Is another update due, after `sampled` sampled transitions, `received` env steps
+    /// received and `replay_len` transitions held? Updates start at `learning_starts` (and
+    /// never before one batch is held), then keep sampled transitions at
+    /// `replay_ratio * received`.
+    pub fn update_due(&self, sampled: u64, received: u64, replay_len: usize) -> bool {
+        replay_len >= self.learning_starts.max(self.batch_size)
+            && (sampled + self.batch_size as u64) as f64 <= self.replay_ratio * received as f64
+    }
+
     /// Reject values no update can run with.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key: &'static str, v: f64| ConfigError::Invalid {
@@ -438,6 +447,21 @@ mod train_tests {
         for bad in ["", "10x", "-5m", "0", "m"] {
             assert!(Budget::parse(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn updates_start_late_then_follow_the_replay_ratio() {
+        let l = LearnConfig {
+            batch_size: 100,
+            learning_starts: 1000,
+            replay_ratio: 2.0,
+            ..LearnConfig::default()
+        };
+        assert!(!l.update_due(0, 5000, 999), "before learning_starts");
+        assert!(l.update_due(0, 5000, 1000));
+        // 2 samples per received step: 5000 steps allow 10000 samples = 100 batches.
+        assert!(l.update_due(9900, 5000, 5000));
+        assert!(!l.update_due(10_000, 5000, 5000));
     }
 
     #[test]

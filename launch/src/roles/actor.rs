@@ -60,7 +60,8 @@ fn make_env(
 pub fn run(a: ActorArgs) -> Result<()> {
     wire::quiet_logs();
     bodyguard_learner::init_torch_threads();
-    let (cfg, algo, layout) = load_run_config(&a.config)?;
+    let (cfg, spec) = load_run_config(&a.config)?;
+    let layout = spec.layout();
     let mut scenarios = parse_scenarios(&a.scenarios)?;
     let k = cfg.envs_per_actor;
     let sizing = wire::Sizing { actors: cfg.actors };
@@ -115,7 +116,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
         )),
     };
     let hash = layout.hash();
-    let onehot = algo.onehot();
+    let onehot = spec.algo.onehot();
     let mut env_seed = seed;
     let make_all = |ids: &[usize], seed: u64| -> Vec<(usize, VecEnv)> {
         ids.iter()

@@ -5,12 +5,11 @@
 
 use super::{ipc, load_run_config};
 use anyhow::Result;
-use bodyguard_actor::scenario::parse_scenarios;
 use bodyguard_learner::checkpoint;
 use bodyguard_learner::maddpg::Maddpg;
 use bodyguard_learner::replay::{Replay, Transition};
-use bodyguard_learner::serial::{meta_for, TrainSpec};
-use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, WeightsHeader};
+use bodyguard_learner::serial::meta_for;
+use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
 use bodyguard_shared::{ACT_DIM, N_GUARDS};
 use clap::Parser;
 use std::collections::HashMap;
@@ -34,6 +33,14 @@ pub fn scenarios_per_actor(scenarios: usize, actors: usize) -> usize {
     scenarios.div_ceil(actors).max(1)
 }
 
+/// Batches of this sender lost before `h` (a gap in its sequence numbers); records `h`.
+fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64 {
+    let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
+    let gap = h.seq.saturating_sub(*expected);
+    *expected = h.seq + 1;
+    gap
+}
+
 /// Updates run before the learner looks for new transitions again.
 const UPDATES_PER_POLL: u32 = 1;
 
@@ -41,15 +48,8 @@ const UPDATES_PER_POLL: u32 = 1;
 pub fn run(a: LearnerArgs) -> Result<()> {
     wire::quiet_logs();
     bodyguard_learner::init_torch_threads();
-    let (cfg, algo_kind, layout) = load_run_config(&a.run_dir.join("config.toml"))?;
-    let spec = TrainSpec {
-        algo: algo_kind,
-        scenarios: parse_scenarios(&cfg.scenarios)?,
-        envs_per_actor: cfg.envs_per_actor,
-        seed: cfg.seed,
-        learn: cfg.learn.clone(),
-        sim: cfg.sim.clone(),
-    };
+    let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
+    let layout = spec.layout();
     let sizing = wire::Sizing { actors: cfg.actors };
     let node = ipc(wire::node("learner"), "learner node")?;
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
@@ -118,11 +118,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             st.batches += 1;
             let h = *sample.user_header();
             let p = sample.payload();
-            let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
-            if h.seq > *expected {
-                st.dropped += h.seq - *expected;
-            }
-            *expected = h.seq + 1;
+            st.dropped += seq_gap(&mut next_seq, &h);
             let shape_ok = h.layout_hash == hash
                 && h.row_len as usize == row
                 && h.obs_dim as usize == layout.obs_dim
@@ -164,26 +160,21 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             }
         }
         let mut ran = 0;
-        if replay.len() >= cfg.learn.learning_starts.max(cfg.learn.batch_size) {
-            while ran < UPDATES_PER_POLL
-                && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64
-            {
-                let t0 = Instant::now();
-                let b = replay.sample(cfg.learn.batch_size);
-                let u = m.update(&b);
-                st.busy_s += t0.elapsed().as_secs_f64();
-                if !u.applied {
-                    eprintln!(
-                        "learner: skipped an update with a non-finite loss ({} so far)",
-                        m.skipped
-                    );
-                }
-                sampled += batch;
-                ran += 1;
+        while ran < UPDATES_PER_POLL && cfg.learn.update_due(sampled, st.env_steps, replay.len()) {
+            let t0 = Instant::now();
+            let b = replay.sample(cfg.learn.batch_size);
+            let u = m.update(&b);
+            st.busy_s += t0.elapsed().as_secs_f64();
+            if !u.applied {
+                eprintln!(
+                    "learner: skipped an update with a non-finite loss ({} so far)",
+                    m.skipped
+                );
             }
+            sampled += batch;
+            ran += 1;
         }
-        let behind = replay.len() >= cfg.learn.learning_starts.max(cfg.learn.batch_size)
-            && (sampled + batch) as f64 <= cfg.learn.replay_ratio * st.env_steps as f64;
+        let behind = cfg.learn.update_due(sampled, st.env_steps, replay.len());
         if got > 0 || ran > 0 {
             let n = cfg.actors.min(wire::MAX_ACTORS);
             for (allow, got) in grant.allow.iter_mut().zip(&received_by_actor).take(n) {
@@ -218,12 +209,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // Whatever arrived after the stop request still counts as received.
     while let Ok(Some(sample)) = transitions.receive() {
         st.batches += 1;
-        let h = *sample.user_header();
-        let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
-        if h.seq > *expected {
-            st.dropped += h.seq - *expected;
-        }
-        *expected = h.seq + 1;
+        st.dropped += seq_gap(&mut next_seq, sample.user_header());
     }
     checkpoint::save(
         &a.run_dir,

@@ -4,24 +4,16 @@ pub mod actor;
 pub mod learner;
 
 use anyhow::{Context, Result};
-use bodyguard_learner::serial::{Algo, TrainSpec};
-use bodyguard_shared::{NetLayout, TrainConfig};
+use bodyguard_learner::serial::TrainSpec;
+use bodyguard_shared::TrainConfig;
 use std::path::Path;
 
-/// The run configuration every process reads from the run directory.
-pub fn load_run_config(path: &Path) -> Result<(TrainConfig, Algo, NetLayout)> {
+/// The run configuration every process reads from the run directory, and what it trains.
+pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     let cfg = TrainConfig::load(path)?;
     cfg.validate()?;
-    let algo = Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
-    let spec = TrainSpec {
-        algo,
-        scenarios: vec![],
-        envs_per_actor: cfg.envs_per_actor,
-        seed: cfg.seed,
-        learn: cfg.learn.clone(),
-        sim: cfg.sim.clone(),
-    };
-    Ok((cfg.clone(), algo, spec.layout()))
+    let spec = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?;
+    Ok((cfg, spec))
 }
 
 /// An iceoryx2 error string as an anyhow error, with context.

@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
+use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
 use bodyguard_shared::Budget;
 use serde_json::json;
@@ -172,13 +173,6 @@ impl Counters {
     }
 }
 
-/// Smoothed recent RT per scenario.
-#[derive(Default, Clone, Copy)]
-struct Recent {
-    episodes: u64,
-    avg_rt: f64,
-}
-
 /// Run the learner and actors until the budget is spent or Ctrl-C.
 pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
     let cfg = &run.cfg;
@@ -239,13 +233,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
         }
         while let Ok(Some(e)) = episodes.receive() {
             let e = *e.payload();
-            let r = &mut recent[e.scenario as usize % REGISTRY.len()];
-            r.avg_rt = if r.episodes == 0 {
-                e.avg_rt as f64
-            } else {
-                0.9 * r.avg_rt + 0.1 * e.avg_rt as f64
-            };
-            r.episodes += 1;
+            recent[e.scenario as usize % REGISTRY.len()].push(e.avg_rt as f64);
         }
         while let Ok(Some(s)) = status.receive() {
             let s = *s.payload();

@@ -63,19 +63,11 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
 /// Serial mode: simulation and learning in this process.
 fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let cfg = &run.cfg;
-    let algo = Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
-    let scenarios = parse_scenarios(&cfg.scenarios)?;
     let budget = Budget::parse(&cfg.budget)?;
     bodyguard_learner::init_torch_threads();
 
-    let spec = TrainSpec {
-        algo,
-        scenarios: scenarios.clone(),
-        envs_per_actor: cfg.envs_per_actor,
-        seed: cfg.seed,
-        learn: cfg.learn.clone(),
-        sim: cfg.sim.clone(),
-    };
+    let spec = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;
+    let scenarios = spec.scenarios.clone();
     let mut t = Trainer::new(spec);
     let mut metrics = std::fs::File::create(run.dir.join("metrics.csv"))?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
