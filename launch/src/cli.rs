@@ -32,6 +32,17 @@ enum Command {
     Train(TrainArgs),
     /// Switch a running actor to another scenario (its next episodes come from it).
     Swap(SwapArgs),
+    /// The paper's experiments (confusion matrix; MAUPG vs MADDPG vs QLB) over seeds, with a
+    /// report. Resumable: rerun the same command to continue.
+    Experiment {
+        #[command(subcommand)]
+        what: ExperimentCommand,
+    },
+    /// Regenerate an experiment's report.md and figures from its saved results.
+    Report {
+        /// The experiment directory (`--out` of `experiment paper`).
+        dir: PathBuf,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -155,6 +166,35 @@ struct SwapArgs {
 }
 
 #[derive(Subcommand)]
+enum ExperimentCommand {
+    /// Train MADDPG per scenario and MAUPG on all, per seed; evaluate every policy on every
+    /// scenario beside QLB, random and none; write DIR/report.md.
+    Paper(PaperArgs),
+}
+
+#[derive(Args)]
+struct PaperArgs {
+    /// Seeds (each trains 4 MADDPG runs and 1 MAUPG run).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Budget of each training run: wall time (5m) or env steps (1M).
+    #[arg(long, default_value = "1M")]
+    budget_per_run: String,
+    /// Output directory (results, report.md, figures).
+    #[arg(long, default_value = "experiments/paper")]
+    out: PathBuf,
+    /// Training configuration (TrainConfig TOML); its comment lines go into the report.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Actor processes per training run.
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Evaluation episodes per cell (controller x scenario x seed).
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+}
+
+#[derive(Subcommand)]
 enum BenchCommand {
     /// Simulator env-steps/s per scenario, stage split, and bare rapier2d.
     Sim(BenchSimArgs),
@@ -184,6 +224,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Render(a) => render(a),
         Command::Train(a) => train(a),
         Command::Swap(a) => launcher::swap(&a.run, a.actor, &a.scenario),
+        Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
+        Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::Sim(a) } => bench(a),
     }
 }
@@ -226,6 +268,29 @@ fn train(a: TrainArgs) -> Result<()> {
         print!("{}", eval_table(&rows));
     }
     Ok(())
+}
+
+fn paper(a: PaperArgs) -> Result<()> {
+    let mut cfg = match &a.config {
+        Some(p) => bodyguard_shared::TrainConfig::load(p)?,
+        None => bodyguard_shared::TrainConfig::default(),
+    };
+    if let Some(n) = a.actors {
+        cfg.actors = n;
+    }
+    let command = std::iter::once("bodyguard".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    crate::experiment::paper(crate::experiment::PaperArgs {
+        seeds: a.seeds,
+        budget_per_run: a.budget_per_run,
+        out: a.out,
+        cfg,
+        config_file: a.config,
+        episodes: a.episodes,
+        command,
+    })
 }
 
 fn eval(a: EvalArgs) -> Result<()> {

@@ -3,7 +3,10 @@
 //! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
 
 pub mod cli;
+pub mod experiment;
+pub mod figures;
 pub mod plot;
+pub mod report;
 pub mod roles;
 pub mod table;
 pub mod train;

@@ -173,8 +173,9 @@ impl Counters {
     }
 }
 
-/// Run the learner and actors until the budget is spent or Ctrl-C.
-pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
+/// Run the learner and actors until the budget is spent or Ctrl-C. Returns whether it was
+/// interrupted.
+pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let cfg = &run.cfg;
     let budget = Budget::parse(&cfg.budget)?;
     wire::quiet_logs();
@@ -343,7 +344,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<()> {
     if interrupted && !quiet {
         eprintln!("interrupted: stopped all processes, final checkpoint written");
     }
-    Ok(())
+    Ok(interrupted)
 }
 
 fn write_summary(
@@ -384,6 +385,7 @@ fn write_summary(
     let v = json!({
         "run_id": run_id,
         "wall_s": wall,
+        "training_wall_s": wall,
         "learner": {
             "batches_received": l.batches,
             "batches_lost_in_transit": l.dropped,

@@ -29,8 +29,29 @@ pub fn default_run_dir(root: &Path, cfg: &TrainConfig) -> PathBuf {
     root.join(format!("{sc}__{}__{}__{t}", cfg.algo, cfg.seed))
 }
 
+/// How a training phase ended.
+#[derive(Debug, Clone, Copy)]
+pub struct Fit {
+    /// Stopped by Ctrl-C / SIGTERM before the budget was spent (a checkpoint was written).
+    pub interrupted: bool,
+    /// Wall time of the training phase, seconds.
+    pub wall_s: f64,
+}
+
 /// Train (distributed unless `serial`), checkpoint, evaluate. Returns the evaluation rows.
 pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
+    let scenarios = parse_scenarios(&run.cfg.scenarios)?;
+    fit(run, serial, quiet)?;
+    let rows =
+        evaluate_against_baselines(&run.dir, &scenarios, run.cfg.eval_episodes, run.cfg.seed + 1)?;
+    std::fs::create_dir_all(run.dir.join("eval"))?;
+    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
+    Ok(rows)
+}
+
+/// The training phase alone: set up the run directory, train until the budget is spent or an
+/// interrupt, leave the checkpoint, metrics and learning curve.
+pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
     Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
@@ -41,12 +62,14 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     std::fs::create_dir_all(run.dir.join("logs"))
         .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
     std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
-    if serial {
+    let start = Instant::now();
+    let interrupted = if serial {
         train_serial(run, quiet)?;
+        false
     } else {
-        crate::train::launcher::launch(run, &scenarios, quiet)?;
-    }
-    let rows = evaluate_against_baselines(&run.dir, &scenarios, cfg.eval_episodes, cfg.seed + 1)?;
+        crate::train::launcher::launch(run, &scenarios, quiet)?
+    };
+    let wall_s = start.elapsed().as_secs_f64();
     std::fs::create_dir_all(run.dir.join("eval"))?;
     let title = format!("{} RECENT RESIDUAL THREAT", cfg.algo);
     if let Err(e) = crate::plot::learning_curve(
@@ -56,8 +79,7 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     ) {
         eprintln!("no learning curve: {e:#}");
     }
-    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
-    Ok(rows)
+    Ok(Fit { interrupted, wall_s })
 }
 
 /// Serial mode: simulation and learning in this process.

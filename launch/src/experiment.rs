@@ -1,0 +1,358 @@
+//! `bodyguard experiment paper`: the paper's two experiments (SPEC section 7) over several
+//! seeds. Every training run and every evaluation cell is a file under the output directory,
+//! written once and atomically, so a rerun of the same command skips what is finished and
+//! continues an interrupted training run from its checkpoint.
+//!
+//! Layout of `DIR`:
+//! - `experiment.json`: the plan (seeds, budget, episodes, actors, the training config).
+//! - `runs/{maddpg-<scenario>|maupg-all}-seed<S>/`: ordinary `bodyguard train` run directories;
+//!   `done.json` marks a finished one.
+//! - `eval/seed<S>/<controller>__<scenario>.json`: one evaluation cell (100 episodes by
+//!   default, episode seeds `EVAL_SEED_BASE + S`, the same for every controller).
+//! - `report.md`, `confusion.png`, `comparison.png`, `learning_curves.png`: made by
+//!   [`crate::report::write`] from the files above (`bodyguard report DIR` redoes only that).
+
+use crate::train::{Fit, Run};
+use anyhow::{bail, Context, Result};
+use bodyguard_actor::control::{scripted, ControllerKind};
+use bodyguard_actor::eval::{run_episodes, summarise};
+use bodyguard_actor::scenario::REGISTRY;
+use bodyguard_learner::policy::PolicyController;
+use bodyguard_shared::{Budget, TrainConfig};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Evaluation episodes of seed `S` use episode seeds derived from `EVAL_SEED_BASE + S`, never
+/// a training seed.
+pub const EVAL_SEED_BASE: u64 = 1_000_000;
+
+/// What an experiment directory was started with; a rerun must agree with it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Plan {
+    /// Seeds 0..seeds.
+    pub seeds: u64,
+    /// Budget of every training run (time or env steps).
+    pub budget_per_run: String,
+    /// Episodes per evaluation cell.
+    pub episodes: u64,
+    /// The training configuration (TOML of `TrainConfig`), before algo/scenarios/seed/budget.
+    pub config: String,
+    /// Path of the config file it came from, if any (for the report).
+    pub config_file: Option<String>,
+    /// The config file's comment lines: why its values differ from SPEC.
+    #[serde(default)]
+    pub config_notes: Vec<String>,
+}
+
+/// One finished training run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunDone {
+    /// Training wall time, seconds (summed over interrupted attempts).
+    pub wall_s: f64,
+    /// Env steps the learner received.
+    pub env_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+}
+
+/// One evaluation cell: a controller on a scenario for one seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Cell {
+    /// `maupg`, `maddpg-<trained scenario>`, `qlb`, `random` or `none`.
+    pub controller: String,
+    /// Scenario evaluated on.
+    pub scenario: String,
+    /// Seed of the training run (and of the evaluation episodes).
+    pub seed: u64,
+    /// Episode seed base.
+    pub eval_seed: u64,
+    /// Episodes.
+    pub episodes: u64,
+    /// Mean over episodes of the average residual threat.
+    pub avg_rt: f64,
+    /// Half-width of its 95% CI over episodes.
+    pub avg_rt_ci95: f64,
+    /// Average threat to the VIP without bodyguards' cover (TT).
+    pub avg_tt: f64,
+    /// Fraction of episodes reaching the goal.
+    pub goal_reached: f64,
+    /// Evaluation wall time, seconds.
+    pub wall_s: f64,
+}
+
+/// One training run of the plan.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// `maddpg` or `maupg`.
+    pub algo: &'static str,
+    /// Scenario id trained on (MADDPG) or None (MAUPG: all four).
+    pub scenario: Option<usize>,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl RunSpec {
+    /// Directory name under `runs/`.
+    pub fn name(&self) -> String {
+        match self.scenario {
+            Some(s) => format!("maddpg-{}-seed{}", REGISTRY[s].name, self.seed),
+            None => format!("maupg-all-seed{}", self.seed),
+        }
+    }
+
+    /// The evaluation label of its policy.
+    pub fn controller(&self) -> String {
+        match self.scenario {
+            Some(s) => format!("maddpg-{}", REGISTRY[s].name),
+            None => "maupg".into(),
+        }
+    }
+}
+
+/// Every training run, seed-major, MADDPG per scenario first then MAUPG.
+pub fn runs(seeds: u64) -> Vec<RunSpec> {
+    let mut v = Vec::new();
+    for seed in 0..seeds {
+        for s in 0..REGISTRY.len() {
+            v.push(RunSpec { algo: "maddpg", scenario: Some(s), seed });
+        }
+        v.push(RunSpec { algo: "maupg", scenario: None, seed });
+    }
+    v
+}
+
+/// Write `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}
+
+/// Read a JSON file.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
+}
+
+fn unix_time() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+/// Arguments of `experiment paper`.
+pub struct PaperArgs {
+    /// Seeds.
+    pub seeds: u64,
+    /// Budget per training run.
+    pub budget_per_run: String,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Training configuration (file, with flags applied).
+    pub cfg: TrainConfig,
+    /// Config file path, for the report.
+    pub config_file: Option<PathBuf>,
+    /// Episodes per cell.
+    pub episodes: u64,
+    /// The command line, for the report.
+    pub command: String,
+}
+
+fn check_plan(dir: &Path, plan: &Plan) -> Result<()> {
+    let path = dir.join("experiment.json");
+    if !path.exists() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        return write_atomic(&path, serde_json::to_string_pretty(plan)?.as_bytes());
+    }
+    let old: Plan = read_json(&path)?;
+    let mut diffs = Vec::new();
+    if old.budget_per_run != plan.budget_per_run {
+        diffs
+            .push(format!("--budget-per-run {} (now {})", old.budget_per_run, plan.budget_per_run));
+    }
+    if old.episodes != plan.episodes {
+        diffs.push(format!("--episodes {} (now {})", old.episodes, plan.episodes));
+    }
+    if old.config != plan.config {
+        diffs.push("another training configuration".into());
+    }
+    if !diffs.is_empty() {
+        bail!(
+            "{} holds an experiment started with {}; rerun with the same arguments to continue \
+             it, or choose another --out",
+            dir.display(),
+            diffs.join(", ")
+        );
+    }
+    if old.seeds != plan.seeds {
+        // More seeds extend the experiment; fewer only report on the first ones.
+        write_atomic(&path, serde_json::to_string_pretty(plan)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Run (or continue) the experiment and write its report.
+pub fn paper(a: PaperArgs) -> Result<()> {
+    if a.seeds == 0 || a.episodes == 0 {
+        bail!("--seeds and --episodes must be at least 1");
+    }
+    Budget::parse(&a.budget_per_run)?;
+    a.cfg.validate()?;
+    let plan = Plan {
+        seeds: a.seeds,
+        budget_per_run: a.budget_per_run.clone(),
+        episodes: a.episodes,
+        config: a.cfg.to_toml(),
+        config_file: a.config_file.as_ref().map(|p| p.display().to_string()),
+        config_notes: a
+            .config_file
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .map(|t| {
+                t.lines()
+                    .filter_map(|l| l.trim().strip_prefix('#').map(|c| c.trim().to_string()))
+                    .collect()
+            })
+            .unwrap_or_default(),
+    };
+    check_plan(&a.out, &plan)?;
+    let mut commands: Vec<String> = read_json(&a.out.join("commands.json")).unwrap_or_default();
+    commands.push(a.command.clone());
+    write_atomic(
+        &a.out.join("commands.json"),
+        serde_json::to_string_pretty(&commands)?.as_bytes(),
+    )?;
+
+    let all = runs(a.seeds);
+    for (n, spec) in all.iter().enumerate() {
+        let dir = a.out.join("runs").join(spec.name());
+        if dir.join("done.json").exists() {
+            continue;
+        }
+        let mut cfg = a.cfg.clone();
+        cfg.algo = spec.algo.into();
+        cfg.scenarios = match spec.scenario {
+            Some(s) => REGISTRY[s].name.into(),
+            None => "all".into(),
+        };
+        cfg.seed = spec.seed;
+        cfg.budget = a.budget_per_run.clone();
+        if dir.exists() {
+            // An attempt that did not finish: keep it aside, start the run again.
+            let aside = dir.with_extension(format!("interrupted-{}", unix_time()));
+            std::fs::rename(&dir, &aside)
+                .with_context(|| format!("moving {} aside", dir.display()))?;
+            eprintln!("kept the unfinished attempt as {}", aside.display());
+        }
+        eprintln!(
+            "[{}/{}] {} seed {}: training on {} (budget {})",
+            n + 1,
+            all.len(),
+            spec.algo,
+            spec.seed,
+            cfg.scenarios,
+            cfg.budget
+        );
+        let fit: Fit = crate::train::fit(&Run { cfg, dir: dir.clone() }, false, true)?;
+        if fit.interrupted {
+            bail!(
+                "interrupted during {}; its checkpoint is kept: rerun the same command to continue",
+                spec.name()
+            );
+        }
+        let summary: serde_json::Value = read_json(&dir.join("summary.json"))?;
+        let done = RunDone {
+            wall_s: summary["training_wall_s"].as_f64().unwrap_or(fit.wall_s),
+            env_steps: summary["learner"]["env_steps_received"].as_u64().unwrap_or(0),
+            updates: summary["learner"]["updates"].as_u64().unwrap_or(0),
+        };
+        eprintln!(
+            "      done in {:.0}s: {} env steps, {} updates",
+            done.wall_s, done.env_steps, done.updates
+        );
+        write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&done)?.as_bytes())?;
+    }
+
+    evaluate(&a.out, a.seeds, a.episodes)?;
+    crate::report::write(&a.out)
+}
+
+/// Every evaluation cell not yet on disk.
+fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
+    let n_sc = REGISTRY.len();
+    for seed in 0..seeds {
+        let dir = out.join("eval").join(format!("seed{seed}"));
+        std::fs::create_dir_all(&dir)?;
+        let eval_seed = EVAL_SEED_BASE + seed;
+        let mut todo: Vec<(String, Option<PathBuf>)> = runs(seeds)
+            .into_iter()
+            .filter(|r| r.seed == seed)
+            .map(|r| (r.controller(), Some(out.join("runs").join(r.name()))))
+            .collect();
+        for k in [ControllerKind::Qlb, ControllerKind::Random, ControllerKind::None] {
+            todo.push((k.to_string(), None));
+        }
+        for (label, run_dir) in todo {
+            let missing: Vec<usize> = (0..n_sc)
+                .filter(|&s| !dir.join(format!("{label}__{}.json", REGISTRY[s].name)).exists())
+                .collect();
+            if missing.is_empty() {
+                continue;
+            }
+            eprintln!("evaluating {label} seed {seed} on {} scenario(s)", missing.len());
+            let mut policy = match &run_dir {
+                Some(d) => Some(
+                    PolicyController::load(d)
+                        .with_context(|| format!("loading the policy of {}", d.display()))?,
+                ),
+                None => None,
+            };
+            for s in missing {
+                let t = Instant::now();
+                let sim = match &policy {
+                    Some(p) => p.meta.sim.clone(),
+                    None => bodyguard_shared::SimConfig::default(),
+                };
+                let eps = match policy.as_mut() {
+                    Some(p) => {
+                        let onehot = p.onehot();
+                        run_episodes(s, p, true, onehot, episodes, eval_seed, &sim)
+                    }
+                    None => {
+                        let kind: ControllerKind = label.parse().map_err(anyhow::Error::msg)?;
+                        let mut c = scripted(kind, &sim, eval_seed ^ (0xA5A5_0000 + s as u64));
+                        run_episodes(
+                            s,
+                            c.as_mut(),
+                            kind.has_guards(),
+                            false,
+                            episodes,
+                            eval_seed,
+                            &sim,
+                        )
+                    }
+                };
+                let row = summarise(s, &label, &eps);
+                let cell = Cell {
+                    controller: label.clone(),
+                    scenario: row.scenario.clone(),
+                    seed,
+                    eval_seed,
+                    episodes: row.episodes,
+                    avg_rt: row.avg_rt,
+                    avg_rt_ci95: row.avg_rt_ci95,
+                    avg_tt: row.avg_tt,
+                    goal_reached: row.goal_reached,
+                    wall_s: t.elapsed().as_secs_f64(),
+                };
+                let path = dir.join(format!("{label}__{}.json", row.scenario));
+                write_atomic(&path, serde_json::to_string_pretty(&cell)?.as_bytes())?;
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,439 @@
+//! `bodyguard report DIR`: the experiment report (`report.md` and its figures) from the files
+//! `bodyguard experiment paper` saved, without training or evaluating anything.
+
+use crate::experiment::{read_json, runs, Cell, Plan, RunDone, EVAL_SEED_BASE};
+use crate::figures::{self, Curve, Panel};
+use anyhow::{bail, Context, Result};
+use bodyguard_actor::scenario::REGISTRY;
+use bodyguard_actor::stats::mean_ci95;
+use bodyguard_shared::TrainConfig;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Methods of the comparison, in table order.
+const METHODS: [&str; 5] = ["maupg", "maddpg (own)", "qlb", "random", "none"];
+
+/// Mean over seeds with a 95% CI; with one seed, that seed's CI over episodes.
+#[derive(Debug, Clone, Copy)]
+pub struct Stat {
+    /// Mean of the per-seed averages.
+    pub mean: f64,
+    /// Half-width of the 95% CI.
+    pub ci: f64,
+    /// Seeds behind it.
+    pub n: usize,
+}
+
+impl Stat {
+    fn of(cells: &[&Cell]) -> Option<Stat> {
+        match cells.len() {
+            0 => None,
+            1 => Some(Stat { mean: cells[0].avg_rt, ci: cells[0].avg_rt_ci95, n: 1 }),
+            n => {
+                let xs: Vec<f64> = cells.iter().map(|c| c.avg_rt).collect();
+                let (mean, ci) = mean_ci95(&xs);
+                Some(Stat { mean, ci, n })
+            }
+        }
+    }
+
+    /// Entirely below `o`: the CIs do not overlap.
+    pub fn clearly_below(&self, o: &Stat) -> bool {
+        self.mean + self.ci < o.mean - o.ci
+    }
+
+    fn show(&self) -> String {
+        format!("{:.4} ± {:.4}", self.mean, self.ci)
+    }
+}
+
+/// Everything saved under an experiment directory.
+pub struct Results {
+    /// The plan.
+    pub plan: Plan,
+    /// Evaluation cells by (controller, scenario), seeds in order.
+    pub cells: BTreeMap<(String, String), Vec<Cell>>,
+    /// Finished runs by directory name.
+    pub runs: BTreeMap<String, RunDone>,
+    /// Commands that built it.
+    pub commands: Vec<String>,
+}
+
+/// Read the saved results of `dir`.
+pub fn load(dir: &Path) -> Result<Results> {
+    let plan: Plan = read_json(&dir.join("experiment.json"))
+        .with_context(|| format!("{} is not an experiment directory", dir.display()))?;
+    let mut cells: BTreeMap<(String, String), Vec<Cell>> = BTreeMap::new();
+    let mut runs_done = BTreeMap::new();
+    for seed in 0..plan.seeds {
+        let edir = dir.join("eval").join(format!("seed{seed}"));
+        if let Ok(rd) = std::fs::read_dir(&edir) {
+            let mut paths: Vec<_> = rd.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+            paths.sort();
+            for p in paths.into_iter().filter(|p| p.extension().is_some_and(|e| e == "json")) {
+                let c: Cell = read_json(&p)?;
+                cells.entry((c.controller.clone(), c.scenario.clone())).or_default().push(c);
+            }
+        }
+    }
+    for r in runs(plan.seeds) {
+        let p = dir.join("runs").join(r.name()).join("done.json");
+        if p.exists() {
+            runs_done.insert(r.name(), read_json::<RunDone>(&p)?);
+        }
+    }
+    let commands = read_json(&dir.join("commands.json")).unwrap_or_default();
+    Ok(Results { plan, cells, runs: runs_done, commands })
+}
+
+impl Results {
+    /// The statistic of `controller` on `scenario` over the seeds evaluated.
+    pub fn stat(&self, controller: &str, scenario: &str) -> Option<Stat> {
+        let v = self.cells.get(&(controller.to_string(), scenario.to_string()))?;
+        Stat::of(&v.iter().collect::<Vec<_>>())
+    }
+
+    fn method(&self, method: &str, scenario: &str) -> Option<Stat> {
+        match method {
+            "maddpg (own)" => self.stat(&format!("maddpg-{scenario}"), scenario),
+            m => self.stat(m, scenario),
+        }
+    }
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Keys whose value in `cfg` differs from the SPEC defaults (`TrainConfig::default()`),
+/// ignoring what the experiment sets per run.
+fn changed_defaults(cfg: &str) -> Vec<(String, String, String)> {
+    let per_run = ["algo", "scenarios", "seed", "budget", "eval_episodes"];
+    let ours: toml::Table = toml::from_str(cfg).unwrap_or_default();
+    let spec: toml::Table = toml::from_str(&TrainConfig::default().to_toml()).unwrap_or_default();
+    let mut out = Vec::new();
+    fn walk(
+        prefix: &str,
+        a: &toml::Table,
+        b: &toml::Table,
+        skip: &[&str],
+        out: &mut Vec<(String, String, String)>,
+    ) {
+        for (k, v) in a {
+            if prefix.is_empty() && skip.contains(&k.as_str()) {
+                continue;
+            }
+            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            match (v, b.get(k)) {
+                (toml::Value::Table(ta), Some(toml::Value::Table(tb))) => {
+                    walk(&key, ta, tb, &[], out)
+                }
+                (va, Some(vb)) if va != vb => out.push((key, vb.to_string(), va.to_string())),
+                (va, None) => out.push((key, "(none)".into(), va.to_string())),
+                _ => {}
+            }
+        }
+    }
+    walk("", &ours, &spec, &per_run, &mut out);
+    out
+}
+
+/// Write `report.md` and the figures into `dir`.
+pub fn write(dir: &Path) -> Result<()> {
+    let r = load(dir)?;
+    if r.cells.is_empty() {
+        bail!(
+            "{} has no evaluation results yet; run `bodyguard experiment paper` first",
+            dir.display()
+        );
+    }
+    let names: Vec<String> = REGISTRY.iter().map(|e| e.name.to_string()).collect();
+    let short: Vec<String> = names.iter().map(|n| n.to_uppercase()).collect();
+
+    // Figures.
+    let nan = Stat { mean: f64::NAN, ci: f64::NAN, n: 0 };
+    let matrix: Vec<Vec<Stat>> = names
+        .iter()
+        .map(|tr| {
+            names.iter().map(|ev| r.stat(&format!("maddpg-{tr}"), ev).unwrap_or(nan)).collect()
+        })
+        .collect();
+    let rows: Vec<String> = short.iter().map(|s| format!("MADDPG {s}")).collect();
+    figures::heatmap(
+        &dir.join("confusion.png"),
+        "MADDPG TRAINED ON ROW, EVALUATED ON COLUMN: AVERAGE RESIDUAL THREAT",
+        &rows,
+        &short,
+        &matrix.iter().map(|row| row.iter().map(|s| s.mean).collect()).collect::<Vec<_>>(),
+    )?;
+    let bars: Vec<Vec<(f64, f64)>> = METHODS
+        .iter()
+        .map(|m| {
+            names
+                .iter()
+                .map(|s| r.method(m, s).map(|st| (st.mean, st.ci)).unwrap_or((f64::NAN, f64::NAN)))
+                .collect()
+        })
+        .collect();
+    let method_labels: Vec<String> = METHODS.iter().map(|m| m.to_uppercase()).collect();
+    figures::grouped_bars(
+        &dir.join("comparison.png"),
+        "AVERAGE RESIDUAL THREAT PER SCENARIO (LOWER IS BETTER)",
+        &short,
+        &method_labels,
+        &bars,
+    )?;
+    let mut ps = Vec::new();
+    for (si, name) in names.iter().enumerate() {
+        let mut curves = Vec::new();
+        for seed in 0..r.plan.seeds {
+            for (colour, run) in [
+                (0usize, format!("maupg-all-seed{seed}")),
+                (1, format!("maddpg-{name}-seed{seed}")),
+            ] {
+                let m = dir.join("runs").join(&run).join("metrics.csv");
+                if let Ok((x, series)) = crate::plot::read_metrics(&m) {
+                    if let Some((_, y)) = series.into_iter().find(|(n, _)| n == name) {
+                        let label = if colour == 0 { "MAUPG" } else { "MADDPG (OWN)" };
+                        // Before a scenario's first episode its recent RT reads 0: skip those.
+                        let (x, y): (Vec<f64>, Vec<f64>) = x
+                            .iter()
+                            .zip(&y)
+                            .filter(|(_, &v)| v > 0.0)
+                            .map(|(a, b)| (*a, *b))
+                            .unzip();
+                        curves.push(Curve { label: label.into(), colour, x, y });
+                    }
+                }
+            }
+        }
+        let mut levels = Vec::new();
+        for (colour, m) in [(2usize, "qlb"), (3, "random")] {
+            if let Some(s) = r.stat(m, name) {
+                levels.push((m.to_uppercase(), colour, s.mean));
+            }
+        }
+        let _ = si;
+        ps.push(Panel { title: short[si].clone(), curves, levels });
+    }
+    figures::panels(
+        &dir.join("learning_curves.png"),
+        "RECENT RESIDUAL THREAT DURING TRAINING (ALL SEEDS, DASHED: EVALUATED BASELINES)",
+        "ENV STEPS OF THE RUN",
+        &ps,
+        2,
+    )?;
+
+    // The text.
+    let mut md = String::new();
+    let train_wall: f64 = r.runs.values().map(|d| d.wall_s).sum();
+    let eval_wall: f64 = r.cells.values().flatten().map(|c| c.wall_s).sum();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+    let seeds_done = (0..r.plan.seeds)
+        .filter(|s| {
+            runs(r.plan.seeds)
+                .iter()
+                .filter(|x| x.seed == *s)
+                .all(|x| r.runs.contains_key(&x.name()))
+        })
+        .count();
+    writeln!(md, "# The paper's experiments on this implementation\n")?;
+    writeln!(
+        md,
+        "Generated by `bodyguard report` from the results of `bodyguard experiment paper` in this \
+         directory. Lower average residual threat (RT) is better.\n"
+    )?;
+    writeln!(
+        md,
+        "- Command(s): {}",
+        r.commands.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", then ")
+    )?;
+    writeln!(
+        md,
+        "- Machine: {cores} cores ({}). Wall time: {:.1} min training ({} runs), {:.1} min evaluation.",
+        cpu_model(),
+        train_wall / 60.0,
+        r.runs.len(),
+        eval_wall / 60.0
+    )?;
+    writeln!(
+        md,
+        "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`; {} episodes per \
+         evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same for every controller.",
+        r.plan.seeds, r.plan.budget_per_run, r.plan.episodes
+    )?;
+    writeln!(
+        md,
+        "- Error bars: 95% CI of the mean over seeds (Student t); where only one seed is in, the \
+         CI over that seed's episodes.\n"
+    )?;
+    let changed = changed_defaults(&r.plan.config);
+    writeln!(md, "## Training configuration: changes from SPEC\n")?;
+    if changed.is_empty() {
+        writeln!(md, "None: the SPEC/reference defaults.\n")?;
+    } else {
+        writeln!(md, "| key | SPEC default | here |\n|---|---|---|")?;
+        for (k, a, b) in &changed {
+            writeln!(md, "| `{k}` | {a} | {b} |")?;
+        }
+        writeln!(md)?;
+    }
+    if !r.plan.config_notes.is_empty() {
+        writeln!(md, "Why (from {}):\n", r.plan.config_file.as_deref().unwrap_or("the config"))?;
+        for l in &r.plan.config_notes {
+            writeln!(md, "> {l}")?;
+        }
+        writeln!(md)?;
+    }
+
+    writeln!(md, "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB\n")?;
+    writeln!(md, "![comparison](comparison.png)\n")?;
+    writeln!(
+        md,
+        "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) |",
+        METHODS.iter().map(|m| m.to_uppercase()).collect::<Vec<_>>().join(" | ")
+    )?;
+    writeln!(md, "|---|{}---|---|", "---|".repeat(METHODS.len()))?;
+    let mut beats_qlb = 0;
+    let mut not_worse_than_maddpg = 0;
+    let mut claim2_lines = Vec::new();
+    for name in &names {
+        let s: Vec<Option<Stat>> = METHODS.iter().map(|m| r.method(m, name)).collect();
+        let cells: Vec<String> =
+            s.iter().map(|x| x.map(|x| x.show()).unwrap_or("-".into())).collect();
+        let (vs_qlb, vs_own) = match (s[0], s[1], s[2]) {
+            (Some(u), Some(d), Some(q)) => {
+                let a = u.clearly_below(&q);
+                let b = !d.clearly_below(&u);
+                beats_qlb += a as usize;
+                not_worse_than_maddpg += b as usize;
+                claim2_lines.push(format!(
+                    "{name}: MAUPG {:.4} vs QLB {:.4} ({:+.0}%), vs MADDPG (own) {:.4} ({:+.0}%)",
+                    u.mean,
+                    q.mean,
+                    100.0 * (u.mean / q.mean - 1.0),
+                    d.mean,
+                    100.0 * (u.mean / d.mean - 1.0)
+                ));
+                (if a { "yes" } else { "no" }, if b { "yes" } else { "no (MADDPG CI-below)" })
+            }
+            _ => ("-", "-"),
+        };
+        writeln!(md, "| {name} | {} | {vs_qlb} | {vs_own} |", cells.join(" | "))?;
+    }
+    writeln!(
+        md,
+        "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
+    )?;
+
+    writeln!(md, "## Experiment 1: confusion matrix of scenario-specific MADDPG\n")?;
+    writeln!(md, "![confusion](confusion.png)\n")?;
+    writeln!(md, "Rows: trained on; columns: evaluated on.\n")?;
+    writeln!(md, "| trained on \\ evaluated on | {} |", names.join(" | "))?;
+    writeln!(md, "|---|{}", "---|".repeat(names.len()))?;
+    for (i, tr) in names.iter().enumerate() {
+        let cells: Vec<String> = matrix[i]
+            .iter()
+            .enumerate()
+            .map(|(j, s)| {
+                if s.n == 0 {
+                    "-".into()
+                } else if i == j {
+                    format!("**{}**", s.show())
+                } else {
+                    s.show()
+                }
+            })
+            .collect();
+        writeln!(md, "| {tr} | {} |", cells.join(" | "))?;
+    }
+    for m in ["maupg", "qlb", "random", "none"] {
+        let cells: Vec<String> =
+            names.iter().map(|s| r.stat(m, s).map(|x| x.show()).unwrap_or("-".into())).collect();
+        writeln!(md, "| *{m} (reference)* | {} |", cells.join(" | "))?;
+    }
+    let mut off = 0;
+    let mut off_worse = 0;
+    let mut off_clearly = 0;
+    for j in 0..names.len() {
+        for i in 0..names.len() {
+            if i == j || matrix[i][j].n == 0 || matrix[j][j].n == 0 {
+                continue;
+            }
+            off += 1;
+            off_worse += (matrix[i][j].mean > matrix[j][j].mean) as usize;
+            off_clearly += matrix[j][j].clearly_below(&matrix[i][j]) as usize;
+        }
+    }
+    writeln!(md)?;
+
+    writeln!(md, "## The paper's claims, checked\n")?;
+    writeln!(
+        md,
+        "1. *Specialists do not transfer* (off-diagonal worse than the diagonal of its column): \
+         {off_worse} of {off} off-diagonal cells are worse than the diagonal, {off_clearly} of \
+         them with CIs apart. {}",
+        if off > 0 && off_worse == off {
+            "The claim holds."
+        } else {
+            "The claim holds only in part."
+        }
+    )?;
+    writeln!(
+        md,
+        "2. *MAUPG at least as good as scenario-specific MADDPG and better than QLB, on every \
+         scenario*: MAUPG is not worse than MADDPG (own) on {not_worse_than_maddpg} of {n} \
+         scenarios and below QLB with CIs apart on {beats_qlb} of {n}. {}",
+        if beats_qlb == names.len() && not_worse_than_maddpg == names.len() {
+            "The claim holds."
+        } else {
+            "The claim does not hold in full."
+        },
+        n = names.len()
+    )?;
+    for l in &claim2_lines {
+        writeln!(md, "   - {l}")?;
+    }
+    writeln!(md, "\n## Learning curves\n\n![learning curves](learning_curves.png)\n")?;
+    writeln!(md, "## Training runs\n\n| run | wall s | env steps | updates |\n|---|---|---|---|")?;
+    for (name, d) in &r.runs {
+        writeln!(md, "| {name} | {:.0} | {} | {} |", d.wall_s, d.env_steps, d.updates)?;
+    }
+    std::fs::write(dir.join("report.md"), md)?;
+    eprintln!("wrote {}", dir.join("report.md").display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn changed_defaults_lists_only_differences() {
+        let mut c = TrainConfig::default();
+        c.learn.lr = 0.001;
+        c.seed = 7; // set per run: not a change of defaults
+        let d = changed_defaults(&c.to_toml());
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert_eq!(d[0].0, "learn.lr");
+    }
+
+    #[test]
+    fn clearly_below_needs_separate_intervals() {
+        let a = Stat { mean: 0.1, ci: 0.02, n: 3 };
+        let b = Stat { mean: 0.15, ci: 0.02, n: 3 };
+        let c = Stat { mean: 0.13, ci: 0.02, n: 3 };
+        assert!(a.clearly_below(&b));
+        assert!(!a.clearly_below(&c));
+        assert!(!b.clearly_below(&a));
+    }
+}
