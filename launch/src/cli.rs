@@ -144,6 +144,10 @@ struct TrainArgs {
     /// Serial mode: simulation and learning in this one process, no IPC.
     #[arg(long)]
     serial: bool,
+    /// Continue the stopped run in RUN_DIR from its latest checkpoint (weights, optimiser
+    /// state, targets, counters) with its own config.toml; `--budget` may extend it.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "algo", "scenarios", "envs_per_actor", "seed", "run_dir", "actors", "serial"])]
+    resume: Option<PathBuf>,
     /// Only the final table on stdout; no progress lines.
     #[arg(long)]
     quiet: bool,
@@ -235,6 +239,22 @@ fn controller_kind(s: &str) -> Result<ControllerKind> {
 }
 
 fn train(a: TrainArgs) -> Result<()> {
+    if let Some(dir) = &a.resume {
+        let path = dir.join("config.toml");
+        if !path.exists() {
+            bail!("{} is not a run directory (no config.toml)", dir.display());
+        }
+        let mut cfg = bodyguard_shared::TrainConfig::load(&path)?;
+        if let Some(v) = a.budget {
+            cfg.budget = v;
+        }
+        if let Some(v) = a.eval_episodes {
+            cfg.eval_episodes = v;
+        }
+        let run = crate::train::Run { cfg, dir: dir.clone(), resume: true };
+        let rows = crate::train::train(&run, false, a.quiet)?;
+        return print_rows(&rows, a.json);
+    }
     let mut cfg = match &a.config {
         Some(p) => bodyguard_shared::TrainConfig::load(p)?,
         None => bodyguard_shared::TrainConfig::default(),
@@ -261,11 +281,16 @@ fn train(a: TrainArgs) -> Result<()> {
         cfg.eval_episodes = v;
     }
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
-    let rows = crate::train::train(&crate::train::Run { cfg, dir }, a.serial, a.quiet)?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&rows_json(&rows))?);
+    let run = crate::train::Run { cfg, dir, resume: false };
+    let rows = crate::train::train(&run, a.serial, a.quiet)?;
+    print_rows(&rows, a.json)
+}
+
+fn print_rows(rows: &[EvalRow], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows_json(rows))?);
     } else {
-        print!("{}", eval_table(&rows));
+        print!("{}", eval_table(rows));
     }
     Ok(())
 }

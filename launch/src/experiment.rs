@@ -241,23 +241,25 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         };
         cfg.seed = spec.seed;
         cfg.budget = a.budget_per_run.clone();
-        if dir.exists() {
-            // An attempt that did not finish: keep it aside, start the run again.
+        let resume = dir.join("checkpoints/latest.json").exists();
+        if dir.exists() && !resume {
+            // An attempt cut short before its first checkpoint: keep it aside, start again.
             let aside = dir.with_extension(format!("interrupted-{}", unix_time()));
             std::fs::rename(&dir, &aside)
                 .with_context(|| format!("moving {} aside", dir.display()))?;
             eprintln!("kept the unfinished attempt as {}", aside.display());
         }
         eprintln!(
-            "[{}/{}] {} seed {}: training on {} (budget {})",
+            "[{}/{}] {} seed {}: {} on {} (budget {})",
             n + 1,
             all.len(),
             spec.algo,
             spec.seed,
+            if resume { "continuing from its checkpoint" } else { "training" },
             cfg.scenarios,
             cfg.budget
         );
-        let fit: Fit = crate::train::fit(&Run { cfg, dir: dir.clone() }, false, true)?;
+        let fit: Fit = crate::train::fit(&Run { cfg, dir: dir.clone(), resume }, false, true)?;
         if fit.interrupted {
             bail!(
                 "interrupted during {}; its checkpoint is kept: rerun the same command to continue",

@@ -88,8 +88,7 @@ pub fn heatmap(
     for (i, name) in rows.iter().enumerate() {
         let y = top + cell_h * i as i32;
         c.text(12, y + cell_h / 2 - 5, name, 2, INK);
-        for j in 0..cols.len() {
-            let v = values[i][j];
+        for (j, &v) in values[i].iter().enumerate().take(cols.len()) {
             let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.0 };
             let col = RAMP + (t * (RAMP_LEN - 1) as f64).round() as u8;
             let x = left + cell_w * j as i32;

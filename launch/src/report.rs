@@ -364,14 +364,15 @@ pub fn write(dir: &Path) -> Result<()> {
     let mut off = 0;
     let mut off_worse = 0;
     let mut off_clearly = 0;
-    for j in 0..names.len() {
-        for i in 0..names.len() {
-            if i == j || matrix[i][j].n == 0 || matrix[j][j].n == 0 {
+    for (i, row) in matrix.iter().enumerate() {
+        for (j, cell) in row.iter().enumerate() {
+            let diag = &matrix[j][j];
+            if i == j || cell.n == 0 || diag.n == 0 {
                 continue;
             }
             off += 1;
-            off_worse += (matrix[i][j].mean > matrix[j][j].mean) as usize;
-            off_clearly += matrix[j][j].clearly_below(&matrix[i][j]) as usize;
+            off_worse += (cell.mean > diag.mean) as usize;
+            off_clearly += diag.clearly_below(cell) as usize;
         }
     }
     writeln!(md)?;

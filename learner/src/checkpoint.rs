@@ -1,7 +1,10 @@
 //! Checkpoints: every tensor of the learner (networks, targets, Adam moments) in one
-//! safetensors file, and a JSON file beside it with the counters, seeds and resolved
-//! configuration. Both are written to a temporary name and renamed, the tensors first, so a
-//! crash mid-save leaves the previous checkpoint whole.
+//! safetensors file, and `latest.json` beside it with the counters, seeds, resolved
+//! configuration and the name of that tensor file. A save writes a new tensor file
+//! (`tensors-<updates>.safetensors`, through a temporary name and a rename), then replaces
+//! `latest.json` the same way: that rename is the commit. A crash at any point leaves a
+//! `latest.json` that names a complete tensor file of the same save, so the previous checkpoint
+//! stays whole and loadable. The previous tensor file is kept, older ones are removed.
 
 use crate::maddpg::Maddpg;
 use crate::nets::StackedMlp;
@@ -19,8 +22,11 @@ pub const FORMAT_VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// No checkpoint where one was expected.
-    #[error("no checkpoint in {0} (expected checkpoints/latest.json and latest.safetensors)")]
+    #[error("no checkpoint in {0} (expected checkpoints/latest.json and its tensor file)")]
     Missing(String),
+    /// A tensor holds NaN or infinity: refused rather than written over a good checkpoint.
+    #[error("refusing to checkpoint non-finite values in {0} (the previous checkpoint is kept)")]
+    NonFinite(String),
     /// Reading or writing failed.
     #[error("checkpoint I/O on {path}: {source}")]
     Io {
@@ -80,6 +86,22 @@ pub struct CheckpointMeta {
     pub learn: LearnConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
+    /// The tensor file of this checkpoint, in the same folder.
+    #[serde(default = "legacy_tensor_file")]
+    pub tensors: String,
+    /// Transition batches received (learner counter, continued on resume).
+    #[serde(default)]
+    pub batches_received: u64,
+    /// Env steps received per scenario id.
+    #[serde(default)]
+    pub env_steps_by_scenario: Vec<u64>,
+    /// Learner incarnation that wrote it (0, +1 per restart or resume).
+    #[serde(default)]
+    pub epoch: u64,
+}
+
+fn legacy_tensor_file() -> String {
+    "latest.safetensors".into()
 }
 
 impl CheckpointMeta {
@@ -136,7 +158,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
-/// Write `m` and `meta` as the run's latest checkpoint.
+/// Write `m` and `meta` as the run's latest checkpoint (`meta.tensors` is set here).
 pub fn save(run_dir: &Path, m: &Maddpg, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
     let dir = checkpoint_dir(run_dir);
     std::fs::create_dir_all(&dir).map_err(io(&dir))?;
@@ -145,6 +167,13 @@ pub fn save(run_dir: &Path, m: &Maddpg, meta: &CheckpointMeta) -> Result<(), Che
         .iter()
         .map(|(n, t)| (n.clone(), to_bytes(t), t.size().iter().map(|&d| d as usize).collect()))
         .collect();
+    for (n, b, _) in &bytes {
+        let finite =
+            b.chunks_exact(4).all(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).is_finite());
+        if !finite {
+            return Err(CheckpointError::NonFinite(n.clone()));
+        }
+    }
     let views: Vec<(String, TensorView<'_>)> = bytes
         .iter()
         .map(|(n, b, s)| {
@@ -153,13 +182,29 @@ pub fn save(run_dir: &Path, m: &Maddpg, meta: &CheckpointMeta) -> Result<(), Che
         })
         .collect();
     let info = HashMap::from([("layout_hash".to_string(), meta.layout_hash.clone())]);
-    let st = dir.join("latest.safetensors");
+    let name = format!("tensors-{:010}.safetensors", meta.updates);
+    let st = dir.join(&name);
     let data = safetensors::tensor::serialize(views, &Some(info)).map_err(|e| {
         CheckpointError::Corrupt { path: st.display().to_string(), message: e.to_string() }
     })?;
+    let previous = load_meta(run_dir).ok().map(|p| p.tensors);
     write_atomic(&st, &data)?;
-    let json = serde_json::to_vec_pretty(meta).expect("meta serialises");
-    write_atomic(&dir.join("latest.json"), &json)
+    let mut meta = meta.clone();
+    meta.tensors = name.clone();
+    let json = serde_json::to_vec_pretty(&meta).expect("meta serialises");
+    write_atomic(&dir.join("latest.json"), &json)?;
+    // Keep this save's tensors and the previous save's; remove older ones and stray temps.
+    if let Ok(rd) = std::fs::read_dir(&dir) {
+        for e in rd.flatten() {
+            let f = e.file_name().to_string_lossy().into_owned();
+            let stale_tensors =
+                f.ends_with(".safetensors") && f != name && Some(f.as_str()) != previous.as_deref();
+            if stale_tensors || f.ends_with(".tmp") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Read the run's latest checkpoint's metadata.
@@ -194,7 +239,8 @@ pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
 
 /// Load every tensor of the run's latest checkpoint into `m`, whose layout must match.
 pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(), CheckpointError> {
-    let path = checkpoint_dir(run_dir).join("latest.safetensors");
+    let meta = load_meta(run_dir)?;
+    let path = checkpoint_dir(run_dir).join(&meta.tensors);
     if !path.exists() {
         return Err(CheckpointError::Missing(run_dir.display().to_string()));
     }
@@ -231,6 +277,27 @@ pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(),
         });
     }
     Ok(())
+}
+
+/// Continue from the run's latest checkpoint: every tensor (networks, targets, Adam moments)
+/// into `m`, whose layout must be the checkpoint's, and the update and Adam step counters.
+/// Returns the metadata (the caller restores its own counters from it).
+pub fn resume(run_dir: &Path, m: &mut Maddpg) -> Result<CheckpointMeta, CheckpointError> {
+    let meta = load_meta(run_dir)?;
+    if meta.layout() != m.layout {
+        return Err(CheckpointError::Layout(format!(
+            "{} holds networks {:?}, the run's config.toml asks for {:?}",
+            checkpoint_dir(run_dir).display(),
+            meta.layout(),
+            m.layout
+        )));
+    }
+    load_into(run_dir, m, false)?;
+    m.updates = meta.updates;
+    m.skipped = meta.skipped_updates;
+    m.actor_opt.t = meta.adam_steps[0];
+    m.critic_opt.t = meta.adam_steps[1];
+    Ok(meta)
 }
 
 /// The actor networks of a checkpoint, for evaluation.

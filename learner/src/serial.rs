@@ -122,6 +122,10 @@ pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> Ch
         wall_s,
         learn: spec.learn.clone(),
         sim: spec.sim.clone(),
+        tensors: String::new(),
+        batches_received: 0,
+        env_steps_by_scenario: Vec::new(),
+        epoch: 0,
     }
 }
 

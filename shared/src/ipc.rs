@@ -58,6 +58,9 @@ pub struct WeightsHeader {
     pub version: u64,
     /// Floats in the payload.
     pub len: u64,
+    /// Learner incarnation (0, then +1 per restart): a new one may start from an older
+    /// checkpoint, so actors accept its weights whatever their version.
+    pub epoch: u64,
 }
 
 /// What the launcher (or `bodyguard swap`) tells actors.
@@ -100,11 +103,14 @@ pub struct CreditMsg {
     pub allow: [u64; MAX_ACTORS],
     /// The generation of actor i that `allow[i]` refers to.
     pub generation: [u32; MAX_ACTORS],
+    /// Learner incarnation: `allow` counts env steps received by this incarnation, so an
+    /// actor restarts its own count when the epoch changes.
+    pub epoch: u64,
 }
 
 impl Default for CreditMsg {
     fn default() -> Self {
-        Self { allow: [0; MAX_ACTORS], generation: [0; MAX_ACTORS] }
+        Self { allow: [0; MAX_ACTORS], generation: [0; MAX_ACTORS], epoch: 0 }
     }
 }
 
@@ -175,6 +181,11 @@ pub struct StatusMsg {
     pub busy_s: f64,
     /// Actor: seconds of `busy_s` spent loaning, filling and sending transition samples.
     pub publish_s: f64,
+    /// Learner: its incarnation. Actor: its restart generation.
+    pub epoch: u64,
+    /// Learner: batches and rows that arrived after the env-step budget was reached (not
+    /// trained on). Actor: unused.
+    pub over_budget: u64,
 }
 
 /// Floats in one transition row: obs, action, reward, next obs, terminal flag.
@@ -201,6 +212,43 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, String> {
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
         .map_err(|e| format!("cannot create iceoryx2 node: {e:?}"))
+}
+
+/// The node of `role` in run `run_id`: named `<run_id>/<role>`, so what a run leaves behind
+/// can be told from other runs' (see [`leftovers`]).
+pub fn run_node(run_id: &str, role: &str) -> Result<Node<ipc::Service>, String> {
+    node(&format!("{run_id}/{role}"))
+}
+
+/// What of run `run_id` is still registered with iceoryx2: node names (alive or dead) and
+/// service names. Empty once every process of the run exited cleanly or was cleaned up.
+pub fn leftovers(run_id: &str) -> (Vec<String>, Vec<String>) {
+    let node_prefix = format!("{run_id}/");
+    let service_prefix = format!("{PREFIX}/{run_id}/");
+    let mut nodes = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let details = match &state {
+            NodeState::<ipc::Service>::Alive(v) => iceoryx2::node::NodeView::details(v).clone(),
+            NodeState::<ipc::Service>::Dead(v) => iceoryx2::node::NodeView::details(v).clone(),
+            _ => None,
+        };
+        if let Some(d) = details {
+            let name = d.name().to_string();
+            if name.starts_with(&node_prefix) {
+                nodes.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let mut services = Vec::new();
+    let _ = ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&service_prefix) {
+            services.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    (nodes, services)
 }
 
 /// Remove what dead processes (of any run) left behind, so a crashed run cannot wedge the next.

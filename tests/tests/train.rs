@@ -64,7 +64,7 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     let by = &s["learner"]["env_steps_by_scenario"];
     assert!(by["street"].as_u64().unwrap() > 0 && by["pie-in-the-face"].as_u64().unwrap() > 0);
     assert_eq!(by["shopping-mall"], 0);
-    assert!(run.join("checkpoints/latest.safetensors").exists());
+    assert!(run.join("checkpoints/latest.json").exists());
     assert!(run.join("metrics.csv").exists());
     assert!(run.join("eval/learning_curve.png").exists());
     assert!(run.join("eval/table.md").exists());

@@ -36,6 +36,10 @@ pub struct ActorArgs {
     /// Restart generation (0 for the first life).
     #[arg(long, default_value_t = 0)]
     pub generation: u32,
+    /// Fault injection for the fault tests: `wrong-layout` (a different layout hash), `nan`
+    /// (a NaN in every batch), `short` (a batch one float short of its header's rows).
+    #[arg(long, hide = true)]
+    pub fault: Option<String>,
 }
 
 fn make_env(
@@ -65,7 +69,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let mut scenarios = parse_scenarios(&a.scenarios)?;
     let k = cfg.envs_per_actor;
     let sizing = wire::Sizing { actors: cfg.actors };
-    let node = ipc(wire::node(&format!("actor-{}", a.actor_id)), "actor node")?;
+    let node = ipc(wire::run_node(&a.run_id, &format!("actor-{}", a.actor_id)), "actor node")?;
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
     let publisher = tx
         .publisher_builder()
@@ -115,7 +119,12 @@ pub fn run(a: ActorArgs) -> Result<()> {
             seed,
         )),
     };
-    let hash = layout.hash();
+    let fault = a.fault.as_deref().unwrap_or("");
+    if !["", "wrong-layout", "nan", "short"].contains(&fault) {
+        bail!("unknown --fault `{fault}`: expected wrong-layout, nan or short");
+    }
+    let hash = layout.hash() ^ if fault == "wrong-layout" { 1 } else { 0 };
+    let short = if fault == "short" { 1 } else { 0 };
     let onehot = spec.algo.onehot();
     let mut env_seed = seed;
     let make_all = |ids: &[usize], seed: u64| -> Vec<(usize, VecEnv)> {
@@ -131,12 +140,21 @@ pub fn run(a: ActorArgs) -> Result<()> {
     // Flow control: until the learner grants more, an actor may deliver this many env steps.
     let mut allowed = u64::MAX;
     let mut delivered = 0u64;
+    // Learner incarnation the credit and weights come from; a restarted learner counts
+    // received env steps afresh, and may start from an older checkpoint.
+    let mut credit_epoch = u64::MAX;
+    let mut weights_epoch = u64::MAX;
     let d = layout.obs_dim;
     let row = wire::row_len(N_GUARDS, d, ACT_DIM);
     let mut prev = vec![0.0f32; k * N_GUARDS * d];
     let mut actions = vec![0.0f32; k * N_GUARDS * ACT_DIM];
 
-    let mut st = StatusMsg { role: wire::ROLE_ACTOR, id: a.actor_id, ..StatusMsg::default() };
+    let mut st = StatusMsg {
+        role: wire::ROLE_ACTOR,
+        id: a.actor_id,
+        epoch: a.generation as u64,
+        ..StatusMsg::default()
+    };
     let started = Instant::now();
     let mut last_status = Instant::now();
     let mut paused = false;
@@ -179,14 +197,19 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     h.layout_hash,
                     p.len()
                 );
-            } else if h.version >= st.version {
+            } else if h.version >= st.version || h.epoch != weights_epoch {
                 policy.load_flat(p);
                 st.version = h.version;
+                weights_epoch = h.epoch;
             }
         }
         if let Ok(Some(c)) = credit.receive() {
             let c: &CreditMsg = c.payload();
             let i = a.actor_id as usize;
+            if c.epoch != credit_epoch {
+                credit_epoch = c.epoch;
+                delivered = 0;
+            }
             if i < wire::MAX_ACTORS && c.generation[i] == a.generation {
                 allowed = c.allow[i];
             }
@@ -217,7 +240,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
             }
             let out = venv.step(&actions);
             let publish = Instant::now();
-            let mut sample = match publisher.loan_slice(k * row) {
+            let mut sample = match publisher.loan_slice(k * row - short) {
                 Ok(s) => s,
                 Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
             };
@@ -235,6 +258,9 @@ pub fn run(a: ActorArgs) -> Result<()> {
             let buf = sample.payload_mut();
             let (o, ar) = (N_GUARDS * d, N_GUARDS * ACT_DIM);
             for e in 0..k {
+                if (e + 1) * row > buf.len() {
+                    break; // the `short` fault: the last row does not fit
+                }
                 let r = &mut buf[e * row..(e + 1) * row];
                 let next = if out.dones[e] { out.final_obs } else { out.obs };
                 r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
@@ -245,6 +271,9 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     .copy_from_slice(&next[e * o..(e + 1) * o]);
                 let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
                 r[row - 1] = if terminal { 1.0 } else { 0.0 };
+            }
+            if fault == "nan" {
+                buf[0] = f32::NAN;
             }
             let receivers =
                 sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;

@@ -4,13 +4,13 @@
 //! `checkpoint_every_s` and at exit.
 
 use super::{ipc, load_run_config};
-use anyhow::Result;
+use anyhow::{bail, Result};
 use bodyguard_learner::checkpoint;
 use bodyguard_learner::maddpg::Maddpg;
 use bodyguard_learner::replay::{Replay, Transition};
-use bodyguard_learner::serial::meta_for;
+use bodyguard_learner::serial::{meta_for, TrainSpec};
 use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
-use bodyguard_shared::{ACT_DIM, N_GUARDS};
+use bodyguard_shared::{Budget, ACT_DIM, N_GUARDS};
 use clap::Parser;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -26,6 +26,48 @@ pub struct LearnerArgs {
     /// The run directory (config.toml in, checkpoints out).
     #[arg(long)]
     pub run_dir: PathBuf,
+    /// Continue from the run's latest checkpoint (networks, targets, Adam state, counters).
+    #[arg(long)]
+    pub resume: bool,
+    /// Incarnation of the learner in this run (the launcher counts restarts).
+    #[arg(long, default_value_t = 0)]
+    pub epoch: u64,
+}
+
+/// Consecutive updates with a non-finite loss after which the learner gives up: the
+/// training has diverged, and the last checkpoint (written before it) is kept.
+pub const MAX_NONFINITE_STREAK: u64 = 50;
+
+/// Why a batch is refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Reject {
+    /// Built with other network shapes.
+    Layout,
+    /// Header and payload disagree (rows x row length != floats).
+    Shape,
+    /// NaN or infinity in the payload.
+    NonFinite,
+}
+
+/// Check one batch against the learner's layout: the header must carry the same layout hash
+/// and geometry, the payload exactly `rows` rows, every value finite.
+pub fn check_batch(
+    h: &TransitionHeader,
+    payload: &[f32],
+    hash: u64,
+    row: usize,
+    obs_dim: usize,
+) -> Result<(), Reject> {
+    if h.layout_hash != hash || h.row_len as usize != row || h.obs_dim as usize != obs_dim {
+        return Err(Reject::Layout);
+    }
+    if payload.len() != h.rows as usize * row || h.rows == 0 {
+        return Err(Reject::Shape);
+    }
+    if payload.iter().any(|x| !x.is_finite()) {
+        return Err(Reject::NonFinite);
+    }
+    Ok(())
 }
 
 /// Scenarios each actor steps when `scenarios` are spread round-robin over `actors`.
@@ -33,12 +75,49 @@ pub fn scenarios_per_actor(scenarios: usize, actors: usize) -> usize {
     scenarios.div_ceil(actors).max(1)
 }
 
-/// Batches of this sender lost before `h` (a gap in its sequence numbers); records `h`.
+/// Batches of this sender lost before `h` (a gap in its sequence numbers); records `h`. The
+/// first batch seen from a sender sets its baseline: what it sent before this learner
+/// subscribed had no receiver and is counted as dropped by the actor itself.
 fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64 {
-    let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(0);
+    let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(h.seq);
     let gap = h.seq.saturating_sub(*expected);
     *expected = h.seq + 1;
     gap
+}
+
+/// One update on a sampled batch; a non-finite loss skips it (counted), and a streak of
+/// [`MAX_NONFINITE_STREAK`] ends the learner with an error.
+fn update(m: &mut Maddpg, replay: &mut Replay, st: &mut StatusMsg, streak: &mut u64) -> Result<()> {
+    let t0 = Instant::now();
+    let b = replay.sample(m.cfg.batch_size);
+    let u = m.update(&b);
+    st.busy_s += t0.elapsed().as_secs_f64();
+    if u.applied {
+        *streak = 0;
+        return Ok(());
+    }
+    *streak += 1;
+    if m.skipped <= 10 || m.skipped.is_multiple_of(100) {
+        eprintln!("learner: skipped an update with a non-finite loss ({} so far)", m.skipped);
+    }
+    if *streak >= MAX_NONFINITE_STREAK {
+        bail!(
+            "{MAX_NONFINITE_STREAK} updates in a row had non-finite losses after update {}: the \
+             training diverged (try a lower learn.lr); the last checkpoint is kept",
+            m.updates
+        );
+    }
+    Ok(())
+}
+
+/// Checkpoint with the learner's counters.
+fn save(a: &LearnerArgs, spec: &TrainSpec, m: &Maddpg, st: &StatusMsg, wall_s: f64) -> Result<()> {
+    let mut meta = meta_for(spec, m, st.env_steps, wall_s);
+    meta.batches_received = st.batches;
+    meta.env_steps_by_scenario = st.per_scenario.to_vec();
+    meta.epoch = a.epoch;
+    checkpoint::save(&a.run_dir, m, &meta)?;
+    Ok(())
 }
 
 /// Updates run before the learner looks for new transitions again.
@@ -51,7 +130,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
     let layout = spec.layout();
     let sizing = wire::Sizing { actors: cfg.actors };
-    let node = ipc(wire::node("learner"), "learner node")?;
+    let node = ipc(wire::run_node(&a.run_id, "learner"), "learner node")?;
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
     let transitions = tx
         .subscriber_builder()
@@ -74,8 +153,35 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
 
     let mut m = Maddpg::new(layout, cfg.learn.clone(), cfg.seed);
-    let mut replay =
-        Replay::new(cfg.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, cfg.seed);
+    let mut st = StatusMsg { role: wire::ROLE_LEARNER, epoch: a.epoch, ..StatusMsg::default() };
+    // Time trained by earlier incarnations (resume, restart).
+    let mut wall_before = 0.0;
+    if a.resume {
+        let meta = checkpoint::resume(&a.run_dir, &mut m)?;
+        st.env_steps = meta.env_steps;
+        st.batches = meta.batches_received;
+        for (d, s) in st.per_scenario.iter_mut().zip(&meta.env_steps_by_scenario) {
+            *d = *s;
+        }
+        wall_before = meta.wall_s;
+        eprintln!(
+            "learner: resumed from update {} at {} env steps (epoch {})",
+            meta.updates, meta.env_steps, a.epoch
+        );
+    }
+    let budget_steps = match Budget::parse(&cfg.budget)? {
+        Budget::EnvSteps(n) => n,
+        Budget::Seconds(_) => u64::MAX,
+    };
+    // The replay buffer is not checkpointed: it refills, and updates wait for
+    // `learning_starts` transitions again. Its sampling stream differs per incarnation.
+    let mut replay = Replay::new(
+        cfg.learn.replay_capacity,
+        N_GUARDS,
+        layout.obs_dim,
+        ACT_DIM,
+        cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)),
+    );
     let hash = layout.hash();
     let row = wire::row_len(N_GUARDS, layout.obs_dim, ACT_DIM);
     let (o, ar) = (N_GUARDS * layout.obs_dim, N_GUARDS * ACT_DIM);
@@ -85,27 +191,33 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         let mut s = weights
             .loan_slice(flat.len())
             .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
-        *s.user_header_mut() =
-            WeightsHeader { layout_hash: hash, version: m.updates, len: flat.len() as u64 };
+        *s.user_header_mut() = WeightsHeader {
+            layout_hash: hash,
+            version: m.updates,
+            len: flat.len() as u64,
+            epoch: a.epoch,
+        };
         s.payload_mut().copy_from_slice(&flat);
         s.send().map_err(|e| anyhow::anyhow!("send weights: {e:?}"))?;
         Ok(())
     };
     publish(&m)?;
-    // Before any batch arrived every actor may run `headroom` steps.
 
-    let mut st = StatusMsg { role: wire::ROLE_LEARNER, ..StatusMsg::default() };
     // Env steps each actor may run ahead of what has arrived here: a few of its batches, plus
     // two updates' worth at the replay ratio.
     let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
     let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios
         + (2.0 * cfg.learn.batch_size as f64 / cfg.learn.replay_ratio) as u64;
-    let mut grant = CreditMsg::default();
+    let mut grant = CreditMsg { epoch: a.epoch, ..CreditMsg::default() };
     let mut received_by_actor = [0u64; wire::MAX_ACTORS];
     grant.allow.fill(headroom);
     let _ = credit.send_copy(grant);
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
-    let mut sampled = 0u64;
+    // Every update attempt (applied or skipped) sampled one batch.
+    let mut sampled = (m.updates + m.skipped) * cfg.learn.batch_size as u64;
+    let mut nonfinite_streak = 0u64;
+    // Rejected batches by reason (the first few of each are logged).
+    let mut rejections: HashMap<Reject, u64> = HashMap::new();
     let mut last_published = 0u64;
     let started = Instant::now();
     let mut last_status = Instant::now();
@@ -119,23 +231,29 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             let h = *sample.user_header();
             let p = sample.payload();
             st.dropped += seq_gap(&mut next_seq, &h);
-            let shape_ok = h.layout_hash == hash
-                && h.row_len as usize == row
-                && h.obs_dim as usize == layout.obs_dim
-                && p.len() == h.rows as usize * row;
-            if !shape_ok || p.iter().any(|x| !x.is_finite()) {
+            if let Err(why) = check_batch(&h, p, hash, row, layout.obs_dim) {
                 st.rejected += 1;
-                if st.rejected <= 10 {
+                let seen = rejections.entry(why).or_insert(0u64);
+                *seen += 1;
+                if *seen <= 3 {
                     eprintln!(
-                        "learner: rejected batch {} of actor {} (layout {:016x} vs {hash:016x}, {} floats)",
+                        "learner: rejected batch {} of actor {} generation {}: {why:?} \
+                         (layout {:016x}, ours {hash:016x}; {} rows of {} floats, payload {})",
                         h.seq,
                         h.actor_id,
+                        h.generation,
                         h.layout_hash,
+                        h.rows,
+                        h.row_len,
                         p.len()
                     );
                 }
                 continue;
             }
+            // An env-step budget is exact: rows past it are not trained on.
+            let take = (h.rows as u64).min(budget_steps.saturating_sub(st.env_steps)) as usize;
+            st.over_budget += h.rows as u64 - take as u64;
+            let p = &p[..take * row];
             for r in p.chunks_exact(row) {
                 replay.push(&Transition {
                     obs: &r[..o],
@@ -146,7 +264,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
                     scenario: h.scenario as u8,
                 });
             }
-            st.env_steps += h.rows as u64;
+            st.env_steps += take as u64;
             let i = h.actor_id as usize;
             if i < wire::MAX_ACTORS {
                 if h.generation != grant.generation[i] {
@@ -156,21 +274,12 @@ pub fn run(a: LearnerArgs) -> Result<()> {
                 received_by_actor[i] += h.rows as u64;
             }
             if (h.scenario as usize) < st.per_scenario.len() {
-                st.per_scenario[h.scenario as usize] += h.rows as u64;
+                st.per_scenario[h.scenario as usize] += take as u64;
             }
         }
         let mut ran = 0;
         while ran < UPDATES_PER_POLL && cfg.learn.update_due(sampled, st.env_steps, replay.len()) {
-            let t0 = Instant::now();
-            let b = replay.sample(cfg.learn.batch_size);
-            let u = m.update(&b);
-            st.busy_s += t0.elapsed().as_secs_f64();
-            if !u.applied {
-                eprintln!(
-                    "learner: skipped an update with a non-finite loss ({} so far)",
-                    m.skipped
-                );
-            }
+            update(&mut m, &mut replay, &mut st, &mut nonfinite_streak)?;
             sampled += batch;
             ran += 1;
         }
@@ -195,27 +304,29 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             last_status = Instant::now();
         }
         if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_every_s {
-            checkpoint::save(
-                &a.run_dir,
-                &m,
-                &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()),
-            )?;
+            save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
             last_ckpt = Instant::now();
         }
         if got == 0 && ran == 0 && node.wait(Duration::from_millis(1)).is_err() {
             break;
         }
     }
-    // Whatever arrived after the stop request still counts as received.
+    // Whatever arrived after the stop request counts as received, not trained on.
     while let Ok(Some(sample)) = transitions.receive() {
         st.batches += 1;
         st.dropped += seq_gap(&mut next_seq, sample.user_header());
+        st.over_budget += sample.user_header().rows as u64;
     }
-    checkpoint::save(
-        &a.run_dir,
-        &m,
-        &meta_for(&spec, &m, st.env_steps, started.elapsed().as_secs_f64()),
-    )?;
+    // The updates the env steps received are owed (a bounded few: credit keeps actors within
+    // two updates of the ratio), so a stopped-and-resumed run does as many as an unbroken one.
+    let drain = Instant::now();
+    while cfg.learn.update_due(sampled, st.env_steps, replay.len())
+        && drain.elapsed() < Duration::from_secs(2)
+    {
+        update(&mut m, &mut replay, &mut st, &mut nonfinite_streak)?;
+        sampled += batch;
+    }
+    save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
     st.version = m.updates;
     st.skipped = m.skipped;
     st.replay_len = replay.len() as u64;

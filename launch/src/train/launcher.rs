@@ -87,6 +87,42 @@ fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
         .with_context(|| format!("spawning {}", exe.display()))
 }
 
+fn learner_args(run: &Run, run_id: &str, epoch: u64, resume: bool) -> Vec<String> {
+    let mut v = vec![
+        "--run-id".into(),
+        run_id.into(),
+        "--run-dir".into(),
+        run.dir.display().to_string(),
+        "--epoch".into(),
+        epoch.to_string(),
+    ];
+    if resume {
+        v.push("--resume".into());
+    }
+    v
+}
+
+/// `RUN_DIR/processes.json`: the pids of the run's processes now (for users and tests).
+fn write_pids(run: &Run, learner: &Child, actors: &[ActorProc]) -> Result<()> {
+    let v = json!({
+        "launcher": std::process::id(),
+        "learner": learner.id(),
+        "actors": actors.iter().map(|a| a.child.id()).collect::<Vec<_>>(),
+    });
+    let tmp = run.dir.join("processes.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
+    std::fs::rename(&tmp, run.dir.join("processes.json"))?;
+    Ok(())
+}
+
+fn describe(st: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match st.signal() {
+        Some(sig) => format!("killed by signal {sig}"),
+        None => st.to_string(),
+    }
+}
+
 struct ActorProc {
     child: Child,
     scenarios: Vec<usize>,
@@ -156,22 +192,50 @@ fn reap(child: &mut Child, t: Duration) -> bool {
     false
 }
 
-/// The newest counters of the learner and of every actor.
+/// The newest counters of the learner and of every actor, plus what the dead generations of
+/// each actor had last reported.
 #[derive(Default)]
 struct Counters {
     learner: StatusMsg,
     actors: BTreeMap<u32, StatusMsg>,
+    retired: BTreeMap<u32, StatusMsg>,
 }
 
 impl Counters {
     fn absorb(&mut self, s: StatusMsg) {
         if s.role == wire::ROLE_LEARNER {
-            self.learner = s;
-        } else {
+            // A restarted learner reports counters continued from its checkpoint; a late
+            // message of its dead predecessor must not overwrite them.
+            if s.epoch >= self.learner.epoch {
+                self.learner = s;
+            }
+        } else if self.actors.get(&s.id).is_none_or(|o| s.epoch >= o.epoch) {
             self.actors.insert(s.id, s);
         }
     }
+
+    /// Actor `id` died: keep what its generation reported.
+    fn retire(&mut self, id: u32) {
+        if let Some(s) = self.actors.remove(&id) {
+            let r = self.retired.entry(id).or_default();
+            r.batches += s.batches;
+            r.dropped += s.dropped;
+            r.env_steps += s.env_steps;
+            r.replay_len += s.replay_len;
+            r.busy_s += s.busy_s;
+            r.publish_s += s.publish_s;
+        }
+    }
+
+    /// Batches sent and dropped by every generation of every actor, as last reported.
+    fn actor_totals(&self) -> (u64, u64) {
+        let all = self.actors.values().chain(self.retired.values());
+        all.fold((0, 0), |(b, d), s| (b + s.batches, d + s.dropped))
+    }
 }
+
+/// Learner crashes survived per run before the launcher gives up.
+const MAX_LEARNER_RESTARTS: u32 = 5;
 
 /// Run the learner and actors until the budget is spent or Ctrl-C. Returns whether it was
 /// interrupted.
@@ -185,8 +249,16 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     }
     let run_id = new_run_id(&run.dir);
     std::fs::write(run.dir.join("run_id"), &run_id)?;
+    // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
+    // budget and the learner's incarnation count.
+    let (wall_before, mut epoch) = if run.resume {
+        let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
+        (meta.wall_s, meta.epoch + 1)
+    } else {
+        (0.0, 0)
+    };
     let sizing = wire::Sizing { actors: cfg.actors };
-    let node = wire::node("launcher").map_err(anyhow::Error::msg)?;
+    let node = wire::run_node(&run_id, "launcher").map_err(anyhow::Error::msg)?;
     let ep = wire::episodes(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
     let episodes = ep.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let stp = wire::status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
@@ -196,12 +268,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 
     let learner_exe = sibling("learner")?;
     let actor_exe = sibling("actor")?;
-    let mut learner = spawn(
-        run,
-        &learner_exe,
-        "learner",
-        &["--run-id".into(), run_id.clone(), "--run-dir".into(), run.dir.display().to_string()],
-    )?;
+    let mut learner =
+        spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, run.resume))?;
+    let mut learner_restarts = 0u32;
+    let mut dead_cleaned = 0usize;
     let mut actors: Vec<ActorProc> = Vec::new();
     for i in 0..cfg.actors {
         let sc = assign(scenarios, i, cfg.actors);
@@ -213,12 +283,18 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         });
     }
 
-    let mut metrics = std::fs::File::create(run.dir.join("metrics.csv"))?;
-    writeln!(
-        metrics,
-        "wall_s,env_steps,updates,replay_len,dropped_batches,{}",
-        REGISTRY.iter().map(|e| format!("rt_{}", e.name)).collect::<Vec<_>>().join(",")
-    )?;
+    write_pids(run, &learner, &actors)?;
+
+    let metrics_path = run.dir.join("metrics.csv");
+    let append = run.resume && metrics_path.exists();
+    let mut metrics = std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path)?;
+    if !append {
+        writeln!(
+            metrics,
+            "wall_s,env_steps,updates,replay_len,dropped_batches,{}",
+            REGISTRY.iter().map(|e| format!("rt_{}", e.name)).collect::<Vec<_>>().join(",")
+        )?;
+    }
     let mut recent = vec![Recent::default(); REGISTRY.len()];
     let mut counters = Counters::default();
     let start = Instant::now();
@@ -249,21 +325,51 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             }
         }
         if let Ok(Some(st)) = learner.try_wait() {
-            failure = Some(format!(
-                "the learner exited ({st}); see {}",
-                run.dir.join("logs/learner.log").display()
-            ));
-            break;
+            use std::os::unix::process::ExitStatusExt;
+            let log = run.dir.join("logs/learner.log");
+            // An error the learner reported (bad checkpoint, diverged training) ends the run;
+            // a crash (a signal) restarts it from its newest checkpoint.
+            if st.signal().is_none() || learner_restarts >= MAX_LEARNER_RESTARTS {
+                let said = std::fs::read_to_string(&log)
+                    .ok()
+                    .and_then(|t| t.lines().rev().find(|l| l.contains("error")).map(String::from))
+                    .unwrap_or_default();
+                failure = Some(format!(
+                    "the learner exited ({}): {said}; see {}",
+                    describe(&st),
+                    log.display()
+                ));
+                break;
+            }
+            dead_cleaned += wire::clean_dead_nodes();
+            epoch += 1;
+            learner_restarts += 1;
+            let resume = bodyguard_learner::checkpoint::load_meta(&run.dir).is_ok();
+            eprintln!(
+                "the learner {}; restarting it {}",
+                describe(&st),
+                if resume { "from its newest checkpoint" } else { "afresh (no checkpoint yet)" }
+            );
+            learner =
+                spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, resume))?;
+            write_pids(run, &learner, &actors)?;
         }
+        let mut respawned = false;
         for (i, a) in actors.iter_mut().enumerate() {
             if let Ok(Some(st)) = a.child.try_wait() {
+                dead_cleaned += wire::clean_dead_nodes();
+                counters.retire(i as u32);
                 a.generation += 1;
                 a.restarts += 1;
-                eprintln!("actor {i} exited ({st}); restarting it on {}", names(&a.scenarios));
+                eprintln!("actor {i} {}; restarting it on {}", describe(&st), names(&a.scenarios));
                 a.child = spawn_actor(run, &actor_exe, &run_id, i, &a.scenarios, a.generation)?;
+                respawned = true;
             }
         }
-        let wall = start.elapsed().as_secs_f64();
+        if respawned {
+            write_pids(run, &learner, &actors)?;
+        }
+        let wall = wall_before + start.elapsed().as_secs_f64();
         let done = match budget {
             Budget::Seconds(s) => wall >= s,
             Budget::EnvSteps(n) => counters.learner.env_steps >= n,
@@ -277,7 +383,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                 counters.learner.env_steps,
                 counters.learner.version,
                 counters.learner.replay_len,
-                counters.actors.values().map(|s| s.dropped).sum::<u64>(),
+                counters.actor_totals().1,
                 rts.join(",")
             )?;
             if !quiet {
@@ -291,7 +397,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                     (counters.learner.env_steps.saturating_sub(last_steps)) as f64 / dt,
                     counters.learner.version,
                     (counters.learner.version.saturating_sub(last_updates)) as f64 / dt,
-                    counters.actors.values().map(|s| s.dropped).sum::<u64>(),
+                    counters.actor_totals().1,
                     shown.join(", ")
                 );
             }
@@ -312,14 +418,18 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         scenario: 0,
         _pad: 0,
     });
+    let stop = Instant::now();
     for a in actors.iter_mut() {
-        if !reap(&mut a.child, Duration::from_secs(3)) {
+        // One deadline for all of them (they stop in parallel): 2 s.
+        let left = Duration::from_secs(2).saturating_sub(stop.elapsed());
+        if !reap(&mut a.child, left.max(Duration::from_millis(50))) {
             eprintln!("an actor did not stop in time and was killed");
         }
     }
-    std::thread::sleep(Duration::from_millis(200));
+    std::thread::sleep(Duration::from_millis(100));
     signal(&learner, libc::SIGTERM);
-    let learner_clean = reap(&mut learner, Duration::from_secs(30));
+    // The learner runs the updates still owed (at most 2 s) and writes the final checkpoint.
+    let learner_clean = reap(&mut learner, Duration::from_secs(4));
     let deadline = Instant::now() + Duration::from_millis(500);
     while Instant::now() < deadline {
         while let Ok(Some(s)) = status.receive() {
@@ -327,22 +437,40 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    write_summary(
-        run,
-        &run_id,
-        &counters.learner,
-        &counters.actors,
-        &actors,
-        start.elapsed().as_secs_f64(),
-    )?;
+    drop((episodes, status, control));
+    drop((ep, stp, ctl));
+    drop(node);
+    dead_cleaned += wire::clean_dead_nodes();
+    let (nodes_left, services_left) = wire::leftovers(&run_id);
+    if !nodes_left.is_empty() || !services_left.is_empty() {
+        eprintln!(
+            "warning: iceoryx2 still lists {} node(s) and {} service(s) of this run",
+            nodes_left.len(),
+            services_left.len()
+        );
+    }
+    let extra = json!({
+        "learner_restarts": learner_restarts,
+        "learner_epoch": epoch,
+        "dead_nodes_cleaned": dead_cleaned,
+        "resumed": run.resume,
+        "training_wall_s": wall_before + start.elapsed().as_secs_f64(),
+        "stop_s": stop.elapsed().as_secs_f64(),
+        "iceoryx2_leftovers": { "nodes": nodes_left, "services": services_left },
+    });
+    write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), extra)?;
     if let Some(f) = failure {
         bail!(f);
     }
     if !learner_clean {
         bail!("the learner did not stop in time; its last checkpoint may be older than the run");
     }
-    if interrupted && !quiet {
-        eprintln!("interrupted: stopped all processes, final checkpoint written");
+    if interrupted {
+        eprintln!(
+            "interrupted: stopped all processes, final checkpoint written; continue with \
+             `bodyguard train --resume {}`",
+            run.dir.display()
+        );
     }
     Ok(interrupted)
 }
@@ -350,12 +478,14 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 fn write_summary(
     run: &Run,
     run_id: &str,
-    l: &StatusMsg,
-    actors: &BTreeMap<u32, StatusMsg>,
+    counters: &Counters,
     procs: &[ActorProc],
     wall: f64,
+    extra: serde_json::Value,
 ) -> Result<()> {
-    let a: Vec<serde_json::Value> = actors
+    let l = &counters.learner;
+    let a: Vec<serde_json::Value> = counters
+        .actors
         .values()
         .map(|s| {
             json!({
@@ -368,7 +498,13 @@ fn write_summary(
                 "weights_rejected": s.rejected,
                 "episodes": s.replay_len,
                 "final": s.final_msg == 1,
+                "generation": s.epoch,
                 "restarts": procs.get(s.id as usize).map(|p| p.restarts).unwrap_or(0),
+                "earlier_generations": counters.retired.get(&s.id).map(|r| json!({
+                    "batches_sent": r.batches,
+                    "batches_dropped": r.dropped,
+                    "env_steps": r.env_steps,
+                })),
                 "busy_s": s.busy_s,
                 "publish_fraction": if s.busy_s > 0.0 { s.publish_s / s.busy_s } else { 0.0 },
                 "env_steps_per_busy_s": if s.busy_s > 0.0 { s.env_steps as f64 / s.busy_s } else { 0.0 },
@@ -380,12 +516,10 @@ fn write_summary(
         .enumerate()
         .map(|(i, e)| (e.name.to_string(), json!(l.per_scenario[i])))
         .collect();
-    let sent: u64 = actors.values().map(|s| s.batches).sum();
-    let dropped: u64 = actors.values().map(|s| s.dropped).sum();
-    let v = json!({
+    let (sent, dropped) = counters.actor_totals();
+    let mut v = json!({
         "run_id": run_id,
         "wall_s": wall,
-        "training_wall_s": wall,
         "learner": {
             "batches_received": l.batches,
             "batches_lost_in_transit": l.dropped,
@@ -396,13 +530,19 @@ fn write_summary(
             "update_busy_s": l.busy_s,
             "replay_len": l.replay_len,
             "env_steps_by_scenario": per,
+            "rows_over_budget_or_after_stop": l.over_budget,
+            "epoch": l.epoch,
             "final": l.final_msg == 1,
         },
         "actors": a,
         "batches_sent": sent,
         "batches_dropped": dropped,
-        "env_steps_per_s": l.env_steps as f64 / wall.max(1e-9),
+        "env_steps_per_s": l.env_steps as f64
+            / extra["training_wall_s"].as_f64().unwrap_or(wall).max(1e-9),
     });
+    if let (Some(o), serde_json::Value::Object(e)) = (v.as_object_mut(), extra) {
+        o.extend(e);
+    }
     std::fs::write(run.dir.join("summary.json"), serde_json::to_string_pretty(&v)?)?;
     Ok(())
 }
@@ -418,7 +558,7 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
         bail!("the run has actors 0..{}; there is no actor {actor}", cfg.actors);
     }
     wire::quiet_logs();
-    let node = wire::node("swap").map_err(anyhow::Error::msg)?;
+    let node = wire::run_node(run_id.trim(), "swap").map_err(anyhow::Error::msg)?;
     let ctl = wire::control(&node, run_id.trim(), wire::Sizing { actors: cfg.actors })
         .map_err(anyhow::Error::msg)?;
     let p = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;

@@ -20,6 +20,8 @@ pub struct Run {
     pub cfg: TrainConfig,
     /// Where everything goes.
     pub dir: PathBuf,
+    /// Continue the run in `dir` from its latest checkpoint (`train --resume`).
+    pub resume: bool,
 }
 
 /// `runs/{scenarios}__{algo}__{seed}__{unix time}` under `root`.
@@ -56,12 +58,35 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     cfg.validate()?;
     Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
     let scenarios = parse_scenarios(&cfg.scenarios)?;
-    if run.dir.join("checkpoints").exists() {
-        bail!("{} already holds a run (checkpoints/); choose another --run-dir", run.dir.display());
+    if run.resume {
+        if serial {
+            bail!("--resume continues a distributed run; serial runs cannot be resumed");
+        }
+        // Fails with a clear error (missing, corrupt, other shapes) before anything starts.
+        let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
+        let want = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?.layout();
+        if meta.layout() != want {
+            bail!(
+                "cannot resume {}: its checkpoint holds networks {:?}, its config.toml asks for \
+                 {want:?}",
+                run.dir.display(),
+                meta.layout()
+            );
+        }
+        // A budget given on the command line extends (or shortens) the run.
+        std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
+    } else {
+        if run.dir.join("checkpoints").exists() {
+            bail!(
+                "{} already holds a run (checkpoints/); continue it with --resume {0} or choose \
+                 another --run-dir",
+                run.dir.display()
+            );
+        }
+        std::fs::create_dir_all(run.dir.join("logs"))
+            .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
+        std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
     }
-    std::fs::create_dir_all(run.dir.join("logs"))
-        .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
-    std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
     let start = Instant::now();
     let interrupted = if serial {
         train_serial(run, quiet)?;
