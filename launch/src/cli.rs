@@ -3,7 +3,6 @@
 use crate::table;
 use crate::train::launcher;
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::bench::{bench_sim, SimBench};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
 use bodyguard_actor::render::render_episode;
@@ -151,6 +150,9 @@ struct TrainArgs {
     /// Only the final table on stdout; no progress lines.
     #[arg(long)]
     quiet: bool,
+    /// Train only: no final evaluation table.
+    #[arg(long)]
+    no_eval: bool,
     /// Print the final table as JSON (as `eval --json`).
     #[arg(long)]
     json: bool,
@@ -200,8 +202,34 @@ struct PaperArgs {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Every part below, in order (about 4 minutes); one JSON object with `--json`.
+    All(BenchArgs),
     /// Simulator env-steps/s per scenario, stage split, and bare rapier2d.
     Sim(BenchSimArgs),
+    /// An actor with policy inference and publishing, K = 1, 8, 32, 128 envs.
+    Actor(BenchArgs),
+    /// iceoryx2 across processes: throughput from 1, 2, 4 publishers; batch and weight latency.
+    Ipc(BenchArgs),
+    /// The stacked MADDPG update against a per-agent loop, batch 1024, 4 agents.
+    Learner(BenchArgs),
+    /// Learner + 1, 2, 4, 8 actors as `train` runs them, and the serial mode.
+    E2e(BenchArgs),
+    /// A peer process of `bench ipc` (internal).
+    #[command(hide = true)]
+    IpcPeer(crate::bench::ipc::PeerArgs),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Print one JSON object (keys: the parts run) instead of tables.
+    #[arg(long)]
+    json: bool,
+    /// Also write bench.json, bench.txt and (with e2e) scaling.png into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Tiny sizes, seconds instead of minutes (checks that everything runs; numbers meaningless).
+    #[arg(long)]
+    quick: bool,
 }
 
 #[derive(Args)]
@@ -218,6 +246,9 @@ struct BenchSimArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Also write bench.json and bench.txt into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
     #[command(flatten)]
     sim: SimArgs,
 }
@@ -230,7 +261,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Swap(a) => launcher::swap(&a.run, a.actor, &a.scenario),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Report { dir } => crate::report::write(&dir),
-        Command::Bench { what: BenchCommand::Sim(a) } => bench(a),
+        Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
+        Command::Bench { what } => bench(what),
     }
 }
 
@@ -252,6 +284,10 @@ fn train(a: TrainArgs) -> Result<()> {
             cfg.eval_episodes = v;
         }
         let run = crate::train::Run { cfg, dir: dir.clone(), resume: true };
+        if a.no_eval {
+            crate::train::fit(&run, false, a.quiet)?;
+            return Ok(());
+        }
         let rows = crate::train::train(&run, false, a.quiet)?;
         return print_rows(&rows, a.json);
     }
@@ -282,6 +318,10 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
     let run = crate::train::Run { cfg, dir, resume: false };
+    if a.no_eval {
+        crate::train::fit(&run, a.serial, a.quiet)?;
+        return Ok(());
+    }
     let rows = crate::train::train(&run, a.serial, a.quiet)?;
     print_rows(&rows, a.json)
 }
@@ -433,64 +473,69 @@ fn render(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
-fn bench(a: BenchSimArgs) -> Result<()> {
-    let sim = a.sim.load()?;
-    let scenarios = parse_scenarios(&a.scenario)?;
-    if a.envs == 0 || a.steps == 0 {
-        bail!("--envs and --steps must be at least 1");
+fn bench(what: BenchCommand) -> Result<()> {
+    // The learner processes get OpenBLAS's right kernel from the launcher; so does this one.
+    if let Some(core) = launcher::openblas_coretype() {
+        let status = std::process::Command::new(std::env::current_exe()?)
+            .args(std::env::args_os().skip(1))
+            .env("OPENBLAS_CORETYPE", core)
+            .env("OPENBLAS_NUM_THREADS", "1")
+            .status()?;
+        std::process::exit(status.code().unwrap_or(2));
     }
-    let results: Vec<SimBench> =
-        scenarios.iter().map(|&id| bench_sim(id, a.envs, a.steps, &sim)).collect();
-    if a.json {
-        let v: Vec<serde_json::Value> = results
-            .iter()
-            .map(|b| {
-                json!({
-                    "scenario": b.scenario,
-                    "num_envs": b.num_envs,
-                    "env_steps": b.env_steps,
-                    "env_steps_per_s": b.env_steps_per_s,
-                    "bare_rapier_env_steps_per_s": b.bare_rapier_env_steps_per_s,
-                    "split": b.split.iter().map(|(k, v)| (k.to_string(), json!(v)))
-                        .collect::<serde_json::Map<_, _>>(),
-                })
-            })
-            .collect();
+    let (parts, args): (Vec<crate::bench::Part>, BenchArgs) = match what {
+        BenchCommand::Sim(a) => {
+            let sim = a.sim.load()?;
+            let scenarios = parse_scenarios(&a.scenario)?;
+            let p = crate::bench::sim::run_with(a.envs, a.steps, &scenarios, &sim)?;
+            (vec![p], BenchArgs { json: a.json, out: a.out, quick: false })
+        }
+        BenchCommand::All(a) => {
+            let o = crate::bench::Opts { quick: a.quick };
+            let mut v = Vec::new();
+            for name in crate::bench::PARTS {
+                if !a.json {
+                    eprintln!("bench {name} ...");
+                }
+                let p = crate::bench::part(name, o)?;
+                if !a.json {
+                    println!("{}", p.table);
+                }
+                v.push(p);
+            }
+            (v, a)
+        }
+        BenchCommand::Actor(a) => {
+            (vec![crate::bench::part("actor", crate::bench::Opts { quick: a.quick })?], a)
+        }
+        BenchCommand::Ipc(a) => {
+            (vec![crate::bench::part("ipc", crate::bench::Opts { quick: a.quick })?], a)
+        }
+        BenchCommand::Learner(a) => {
+            (vec![crate::bench::part("learner", crate::bench::Opts { quick: a.quick })?], a)
+        }
+        BenchCommand::E2e(a) => {
+            (vec![crate::bench::part("e2e", crate::bench::Opts { quick: a.quick })?], a)
+        }
+        BenchCommand::IpcPeer(_) => unreachable!("handled in run"),
+    };
+    let mut obj = serde_json::Map::new();
+    obj.insert("machine".into(), crate::bench::machine());
+    let mut text = String::new();
+    for p in &parts {
+        obj.insert(p.key.into(), p.json.clone());
+        text.push_str(&p.table);
+        text.push('\n');
+    }
+    let v = serde_json::Value::Object(obj);
+    if args.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
-        return Ok(());
+    } else if parts.len() == 1 {
+        print!("{text}");
     }
-    println!(
-        "simulator, one core, K = {} envs, QLB actions; unit: env step = one env advanced 0.1 s",
-        a.envs
-    );
-    let rows: Vec<Vec<String>> = results
-        .iter()
-        .map(|b| {
-            let mut r = vec![
-                b.scenario.to_string(),
-                format!("{:.0}", b.env_steps_per_s),
-                format!("{:.0}", b.bare_rapier_env_steps_per_s),
-                format!("{:.2}", b.env_steps_per_s / b.bare_rapier_env_steps_per_s),
-            ];
-            r.extend(b.split.iter().map(|(_, v)| format!("{:.1}%", 100.0 * v)));
-            r
-        })
-        .collect();
-    print!(
-        "{}",
-        table::render(
-            &[
-                "scenario",
-                "env steps/s",
-                "bare rapier/s",
-                "ratio",
-                "physics",
-                "behaviours",
-                "obs+threat+reward",
-                "controller",
-            ],
-            &rows
-        )
-    );
+    if let Some(dir) = &args.out {
+        crate::bench::save(dir, &v, &text)?;
+        eprintln!("wrote {}", dir.display());
+    }
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! `actor` (simulation + batched policy inference, publishing transitions) and `learner`
 //! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
 
+pub mod bench;
 pub mod cli;
 pub mod experiment;
 pub mod figures;

@@ -10,12 +10,17 @@ pub mod checkpoint;
 pub mod gumbel;
 pub mod maddpg;
 pub mod nets;
+pub mod per_agent;
 pub mod policy;
 pub mod replay;
 pub mod serial;
 
-/// Use one intra-op thread: on 2 cores, parallelism comes from processes.
+/// Use one intra-op thread: on 2 cores, parallelism comes from processes. Idempotent
+/// (libtorch refuses a second interop setting).
 pub fn init_torch_threads() {
-    tch::set_num_threads(1);
-    tch::set_num_interop_threads(1);
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        tch::set_num_threads(1);
+        tch::set_num_interop_threads(1);
+    });
 }

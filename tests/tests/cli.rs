@@ -143,7 +143,7 @@ fn bench_sim_emits_the_documented_json() {
         "--json",
     ]));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    let rows = v.as_array().unwrap();
+    let rows = v["sim"]["scenarios"].as_array().unwrap();
     assert_eq!(rows.len(), 4);
     for r in rows {
         assert!(r["env_steps_per_s"].as_f64().unwrap() > 0.0);
@@ -155,4 +155,33 @@ fn bench_sim_emits_the_documented_json() {
         let total: f64 = split.values().map(|x| x.as_f64().unwrap()).sum();
         assert!((total - 1.0).abs() < 1e-9);
     }
+}
+
+#[test]
+fn bench_all_runs_every_part_and_emits_one_json_object() {
+    let dir = temp_dir("bench-all");
+    let out =
+        run_ok(bin("bodyguard").args(["bench", "all", "--quick", "--json", "--out"]).arg(&dir));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for k in ["sim", "actor", "ipc", "learner", "e2e"] {
+        assert!(v[k].is_object(), "no {k}: {v}");
+        assert!(v[k]["unit"].as_str().is_some_and(|u| !u.is_empty()), "{k} names its unit");
+    }
+    let f = v["actor"]["publish_fraction"].as_f64().unwrap();
+    assert!(f > 0.0 && f < 1.0, "{f}");
+    assert!(v["learner"]["batched_updates_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["learner"]["per_agent_loop_updates_per_s"].as_f64().unwrap() > 0.0);
+    let blas = &v["learner"]["blas"];
+    assert!(blas["libraries"].as_array().is_some_and(|l| !l.is_empty()), "{blas}");
+    for r in v["e2e"]["runs"].as_array().unwrap() {
+        assert!(r["env_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["max_actor_rss_mb"].as_f64().unwrap() > 0.0, "RSS is read: {r}");
+    }
+    assert!(v["e2e"]["serial"]["env_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["ipc"]["throughput"][2]["transitions_per_s"].as_f64().unwrap() > 0.0);
+    assert!(dir.join("bench.json").exists() && dir.join("scaling.png").exists());
+    // One part alone prints the same object with only that part in it.
+    let out = run_ok(bin("bodyguard").args(["bench", "learner", "--quick", "--json"]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["learner"].is_object() && v.get("sim").is_none() && v.get("e2e").is_none());
 }

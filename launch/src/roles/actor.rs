@@ -60,6 +60,30 @@ fn make_env(
     v
 }
 
+/// Write one VecEnv step as transition rows into `buf` (`[K][row_len]`, as many whole rows as
+/// fit): `obs | action | reward | next obs (the terminal one where an episode ended) |
+/// terminal flag (goal reached; a time limit is not terminal)`.
+pub fn write_rows(
+    buf: &mut [f32],
+    obs_dim: usize,
+    prev: &[f32],
+    actions: &[f32],
+    out: &bodyguard_actor::env::StepOut<'_>,
+) {
+    let row = wire::row_len(N_GUARDS, obs_dim, ACT_DIM);
+    let (o, ar) = (N_GUARDS * obs_dim, N_GUARDS * ACT_DIM);
+    for (e, r) in buf.chunks_exact_mut(row).enumerate() {
+        let next = if out.dones[e] { out.final_obs } else { out.obs };
+        r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
+        r[o..o + ar].copy_from_slice(&actions[e * ar..(e + 1) * ar]);
+        r[o + ar..o + ar + N_GUARDS]
+            .copy_from_slice(&out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
+        r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS].copy_from_slice(&next[e * o..(e + 1) * o]);
+        let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
+        r[row - 1] = if terminal { 1.0 } else { 0.0 };
+    }
+}
+
 /// Run until stopped (control message or SIGINT/SIGTERM).
 pub fn run(a: ActorArgs) -> Result<()> {
     wire::quiet_logs();
@@ -256,22 +280,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 generation: a.generation,
             };
             let buf = sample.payload_mut();
-            let (o, ar) = (N_GUARDS * d, N_GUARDS * ACT_DIM);
-            for e in 0..k {
-                if (e + 1) * row > buf.len() {
-                    break; // the `short` fault: the last row does not fit
-                }
-                let r = &mut buf[e * row..(e + 1) * row];
-                let next = if out.dones[e] { out.final_obs } else { out.obs };
-                r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
-                r[o..o + ar].copy_from_slice(&actions[e * ar..(e + 1) * ar]);
-                r[o + ar..o + ar + N_GUARDS]
-                    .copy_from_slice(&out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
-                r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS]
-                    .copy_from_slice(&next[e * o..(e + 1) * o]);
-                let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
-                r[row - 1] = if terminal { 1.0 } else { 0.0 };
-            }
+            write_rows(buf, d, &prev, &actions, &out);
             if fault == "nan" {
                 buf[0] = f32::NAN;
             }

@@ -140,7 +140,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         }
         t.step();
         let wall = start.elapsed().as_secs_f64();
-        if wall - last_report >= 5.0 {
+        if wall - last_report >= 2.0 {
             let dt = wall - last_report;
             let rts: Vec<String> =
                 scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
@@ -174,6 +174,16 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         }
     }
     let wall = start.elapsed().as_secs_f64();
+    let rts: Vec<String> =
+        scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
+    writeln!(
+        metrics,
+        "{wall:.1},{},{},{},{}",
+        t.env_steps,
+        t.algo.updates,
+        t.replay.len(),
+        rts.join(",")
+    )?;
     t.save(&run.dir, wall)?;
     if !quiet {
         eprintln!(

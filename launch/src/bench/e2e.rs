@@ -1,0 +1,206 @@
+//! End to end: `bodyguard train` with the reference configuration (MAUPG, all four scenarios,
+//! batch 1024, replay ratio 10.24, K = 8 envs per scenario and actor), the learner and 1, 2, 4,
+//! 8 actor processes sharing the box; then the same workload in one process (`--serial`),
+//! to isolate what the process split costs. Rates are taken from each run's `metrics.csv`
+//! after a warm-up (learning starts at 25 600 env steps), RSS from /proc while it runs.
+
+use super::{rss_mb, Opts, Part};
+use crate::figures::{self, Curve, Panel};
+use crate::table;
+use anyhow::{bail, Context, Result};
+use bodyguard_shared::TrainConfig;
+use serde_json::{json, Value};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Actor counts measured.
+pub const ACTORS: [usize; 4] = [1, 2, 4, 8];
+
+fn metrics_window(path: &Path, from_s: f64) -> Result<(f64, f64, f64)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty metrics")?.split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).context("metrics column");
+    let (w, e, u) = (col("wall_s")?, col("env_steps")?, col("updates")?);
+    let rows: Vec<(f64, f64, f64)> = lines
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Some((c.get(w)?.parse().ok()?, c.get(e)?.parse().ok()?, c.get(u)?.parse().ok()?))
+        })
+        .collect();
+    let win: Vec<_> = rows.iter().filter(|r| r.0 >= from_s).collect();
+    if win.len() < 2 {
+        bail!("{} has too few rows after {from_s} s", path.display());
+    }
+    let (a, b) = (win[0], win[win.len() - 1]);
+    let dt = b.0 - a.0;
+    Ok(((b.1 - a.1) / dt, (b.2 - a.2) / dt, (b.1 - a.1)))
+}
+
+/// One configuration: `actors = None` is the serial mode.
+fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) -> Result<Value> {
+    let name = actors.map(|n| format!("actors-{n}")).unwrap_or_else(|| "serial".into());
+    let run = dir.join(&name);
+    let cfg_path = dir.join(format!("{name}.toml"));
+    let mut c = cfg.clone();
+    c.actors = actors.unwrap_or(1);
+    c.budget = format!("{budget_s}s");
+    std::fs::write(&cfg_path, c.to_toml())?;
+    let exe = std::env::current_exe()?;
+    let mut cmd = Command::new(exe);
+    cmd.args(["train", "--quiet", "--no-eval", "--config"])
+        .arg(&cfg_path)
+        .arg("--run-dir")
+        .arg(&run);
+    if actors.is_none() {
+        cmd.arg("--serial");
+        // The launcher gives its children the better OpenBLAS kernel; the serial mode runs
+        // in this process tree, so it gets the same.
+        if let Some(core) = crate::train::launcher::openblas_coretype() {
+            cmd.env("OPENBLAS_CORETYPE", core);
+        }
+        cmd.env("OPENBLAS_NUM_THREADS", "1");
+    }
+    let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?;
+    let start = Instant::now();
+    let (mut learner_rss, mut actor_rss): (f64, Vec<f64>) = (0.0, Vec::new());
+    let sample_at = Duration::from_secs_f64(budget_s * 0.6);
+    let mut sampled = false;
+    while child.try_wait()?.is_none() {
+        if !sampled && start.elapsed() >= sample_at {
+            sampled = true;
+            if actors.is_none() {
+                learner_rss = rss_mb(child.id()).unwrap_or(0.0);
+            } else if let Ok(t) = std::fs::read_to_string(run.join("processes.json")) {
+                let p: Value = serde_json::from_str(&t)?;
+                learner_rss = p["learner"].as_u64().and_then(|x| rss_mb(x as u32)).unwrap_or(0.0);
+                actor_rss = p["actors"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|a| a.as_u64().and_then(|x| rss_mb(x as u32)))
+                    .collect();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output()?;
+    if !out.status.success() {
+        bail!("{name}: train failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let (env_s, upd_s, _) = metrics_window(&run.join("metrics.csv"), budget_s * 0.4)?;
+    let (dropped, sent) = if actors.is_some() {
+        let s: Value = serde_json::from_str(&std::fs::read_to_string(run.join("summary.json"))?)?;
+        (s["batches_dropped"].as_u64().unwrap_or(0), s["batches_sent"].as_u64().unwrap_or(0))
+    } else {
+        (0, 0)
+    };
+    let ratio = if env_s > 0.0 { upd_s * cfg.learn.batch_size as f64 / env_s } else { 0.0 };
+    Ok(json!({
+        "config": name,
+        "actors": actors,
+        "env_steps_per_s": env_s,
+        "updates_per_s": upd_s,
+        "replay_ratio_achieved": ratio,
+        "replay_ratio_target": cfg.learn.replay_ratio,
+        "dropped_fraction": if sent > 0 { dropped as f64 / sent as f64 } else { 0.0 },
+        "learner_rss_mb": learner_rss,
+        "actor_rss_mb": actor_rss,
+        "max_actor_rss_mb": actor_rss.iter().cloned().fold(0.0, f64::max),
+    }))
+}
+
+/// The e2e part.
+pub fn run(o: Opts) -> Result<Part> {
+    let dir = std::env::temp_dir().join(format!("bodyguard-bench-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    let mut cfg =
+        TrainConfig { eval_episodes: 1, checkpoint_every_s: 1e9, ..TrainConfig::default() };
+    let (budget, sizes): (f64, &[usize]) = if o.quick {
+        cfg.learn.batch_size = 64;
+        cfg.learn.learning_starts = 256;
+        cfg.learn.hidden = 16;
+        (5.0, &ACTORS[..2])
+    } else {
+        (30.0, &ACTORS)
+    };
+    let mut rows = Vec::new();
+    for &n in sizes {
+        rows.push(measure(&dir, &cfg, Some(n), budget)?);
+    }
+    let serial = measure(&dir, &cfg, None, budget)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let best = rows.iter().filter_map(|r| r["env_steps_per_s"].as_f64()).fold(0.0, f64::max);
+    let with_most = rows.last().and_then(|r| r["env_steps_per_s"].as_f64()).unwrap_or(0.0);
+    let fmt_row = |r: &Value| {
+        vec![
+            r["config"].as_str().unwrap_or("").to_string(),
+            format!("{:.0}", r["env_steps_per_s"].as_f64().unwrap_or(0.0)),
+            format!("{:.1}", r["updates_per_s"].as_f64().unwrap_or(0.0)),
+            format!("{:.2}", r["replay_ratio_achieved"].as_f64().unwrap_or(0.0)),
+            format!("{:.2}%", 100.0 * r["dropped_fraction"].as_f64().unwrap_or(0.0)),
+            format!("{:.0}", r["learner_rss_mb"].as_f64().unwrap_or(0.0)),
+            format!("{:.0}", r["max_actor_rss_mb"].as_f64().unwrap_or(0.0)),
+        ]
+    };
+    let mut body: Vec<Vec<String>> = rows.iter().map(fmt_row).collect();
+    body.push(fmt_row(&serial));
+    let table = format!(
+        "e2e: bodyguard train, MAUPG on all 4 scenarios, reference config (batch {}, replay ratio {}), \
+         K = {} envs per scenario and actor, {budget:.0} s each, rates after {:.0} s; env step = one \
+         env advanced one 0.1 s step, counted when the learner receives it\n{}\
+         {} actors deliver {:.0}% of the best configuration\n",
+        cfg.learn.batch_size,
+        cfg.learn.replay_ratio,
+        cfg.envs_per_actor,
+        budget * 0.4,
+        table::render(
+            &["config", "env steps/s", "updates/s", "replay ratio", "dropped", "learner RSS MB", "max actor RSS MB"],
+            &body
+        ),
+        sizes.last().unwrap_or(&0),
+        100.0 * with_most / best.max(1e-9),
+    );
+    Ok(Part {
+        key: "e2e",
+        json: json!({
+            "unit": "env steps/s received by the learner (env step = one env advanced one 0.1 s step), updates/s, RSS in MB",
+            "budget_s": budget,
+            "window_from_s": budget * 0.4,
+            "runs": rows,
+            "serial": serial,
+            "most_actors_vs_best": with_most / best.max(1e-9),
+        }),
+        table,
+    })
+}
+
+/// Env steps/s and updates/s against actor processes, the serial mode as a dashed level.
+pub fn scaling_png(e2e: &Value, out: &Path) -> Result<()> {
+    let runs = e2e["runs"].as_array().cloned().unwrap_or_default();
+    let x: Vec<f64> = runs.iter().filter_map(|r| r["actors"].as_f64()).collect();
+    let panel = |key: &str, title: &str| Panel {
+        title: title.into(),
+        curves: vec![Curve {
+            label: "LEARNER + N ACTOR PROCESSES".into(),
+            colour: 0,
+            x: x.clone(),
+            y: runs.iter().filter_map(|r| r[key].as_f64()).collect(),
+        }],
+        levels: vec![(
+            "SERIAL (ONE PROCESS)".into(),
+            1,
+            e2e["serial"][key].as_f64().unwrap_or(0.0),
+        )],
+    };
+    figures::panels(
+        out,
+        "END TO END ON THIS BOX: SCALING WITH ACTOR PROCESSES",
+        "ACTOR PROCESSES",
+        &[panel("env_steps_per_s", "ENV STEPS/S DELIVERED"), panel("updates_per_s", "UPDATES/S")],
+        2,
+    )
+}
