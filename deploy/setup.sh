@@ -12,8 +12,9 @@ fi
 say "$(cargo --version)"
 
 # Debian packages the build needs: a C/C++ toolchain (torch-sys builds a C++ shim), libtorch
-# 1.13 for tch, and OpenBLAS (libtorch otherwise runs on the reference BLAS, about 4x slower).
-PACKAGES=(gcc g++ libc6-dev libtorch-dev libopenblas0-pthread)
+# 1.13 for tch, OpenBLAS (libtorch otherwise runs on the reference BLAS, about 4x slower), and
+# iproute2 (`ip`, `ss`) for the multi-host test, which joins two network namespaces.
+PACKAGES=(gcc g++ libc6-dev libtorch-dev libopenblas0-pthread iproute2)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -31,6 +31,10 @@ enum Command {
     Train(TrainArgs),
     /// Switch a running actor to another scenario (its next episodes come from it).
     Swap(SwapArgs),
+    /// Forward a host's iceoryx2 services over Zenoh (learner host <-> actor hosts).
+    Bridge(crate::bridge::BridgeArgs),
+    /// Run this host's share of a multi-host run's actors (and their bridge).
+    Actors(crate::train::remote::ActorsArgs),
     /// The paper's experiments (confusion matrix; MAUPG vs MADDPG vs QLB) over seeds, with a
     /// report. Resumable: rerun the same command to continue.
     Experiment {
@@ -153,6 +157,10 @@ struct TrainArgs {
     /// Train only: no final evaluation table.
     #[arg(long)]
     no_eval: bool,
+    /// Multi-host: a TOML file naming the run id, this host's Zenoh listen endpoint, its
+    /// local actors and the actor hosts (see README, Multi-host).
+    #[arg(long, value_name = "FILE", conflicts_with = "serial")]
+    hosts: Option<PathBuf>,
     /// Print the final table as JSON (as `eval --json`).
     #[arg(long)]
     json: bool,
@@ -259,6 +267,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Render(a) => render(a),
         Command::Train(a) => train(a),
         Command::Swap(a) => launcher::swap(&a.run, a.actor, &a.scenario),
+        Command::Bridge(a) => crate::bridge::run(a),
+        Command::Actors(a) => crate::train::remote::actors(a),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
@@ -283,7 +293,7 @@ fn train(a: TrainArgs) -> Result<()> {
         if let Some(v) = a.eval_episodes {
             cfg.eval_episodes = v;
         }
-        let run = crate::train::Run { cfg, dir: dir.clone(), resume: true };
+        let run = crate::train::Run { cfg, dir: dir.clone(), resume: true, hosts: None };
         if a.no_eval {
             crate::train::fit(&run, false, a.quiet)?;
             return Ok(());
@@ -317,7 +327,15 @@ fn train(a: TrainArgs) -> Result<()> {
         cfg.eval_episodes = v;
     }
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
-    let run = crate::train::Run { cfg, dir, resume: false };
+    let hosts = match &a.hosts {
+        Some(p) => {
+            let h = crate::train::Hosts::load(p)?;
+            cfg.actors = h.total_actors();
+            Some(h)
+        }
+        None => None,
+    };
+    let run = crate::train::Run { cfg, dir, resume: false, hosts };
     if a.no_eval {
         crate::train::fit(&run, a.serial, a.quiet)?;
         return Ok(());

@@ -259,7 +259,8 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             cfg.scenarios,
             cfg.budget
         );
-        let fit: Fit = crate::train::fit(&Run { cfg, dir: dir.clone(), resume }, false, true)?;
+        let fit: Fit =
+            crate::train::fit(&Run { cfg, dir: dir.clone(), resume, hosts: None }, false, true)?;
         if fit.interrupted {
             bail!(
                 "interrupted during {}; its checkpoint is kept: rerun the same command to continue",

@@ -3,6 +3,7 @@
 //! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
 
 pub mod bench;
+pub mod bridge;
 pub mod cli;
 pub mod experiment;
 pub mod figures;

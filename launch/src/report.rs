@@ -334,6 +334,38 @@ pub fn write(dir: &Path) -> Result<()> {
         md,
         "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
     )?;
+    if r.plan.seeds > 1 {
+        // With few seeds the t interval is wide; each seed's own numbers (CI over its
+        // episodes) show how far apart the seeds are.
+        writeln!(md, "Per seed (95% CI over that seed's {} episodes):\n", r.plan.episodes)?;
+        let seeds: Vec<u64> = (0..r.plan.seeds).collect();
+        writeln!(
+            md,
+            "| scenario | method | {} |",
+            seeds.iter().map(|s| format!("seed {s}")).collect::<Vec<_>>().join(" | ")
+        )?;
+        writeln!(md, "|---|---|{}", "---|".repeat(seeds.len()))?;
+        for name in &names {
+            for m in METHODS {
+                let c = match m {
+                    "maddpg (own)" => format!("maddpg-{name}"),
+                    other => other.to_string(),
+                };
+                let cells = r.cells.get(&(c, name.clone()));
+                let row: Vec<String> = seeds
+                    .iter()
+                    .map(|&sd| {
+                        cells
+                            .and_then(|v| v.iter().find(|x| x.seed == sd))
+                            .map(|x| format!("{:.4} ± {:.4}", x.avg_rt, x.avg_rt_ci95))
+                            .unwrap_or("-".into())
+                    })
+                    .collect();
+                writeln!(md, "| {name} | {m} | {} |", row.join(" | "))?;
+            }
+        }
+        writeln!(md)?;
+    }
 
     writeln!(md, "## Experiment 1: confusion matrix of scenario-specific MADDPG\n")?;
     writeln!(md, "![confusion](confusion.png)\n")?;

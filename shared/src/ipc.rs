@@ -92,19 +92,19 @@ pub const ALL_ACTORS: u32 = u32::MAX;
 /// Most actor processes one run may have (the credit message has a slot per actor).
 pub const MAX_ACTORS: usize = 64;
 
-/// Flow control from the learner: how many env steps each actor may have delivered. The
+/// Flow control from the learner: up to which batch sequence number each actor may send. The
 /// learner grants more only while it is not behind its replay ratio, so actors wait instead
 /// of producing data that would be dropped, and leave the CPU to the learner.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 #[type_name("bodyguard::CreditMsg")]
 pub struct CreditMsg {
-    /// Env steps actor i may have delivered in total (its current generation).
+    /// Actor i may send batches with sequence number `seq < allow[i]` (its current
+    /// generation's numbering, as in [`TransitionHeader::seq`]); `u64::MAX` = not limited yet.
     pub allow: [u64; MAX_ACTORS],
     /// The generation of actor i that `allow[i]` refers to.
     pub generation: [u32; MAX_ACTORS],
-    /// Learner incarnation: `allow` counts env steps received by this incarnation, so an
-    /// actor restarts its own count when the epoch changes.
+    /// Learner incarnation that sent it (0, +1 per restart).
     pub epoch: u64,
 }
 

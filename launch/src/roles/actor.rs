@@ -161,12 +161,12 @@ pub fn run(a: ActorArgs) -> Result<()> {
     };
     let mut venvs = make_all(&scenarios, env_seed);
     let mask = |ids: &[usize]| ids.iter().fold(0u32, |m, &i| m | (1 << i));
-    // Flow control: until the learner grants more, an actor may deliver this many env steps.
+    // Flow control: the learner grants batch sequence numbers; this actor sends batch `seq`
+    // only while `seq < allowed`.
     let mut allowed = u64::MAX;
-    let mut delivered = 0u64;
-    // Learner incarnation the credit and weights come from; a restarted learner counts
-    // received env steps afresh, and may start from an older checkpoint.
-    let mut credit_epoch = u64::MAX;
+    let mut blocked_since: Option<Instant> = None;
+    // Learner incarnation the weights come from: a restarted learner may start from an older
+    // checkpoint, so its weights are taken whatever their version.
     let mut weights_epoch = u64::MAX;
     let d = layout.obs_dim;
     let row = wire::row_len(N_GUARDS, d, ACT_DIM);
@@ -230,22 +230,27 @@ pub fn run(a: ActorArgs) -> Result<()> {
         if let Ok(Some(c)) = credit.receive() {
             let c: &CreditMsg = c.payload();
             let i = a.actor_id as usize;
-            if c.epoch != credit_epoch {
-                credit_epoch = c.epoch;
-                delivered = 0;
-            }
             if i < wire::MAX_ACTORS && c.generation[i] == a.generation {
                 allowed = c.allow[i];
             }
         }
-        if paused || delivered >= allowed {
+        let ahead = seq >= allowed;
+        // Ahead for 500 ms: the batches the learner would have answered may have been lost
+        // (a full buffer, a cut link), so one more goes out as a probe.
+        let probe =
+            ahead && blocked_since.is_some_and(|t| t.elapsed() > Duration::from_millis(500));
+        if paused || (ahead && !probe) {
             // Paused, or ahead of what the learner can train on: leave the CPU to it.
+            if ahead {
+                blocked_since.get_or_insert_with(Instant::now);
+            }
             let wait = if paused { 20 } else { 1 };
             if node.wait(Duration::from_millis(wait)).is_err() {
                 break;
             }
             continue;
         }
+        blocked_since = None;
         let busy = Instant::now();
         for (scenario, venv) in venvs.iter_mut() {
             let scenario = *scenario;
@@ -290,8 +295,6 @@ pub fn run(a: ActorArgs) -> Result<()> {
             st.batches += 1;
             if receivers == 0 {
                 st.dropped += 1;
-            } else {
-                delivered += k as u64;
             }
             st.publish_s += publish.elapsed().as_secs_f64();
             st.env_steps += k as u64;

@@ -208,9 +208,14 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
     let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios
         + (2.0 * cfg.learn.batch_size as f64 / cfg.learn.replay_ratio) as u64;
+    // Credit counts in each actor's own batch sequence numbers (from the headers), so the two
+    // sides can never disagree about a base: an actor may send batch `seq` while
+    // `seq < allow`. Until a batch of an actor's current generation has arrived, it is not
+    // limited (u64::MAX).
+    let headroom_batches = headroom.div_ceil(cfg.envs_per_actor as u64).max(1);
     let mut grant = CreditMsg { epoch: a.epoch, ..CreditMsg::default() };
-    let mut received_by_actor = [0u64; wire::MAX_ACTORS];
-    grant.allow.fill(headroom);
+    let mut next_seq_of = [u64::MAX; wire::MAX_ACTORS];
+    grant.allow.fill(u64::MAX);
     let _ = credit.send_copy(grant);
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
     // Every update attempt (applied or skipped) sampled one batch.
@@ -222,6 +227,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let started = Instant::now();
     let mut last_status = Instant::now();
     let mut last_ckpt = Instant::now();
+    let mut last_credit = Instant::now();
     let batch = cfg.learn.batch_size as u64;
     while node.wait(Duration::ZERO).is_ok() {
         let mut got = 0;
@@ -267,11 +273,8 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             st.env_steps += take as u64;
             let i = h.actor_id as usize;
             if i < wire::MAX_ACTORS {
-                if h.generation != grant.generation[i] {
-                    grant.generation[i] = h.generation;
-                    received_by_actor[i] = 0;
-                }
-                received_by_actor[i] += h.rows as u64;
+                grant.generation[i] = h.generation;
+                next_seq_of[i] = h.seq + 1;
             }
             if (h.scenario as usize) < st.per_scenario.len() {
                 st.per_scenario[h.scenario as usize] += take as u64;
@@ -284,10 +287,17 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             ran += 1;
         }
         let behind = cfg.learn.update_due(sampled, st.env_steps, replay.len());
-        if got > 0 || ran > 0 {
+        // Grants go out when something changed, and at least every 200 ms: a grant lost on
+        // the way (a Zenoh bridge across a cut link) must not leave an actor waiting forever.
+        if got > 0 || ran > 0 || last_credit.elapsed() >= Duration::from_millis(200) {
+            last_credit = Instant::now();
             let n = cfg.actors.min(wire::MAX_ACTORS);
-            for (allow, got) in grant.allow.iter_mut().zip(&received_by_actor).take(n) {
-                *allow = got + if behind { 0 } else { headroom };
+            for (allow, &next) in grant.allow.iter_mut().zip(&next_seq_of).take(n) {
+                *allow = match next {
+                    u64::MAX => u64::MAX,
+                    n if behind => n,
+                    n => n + headroom_batches,
+                };
             }
             let _ = credit.send_copy(grant);
         }

@@ -35,7 +35,7 @@ fn new_run_id(dir: &Path) -> String {
 }
 
 /// A sibling executable of the running one (`learner`, `actor`).
-fn sibling(name: &str) -> Result<PathBuf> {
+pub(crate) fn sibling(name: &str) -> Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the bodyguard executable")?;
     let p = exe.with_file_name(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     if !p.exists() {
@@ -72,7 +72,7 @@ pub fn openblas_coretype() -> Option<&'static str> {
         .map(|_| "SkylakeX")
 }
 
-fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
+pub(crate) fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
     let (out, err) = log_file(run, name)?;
     let mut cmd = Command::new(exe);
     if let Some(core) = openblas_coretype() {
@@ -115,7 +115,28 @@ fn write_pids(run: &Run, learner: &Child, actors: &[ActorProc]) -> Result<()> {
     Ok(())
 }
 
-fn describe(st: &std::process::ExitStatus) -> String {
+/// The learner host's Zenoh bridge.
+fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
+    let exe = std::env::current_exe().context("locating the bodyguard executable")?;
+    let args: Vec<String> = vec![
+        "bridge".into(),
+        "--run".into(),
+        run_id.into(),
+        "--role".into(),
+        "learner-host".into(),
+        "--listen".into(),
+        h.listen.clone(),
+        "--actors".into(),
+        h.total_actors().to_string(),
+        "--config".into(),
+        run.dir.join("config.toml").display().to_string(),
+        "--stats".into(),
+        run.dir.join("bridge.json").display().to_string(),
+    ];
+    spawn(run, &exe, "bridge", &args)
+}
+
+pub(crate) fn describe(st: &std::process::ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match st.signal() {
         Some(sig) => format!("killed by signal {sig}"),
@@ -148,7 +169,7 @@ fn from_mask(mask: u32) -> Vec<usize> {
     (0..REGISTRY.len()).filter(|&i| mask & (1 << i) != 0).collect()
 }
 
-fn spawn_actor(
+pub(crate) fn spawn_actor(
     run: &Run,
     exe: &Path,
     run_id: &str,
@@ -171,7 +192,7 @@ fn spawn_actor(
     spawn(run, exe, &format!("actor-{id}"), &args)
 }
 
-fn signal(child: &Child, sig: i32) {
+pub(crate) fn signal(child: &Child, sig: i32) {
     // SAFETY: kill(2) on a pid we spawned and have not reaped.
     unsafe {
         libc::kill(child.id() as i32, sig);
@@ -179,7 +200,7 @@ fn signal(child: &Child, sig: i32) {
 }
 
 /// Wait up to `t` for `child` to exit; SIGKILL it after that.
-fn reap(child: &mut Child, t: Duration) -> bool {
+pub(crate) fn reap(child: &mut Child, t: Duration) -> bool {
     let start = Instant::now();
     while start.elapsed() < t {
         if let Ok(Some(_)) = child.try_wait() {
@@ -247,8 +268,13 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     if cleaned > 0 && !quiet {
         eprintln!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
     }
-    let run_id = new_run_id(&run.dir);
+    let run_id = match &run.hosts {
+        Some(h) => h.run_id.clone(),
+        None => new_run_id(&run.dir),
+    };
     std::fs::write(run.dir.join("run_id"), &run_id)?;
+    // With --hosts, this host runs actors 0..local_actors; the others run on their hosts.
+    let local_actors = run.hosts.as_ref().map(|h| h.local_actors).unwrap_or(cfg.actors);
     // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
     // budget and the learner's incarnation count.
     let (wall_before, mut epoch) = if run.resume {
@@ -272,8 +298,22 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, run.resume))?;
     let mut learner_restarts = 0u32;
     let mut dead_cleaned = 0usize;
+    let mut bridge = match &run.hosts {
+        Some(h) => {
+            let b = spawn_bridge(run, &run_id, h)?;
+            for (name, first, n) in h.remote_ids() {
+                eprintln!(
+                    "waiting for host {name}: run `bodyguard actors --run {run_id} --connect \
+                     tcp/<this host>:{} --first-id {first} --count {n}` there",
+                    h.listen.rsplit(':').next().unwrap_or("7447")
+                );
+            }
+            Some(b)
+        }
+        None => None,
+    };
     let mut actors: Vec<ActorProc> = Vec::new();
-    for i in 0..cfg.actors {
+    for i in 0..local_actors {
         let sc = assign(scenarios, i, cfg.actors);
         actors.push(ActorProc {
             child: spawn_actor(run, &actor_exe, &run_id, i, &sc, 0)?,
@@ -353,6 +393,13 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             learner =
                 spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, resume))?;
             write_pids(run, &learner, &actors)?;
+        }
+        if let (Some(b), Some(h)) = (bridge.as_mut(), &run.hosts) {
+            if let Ok(Some(st)) = b.try_wait() {
+                eprintln!("the bridge {}; restarting it", describe(&st));
+                dead_cleaned += wire::clean_dead_nodes();
+                *b = spawn_bridge(run, &run_id, h)?;
+            }
         }
         let mut respawned = false;
         for (i, a) in actors.iter_mut().enumerate() {
@@ -437,6 +484,12 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    if let Some(mut b) = bridge.take() {
+        // STOP went out through the bridge (control blocks until delivered); then it goes.
+        std::thread::sleep(Duration::from_millis(300));
+        signal(&b, libc::SIGTERM);
+        reap(&mut b, Duration::from_secs(2));
+    }
     drop((episodes, status, control));
     drop((ep, stp, ctl));
     drop(node);
@@ -449,7 +502,12 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             services_left.len()
         );
     }
+    let bridge_stats: Option<serde_json::Value> =
+        std::fs::read_to_string(run.dir.join("bridge.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
     let extra = json!({
+        "bridge": bridge_stats,
         "learner_restarts": learner_restarts,
         "learner_epoch": epoch,
         "dead_nodes_cleaned": dead_cleaned,

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 pub mod launcher;
+pub mod remote;
 
 /// The resolved inputs of one run.
 pub struct Run {
@@ -22,6 +23,72 @@ pub struct Run {
     pub dir: PathBuf,
     /// Continue the run in `dir` from its latest checkpoint (`train --resume`).
     pub resume: bool,
+    /// Actors on other hosts, reached through the Zenoh bridge (`train --hosts`).
+    pub hosts: Option<Hosts>,
+}
+
+/// `train --hosts FILE`: this host runs the learner, its bridge and `local_actors` actors;
+/// every `[[remote]]` host runs `bodyguard actors` with the ids given to it here.
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Hosts {
+    /// The run id every host uses (service namespace and Zenoh key prefix).
+    pub run_id: String,
+    /// Zenoh endpoint of this host's bridge, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: String,
+    /// Actors on this host (ids 0..local_actors).
+    #[serde(default)]
+    pub local_actors: usize,
+    /// The other hosts, in id order.
+    #[serde(default)]
+    pub remote: Vec<RemoteHost>,
+}
+
+/// One actor host of [`Hosts`].
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteHost {
+    /// A name, for the printed commands.
+    pub name: String,
+    /// Actor processes on it.
+    pub actors: usize,
+}
+
+impl Hosts {
+    /// Read and check a hosts file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading hosts file {}", path.display()))?;
+        let h: Hosts = toml::from_str(&text)
+            .with_context(|| format!("hosts file {} is not valid", path.display()))?;
+        if h.run_id.is_empty()
+            || !h.run_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            bail!("hosts file: run_id `{}` must be letters, digits, - or _", h.run_id);
+        }
+        if h.total_actors() == 0 {
+            bail!("hosts file: no actors (local_actors and every remote's actors are 0)");
+        }
+        Ok(h)
+    }
+
+    /// Actors across all hosts.
+    pub fn total_actors(&self) -> usize {
+        self.local_actors + self.remote.iter().map(|r| r.actors).sum::<usize>()
+    }
+
+    /// (name, first id, count) of every remote host.
+    pub fn remote_ids(&self) -> Vec<(String, usize, usize)> {
+        let mut first = self.local_actors;
+        self.remote
+            .iter()
+            .map(|r| {
+                let v = (r.name.clone(), first, r.actors);
+                first += r.actors;
+                v
+            })
+            .collect()
+    }
 }
 
 /// `runs/{scenarios}__{algo}__{seed}__{unix time}` under `root`.
