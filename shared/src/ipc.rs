@@ -223,6 +223,7 @@ pub fn run_node(run_id: &str, role: &str) -> Result<Node<ipc::Service>, String> 
 /// What of run `run_id` is still registered with iceoryx2: node names (alive or dead) and
 /// service names. Empty once every process of the run exited cleanly or was cleaned up.
 pub fn leftovers(run_id: &str) -> (Vec<String>, Vec<String>) {
+    quiet_logs();
     let node_prefix = format!("{run_id}/");
     let service_prefix = format!("{PREFIX}/{run_id}/");
     let mut nodes = Vec::new();

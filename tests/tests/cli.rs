@@ -185,3 +185,64 @@ fn bench_all_runs_every_part_and_emits_one_json_object() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["learner"].is_object() && v.get("sim").is_none() && v.get("e2e").is_none());
 }
+
+#[test]
+fn the_paper_experiment_runs_small_resumes_and_reports() {
+    let dir = temp_dir("paper");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "# tiny: for the test\nenvs_per_actor = 2\ncheckpoint_every_s = 1.0\n[learn]\n\
+         batch_size = 64\nlearning_starts = 256\nreplay_ratio = 1.0\nhidden = 16\n\
+         [sim]\nmax_steps = 40\n",
+    )
+    .unwrap();
+    let out = dir.join("exp");
+    let run = |extra: &[&str]| {
+        let o = bin("bodyguard")
+            .args(["experiment", "paper", "--seeds", "1", "--budget-per-run", "1500"])
+            .args(["--episodes", "2", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        (o.status.success(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (ok, err) = run(&[]);
+    assert!(ok, "{err}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in ["Experiment 1", "Experiment 2", "`learn.hidden`", "tiny: for the test"] {
+        assert!(report.contains(needle), "report lacks {needle}:\n{report}");
+    }
+    for png in ["confusion.png", "comparison.png", "learning_curves.png"] {
+        assert!(out.join(png).exists(), "{png}");
+    }
+    // 5 runs and 8 controllers x 4 scenarios of cells.
+    let cells = std::fs::read_dir(out.join("eval/seed0")).unwrap().count();
+    assert_eq!(cells, 32);
+    // A rerun repeats nothing; a run whose completion was lost continues from its checkpoint.
+    let done = out.join("runs/maupg-all-seed0/done.json");
+    std::fs::remove_file(&done).unwrap();
+    let cell = out.join("eval/seed0/qlb__street.json");
+    let before = std::fs::metadata(&cell).unwrap().modified().unwrap();
+    let (ok, err) = run(&[]);
+    assert!(ok, "{err}");
+    assert!(err.contains("continuing from its checkpoint"), "{err}");
+    assert_eq!(err.matches("training on").count(), 0, "nothing trained afresh: {err}");
+    assert!(done.exists());
+    assert_eq!(std::fs::metadata(&cell).unwrap().modified().unwrap(), before);
+    // Other arguments for the same directory are refused, naming the difference.
+    let o = bin("bodyguard")
+        .args(["experiment", "paper", "--seeds", "1", "--budget-per-run", "2k", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--budget-per-run 1500"));
+    // The report alone.
+    std::fs::remove_file(out.join("report.md")).unwrap();
+    run_ok(bin("bodyguard").arg("report").arg(&out));
+    assert!(out.join("report.md").exists());
+}
