@@ -58,6 +58,15 @@ fn save(c: &Canvas, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// An axis label: fewer decimals for larger values, so labels fit the margin.
+fn tick(v: f64) -> String {
+    match v.abs() {
+        a if a >= 100.0 => format!("{v:.0}"),
+        a if a >= 1.0 => format!("{v:.2}"),
+        _ => format!("{v:.3}"),
+    }
+}
+
 fn text_w(s: &str, scale: i32) -> i32 {
     s.chars().count() as i32 * 4 * scale
 }
@@ -127,7 +136,7 @@ pub fn grouped_bars(
         let v = ymax * k as f64 / 5.0;
         let y = y_of(v);
         c.line((left as f32, y as f32), ((left + pw) as f32, y as f32), 1, GRID);
-        c.text(8, y - 5, &format!("{v:.3}"), 2, INK);
+        c.text(8, y - 5, &tick(v), 2, INK);
     }
     let gw = pw / groups.len().max(1) as i32;
     let bw = (gw - 30) / methods.len().max(1) as i32;
@@ -242,7 +251,7 @@ pub fn panels(out: &Path, title: &str, x_label: &str, ps: &[Panel], cols: usize)
             let yv = ymax * k as f64 / 4.0;
             let (_, py) = to(0.0, yv);
             c.line((ox as f32, py), ((ox + pw) as f32, py), 1, GRID);
-            c.text(ox - 62, py as i32 - 5, &format!("{yv:.3}"), 2, INK);
+            c.text(ox - 62, py as i32 - 5, &tick(yv), 2, INK);
             let xv = xmax * k as f64 / 4.0;
             let (px, _) = to(xv, 0.0);
             c.text(px as i32 - 12, oy + ph + 8, &fmt_x(xv), 2, INK);
