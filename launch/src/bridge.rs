@@ -233,23 +233,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             .map_err(|err| anyhow::anyhow!("zenoh queryable: {err}"))?;
         while node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = z_tx.try_recv() {
-                let t = Instant::now();
-                let f = flows.entry("transitions_in").or_default();
-                let b = s.payload().to_bytes();
-                match decode::<TransitionHeader>(&b) {
-                    Some((h, p)) if !p.is_empty() => match p_tx.loan_slice(p.len()) {
-                        Ok(mut smp) => {
-                            *smp.user_header_mut() = h;
-                            smp.payload_mut().copy_from_slice(&p);
-                            let _ = smp.send();
-                            f.forwarded += 1;
-                            f.bytes += b.len() as u64;
-                        }
-                        Err(_) => f.dropped += 1,
-                    },
-                    _ => f.dropped += 1,
-                }
-                f.busy_s += t.elapsed().as_secs_f64();
+                slice_in::<TransitionHeader>(&s, &p_tx, flows.entry("transitions_in").or_default());
             }
             fixed_in::<EpisodeMsg>(&z_ep, &p_ep, flows.entry("episodes_in").or_default());
             fixed_in::<StatusMsg>(&z_st, &p_st, flows.entry("status_in").or_default());
@@ -266,15 +250,12 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                let t = Instant::now();
-                let msg = encode(s.user_header(), s.payload());
-                let f = flows.entry("weights_out").or_default();
-                f.bytes += msg.len() as u64;
-                match z_w.put(msg).wait() {
-                    Ok(()) => f.forwarded += 1,
-                    Err(_) => f.dropped += 1,
-                }
-                f.busy_s += t.elapsed().as_secs_f64();
+                slice_out(
+                    s.user_header(),
+                    s.payload(),
+                    &z_w,
+                    flows.entry("weights_out").or_default(),
+                );
             }
             fixed_out::<CreditMsg>(&s_cr, &z_cr, flows.entry("credit_out").or_default());
             fixed_out::<ControlMsg>(&s_ctl, &z_ctl, flows.entry("control_out").or_default());
@@ -305,15 +286,12 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         let p_ctl = ctl.publisher_builder().create().map_err(|x| e(&x))?;
         while node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = s_tx.receive() {
-                let t = Instant::now();
-                let msg = encode(s.user_header(), s.payload());
-                let f = flows.entry("transitions_out").or_default();
-                f.bytes += msg.len() as u64;
-                match z_tx.put(msg).wait() {
-                    Ok(()) => f.forwarded += 1,
-                    Err(_) => f.dropped += 1,
-                }
-                f.busy_s += t.elapsed().as_secs_f64();
+                slice_out(
+                    s.user_header(),
+                    s.payload(),
+                    &z_tx,
+                    flows.entry("transitions_out").or_default(),
+                );
             }
             fixed_out::<EpisodeMsg>(&s_ep, &z_ep, flows.entry("episodes_out").or_default());
             fixed_out::<StatusMsg>(&s_st, &z_st, flows.entry("status_out").or_default());
@@ -322,21 +300,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                let f = flows.entry("weights_in").or_default();
-                let b = s.payload().to_bytes();
-                match decode::<WeightsHeader>(&b) {
-                    Some((h, p)) if !p.is_empty() => match p_w.loan_slice(p.len()) {
-                        Ok(mut smp) => {
-                            *smp.user_header_mut() = h;
-                            smp.payload_mut().copy_from_slice(&p);
-                            let _ = smp.send();
-                            f.forwarded += 1;
-                            f.bytes += b.len() as u64;
-                        }
-                        Err(_) => f.dropped += 1,
-                    },
-                    _ => f.dropped += 1,
-                }
+                slice_in::<WeightsHeader>(&s, &p_w, flows.entry("weights_in").or_default());
             }
             fixed_in::<CreditMsg>(&z_cr, &p_cr, flows.entry("credit_in").or_default());
             fixed_in::<ControlMsg>(&z_ctl, &p_ctl, flows.entry("control_in").or_default());
@@ -353,6 +317,45 @@ pub fn run(a: BridgeArgs) -> Result<()> {
 type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
 type IoxPub<T> = iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, T, ()>;
 type IoxSub<T> = iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>;
+
+type IoxSlicePub<H> =
+    iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, [f32], H>;
+
+/// One Zenoh message (header bytes + f32 payload) into a loaned iceoryx2 slice sample.
+fn slice_in<H: Copy + Default + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    s: &zenoh::sample::Sample,
+    p: &IoxSlicePub<H>,
+    f: &mut Flow,
+) {
+    let t = Instant::now();
+    let b = s.payload().to_bytes();
+    match decode::<H>(&b) {
+        Some((h, payload)) if !payload.is_empty() => match p.loan_slice(payload.len()) {
+            Ok(mut smp) => {
+                *smp.user_header_mut() = h;
+                smp.payload_mut().copy_from_slice(&payload);
+                let _ = smp.send();
+                f.forwarded += 1;
+                f.bytes += b.len() as u64;
+            }
+            Err(_) => f.dropped += 1,
+        },
+        _ => f.dropped += 1,
+    }
+    f.busy_s += t.elapsed().as_secs_f64();
+}
+
+/// One iceoryx2 slice sample (header + payload) out as one Zenoh message.
+fn slice_out<H: Copy>(h: &H, payload: &[f32], z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
+    let t = Instant::now();
+    let msg = encode(h, payload);
+    f.bytes += msg.len() as u64;
+    match z.put(msg).wait() {
+        Ok(()) => f.forwarded += 1,
+        Err(_) => f.dropped += 1,
+    }
+    f.busy_s += t.elapsed().as_secs_f64();
+}
 
 fn fixed_in<T: Copy + Default + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
     z: &ZSub,

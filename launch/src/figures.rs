@@ -15,7 +15,8 @@ const N_CAT: u8 = 8;
 const RAMP: u8 = 32;
 const RAMP_LEN: u8 = 64;
 
-fn palette() -> Vec<u8> {
+/// The palette every chart PNG uses (indices 0..=10 fixed colours, then the ramp).
+pub fn palette() -> Vec<u8> {
     let mut p = vec![0u8; 256 * 3];
     let fixed: [[u8; 3]; 11] = [
         [255, 255, 255],
@@ -47,7 +48,8 @@ pub fn category(k: usize) -> u8 {
     CAT + (k as u8 % N_CAT)
 }
 
-fn save(c: &Canvas, out: &Path) -> Result<()> {
+/// Write `c` as an indexed PNG with [`palette`].
+pub fn save(c: &Canvas, out: &Path) -> Result<()> {
     let f = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(f), c.w as u32, c.h as u32);
     enc.set_color(png::ColorType::Indexed);

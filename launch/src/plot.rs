@@ -12,27 +12,11 @@ const RIGHT: f32 = 190.0;
 const TOP: f32 = 40.0;
 const BOTTOM: f32 = 50.0;
 
+// Indices of `crate::figures::palette`.
 const BG: u8 = 0;
 const INK: u8 = 1;
 const GRID: u8 = 2;
 const SERIES: [u8; 4] = [3, 4, 5, 6];
-
-fn palette() -> Vec<u8> {
-    let mut p = vec![0u8; 256 * 3];
-    let colours: [[u8; 3]; 7] = [
-        [255, 255, 255],
-        [30, 30, 30],
-        [225, 225, 225],
-        [31, 119, 180],
-        [255, 127, 14],
-        [44, 160, 44],
-        [214, 39, 40],
-    ];
-    for (i, c) in colours.iter().enumerate() {
-        p[i * 3..i * 3 + 3].copy_from_slice(c);
-    }
-    p
-}
 
 /// One named curve.
 pub type Series = (String, Vec<f64>);
@@ -124,12 +108,5 @@ pub fn learning_curve(metrics: &Path, out: &Path, title: &str) -> Result<()> {
         2,
         INK,
     );
-    let f = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), W as u32, H as u32);
-    enc.set_color(png::ColorType::Indexed);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.set_palette(palette());
-    let mut w = enc.write_header()?;
-    w.write_image_data(&c.px)?;
-    Ok(())
+    crate::figures::save(&c, out)
 }

@@ -174,6 +174,20 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     Ok(Fit { interrupted, wall_s })
 }
 
+/// One `metrics.csv` row of the serial trainer; returns the recent-RT cells it wrote.
+fn metrics_row(
+    metrics: &mut std::fs::File,
+    wall: f64,
+    t: &Trainer,
+    scenarios: &[usize],
+) -> Result<Vec<String>> {
+    let rts: Vec<String> =
+        scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
+    let (steps, updates, len) = (t.env_steps, t.algo.updates, t.replay.len());
+    writeln!(metrics, "{wall:.1},{steps},{updates},{len},{}", rts.join(","))?;
+    Ok(rts)
+}
+
 /// Serial mode: simulation and learning in this process.
 fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let cfg = &run.cfg;
@@ -209,16 +223,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         let wall = start.elapsed().as_secs_f64();
         if wall - last_report >= 2.0 {
             let dt = wall - last_report;
-            let rts: Vec<String> =
-                scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
-            writeln!(
-                metrics,
-                "{wall:.1},{},{},{},{}",
-                t.env_steps,
-                t.algo.updates,
-                t.replay.len(),
-                rts.join(",")
-            )?;
+            let rts = metrics_row(&mut metrics, wall, &t, &scenarios)?;
             if !quiet {
                 let rt_str: Vec<String> =
                     names.iter().zip(&rts).map(|(n, r)| format!("{n} {r}")).collect();
@@ -241,16 +246,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    let rts: Vec<String> =
-        scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
-    writeln!(
-        metrics,
-        "{wall:.1},{},{},{},{}",
-        t.env_steps,
-        t.algo.updates,
-        t.replay.len(),
-        rts.join(",")
-    )?;
+    metrics_row(&mut metrics, wall, &t, &scenarios)?;
     t.save(&run.dir, wall)?;
     if !quiet {
         eprintln!(
