@@ -3,7 +3,7 @@
 //! The tests here run one at a time (they kill processes and count what iceoryx2 lists).
 
 use bodyguard_shared::ipc as wire;
-use bodyguard_tests::{bin, run_ok, temp_dir};
+use bodyguard_tests::{bin, json, kill, live_actor, run_ok, temp_dir, wait_for};
 use serde_json::Value;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -46,19 +46,6 @@ fn spawn_train(cfg: &Path, run: &Path, args: &[&str]) -> Child {
         .unwrap()
 }
 
-fn json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
-}
-
-fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !f() {
-        assert!(t.elapsed() < limit, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn pids(run: &Path) -> Value {
     json(&run.join("processes.json"))
 }
@@ -66,14 +53,6 @@ fn pids(run: &Path) -> Value {
 fn alive(pid: i64) -> bool {
     // SAFETY: signal 0 only checks that the process exists.
     unsafe { libc::kill(pid as i32, 0) == 0 }
-}
-
-fn kill(pid: i64, sig: i32) {
-    // SAFETY: kill(2) on a pid of a process this test started (directly or through the
-    // launcher).
-    unsafe {
-        libc::kill(pid as i32, sig);
-    }
 }
 
 /// Updates in the run's newest checkpoint (0 before the first).
@@ -97,18 +76,30 @@ fn a_killed_actor_is_restarted_within_two_seconds_and_the_learner_carries_on() {
     let _g = serial();
     let dir = temp_dir("fault-actor");
     let run = dir.join("run");
-    let child = spawn_train(&config(&dir, ""), &run, &["--budget", "14s"]);
-    // Long enough in that the actors have reported counters to the launcher.
-    wait_for("updates", Duration::from_secs(30), || ckpt_updates(&run) > 100);
+    // The test stops the run itself once the new generation reported; the budget is a bound.
+    let child = spawn_train(&config(&dir, ""), &run, &["--budget", "120s"]);
+    wait_for("updates", Duration::from_secs(60), || ckpt_updates(&run) > 100);
+    // The victim has reported to the launcher (every 0.5 s) a few times before it dies: the
+    // launcher's live summary (rewritten every 2 s) shows it.
     let before = pids(&run);
     let victim = before["actors"][0].as_i64().unwrap();
+    wait_for("actor 0's reports in the live summary", Duration::from_secs(30), || {
+        live_actor(&run, 0)
+            .is_some_and(|a| a["generation"] == 0 && a["reports"].as_u64() >= Some(3))
+    });
+    assert!(alive(victim), "actor 0 died before it was killed");
     kill(victim, libc::SIGKILL);
     let t = Instant::now();
-    wait_for("the actor's replacement", Duration::from_secs(5), || {
+    wait_for("the actor's replacement", Duration::from_secs(10), || {
         pids(&run)["actors"][0].as_i64() != Some(victim)
     });
     let restart = t.elapsed();
+    eprintln!("measured: actor restart {:.0} ms after SIGKILL", restart.as_secs_f64() * 1e3);
     assert!(restart <= Duration::from_secs(2), "restart took {restart:?}");
+    wait_for("the new generation's reports", Duration::from_secs(60), || {
+        live_actor(&run, 0).is_some_and(|a| a["generation"] == 1)
+    });
+    kill(pids(&run)["launcher"].as_i64().unwrap(), libc::SIGINT);
     finish(child);
     let s = json(&run.join("summary.json"));
     assert_eq!(pids(&run)["learner"], before["learner"], "the learner never stopped");
@@ -119,7 +110,29 @@ fn a_killed_actor_is_restarted_within_two_seconds_and_the_learner_carries_on() {
     // Actor 0 of 2 steps scenarios 0 and 2 of the four, before and after its restart.
     assert_eq!(a0["scenarios"], serde_json::json!(["random-landmark", "street"]));
     assert!(a0["batches_sent"].as_u64().unwrap() > 0, "the new generation publishes: {a0}");
-    assert!(a0["earlier_generations"]["batches_sent"].as_u64().unwrap() > 0);
+    assert!(a0["final"].as_bool().unwrap(), "the new generation stopped cleanly: {a0}");
+    // The killed generation's last report is kept, under its own generation.
+    let earlier = &a0["earlier_generations"];
+    let g0 = &earlier["generations"][0];
+    assert_eq!(g0["generation"], 0, "{a0}");
+    assert!(g0["reports"].as_u64().unwrap() >= 3, "{a0}");
+    assert_eq!(g0["final"], false, "a SIGKILLed actor sends no final report: {a0}");
+    let killed_sent = g0["batches_sent"].as_u64().unwrap();
+    assert!(killed_sent > 0, "{a0}");
+    assert_eq!(earlier["batches_sent"].as_u64().unwrap(), killed_sent);
+    // Every batch an actor reported as delivered reached the learner; the learner also got
+    // what the killed generation sent after its last report (at most 0.5 s of it), which is
+    // fewer batches than that generation reported over its 1.5 s and more.
+    let delivered = s["batches_sent"].as_u64().unwrap() - s["batches_dropped"].as_u64().unwrap();
+    let l = &s["learner"];
+    let received =
+        l["batches_received"].as_u64().unwrap() + l["batches_lost_in_transit"].as_u64().unwrap();
+    assert!(received >= delivered, "received {received} < reported delivered {delivered}: {s}");
+    let unreported = received - delivered;
+    eprintln!(
+        "measured: {killed_sent} batches reported by the killed generation, {unreported} after"
+    );
+    assert!(unreported < killed_sent, "a generation's counters are missing: {s}");
     assert_eq!(s["learner"]["batches_rejected"], 0, "no partial batch accepted or seen");
     assert!(s["dead_nodes_cleaned"].as_u64().unwrap() >= 1, "{s}");
     let run_id = s["run_id"].as_str().unwrap();
@@ -179,7 +192,9 @@ fn interrupt_stops_everything_in_5s_and_resume_matches_an_unbroken_run() {
         wait_for("every process to stop", Duration::from_secs(10), || {
             all.iter().all(|&pid| !alive(pid) || is_zombie(pid))
         });
-        assert!(t.elapsed() <= Duration::from_secs(5), "stop took {:?}", t.elapsed());
+        let took = t.elapsed();
+        eprintln!("measured: every process gone {:.2} s after {name}", took.as_secs_f64());
+        assert!(took <= Duration::from_secs(5), "stop took {took:?}");
         let err = finish(child);
         assert!(err.contains("interrupted"), "{err}");
         let s = json(&run.join("summary.json"));
@@ -240,8 +255,9 @@ fn bad_batches_from_a_broken_actor_are_rejected_counted_and_named() {
     let _g = serial();
     let dir = temp_dir("fault-bad");
     let run = dir.join("run");
-    let child = spawn_train(&config(&dir, ""), &run, &["--budget", "10s"]);
-    wait_for("the run", Duration::from_secs(30), || ckpt_updates(&run) > 0);
+    // The test stops the run once every fault was seen; the budget is only a bound.
+    let child = spawn_train(&config(&dir, ""), &run, &["--budget", "120s"]);
+    wait_for("the run", Duration::from_secs(60), || ckpt_updates(&run) > 0);
     let run_id = std::fs::read_to_string(run.join("run_id")).unwrap();
     let mut broken = Vec::new();
     for (i, fault) in ["wrong-layout", "nan", "short"].iter().enumerate() {
@@ -257,6 +273,18 @@ fn bad_batches_from_a_broken_actor_are_rejected_counted_and_named() {
                 .unwrap(),
         );
     }
+    let log_path = run.join("logs/learner.log");
+    let named = |why: &str| {
+        std::fs::read_to_string(&log_path).is_ok_and(|l| l.contains(&format!(": {why} ")))
+    };
+    let took = wait_for("every fault named in the learner's log", Duration::from_secs(90), || {
+        ["Layout", "NonFinite", "Shape"].iter().all(|w| named(w))
+    });
+    eprintln!(
+        "measured: all three rejections logged {:.1} s after the broken actors started",
+        took.as_secs_f64()
+    );
+    kill(child.id() as i64, libc::SIGINT);
     finish(child);
     for mut b in broken {
         let _ = b.kill();

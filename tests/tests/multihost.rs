@@ -3,11 +3,11 @@
 //! addresses. Transitions must arrive, weights must come back, and after the link is cut for
 //! a few seconds the run must recover. Needs root and iproute2; skips (saying why) without.
 
-use bodyguard_tests::{bin, temp_dir};
+use bodyguard_tests::{bin, temp_dir, wait_for};
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 struct Netns {
     a: String,
@@ -41,14 +41,6 @@ fn flow(stats: &Path, name: &str) -> u64 {
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
         .and_then(|v| v["flows"][name]["forwarded"].as_u64())
         .unwrap_or(0)
-}
-
-fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !f() {
-        assert!(t.elapsed() < limit, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
 }
 
 #[test]

@@ -1,10 +1,10 @@
 //! End-to-end training: the real `bodyguard`, `learner` and `actor` binaries talking over
 //! iceoryx2 (each run in its own service namespace), and the serial trainer's learning.
 
-use bodyguard_tests::{bin, run_ok, temp_dir};
+use bodyguard_tests::{bin, kill, live_actor, live_summary, run_ok, temp_dir, wait_for};
 use serde_json::Value;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// A configuration small enough that updates and broadcasts happen within seconds.
 fn tiny_config(dir: &Path, behaviour: &str) -> std::path::PathBuf {
@@ -89,21 +89,19 @@ fn swap_changes_the_scenario_of_arriving_transitions() {
     // QLB drives the actor: the pipeline works without any learned policy.
     let cfg = tiny_config(&dir, "qlb");
     let run = dir.join("run");
-    let mut child = bin("bodyguard")
+    // A generous budget: the test stops the run itself once it has seen what it waits for.
+    let child = bin("bodyguard")
         .args(["train", "--config"])
         .arg(&cfg)
-        .args(["--actors", "1", "--scenarios", "street", "--budget", "10s", "--quiet"])
+        .args(["--actors", "1", "--scenarios", "street", "--budget", "120s", "--quiet"])
         .arg("--run-dir")
         .arg(&run)
         .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait for the run to come up, then swap its only actor.
-    let start = Instant::now();
-    while !run.join("run_id").exists() && start.elapsed() < Duration::from_secs(20) {
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    std::thread::sleep(Duration::from_secs(3));
+    // Swap once the actor is up and has reported (its control subscriber exists by then).
+    wait_for("actor 0's first report", Duration::from_secs(60), || live_actor(&run, 0).is_some());
     let out = run_ok(bin("bodyguard").args(["swap", "--run"]).arg(&run).args([
         "--actor",
         "0",
@@ -111,7 +109,19 @@ fn swap_changes_the_scenario_of_arriving_transitions() {
         "shopping-mall",
     ]));
     assert!(out.contains("shopping-mall"), "{out}");
-    assert!(child.wait().unwrap().success());
+    let mall = |s: Value| s["learner"]["env_steps_by_scenario"]["shopping-mall"].as_u64();
+    let took =
+        wait_for("shopping-mall transitions at the learner", Duration::from_secs(60), || {
+            live_summary(&run).and_then(mall).unwrap_or(0) > 0
+        });
+    eprintln!(
+        "measured: first shopping-mall rows counted {:.1} s after the swap",
+        took.as_secs_f64()
+    );
+    kill(child.id() as i64, libc::SIGINT);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("interrupted"), "{}: {err}", out.status);
     let s = summary(&run);
     let by = &s["learner"]["env_steps_by_scenario"];
     assert!(by["street"].as_u64().unwrap() > 0, "{s}");

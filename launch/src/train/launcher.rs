@@ -8,12 +8,12 @@ use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
 use bodyguard_shared::Budget;
 use serde_json::json;
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use super::counters::Counters;
 use super::Run;
 
 /// The run id (service namespace) of a run directory: its name, made safe, plus a suffix
@@ -213,48 +213,6 @@ pub(crate) fn reap(child: &mut Child, t: Duration) -> bool {
     false
 }
 
-/// The newest counters of the learner and of every actor, plus what the dead generations of
-/// each actor had last reported.
-#[derive(Default)]
-struct Counters {
-    learner: StatusMsg,
-    actors: BTreeMap<u32, StatusMsg>,
-    retired: BTreeMap<u32, StatusMsg>,
-}
-
-impl Counters {
-    fn absorb(&mut self, s: StatusMsg) {
-        if s.role == wire::ROLE_LEARNER {
-            // A restarted learner reports counters continued from its checkpoint; a late
-            // message of its dead predecessor must not overwrite them.
-            if s.epoch >= self.learner.epoch {
-                self.learner = s;
-            }
-        } else if self.actors.get(&s.id).is_none_or(|o| s.epoch >= o.epoch) {
-            self.actors.insert(s.id, s);
-        }
-    }
-
-    /// Actor `id` died: keep what its generation reported.
-    fn retire(&mut self, id: u32) {
-        if let Some(s) = self.actors.remove(&id) {
-            let r = self.retired.entry(id).or_default();
-            r.batches += s.batches;
-            r.dropped += s.dropped;
-            r.env_steps += s.env_steps;
-            r.replay_len += s.replay_len;
-            r.busy_s += s.busy_s;
-            r.publish_s += s.publish_s;
-        }
-    }
-
-    /// Batches sent and dropped by every generation of every actor, as last reported.
-    fn actor_totals(&self) -> (u64, u64) {
-        let all = self.actors.values().chain(self.retired.values());
-        all.fold((0, 0), |(b, d), s| (b + s.batches, d + s.dropped))
-    }
-}
-
 /// Learner crashes survived per run before the launcher gives up.
 const MAX_LEARNER_RESTARTS: u32 = 5;
 
@@ -352,18 +310,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             let e = *e.payload();
             recent[e.scenario as usize % REGISTRY.len()].push(e.avg_rt as f64);
         }
-        while let Ok(Some(s)) = status.receive() {
-            let s = *s.payload();
-            counters.absorb(s);
-            if s.role == wire::ROLE_ACTOR {
-                if let Some(a) = actors.get_mut(s.id as usize) {
-                    let sc = from_mask(s.scenario);
-                    if !sc.is_empty() {
-                        a.scenarios = sc;
-                    }
-                }
-            }
-        }
+        drain_status(&status, &mut counters, &mut actors);
         if let Ok(Some(st)) = learner.try_wait() {
             use std::os::unix::process::ExitStatusExt;
             let log = run.dir.join("logs/learner.log");
@@ -404,8 +351,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         let mut respawned = false;
         for (i, a) in actors.iter_mut().enumerate() {
             if let Ok(Some(st)) = a.child.try_wait() {
+                // Whatever the dead actor reported is still queued in its publisher's
+                // segment: take it before cleaning up after its node removes that.
+                drain_status(&status, &mut counters, &mut []);
                 dead_cleaned += wire::clean_dead_nodes();
-                counters.retire(i as u32);
                 a.generation += 1;
                 a.restarts += 1;
                 eprintln!("actor {i} {}; restarting it on {}", describe(&st), names(&a.scenarios));
@@ -423,6 +372,17 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         };
         if last_report.elapsed() >= Duration::from_secs(2) || done {
             let dt = last_report.elapsed().as_secs_f64();
+            // A live summary (what the processes reported so far), so a running run can be
+            // inspected; the final one below replaces it.
+            let live = json!({
+                "running": true,
+                "learner_restarts": learner_restarts,
+                "learner_epoch": epoch,
+                "dead_nodes_cleaned": dead_cleaned,
+                "resumed": run.resume,
+                "training_wall_s": wall,
+            });
+            write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), live)?;
             let rts: Vec<String> = recent.iter().map(|r| format!("{:.4}", r.avg_rt)).collect();
             writeln!(
                 metrics,
@@ -479,9 +439,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let learner_clean = reap(&mut learner, Duration::from_secs(4));
     let deadline = Instant::now() + Duration::from_millis(500);
     while Instant::now() < deadline {
-        while let Ok(Some(s)) = status.receive() {
-            counters.absorb(*s.payload());
-        }
+        drain_status(&status, &mut counters, &mut []);
         std::thread::sleep(Duration::from_millis(20));
     }
     if let Some(mut b) = bridge.take() {
@@ -507,6 +465,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok());
     let extra = json!({
+        "running": false,
         "bridge": bridge_stats,
         "learner_restarts": learner_restarts,
         "learner_epoch": epoch,
@@ -533,6 +492,30 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     Ok(interrupted)
 }
 
+/// Take every queued status message into `counters`, and each actor's current scenarios
+/// into `actors` (when given).
+fn drain_status(
+    status: &iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, StatusMsg, ()>,
+    counters: &mut Counters,
+    actors: &mut [ActorProc],
+) {
+    while let Ok(Some(s)) = status.receive() {
+        let s = *s.payload();
+        counters.absorb(s);
+        if s.role != wire::ROLE_ACTOR {
+            continue;
+        }
+        let a = actors.get_mut(s.id as usize);
+        // Only the running generation's report says what it runs now.
+        if let Some(a) = a.filter(|a| u64::from(a.generation) == s.epoch) {
+            let sc = from_mask(s.scenario);
+            if !sc.is_empty() {
+                a.scenarios = sc;
+            }
+        }
+    }
+}
+
 fn write_summary(
     run: &Run,
     run_id: &str,
@@ -543,11 +526,29 @@ fn write_summary(
 ) -> Result<()> {
     let l = &counters.learner;
     let a: Vec<serde_json::Value> = counters
-        .actors
-        .values()
-        .map(|s| {
+        .actor_ids()
+        .into_iter()
+        .filter_map(|id| counters.current(id).map(|r| (id, r)))
+        .map(|(id, r)| {
+            let s = &r.last;
+            let earlier: Vec<serde_json::Value> = counters
+                .generations(id)
+                .filter(|(g, _)| *g < s.epoch)
+                .map(|(g, r)| {
+                    json!({
+                        "generation": g,
+                        "batches_sent": r.last.batches,
+                        "batches_dropped": r.last.dropped,
+                        "env_steps": r.last.env_steps,
+                        "episodes": r.last.replay_len,
+                        "reports": r.reports,
+                        "last_report_uptime_s": r.last.uptime_s,
+                        "final": r.last.final_msg == 1,
+                    })
+                })
+                .collect();
             json!({
-                "id": s.id,
+                "id": id,
                 "scenarios": from_mask(s.scenario).iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>(),
                 "batches_sent": s.batches,
                 "batches_dropped": s.dropped,
@@ -557,11 +558,14 @@ fn write_summary(
                 "episodes": s.replay_len,
                 "final": s.final_msg == 1,
                 "generation": s.epoch,
-                "restarts": procs.get(s.id as usize).map(|p| p.restarts).unwrap_or(0),
-                "earlier_generations": counters.retired.get(&s.id).map(|r| json!({
-                    "batches_sent": r.batches,
-                    "batches_dropped": r.dropped,
-                    "env_steps": r.env_steps,
+                "reports": r.reports,
+                "restarts": procs.get(id as usize).map(|p| p.restarts).unwrap_or(0),
+                "earlier_generations": counters.earlier(id).map(|e| json!({
+                    "generations": earlier,
+                    "batches_sent": e.batches,
+                    "batches_dropped": e.dropped,
+                    "env_steps": e.env_steps,
+                    "episodes": e.episodes,
                 })),
                 "busy_s": s.busy_s,
                 "publish_fraction": if s.busy_s > 0.0 { s.publish_s / s.busy_s } else { 0.0 },
@@ -601,7 +605,10 @@ fn write_summary(
     if let (Some(o), serde_json::Value::Object(e)) = (v.as_object_mut(), extra) {
         o.extend(e);
     }
-    std::fs::write(run.dir.join("summary.json"), serde_json::to_string_pretty(&v)?)?;
+    // Written whole or not at all: a reader never sees half a file.
+    let tmp = run.dir.join("summary.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
+    std::fs::rename(&tmp, run.dir.join("summary.json"))?;
     Ok(())
 }
 
