@@ -12,6 +12,7 @@ pub mod maddpg;
 pub mod nets;
 pub mod per_agent;
 pub mod policy;
+pub mod precision;
 pub mod replay;
 pub mod serial;
 

@@ -6,7 +6,7 @@
 //! centralised critic Q_i(o_1..o_4, a_1..a_4). All four agents' networks are stacked, so each
 //! layer of each network is one batched matmul for the whole team.
 
-use crate::adam::{clip_per_agent, Adam};
+use crate::adam::{clip_flat_per_agent, flatten, Adam};
 use crate::gumbel::{gumbel_softmax, softmax_parts};
 use crate::nets::StackedMlp;
 use crate::replay::Batch;
@@ -48,6 +48,8 @@ pub struct Maddpg {
     pub updates: u64,
     /// Updates skipped because a loss was not finite.
     pub skipped: u64,
+    /// Number format of the matrix products (fp32, or bf16 for mixed precision).
+    pub kind: Kind,
 }
 
 impl Maddpg {
@@ -60,6 +62,7 @@ impl Maddpg {
         let target_critic = critic.deep_clone();
         let actor_opt = Adam::new(&actor.params, cfg.lr);
         let critic_opt = Adam::new(&critic.params, cfg.lr);
+        let kind = crate::precision::kind(cfg.precision);
         Self {
             layout,
             cfg,
@@ -71,6 +74,7 @@ impl Maddpg {
             critic_opt,
             updates: 0,
             skipped: 0,
+            kind,
         }
     }
 
@@ -80,12 +84,32 @@ impl Maddpg {
         act_with(&self.actor, &self.layout, self.cfg.gumbel_temperature, obs, explore, out)
     }
 
-    /// Critic input `[agents, B, A*(D+9)]` from observations `[B, A, D]` and, per agent, the
-    /// team's actions `[agents, B, A, 9]`.
-    fn critic_input(&self, obs: &Tensor, acts: &Tensor) -> Tensor {
+    /// The observation half of every critic's first layer, `[agents, B, H]`: the critics'
+    /// input is `[o_1..o_A, a_1..a_A]`, so `x W0 = o W0[obs rows] + a W0[action rows]`, and
+    /// the observation part (82% of the first layer at the reference sizes) is computed once
+    /// per batch and shared by Q(o, a) and Q(o, mu(o)). One `[B, A*D] x [A*D, A*H]` GEMM
+    /// does it for all agents.
+    fn critic_obs_part(&self, net: &StackedMlp, obs: &Tensor) -> Tensor {
         let (a, b) = (self.layout.agents as i64, obs.size()[0]);
-        let o = obs.reshape(&[1, b, -1]).expand(&[a, b, -1], false);
-        Tensor::cat(&[o, acts.reshape(&[a, b, -1])], 2)
+        let od = a * self.layout.obs_dim as i64;
+        let h = self.layout.hidden as i64;
+        let w_obs = net.params[0].narrow(1, 0, od).permute(&[1, 0, 2]).reshape(&[od, a * h]);
+        let x = obs.reshape(&[b, od]).to_kind(self.kind);
+        x.mm(&w_obs.to_kind(self.kind)).reshape(&[b, a, h]).permute(&[1, 0, 2])
+    }
+
+    /// `Q_i` for every agent, `[agents, B]`, from the observation part of the first layer
+    /// (`critic_obs_part`) and, per agent, the team's actions `[agents, B, A, 9]`.
+    fn critic_rest(&self, net: &StackedMlp, obs_part: &Tensor, acts: &Tensor) -> Tensor {
+        let k = self.kind;
+        let p: Vec<Tensor> = net.params.iter().map(|t| t.to_kind(k)).collect();
+        let (a, b) = (self.layout.agents as i64, obs_part.size()[1]);
+        let od = a * self.layout.obs_dim as i64;
+        let w_act = p[0].narrow(1, od, a * self.layout.act_dim as i64);
+        let x = acts.reshape(&[a, b, -1]).to_kind(k);
+        let h = (obs_part + p[1].baddbmm(&x, &w_act, 1.0, 1.0)).relu();
+        let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
+        p[5].baddbmm(&h, &p[4], 1.0, 1.0).squeeze_dim(2).to_kind(Kind::Float)
     }
 
     /// The TD target y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o')), `[agents, B]`, with
@@ -94,15 +118,14 @@ impl Maddpg {
         tch::no_grad(|| {
             let a = self.layout.agents as i64;
             let b = batch.obs.size()[0];
-            let next_logits = self.target_actor.forward(&batch.next_obs.permute(&[1, 0, 2]));
+            let next_obs = batch.next_obs.permute(&[1, 0, 2]);
+            let next_logits = self.target_actor.forward_as(&next_obs, self.kind);
             let next_act = gumbel_softmax(&next_logits, self.cfg.gumbel_temperature)
                 .permute(&[1, 0, 2])
                 .reshape(&[1, b, a, -1])
                 .expand(&[a, b, a, -1], false);
-            let q_next = self
-                .target_critic
-                .forward(&self.critic_input(&batch.next_obs, &next_act))
-                .squeeze_dim(2);
+            let obs_part = self.critic_obs_part(&self.target_critic, &batch.next_obs);
+            let q_next = self.critic_rest(&self.target_critic, &obs_part, &next_act);
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
             batch.rew.transpose(0, 1) + q_next * not_done * self.cfg.gamma
         })
@@ -116,16 +139,19 @@ impl Maddpg {
         // Critics: regress Q_i(o, a) on the TD target.
         let y = self.td_target(batch);
         let team_act = batch.act.reshape(&[1, b, a, -1]).expand(&[a, b, a, -1], false);
-        let q = self.critic.forward(&self.critic_input(&batch.obs, &team_act)).squeeze_dim(2);
+        let obs_part = self.critic_obs_part(&self.critic, &batch.obs);
+        let q = self.critic_rest(&self.critic, &obs_part, &team_act);
         let critic_loss =
             (&q - &y).pow_tensor_scalar(2).mean_dim(&[1][..], false, Kind::Float).sum(Kind::Float);
 
         // Actors: agent i's own action is re-drawn from mu_i, the others come from the batch.
-        let logits = self.actor.forward(&batch.obs.permute(&[1, 0, 2]));
+        // The actor loss only needs gradients with respect to the actions, so the shared
+        // observation part enters it as a constant.
+        let logits = self.actor.forward_as(&batch.obs.permute(&[1, 0, 2]), self.kind);
         let own = gumbel_softmax(&logits, self.cfg.gumbel_temperature); // [A, B, 9]
         let mask = Tensor::eye(a, (Kind::Float, tch::Device::Cpu)).reshape(&[a, 1, a, 1]);
         let mixed = &team_act * (-&mask + 1.0) + own.unsqueeze(2) * &mask;
-        let q_pi = self.critic.forward(&self.critic_input(&batch.obs, &mixed)).squeeze_dim(2);
+        let q_pi = self.critic_rest(&self.critic, &obs_part.detach(), &mixed);
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
         let actor_loss = (-q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg)
             .sum(Kind::Float);
@@ -142,17 +168,50 @@ impl Maddpg {
         }
         // Both losses are differentiated before either network changes, as in the
         // reference implementation's per-agent update.
-        let mut g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
-        let mut g_actor = Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false);
-        let _ = clip_per_agent(&mut g_critic, self.cfg.grad_clip);
-        let _ = clip_per_agent(&mut g_actor, self.cfg.grad_clip);
-        self.critic_opt.step(&mut self.critic.params, &g_critic);
-        self.actor_opt.step(&mut self.actor.params, &g_actor);
+        let g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
+        let g_actor = Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false);
+        let (mut g_critic, mut g_actor) = (flatten(&g_critic), flatten(&g_actor));
+        let _ = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, a, self.cfg.grad_clip);
+        let _ = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, a, self.cfg.grad_clip);
+        self.critic_opt.step_flat(&mut self.critic.flat, &g_critic);
+        self.actor_opt.step_flat(&mut self.actor.flat, &g_actor);
         self.target_critic.soft_update(&self.critic, self.cfg.tau);
         self.target_actor.soft_update(&self.actor, self.cfg.tau);
         self.updates += 1;
         UpdateStats { applied: true, ..stats }
     }
+}
+
+/// The matrix products of one update, per agent, as `(k, n, times)`: a `[B, k] x [k, n]`
+/// product (or its transposed twins in the backward pass, which cost the same) done `times`
+/// times. The critic's observation part is listed per agent (`A*D x H`) though it runs as one
+/// wide product for all agents. Element-wise work (Gumbel-softmax, Adam, ...) is left out:
+/// at the reference sizes it is a few percent of the arithmetic.
+pub fn update_products(l: &NetLayout) -> Vec<(usize, usize, usize)> {
+    let (a, d, h, act) = (l.agents, l.obs_dim, l.hidden, l.act_dim);
+    vec![
+        // Actors: target forward, forward, weight gradients (3) and the backward pass's
+        // hidden-layer input gradients (1 more for layers 1 and 2).
+        (d, h, 3),
+        (h, h, 4),
+        (h, act, 4),
+        // Critics' observation part: target forward, forward, weight gradient; Q(o, mu(o))
+        // reuses the forward.
+        (a * d, h, 3),
+        // Critics' action part and hidden layers: target forward, forward, weight gradients,
+        // Q(o, mu(o)) forward and its input gradient (5), plus the critic loss's input
+        // gradients of layers 1 and 2 (1 more).
+        (a * act, h, 5),
+        (h, h, 6),
+        (h, 1, 6),
+    ]
+}
+
+/// Floating-point operations in the matrix products of one update at batch `batch`
+/// (2 per multiply-add).
+pub fn update_flops(l: &NetLayout, batch: usize) -> f64 {
+    let macs: usize = update_products(l).iter().map(|&(k, n, t)| k * n * t).sum();
+    2.0 * (macs * l.agents * batch) as f64
 }
 
 /// Batched policy forward shared by the learner and the evaluation controller.
@@ -249,6 +308,77 @@ mod tests {
         }
         assert!((last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
         assert_eq!(m.updates, 300);
+    }
+
+    #[test]
+    fn the_split_first_layer_equals_the_concatenated_critic_input() {
+        let (layout, cfg) = tiny();
+        let m = Maddpg::new(layout, cfg, 7);
+        let (a, b) = (4i64, 5i64);
+        let obs = Tensor::randn(&[b, a, 6], (Kind::Float, tch::Device::Cpu));
+        let acts = Tensor::rand(&[a, b, a, 9], (Kind::Float, tch::Device::Cpu));
+        let split = m.critic_rest(&m.critic, &m.critic_obs_part(&m.critic, &obs), &acts);
+        // SPEC's critic: one MLP over [o_1..o_A, a_1..a_A] for each agent.
+        let o = obs.reshape(&[1, b, -1]).expand(&[a, b, -1], false);
+        let x = Tensor::cat(&[o, acts.reshape(&[a, b, -1])], 2);
+        let whole = m.critic.forward(&x).squeeze_dim(2);
+        assert_eq!(split.size(), vec![a, b]);
+        let err = (split - whole).abs().max().double_value(&[]);
+        assert!(err < 1e-5, "{err}");
+    }
+
+    #[test]
+    fn a_bf16_update_agrees_with_the_fp32_one() {
+        // The same networks, batch and Gumbel noise; only the products' number format
+        // differs. bf16 keeps 8 significant bits (relative error 2^-9 per rounding).
+        let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
+        let cfg = LearnConfig { batch_size: 256, ..LearnConfig::default() };
+        let mut r = Replay::new(512, 4, 41, 9, 3);
+        tch::manual_seed(21);
+        for i in 0..512 {
+            let obs: Vec<f32> =
+                Vec::from(&Tensor::randn(&[4 * 41], (Kind::Float, tch::Device::Cpu)));
+            let act: Vec<f32> = Vec::from(&Tensor::rand(&[36], (Kind::Float, tch::Device::Cpu)));
+            r.push(&Transition {
+                obs: &obs,
+                act: &act,
+                rew: &[-0.3 * (i % 5) as f32; 4],
+                next_obs: &obs,
+                terminal: i % 7 == 0,
+                scenario: 0,
+            });
+        }
+        let batch = r.sample(256);
+        let run = |kind: Kind| {
+            let mut m = Maddpg::new(layout, cfg.clone(), 5);
+            m.kind = kind;
+            let before = m.critic.flat.copy();
+            tch::manual_seed(99);
+            let s = m.update(&batch);
+            (s, m.critic.flat.copy() - before, m.actor.to_flat())
+        };
+        let (s32, d32, a32) = run(Kind::Float);
+        let (s16, d16, a16) = run(Kind::BFloat16);
+        assert!(s32.applied && s16.applied);
+        let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-9);
+        assert!(rel(s32.critic_loss, s16.critic_loss) < 0.02, "{s32:?} vs {s16:?}");
+        assert!(rel(s32.actor_loss, s16.actor_loss) < 0.02, "{s32:?} vs {s16:?}");
+        assert!(rel(s32.q_mean, s16.q_mean) < 0.02, "{s32:?} vs {s16:?}");
+        // Adam's first step is about lr * sign(g): the two steps agree except where a
+        // gradient is so close to 0 that rounding flips its sign.
+        let off = (&d32 - &d16).norm().double_value(&[]) / d32.norm().double_value(&[]);
+        assert!(off < 0.25, "critic steps differ by {off:.3} of their size");
+        let moved: f64 =
+            a32.iter().zip(&a16).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a32.len() as f64;
+        assert!(moved < 0.2 * cfg.lr, "actor weights differ by {moved} on average");
+    }
+
+    #[test]
+    fn the_counted_flops_match_the_reference_sizes() {
+        // 94528 multiply-adds per agent and row at obs 41, hidden 64: 0.774 GFLOP at batch
+        // 1024 (SPEC's critic over one concatenated input would need 0.946).
+        let l = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
+        assert_eq!(update_flops(&l, 1024), 2.0 * 94_528.0 * 4.0 * 1024.0);
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! Multi-layer perceptrons stacked over agents: tensor `k` of every agent lives in one
 //! `[agents, fan_in, fan_out]` tensor, so one `baddbmm` evaluates a layer for all agents.
+//! All tensors of a network are views into one flat buffer in layout order, so the
+//! optimiser, the target update and the weight broadcast each touch one tensor, not six.
 
 use tch::{Device, Kind, Tensor};
 
@@ -7,26 +9,67 @@ use tch::{Device, Kind, Tensor};
 pub struct StackedMlp {
     /// Tensor names, as in the layout (`actor.w0`, `actor.b0`, ...).
     pub names: Vec<String>,
-    /// `w0, b0, w1, b1, w2, b2`, each `[agents, ...]`, requiring grad.
+    /// `w0, b0, w1, b1, w2, b2`, each `[agents, ...]`, requiring grad: views into `flat`.
     pub params: Vec<Tensor>,
+    /// Every weight in layout order (the storage of `params`; no grad of its own).
+    pub flat: Tensor,
+    /// For each element of `flat`, the agent it belongs to (per-agent gradient clipping).
+    pub agent_of: Tensor,
+}
+
+/// Views of `flat` shaped as `shapes`, each a leaf that requires grad.
+fn views(flat: &Tensor, shapes: &[Vec<i64>]) -> Vec<Tensor> {
+    let mut off = 0;
+    shapes
+        .iter()
+        .map(|s| {
+            let n: i64 = s.iter().product();
+            let v = flat.narrow(0, off, n).view(&s[..]);
+            off += n;
+            v.set_requires_grad(true)
+        })
+        .collect()
+}
+
+fn agent_index(shapes: &[Vec<i64>]) -> Tensor {
+    let parts: Vec<Tensor> = shapes
+        .iter()
+        .map(|s| {
+            let per: i64 = s[1..].iter().product();
+            Tensor::arange(s[0], (Kind::Int64, Device::Cpu))
+                .repeat_interleave_self_int(per, 0, None)
+        })
+        .collect();
+    Tensor::cat(&parts, 0)
 }
 
 impl StackedMlp {
+    fn from_flat(names: Vec<String>, shapes: &[Vec<i64>], flat: Tensor) -> Self {
+        let params = views(&flat, shapes);
+        Self { names, params, flat, agent_of: agent_index(shapes) }
+    }
+
     /// PyTorch's default `Linear` initialisation: weights and biases uniform in
     /// +-1/sqrt(fan_in). Draws from libtorch's global generator (seed it first).
     pub fn new(shapes: &[(String, Vec<usize>)]) -> Self {
-        let mut params = Vec::new();
-        for pair in shapes.chunks(2) {
-            let fan_in = pair[0].1[1] as f64;
-            let bound = 1.0 / fan_in.sqrt();
-            for (_, shape) in pair {
-                let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
-                let mut t = Tensor::zeros(&dims, (Kind::Float, Device::Cpu));
-                let _ = t.uniform_(-bound, bound);
-                params.push(t.set_requires_grad(true));
+        let dims: Vec<Vec<i64>> =
+            shapes.iter().map(|(_, s)| s.iter().map(|&d| d as i64).collect()).collect();
+        let n: i64 = dims.iter().map(|s| s.iter().product::<i64>()).sum();
+        let flat = Tensor::zeros(&[n], (Kind::Float, Device::Cpu));
+        let net = Self::from_flat(shapes.iter().map(|(n, _)| n.clone()).collect(), &dims, flat);
+        tch::no_grad(|| {
+            for (pair, ps) in shapes.chunks(2).zip(net.params.chunks(2)) {
+                let bound = 1.0 / (pair[0].1[1] as f64).sqrt();
+                for p in ps {
+                    let _ = p.shallow_clone().uniform_(-bound, bound);
+                }
             }
-        }
-        Self { names: shapes.iter().map(|(n, _)| n.clone()).collect(), params }
+        });
+        net
+    }
+
+    fn shapes(&self) -> Vec<Vec<i64>> {
+        self.params.iter().map(|p| p.size()).collect()
     }
 
     /// `x`: `[agents, batch, fan_in]` -> `[agents, batch, fan_out]`.
@@ -37,56 +80,49 @@ impl StackedMlp {
         p[5].baddbmm(&h, &p[4], 1.0, 1.0)
     }
 
-    /// A copy that does not share storage (for target networks).
-    pub fn deep_clone(&self) -> Self {
-        let params = tch::no_grad(|| {
-            self.params.iter().map(|p| p.detach().copy().set_requires_grad(true)).collect()
-        });
-        Self { names: self.names.clone(), params }
+    /// `forward` with the products in `kind` (bf16 for mixed precision): weights and input
+    /// are cast, the output is fp32. Gradients flow back to the fp32 weights.
+    pub fn forward_as(&self, x: &Tensor, kind: Kind) -> Tensor {
+        if kind == Kind::Float {
+            return self.forward(x);
+        }
+        let p: Vec<Tensor> = self.params.iter().map(|t| t.to_kind(kind)).collect();
+        let h = p[1].baddbmm(&x.to_kind(kind), &p[0], 1.0, 1.0).relu();
+        let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
+        p[5].baddbmm(&h, &p[4], 1.0, 1.0).to_kind(Kind::Float)
     }
 
-    /// `self <- (1 - tau) self + tau src`.
+    /// A copy that does not share storage (for target networks).
+    pub fn deep_clone(&self) -> Self {
+        let flat = tch::no_grad(|| self.flat.copy());
+        Self::from_flat(self.names.clone(), &self.shapes(), flat)
+    }
+
+    /// `self <- (1 - tau) self + tau src`, in one operation over the flat buffer.
     pub fn soft_update(&mut self, src: &StackedMlp, tau: f64) {
         tch::no_grad(|| {
-            for (t, s) in self.params.iter_mut().zip(&src.params) {
-                let new = &*t * (1.0 - tau) + s * tau;
-                t.copy_(&new);
-            }
+            let _ = self.flat.lerp_(&src.flat, tau);
         });
     }
 
     /// All weights, flattened in layout order.
     pub fn to_flat(&self) -> Vec<f32> {
-        let mut out = Vec::with_capacity(self.numel());
-        for p in &self.params {
-            let n = p.numel();
-            let start = out.len();
-            out.resize(start + n, 0.0);
-            p.detach().contiguous().copy_data(&mut out[start..], n);
-        }
+        let mut out = vec![0.0; self.numel()];
+        self.flat.copy_data(&mut out, self.numel());
         out
     }
 
     /// Overwrite all weights from a flat vector in layout order.
     pub fn load_flat(&mut self, flat: &[f32]) {
         assert_eq!(flat.len(), self.numel(), "flat weight vector of the wrong length");
-        let mut off = 0;
-        tch::no_grad(|| {
-            for p in self.params.iter_mut() {
-                let n = p.numel();
-                let src = Tensor::of_slice(&flat[off..off + n]).reshape(&p.size());
-                p.copy_(&src);
-                off += n;
-            }
-        });
+        tch::no_grad(|| self.flat.copy_(&Tensor::of_slice(flat)));
     }
 
     /// Number of floats.
     pub fn numel(&self) -> usize {
-        self.params.iter().map(|p| p.numel()).sum()
+        self.flat.numel()
     }
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -111,6 +147,34 @@ mod tests {
             let err = (ya - y.get(a)).abs().max().double_value(&[]);
             assert!(err < 1e-5, "agent {a}: {err}");
         }
+    }
+
+    #[test]
+    fn params_are_views_of_the_flat_buffer_and_train_across_in_place_updates() {
+        tch::manual_seed(6);
+        let mut net = StackedMlp::new(&layout().actor_tensors());
+        let x = Tensor::randn(&[4, 3, 6], (Kind::Float, Device::Cpu));
+        for round in 0..2 {
+            let loss = net.forward(&x).square().sum(Kind::Float);
+            let g = Tensor::run_backward(&[loss], &net.params, false, false);
+            assert_eq!(g.len(), 6);
+            assert!(g[0].abs().sum(Kind::Float).double_value(&[]) > 0.0, "round {round}");
+            // An in-place change of the flat buffer is what every parameter sees.
+            tch::no_grad(|| {
+                let _ = net.flat.g_sub_(&(crate::adam::flatten(&g) * 0.01));
+            });
+        }
+        let before = net.params[4].double_value(&[1, 2, 3]);
+        tch::no_grad(|| {
+            let _ = net.flat.g_add_scalar_(1.0);
+        });
+        assert!((net.params[4].double_value(&[1, 2, 3]) - before - 1.0).abs() < 1e-6);
+        assert!(net.params.iter().all(|p| p.requires_grad()));
+        // Element k of the flat buffer belongs to agent agent_of[k].
+        let w0 = &net.params[0];
+        let per = w0.numel() as i64 / 4;
+        assert_eq!(net.agent_of.int64_value(&[per]), 1);
+        assert_eq!(net.agent_of.size(), vec![net.numel() as i64]);
     }
 
     #[test]

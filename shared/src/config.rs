@@ -200,6 +200,22 @@ mod tests {
     }
 }
 
+/// Number format of the learner's matrix products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// fp32 everywhere.
+    Fp32,
+    /// Mixed precision: bf16 matrix products; fp32 master weights, Adam moments, losses and
+    /// targets; fp32 checkpoints.
+    Bf16,
+    /// bf16 where the CPU has native bf16 arithmetic (AVX512-BF16 or AMX) and libtorch's
+    /// bf16 products are measured faster at start, fp32 otherwise. The launcher resolves it
+    /// once and records the choice in the run's config.toml.
+    #[default]
+    Auto,
+}
+
 /// MADDPG / MAUPG hyper-parameters. Defaults are the reference implementation's
 /// (openai/maddpg) as SPEC section 6 lists them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -227,6 +243,8 @@ pub struct LearnConfig {
     pub hidden: usize,
     /// Gumbel-softmax temperature for acting, target actions and the actor loss.
     pub gumbel_temperature: f64,
+    /// Number format of the matrix products: "fp32", "bf16" or "auto".
+    pub precision: Precision,
 }
 
 impl Default for LearnConfig {
@@ -243,6 +261,7 @@ impl Default for LearnConfig {
             replay_ratio: 10.24,
             hidden: 64,
             gumbel_temperature: 1.0,
+            precision: Precision::Auto,
         }
     }
 }

@@ -10,7 +10,8 @@ pub mod ipc;
 pub mod layout;
 
 pub use config::{
-    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, SimConfig, StreetConfig, TrainConfig,
+    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Precision, SimConfig, StreetConfig,
+    TrainConfig,
 };
 pub use layout::NetLayout;
 

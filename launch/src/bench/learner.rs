@@ -1,15 +1,19 @@
-//! The learner's update, batch 1024, 4 agents, MAUPG layout (obs 41, hidden 64), one libtorch
-//! thread as in the learner process: the stacked update (`Maddpg::update`, one `baddbmm` per
-//! layer for all agents) against the reference implementation's per-agent loop of the same
-//! maths (`PerAgentMaddpg::update`), on the same batches, in the same run; plus sampling.
+//! The learner's update, 4 agents, MAUPG layout (obs 41, hidden 64), one libtorch thread as
+//! in the learner process, at batch 256 and 1024 in fp32 and bf16: the stacked update
+//! (`Maddpg::update`) against the reference implementation's per-agent loop of the same
+//! maths (`PerAgentMaddpg::update`), on the same batches, in the same run; the counted
+//! GFLOP per update and the roofline measured in the same run (the update's matrix
+//! products as plain GEMMs of the same shapes, in each precision); plus sampling.
 
 use super::{Opts, Part};
 use anyhow::Result;
-use bodyguard_learner::maddpg::Maddpg;
+use bodyguard_learner::maddpg::{update_flops, update_products, Maddpg};
 use bodyguard_learner::per_agent::PerAgentMaddpg;
-use bodyguard_learner::replay::{Replay, Transition};
-use bodyguard_shared::{LearnConfig, NetLayout, ACT_DIM, N_GUARDS, OBS_DIM};
+use bodyguard_learner::precision::{cpu_bf16_flags, resolve, time_bmm};
+use bodyguard_learner::replay::{Batch, Replay, Transition};
+use bodyguard_shared::{LearnConfig, NetLayout, Precision, ACT_DIM, N_GUARDS, OBS_DIM};
 use serde_json::{json, Value};
+use std::collections::BTreeMap;
 use std::ffi::CStr;
 use std::time::Instant;
 
@@ -64,71 +68,169 @@ fn filled_replay(layout: NetLayout, n: usize) -> Replay {
     r
 }
 
+/// Seconds for the matrix products of one update alone (`update_products`), each timed
+/// as a plain batched GEMM of its shape on random data in `kind`: the roofline an update
+/// of these shapes could reach on this core.
+fn products_seconds(layout: &NetLayout, batch: i64, kind: tch::Kind, reps: usize) -> f64 {
+    let a = layout.agents as i64;
+    let od = a * layout.obs_dim as i64;
+    let h = layout.hidden as i64;
+    update_products(layout)
+        .iter()
+        .map(|&(k, n, times)| {
+            let (k, n) = (k as i64, n as i64);
+            let s = if k == od && n == h {
+                // The observation part runs as one [B, A*D] x [A*D, A*H] product for all
+                // agents; it is listed per agent.
+                let x = tch::Tensor::rand(&[batch, od], (tch::Kind::Float, tch::Device::Cpu));
+                let w = tch::Tensor::rand(&[od, a * h], (tch::Kind::Float, tch::Device::Cpu));
+                let (x, w) = (x.to_kind(kind), w.to_kind(kind));
+                let t = Instant::now();
+                for _ in 0..reps {
+                    let _ = x.mm(&w);
+                }
+                t.elapsed().as_secs_f64() / reps as f64 / a as f64
+            } else {
+                time_bmm(kind, batch, k, n, reps) / a as f64
+            };
+            s * times as f64 * a as f64
+        })
+        .sum()
+}
+
 /// The learner part.
 pub fn run(o: Opts) -> Result<Part> {
     bodyguard_learner::init_torch_threads();
-    let batch = if o.quick { 64 } else { 1024 };
-    let (warm, n) = if o.quick { (1, 3) } else { (3, 40) };
+    let batches: &[usize] = if o.quick { &[64] } else { &[256, 1024] };
+    let big = *batches.last().unwrap();
+    let (warm, n) = if o.quick { (1, 3) } else { (3, 30) };
     let layout = NetLayout {
         agents: N_GUARDS,
         obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
         act_dim: ACT_DIM,
         hidden: 64,
     };
-    let cfg = LearnConfig { batch_size: batch, ..LearnConfig::default() };
+    let (default, why) = resolve(Precision::Auto);
     let mut replay = filled_replay(layout, if o.quick { 512 } else { 20_000 });
-    let mut m = Maddpg::new(layout, cfg.clone(), 0);
-    let mut p = PerAgentMaddpg::from_stacked(&m);
-    let batches: Vec<_> = (0..warm + n).map(|_| replay.sample(batch)).collect();
     let t = Instant::now();
     for _ in 0..20 {
-        let _ = replay.sample(batch);
+        let _ = replay.sample(big);
     }
     let sample_s = t.elapsed().as_secs_f64() / 20.0;
-    let time = |f: &mut dyn FnMut(&bodyguard_learner::replay::Batch)| {
-        for b in &batches[..warm] {
+    let time = |f: &mut dyn FnMut(&Batch), bs: &[Batch]| {
+        for b in &bs[..warm] {
             f(b);
         }
         let t = Instant::now();
-        for b in &batches[warm..] {
+        for b in &bs[warm..] {
             f(b);
         }
         t.elapsed().as_secs_f64() / n as f64
     };
-    let stacked = time(&mut |b| {
-        m.update(b);
-    });
-    let per_agent = time(&mut |b| p.update(b));
     let ups = |s: f64| 1.0 / (s + sample_s);
-    let table = format!(
-        "learner: batch {batch}, 4 agents, obs 41, hidden 64, one thread; update = one critic and one actor step of every agent; transitions sampled/s = updates/s x batch\n\
-         stacked update     {:7.2} ms  -> {:6.1} updates/s incl. sampling ({:.0} sampled transitions/s)\n\
-         per-agent loop     {:7.2} ms  -> {:6.1} updates/s incl. sampling\n\
-         sampling a batch   {:7.2} ms\n\
-         stacked / per-agent: {:.2}x\n",
-        stacked * 1e3,
-        ups(stacked),
-        ups(stacked) * batch as f64,
+    // Update seconds by (precision, batch).
+    let mut secs: BTreeMap<(&str, usize), f64> = BTreeMap::new();
+    let mut big_batches = Vec::new();
+    for &bsz in batches {
+        let bs: Vec<Batch> = (0..warm + n).map(|_| replay.sample(bsz)).collect();
+        for (name, p) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
+            let cfg = LearnConfig { batch_size: bsz, precision: p, ..LearnConfig::default() };
+            let mut m = Maddpg::new(layout, cfg, 0);
+            secs.insert(
+                (name, bsz),
+                time(
+                    &mut |b| {
+                        m.update(b);
+                    },
+                    &bs,
+                ),
+            );
+        }
+        if bsz == big {
+            big_batches = bs;
+        }
+    }
+    let cfg = LearnConfig { batch_size: big, precision: Precision::Fp32, ..LearnConfig::default() };
+    let mut p = PerAgentMaddpg::from_stacked(&Maddpg::new(layout, cfg, 0));
+    let per_agent = time(&mut |b| p.update(b), &big_batches);
+
+    let flops = update_flops(&layout, big);
+    let reps = if o.quick { 2 } else { 20 };
+    let roof: BTreeMap<&str, f64> = [("fp32", tch::Kind::Float), ("bf16", tch::Kind::BFloat16)]
+        .into_iter()
+        .map(|(name, k)| (name, flops / products_seconds(&layout, big as i64, k, reps) / 1e9))
+        .collect();
+    let def = if default == Precision::Bf16 { "bf16" } else { "fp32" };
+    let stacked = secs[&(def, big)];
+    let gflops = |name: &str| flops / secs[&(name, big)] / 1e9;
+    let mut table = format!(
+        "learner: 4 agents, obs 41, hidden 64, one thread; update = one critic and one actor step of every agent\n\
+         default precision: {why}\n\
+         counted: {:.3} GFLOP per update at batch {big} (matrix products)\n\
+         {:<10} {:>6} {:>10} {:>12} {:>11} {:>12} {:>9}\n",
+        flops / 1e9,
+        "precision",
+        "batch",
+        "update ms",
+        "updates/s*",
+        "GFLOP/s",
+        "roofline",
+        "fraction"
+    );
+    let mut by = serde_json::Map::new();
+    for name in ["fp32", "bf16"] {
+        let mut per = serde_json::Map::new();
+        for &bsz in batches {
+            let s = secs[&(name, bsz)];
+            let g = update_flops(&layout, bsz) / s / 1e9;
+            let (r, f) = if bsz == big {
+                (format!("{:.1}", roof[name]), format!("{:.0}%", 100.0 * g / roof[name]))
+            } else {
+                ("".into(), "".into())
+            };
+            table += &format!(
+                "{name:<10} {bsz:>6} {:>10.2} {:>12.1} {g:>11.1} {r:>12} {f:>9}\n",
+                s * 1e3,
+                ups(s)
+            );
+            per.insert(
+                bsz.to_string(),
+                json!({"update_ms": s * 1e3, "updates_per_s": ups(s), "gflop_per_s": g}),
+            );
+        }
+        by.insert(name.into(), Value::Object(per));
+    }
+    table += &format!(
+        "per-agent loop (fp32, batch {big}): {:.2} ms -> {:.1} updates/s*; stacked / per-agent: {:.2}x\n\
+         sampling a batch of {big}: {:.2} ms (* updates/s include it)\n",
         per_agent * 1e3,
         ups(per_agent),
-        sample_s * 1e3,
         per_agent / stacked,
+        sample_s * 1e3,
     );
     Ok(Part {
         key: "learner",
         json: json!({
-            "unit": "updates per second (one update = one critic and one actor gradient step of all 4 agents on one batch, plus sampling it); sampled transitions per second = updates/s x batch",
-            "batch_size": batch,
+            "unit": "updates per second (one update = one critic and one actor gradient step of all 4 agents on one batch, plus sampling it); sampled transitions per second = updates/s x batch; GFLOP/s counts the matrix products only",
+            "batch_size": big,
             "agents": N_GUARDS,
             "hidden": 64,
             "threads": 1,
+            "precision": def,
+            "precision_reason": why,
+            "cpu_bf16_flags": cpu_bf16_flags(),
             "batched_update_ms": stacked * 1e3,
             "per_agent_loop_update_ms": per_agent * 1e3,
             "sample_ms": sample_s * 1e3,
             "batched_updates_per_s": ups(stacked),
             "per_agent_loop_updates_per_s": ups(per_agent),
-            "batched_sampled_transitions_per_s": ups(stacked) * batch as f64,
+            "batched_sampled_transitions_per_s": ups(stacked) * big as f64,
             "speedup": ups(stacked) / ups(per_agent),
+            "gflop_per_update": flops / 1e9,
+            "achieved_gflop_per_s": { "fp32": gflops("fp32"), "bf16": gflops("bf16") },
+            "roofline_gflop_per_s": roof,
+            "fraction_of_roofline": { "fp32": gflops("fp32") / roof["fp32"], "bf16": gflops("bf16") / roof["bf16"] },
+            "by_precision": by,
             "blas": blas(),
         }),
         table,

@@ -153,7 +153,15 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         }
         std::fs::create_dir_all(run.dir.join("logs"))
             .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
-        std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
+        // The run's config records what `auto` chose on this machine, so a resumed run (or
+        // the learner process) uses the same.
+        let mut resolved = cfg.clone();
+        let (p, why) = bodyguard_learner::precision::resolve(cfg.learn.precision);
+        resolved.learn.precision = p;
+        if !quiet {
+            eprintln!("learner precision: {why}");
+        }
+        std::fs::write(run.dir.join("config.toml"), resolved.to_toml())?;
     }
     let start = Instant::now();
     let interrupted = if serial {
