@@ -58,6 +58,16 @@ pub struct EpisodeStats {
     pub goal_reached: bool,
     /// Sum over steps of the team's mean reward.
     pub team_return: f32,
+    /// Guard-steps with the guard in the ring 0.2 <= d(guard, VIP) <= 0.4.
+    pub ring_steps: u32,
+    /// Guard-steps (steps x bodyguards).
+    pub guard_steps: u32,
+    /// Sum over guard-steps of d(guard, VIP).
+    pub sum_guard_dist: f32,
+    /// Sum of 1 - RT_t / TT_t over the steps with TT_t > 0.
+    pub sum_cover: f32,
+    /// Steps with TT_t > 0.
+    pub threat_steps: u32,
 }
 
 /// One environment.
@@ -72,6 +82,10 @@ pub struct Env {
     sum_rt: f64,
     sum_tt: f64,
     team_return: f64,
+    ring_steps: u32,
+    sum_guard_dist: f64,
+    sum_cover: f64,
+    threat_steps: u32,
     out_of_arena: Vec<usize>,
     last_threat: Threat,
 }
@@ -92,6 +106,10 @@ impl Env {
             sum_rt: 0.0,
             sum_tt: 0.0,
             team_return: 0.0,
+            ring_steps: 0,
+            sum_guard_dist: 0.0,
+            sum_cover: 0.0,
+            threat_steps: 0,
             out_of_arena: Vec::with_capacity(n),
             last_threat: Threat::default(),
         }
@@ -104,7 +122,7 @@ impl Env {
 
     /// The scenario's reward weights.
     pub fn reward_weights(&self) -> (f32, f32) {
-        self.scenario.reward_weights()
+        self.cfg.reward_weights(self.scenario.reward_weights())
     }
 
     /// The episode number being played.
@@ -127,6 +145,10 @@ impl Env {
         self.sum_rt = 0.0;
         self.sum_tt = 0.0;
         self.team_return = 0.0;
+        self.ring_steps = 0;
+        self.sum_guard_dist = 0.0;
+        self.sum_cover = 0.0;
+        self.threat_steps = 0;
         self.last_threat = self.compute_threat();
     }
 
@@ -180,19 +202,26 @@ impl Env {
     pub fn evaluate(&mut self, rewards: &mut [f32]) -> Ending {
         let t = self.compute_threat();
         self.last_threat = t;
-        let (alpha, beta) = self.scenario.reward_weights();
+        let (alpha, beta) = self.cfg.reward_weights(self.scenario.reward_weights());
         let s = &self.scene;
         let vip = s.vip();
         let mut team = 0.0;
         for (g, r) in rewards.iter_mut().enumerate().take(s.n_guards) {
             let d = s.pos[s.guard(g)].distance(vip);
-            let pen = if (RING.0..=RING.1).contains(&d) { 0.0 } else { RING_PENALTY };
+            let in_ring = (RING.0..=RING.1).contains(&d);
+            self.ring_steps += in_ring as u32;
+            self.sum_guard_dist += d as f64;
+            let pen = if in_ring { 0.0 } else { RING_PENALTY };
             *r = -alpha * t.residual - beta * pen;
             team += *r;
         }
         self.sum_rt += t.residual as f64;
         self.sum_tt += t.total as f64;
         self.team_return += (team / s.n_guards.max(1) as f32) as f64;
+        if t.total > 0.0 {
+            self.sum_cover += (1.0 - t.residual / t.total) as f64;
+            self.threat_steps += 1;
+        }
         if vip.distance(s.vip_goal) < self.cfg.goal_radius {
             Ending::GoalReached
         } else if s.t >= self.cfg.max_steps {
@@ -256,6 +285,11 @@ impl Env {
             avg_tt: (self.sum_tt / n) as f32,
             goal_reached: ending == Ending::GoalReached,
             team_return: self.team_return as f32,
+            ring_steps: self.ring_steps,
+            guard_steps: self.scene.t * self.scene.n_guards as u32,
+            sum_guard_dist: self.sum_guard_dist as f32,
+            sum_cover: self.sum_cover as f32,
+            threat_steps: self.threat_steps,
         }
     }
 

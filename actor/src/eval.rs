@@ -30,6 +30,17 @@ pub struct EvalRow {
     pub goal_reached: f64,
     /// Mean episode length in steps.
     pub mean_len: f64,
+    /// Share of guard-steps in the ring 0.2 <= d(guard, VIP) <= 0.4 (SPEC 8).
+    pub ring_frac: f64,
+    /// Cover: mean of 1 - RT_t / TT_t over all steps with TT_t > 0 (SPEC 8): the share of
+    /// threat the team removes. 0 without bodyguards.
+    pub cover_frac: f64,
+    /// Mean d(guard, VIP) over guard-steps.
+    pub mean_guard_dist: f64,
+    /// Mean over episodes of the team's return (sum over steps of the mean guard reward).
+    pub mean_return: f64,
+    /// Half-width of its 95% confidence interval.
+    pub mean_return_ci95: f64,
 }
 
 /// Play episodes `0..episodes` of scenario `scenario` with `controller`, seeded by `seed`.
@@ -65,6 +76,10 @@ pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> Eva
     let goal: Vec<f64> = eps.iter().map(|e| e.goal_reached as u8 as f64).collect();
     let len: Vec<f64> = eps.iter().map(|e| e.len as f64).collect();
     let (avg_rt, avg_rt_ci95) = mean_ci95(&rt);
+    let ret: Vec<f64> = eps.iter().map(|e| e.team_return as f64).collect();
+    let (mean_return, mean_return_ci95) = mean_ci95(&ret);
+    let sum = |f: fn(&EpisodeStats) -> f64| eps.iter().map(f).sum::<f64>();
+    let guard_steps = sum(|e| e.guard_steps as f64).max(1.0);
     EvalRow {
         scenario: REGISTRY[scenario].name.to_string(),
         controller: controller.to_string(),
@@ -74,5 +89,10 @@ pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> Eva
         avg_tt: mean(&tt),
         goal_reached: mean(&goal),
         mean_len: mean(&len),
+        ring_frac: sum(|e| e.ring_steps as f64) / guard_steps,
+        cover_frac: sum(|e| e.sum_cover as f64) / sum(|e| e.threat_steps as f64).max(1.0),
+        mean_guard_dist: sum(|e| e.sum_guard_dist as f64) / guard_steps,
+        mean_return,
+        mean_return_ci95,
     }
 }

@@ -21,6 +21,17 @@ fn qlb_beats_random_and_no_bodyguards_on_every_scenario() {
         let qlb = eval(id, ControllerKind::Qlb, 80);
         for other in [ControllerKind::Random, ControllerKind::None] {
             let o = eval(id, other, 80);
+            // QLB holds its ring (its target is at 0.2, the ring's inner edge) and screens:
+            // it removes a share of the threat no scattered team does.
+            assert!(
+                qlb.cover_frac > o.cover_frac + 0.2 && qlb.ring_frac > o.ring_frac,
+                "{}: qlb cover {:.2} ring {:.2} vs {other} cover {:.2} ring {:.2}",
+                REGISTRY[id].name,
+                qlb.cover_frac,
+                qlb.ring_frac,
+                o.cover_frac,
+                o.ring_frac
+            );
             assert!(
                 qlb.avg_rt + qlb.avg_rt_ci95 < o.avg_rt - o.avg_rt_ci95,
                 "{}: qlb {:.4} ± {:.4} vs {} {:.4} ± {:.4}",

@@ -436,6 +436,11 @@ fn rows_json(rows: &[EvalRow]) -> serde_json::Value {
                 "avg_tt": r.avg_tt,
                 "goal_reached": r.goal_reached,
                 "mean_len": r.mean_len,
+                "ring_frac": r.ring_frac,
+                "cover_frac": r.cover_frac,
+                "mean_guard_dist": r.mean_guard_dist,
+                "mean_return": r.mean_return,
+                "mean_return_ci95": r.mean_return_ci95,
             })
         })
         .collect()
@@ -453,11 +458,25 @@ pub fn eval_table(rows: &[EvalRow]) -> String {
                 format!("{:.4}", r.avg_tt),
                 format!("{:.2}", r.goal_reached),
                 format!("{:.1}", r.mean_len),
+                format!("{:.2}", r.ring_frac),
+                format!("{:.2}", r.cover_frac),
+                format!("{:.1} ± {:.1}", r.mean_return, r.mean_return_ci95),
             ]
         })
         .collect();
     table::render(
-        &["scenario", "controller", "episodes", "avg RT (95% CI)", "avg TT", "goal", "mean len"],
+        &[
+            "scenario",
+            "controller",
+            "episodes",
+            "avg RT (95% CI)",
+            "avg TT",
+            "goal",
+            "mean len",
+            "ring",
+            "cover",
+            "return (95% CI)",
+        ],
         &body,
     )
 }

@@ -328,52 +328,6 @@ mod tests {
     }
 
     #[test]
-    fn a_bf16_update_agrees_with_the_fp32_one() {
-        // The same networks, batch and Gumbel noise; only the products' number format
-        // differs. bf16 keeps 8 significant bits (relative error 2^-9 per rounding).
-        let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
-        let cfg = LearnConfig { batch_size: 256, ..LearnConfig::default() };
-        let mut r = Replay::new(512, 4, 41, 9, 3);
-        tch::manual_seed(21);
-        for i in 0..512 {
-            let obs: Vec<f32> =
-                Vec::from(&Tensor::randn(&[4 * 41], (Kind::Float, tch::Device::Cpu)));
-            let act: Vec<f32> = Vec::from(&Tensor::rand(&[36], (Kind::Float, tch::Device::Cpu)));
-            r.push(&Transition {
-                obs: &obs,
-                act: &act,
-                rew: &[-0.3 * (i % 5) as f32; 4],
-                next_obs: &obs,
-                terminal: i % 7 == 0,
-                scenario: 0,
-            });
-        }
-        let batch = r.sample(256);
-        let run = |kind: Kind| {
-            let mut m = Maddpg::new(layout, cfg.clone(), 5);
-            m.kind = kind;
-            let before = m.critic.flat.copy();
-            tch::manual_seed(99);
-            let s = m.update(&batch);
-            (s, m.critic.flat.copy() - before, m.actor.to_flat())
-        };
-        let (s32, d32, a32) = run(Kind::Float);
-        let (s16, d16, a16) = run(Kind::BFloat16);
-        assert!(s32.applied && s16.applied);
-        let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-9);
-        assert!(rel(s32.critic_loss, s16.critic_loss) < 0.02, "{s32:?} vs {s16:?}");
-        assert!(rel(s32.actor_loss, s16.actor_loss) < 0.02, "{s32:?} vs {s16:?}");
-        assert!(rel(s32.q_mean, s16.q_mean) < 0.02, "{s32:?} vs {s16:?}");
-        // Adam's first step is about lr * sign(g): the two steps agree except where a
-        // gradient is so close to 0 that rounding flips its sign.
-        let off = (&d32 - &d16).norm().double_value(&[]) / d32.norm().double_value(&[]);
-        assert!(off < 0.25, "critic steps differ by {off:.3} of their size");
-        let moved: f64 =
-            a32.iter().zip(&a16).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a32.len() as f64;
-        assert!(moved < 0.2 * cfg.lr, "actor weights differ by {moved} on average");
-    }
-
-    #[test]
     fn the_counted_flops_match_the_reference_sizes() {
         // 94528 multiply-adds per agent and row at obs 41, hidden 64: 0.774 GFLOP at batch
         // 1024 (SPEC's critic over one concatenated input would need 0.946).

@@ -103,6 +103,20 @@ pub struct SimConfig {
     pub street: StreetConfig,
     /// Pie-in-the-Face scenario parameters.
     pub pie: PieConfig,
+    /// Weight of the team's threat term in every scenario's reward, instead of the
+    /// scenario's own alpha (SPEC 3). 0 trains ring-keeping alone (a learnability check);
+    /// evaluation always reports RT, whatever the reward.
+    pub alpha: Option<f32>,
+    /// Weight of the individual ring term, instead of the scenario's own beta.
+    pub beta: Option<f32>,
+}
+
+impl SimConfig {
+    /// The reward weights (alpha, beta) of a scenario whose own are `own`, after this
+    /// config's overrides.
+    pub fn reward_weights(&self, own: (f32, f32)) -> (f32, f32) {
+        (self.alpha.unwrap_or(own.0), self.beta.unwrap_or(own.1))
+    }
 }
 
 impl Default for SimConfig {
@@ -118,6 +132,8 @@ impl Default for SimConfig {
             qlb_gain: 8.0,
             street: StreetConfig::default(),
             pie: PieConfig::default(),
+            alpha: None,
+            beta: None,
         }
     }
 }
@@ -200,11 +216,13 @@ mod tests {
     }
 }
 
-/// Number format of the learner's matrix products.
+/// Number format of the learner's matrix products. The default stays fp32 until bf16 has
+/// been shown to learn no worse (that needs a CPU with bf16 hardware, see the README).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
     /// fp32 everywhere.
+    #[default]
     Fp32,
     /// Mixed precision: bf16 matrix products; fp32 master weights, Adam moments, losses and
     /// targets; fp32 checkpoints.
@@ -212,7 +230,6 @@ pub enum Precision {
     /// bf16 where the CPU has native bf16 arithmetic (AVX512-BF16 or AMX) and libtorch's
     /// bf16 products are measured faster at start, fp32 otherwise. The launcher resolves it
     /// once and records the choice in the run's config.toml.
-    #[default]
     Auto,
 }
 
@@ -261,7 +278,7 @@ impl Default for LearnConfig {
             replay_ratio: 10.24,
             hidden: 64,
             gumbel_temperature: 1.0,
-            precision: Precision::Auto,
+            precision: Precision::Fp32,
         }
     }
 }

@@ -27,6 +27,11 @@ fn eval_json_has_one_row_per_scenario_and_controller_with_the_documented_keys() 
         "avg_tt",
         "goal_reached",
         "mean_len",
+        "ring_frac",
+        "cover_frac",
+        "mean_guard_dist",
+        "mean_return",
+        "mean_return_ci95",
     ];
     for r in rows {
         let obj = r.as_object().expect("object");
@@ -42,6 +47,14 @@ fn eval_json_has_one_row_per_scenario_and_controller_with_the_documented_keys() 
     assert_eq!(rows[0]["controller"], "qlb");
     assert_eq!(rows[1]["controller"], "none");
     assert_eq!(rows[1]["avg_rt"], rows[1]["avg_tt"], "no bodyguards: RT = TT");
+    assert_eq!(rows[1]["cover_frac"], 0.0, "no bodyguards cover nothing");
+    assert_eq!(rows[1]["ring_frac"], 0.0);
+    for r in [&rows[0], &rows[2]] {
+        let cover = r["cover_frac"].as_f64().unwrap();
+        assert!(cover > 0.0 && cover <= 1.0, "QLB screens: {r}");
+        let ring = r["ring_frac"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&ring), "{r}");
+    }
     assert_eq!(rows[3]["scenario"], "pie-in-the-face");
 }
 

@@ -2,7 +2,7 @@
 //! batch 1024, replay ratio 10.24, K = 8 envs per scenario and actor), the learner and 1, 2, 4,
 //! 8 actor processes sharing the box; then the same workload in one process (`--serial`),
 //! to isolate what the process split costs. Rates are taken from each run's `metrics.csv`
-//! after a warm-up (learning starts at 25 600 env steps), RSS from /proc while it runs.
+//! after a warm-up (learning starts at 25 600 env steps), peak RSS from /proc, sampled every 50 ms while it runs.
 
 use super::{rss_mb, Opts, Part};
 use crate::figures::{self, Curve, Panel};
@@ -12,7 +12,7 @@ use bodyguard_shared::TrainConfig;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Actor counts measured.
 pub const ACTORS: [usize; 4] = [1, 2, 4, 8];
@@ -64,24 +64,25 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         cmd.env("OPENBLAS_NUM_THREADS", "1");
     }
     let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?;
-    let start = Instant::now();
+    // Resident memory: the largest seen, sampled every 50 ms from the moment the processes
+    // are listed (a single sample at a fixed time misses them on a loaded machine).
     let (mut learner_rss, mut actor_rss): (f64, Vec<f64>) = (0.0, Vec::new());
-    let sample_at = Duration::from_secs_f64(budget_s * 0.6);
-    let mut sampled = false;
     while child.try_wait()?.is_none() {
-        if !sampled && start.elapsed() >= sample_at {
-            sampled = true;
-            if actors.is_none() {
-                learner_rss = rss_mb(child.id()).unwrap_or(0.0);
-            } else if let Ok(t) = std::fs::read_to_string(run.join("processes.json")) {
-                let p: Value = serde_json::from_str(&t)?;
-                learner_rss = p["learner"].as_u64().and_then(|x| rss_mb(x as u32)).unwrap_or(0.0);
-                actor_rss = p["actors"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .filter_map(|a| a.as_u64().and_then(|x| rss_mb(x as u32)))
-                    .collect();
+        if actors.is_none() {
+            learner_rss = learner_rss.max(rss_mb(child.id()).unwrap_or(0.0));
+        } else if let Some(p) = std::fs::read_to_string(run.join("processes.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        {
+            let rss = |v: &Value| v.as_u64().and_then(|x| rss_mb(x as u32));
+            learner_rss = learner_rss.max(rss(&p["learner"]).unwrap_or(0.0));
+            let now: Vec<f64> =
+                p["actors"].as_array().into_iter().flatten().filter_map(rss).collect();
+            if actor_rss.len() < now.len() {
+                actor_rss.resize(now.len(), 0.0);
+            }
+            for (m, n) in actor_rss.iter_mut().zip(now) {
+                *m = m.max(n);
             }
         }
         std::thread::sleep(Duration::from_millis(50));

@@ -110,7 +110,8 @@ pub fn run(o: Opts) -> Result<Part> {
         act_dim: ACT_DIM,
         hidden: 64,
     };
-    let (default, why) = resolve(Precision::Auto);
+    let (default, why) = resolve(LearnConfig::default().precision);
+    let (_, auto_why) = resolve(Precision::Auto);
     let mut replay = filled_replay(layout, if o.quick { 512 } else { 20_000 });
     let t = Instant::now();
     for _ in 0..20 {
@@ -165,7 +166,7 @@ pub fn run(o: Opts) -> Result<Part> {
     let gflops = |name: &str| flops / secs[&(name, big)] / 1e9;
     let mut table = format!(
         "learner: 4 agents, obs 41, hidden 64, one thread; update = one critic and one actor step of every agent\n\
-         default precision: {why}\n\
+         default precision: {why}; {auto_why}\n\
          counted: {:.3} GFLOP per update at batch {big} (matrix products)\n\
          {:<10} {:>6} {:>10} {:>12} {:>11} {:>12} {:>9}\n",
         flops / 1e9,
@@ -218,6 +219,7 @@ pub fn run(o: Opts) -> Result<Part> {
             "threads": 1,
             "precision": def,
             "precision_reason": why,
+            "auto_would_choose": auto_why,
             "cpu_bf16_flags": cpu_bf16_flags(),
             "batched_update_ms": stacked * 1e3,
             "per_agent_loop_update_ms": per_agent * 1e3,
