@@ -27,16 +27,8 @@ pub struct Adam {
 
 /// Views of `flat` shaped like `params`, in order.
 fn views_like(flat: &Tensor, params: &[Tensor]) -> Vec<Tensor> {
-    let mut off = 0;
-    params
-        .iter()
-        .map(|p| {
-            let n = p.numel() as i64;
-            let v = flat.narrow(0, off, n).view(&p.size()[..]);
-            off += n;
-            v
-        })
-        .collect()
+    let shapes: Vec<Vec<i64>> = params.iter().map(|p| p.size()).collect();
+    crate::nets::views(flat, &shapes)
 }
 
 /// All of `grads` in one flat tensor, in order.
@@ -121,34 +113,35 @@ pub fn clip_flat_per_agent(
     })
 }
 
-/// Scale each agent's gradients (leading dimension) so that agent's total norm over all
-/// tensors is at most `max_norm`. Returns the per-agent norms before clipping.
-pub fn clip_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {
-    let sq: Vec<Tensor> = grads
-        .iter()
-        .map(|g| {
-            let a = g.size()[0];
-            g.reshape(&[a, -1]).pow_tensor_scalar(2).sum_dim_intlist(
-                &[1][..],
-                false,
-                tch::Kind::Float,
-            )
-        })
-        .collect();
-    let norms = Tensor::stack(&sq, 0).sum_dim_intlist(&[0][..], false, tch::Kind::Float).sqrt();
-    let scale = (max_norm / (&norms + 1e-6)).clamp_max(1.0);
-    for g in grads.iter_mut() {
-        let mut shape = vec![-1i64];
-        shape.extend(std::iter::repeat_n(1, g.dim() - 1));
-        *g = &*g * scale.reshape(&shape);
-    }
-    norms
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use tch::{Device, Kind};
+
+    /// The reference the flat clipping is checked against: scale each agent's gradients
+    /// (leading dimension) so that agent's total norm over all tensors is at most
+    /// `max_norm`. Returns the per-agent norms before clipping.
+    fn clip_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {
+        let sq: Vec<Tensor> = grads
+            .iter()
+            .map(|g| {
+                let a = g.size()[0];
+                g.reshape(&[a, -1]).pow_tensor_scalar(2).sum_dim_intlist(
+                    &[1][..],
+                    false,
+                    tch::Kind::Float,
+                )
+            })
+            .collect();
+        let norms = Tensor::stack(&sq, 0).sum_dim_intlist(&[0][..], false, tch::Kind::Float).sqrt();
+        let scale = (max_norm / (&norms + 1e-6)).clamp_max(1.0);
+        for g in grads.iter_mut() {
+            let mut shape = vec![-1i64];
+            shape.extend(std::iter::repeat_n(1, g.dim() - 1));
+            *g = &*g * scale.reshape(&shape);
+        }
+        norms
+    }
 
     #[test]
     fn adam_minimises_a_quadratic() {

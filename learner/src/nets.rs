@@ -17,8 +17,8 @@ pub struct StackedMlp {
     pub agent_of: Tensor,
 }
 
-/// Views of `flat` shaped as `shapes`, each a leaf that requires grad.
-fn views(flat: &Tensor, shapes: &[Vec<i64>]) -> Vec<Tensor> {
+/// Consecutive views of `flat` shaped as `shapes`, in order (they share its storage).
+pub(crate) fn views(flat: &Tensor, shapes: &[Vec<i64>]) -> Vec<Tensor> {
     let mut off = 0;
     shapes
         .iter()
@@ -26,7 +26,7 @@ fn views(flat: &Tensor, shapes: &[Vec<i64>]) -> Vec<Tensor> {
             let n: i64 = s.iter().product();
             let v = flat.narrow(0, off, n).view(&s[..]);
             off += n;
-            v.set_requires_grad(true)
+            v
         })
         .collect()
 }
@@ -45,7 +45,8 @@ fn agent_index(shapes: &[Vec<i64>]) -> Tensor {
 
 impl StackedMlp {
     fn from_flat(names: Vec<String>, shapes: &[Vec<i64>], flat: Tensor) -> Self {
-        let params = views(&flat, shapes);
+        // Each view is a leaf that requires grad (`flat` itself does not).
+        let params = views(&flat, shapes).into_iter().map(|v| v.set_requires_grad(true)).collect();
         Self { names, params, flat, agent_of: agent_index(shapes) }
     }
 

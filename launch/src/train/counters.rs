@@ -132,6 +132,15 @@ mod tests {
         }
     }
 
+    /// Counters fed actor 0's reports `(generation, n)` in the order given.
+    fn fed(order: &[(u64, u64)]) -> Counters {
+        let mut c = Counters::default();
+        for &(generation, n) in order {
+            c.absorb(report(0, generation, n));
+        }
+        c
+    }
+
     /// Actor 0's generation 0 reported 1..=3, then died; generation 1 reported 1..=2.
     fn expected(c: &Counters) {
         assert_eq!(c.current(0).unwrap().last.epoch, 1);
@@ -147,37 +156,21 @@ mod tests {
 
     #[test]
     fn in_order() {
-        let mut c = Counters::default();
-        for n in 1..=3 {
-            c.absorb(report(0, 0, n));
-        }
-        for n in 1..=2 {
-            c.absorb(report(0, 1, n));
-        }
-        expected(&c);
+        expected(&fed(&[(0, 1), (0, 2), (0, 3), (1, 1), (1, 2)]));
     }
 
     #[test]
     fn the_dead_generations_last_report_drained_after_its_replacements() {
         // The launcher restarts the actor before it drains the dead one's last message: the
         // new generation's reports come first, the stale one after them.
-        let mut c = Counters::default();
-        c.absorb(report(0, 0, 1));
-        c.absorb(report(0, 0, 2));
-        c.absorb(report(0, 1, 1));
-        c.absorb(report(0, 1, 2));
-        c.absorb(report(0, 0, 3));
-        expected(&c);
+        expected(&fed(&[(0, 1), (0, 2), (1, 1), (1, 2), (0, 3)]));
     }
 
     #[test]
     fn a_generation_whose_only_report_comes_after_the_next_ones() {
         // Killed right after its first report, which was still queued when the launcher
         // noticed the death: the case that lost a whole generation before.
-        let mut c = Counters::default();
-        c.absorb(report(0, 1, 1));
-        c.absorb(report(0, 0, 1));
-        c.absorb(report(0, 1, 2));
+        let c = fed(&[(1, 1), (0, 1), (1, 2)]);
         assert_eq!(c.current(0).unwrap().last.epoch, 1);
         let e = c.earlier(0).unwrap();
         assert_eq!((e.generations, e.batches, e.env_steps), (1, 100, 400));
@@ -186,14 +179,7 @@ mod tests {
 
     #[test]
     fn reports_out_of_order_within_a_generation_keep_the_newest() {
-        let mut c = Counters::default();
-        for n in [2, 3, 1] {
-            c.absorb(report(0, 0, n));
-        }
-        for n in [2, 1] {
-            c.absorb(report(0, 1, n));
-        }
-        expected(&c);
+        expected(&fed(&[(0, 2), (0, 3), (0, 1), (1, 2), (1, 1)]));
     }
 
     #[test]
