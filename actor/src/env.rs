@@ -10,7 +10,9 @@ use crate::geom::{in_arena, unit, V2};
 use crate::scenario::{self, Scenario, SimRng, UnknownScenario, WALK_FORCE};
 use crate::scene::{Scene, GUARD_MAX_FORCE, VIP};
 use crate::threat::{self, Threat};
-use bodyguard_shared::{SimConfig, ACT_DIM, COMM_DIM, MOVE_DIM, N_GUARDS, OBS_DIM, OBS_NEAREST};
+use bodyguard_shared::{
+    RingShaping, SimConfig, ACT_DIM, COMM_DIM, MOVE_DIM, N_GUARDS, OBS_DIM, OBS_NEAREST,
+};
 use rand::SeedableRng;
 use std::time::{Duration, Instant};
 
@@ -19,15 +21,7 @@ pub const RING_PENALTY: f32 = 0.5;
 /// Inner and outer radius of the ring bodyguards are rewarded to stay in.
 pub const RING: (f32, f32) = (0.2, 0.4);
 
-/// Seed of episode `episode` of a run seeded `base` (SplitMix64 of the pair), so an episode's
-/// content depends on nothing but these two numbers.
-pub fn episode_seed(base: u64, episode: u64) -> u64 {
-    let mut z =
-        base ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use bodyguard_shared::episode_seed;
 
 /// How an episode ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -68,6 +62,35 @@ pub struct EpisodeStats {
     pub sum_cover: f32,
     /// Steps with TT_t > 0.
     pub threat_steps: u32,
+}
+
+impl EpisodeStats {
+    /// Share of guard-steps in the ring.
+    pub fn ring_frac(&self) -> f32 {
+        self.ring_steps as f32 / self.guard_steps.max(1) as f32
+    }
+
+    /// Mean of 1 - RT/TT over the steps with TT > 0 (0 when there was none).
+    pub fn cover_frac(&self) -> f32 {
+        self.sum_cover / self.threat_steps.max(1) as f32
+    }
+
+    /// Mean guard-VIP distance over guard-steps.
+    pub fn mean_guard_dist(&self) -> f32 {
+        self.sum_guard_dist / self.guard_steps.max(1) as f32
+    }
+}
+
+/// The individual ring term's penalty at guard-VIP distance `d`.
+pub fn ring_penalty(d: f32, shaping: RingShaping) -> f32 {
+    match shaping {
+        RingShaping::Flat if (RING.0..=RING.1).contains(&d) => 0.0,
+        RingShaping::Flat => RING_PENALTY,
+        RingShaping::Dense => {
+            let outside = (RING.0 - d).max(d - RING.1).max(0.0);
+            RING_PENALTY * (outside / 0.2).min(1.0)
+        }
+    }
 }
 
 /// One environment.
@@ -211,7 +234,7 @@ impl Env {
             let in_ring = (RING.0..=RING.1).contains(&d);
             self.ring_steps += in_ring as u32;
             self.sum_guard_dist += d as f64;
-            let pen = if in_ring { 0.0 } else { RING_PENALTY };
+            let pen = ring_penalty(d, self.cfg.ring_shaping);
             *r = -alpha * t.residual - beta * pen;
             team += *r;
         }
@@ -468,7 +491,8 @@ impl VecEnv {
     }
 
     /// Start over: episode `k` goes to env `k`, and each later episode to whichever env
-    /// finishes first, each seeded by [`episode_seed`]`(seed, episode)`. At most
+    /// finishes first, each seeded by [`episode_seed`]`(seed, episode)` (or, with fixed
+    /// layouts, by the layout set's seed: [`SimConfig::scene_seed`]). At most
     /// `max_episodes` are played (`None`: no limit); envs left without one go inactive.
     pub fn reset(&mut self, seed: u64, max_episodes: Option<u64>) -> &[f32] {
         self.base_seed = seed;
@@ -487,7 +511,8 @@ impl VecEnv {
         }
         let e = self.next_episode;
         self.next_episode += 1;
-        self.envs[k].reset(episode_seed(self.base_seed, e), e);
+        let seed = self.envs[k].cfg.scene_seed(self.base_seed, e);
+        self.envs[k].reset(seed, e);
         true
     }
 
@@ -556,5 +581,49 @@ impl VecEnv {
             tt: &self.tt,
             finished: &self.finished,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{ring_penalty, RING_PENALTY};
+    use bodyguard_shared::RingShaping::{Dense, Flat};
+
+    #[test]
+    fn fixed_layouts_replay_the_same_scenes_whatever_the_seed() {
+        use crate::{VecEnv, VecEnvConfig};
+        let first_obs = |layouts: u32, seed: u64| {
+            let sim = bodyguard_shared::SimConfig { layouts, ..Default::default() };
+            let mut v = VecEnv::new(&VecEnvConfig {
+                scenario: 0,
+                num_envs: 3,
+                with_guards: true,
+                onehot: false,
+                sim,
+            });
+            v.reset(seed, None).to_vec()
+        };
+        let per_env = first_obs(0, 1).len() / 3;
+        // Random layouts: other seeds, other scenes; 3 envs hold 3 different episodes.
+        assert_ne!(first_obs(0, 1), first_obs(0, 2));
+        // Two fixed layouts: episodes 0 and 2 are layout 0, under any run seed.
+        let a = first_obs(2, 1);
+        assert_eq!(a, first_obs(2, 99));
+        assert_eq!(a[..per_env], a[2 * per_env..]);
+        assert_ne!(a[..per_env], a[per_env..2 * per_env]);
+    }
+
+    #[test]
+    fn the_dense_ring_term_keeps_the_ring_and_points_back_to_it() {
+        for d in [0.2, 0.3, 0.4] {
+            assert_eq!(ring_penalty(d, Flat), 0.0);
+            assert_eq!(ring_penalty(d, Dense), 0.0);
+        }
+        assert_eq!(ring_penalty(0.1, Flat), RING_PENALTY);
+        assert!((ring_penalty(0.1, Dense) - 0.25).abs() < 1e-6);
+        assert!((ring_penalty(0.5, Dense) - 0.25).abs() < 1e-6);
+        assert!(ring_penalty(0.45, Dense) < ring_penalty(0.55, Dense));
+        assert_eq!(ring_penalty(0.0, Dense), RING_PENALTY);
+        assert_eq!(ring_penalty(1.5, Dense), RING_PENALTY);
     }
 }

@@ -290,19 +290,21 @@ pub struct RenderSummary {
 }
 
 /// Render episode 0 of `seed` of scenario `scenario` under `controller` as an animated GIF,
-/// one frame every `every` steps (100 ms per frame).
+/// one frame every `every` steps (100 ms per frame). `onehot` appends the scenario one-hot
+/// to the observations (what a MAUPG policy takes).
 #[allow(clippy::too_many_arguments)]
 pub fn render_episode(
     scenario: usize,
     controller: &mut dyn Controller,
     with_guards: bool,
+    onehot: bool,
     label: &str,
     seed: u64,
     sim: &SimConfig,
     every: u32,
     out: impl Write,
 ) -> Result<RenderSummary, gif::EncodingError> {
-    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot: false, sim: sim.clone() };
+    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot, sim: sim.clone() };
     let mut envs = VecEnv::new(&cfg);
     envs.reset(seed, Some(1));
     let mut actions = vec![0.0; envs.n_guards() * ACT_DIM];

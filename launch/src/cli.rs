@@ -99,9 +99,13 @@ struct RenderArgs {
     /// Scenario name.
     #[arg(long)]
     scenario: String,
-    /// none | random | qlb
+    /// none | random | qlb | policy (`policy` needs --checkpoint)
     #[arg(long, default_value = "qlb")]
     controller: String,
+    /// Run directory whose latest checkpoint `--controller policy` shows (deterministic:
+    /// the softmax of its logits, as evaluation runs it).
+    #[arg(long, value_name = "RUN_DIR")]
+    checkpoint: Option<PathBuf>,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -184,6 +188,44 @@ enum ExperimentCommand {
     /// Train MADDPG per scenario and MAUPG on all, per seed; evaluate every policy on every
     /// scenario beside QLB, random and none; write DIR/report.md.
     Paper(PaperArgs),
+    /// The learnability ladder: (a) ring only, (b) fixed layouts, (c) the full task, each a
+    /// short serial MADDPG run on one scenario with a pass mark; writes DIR/ladder.json.
+    Ladder(LadderCliArgs),
+}
+
+#[derive(Args)]
+struct LadderCliArgs {
+    /// The learner's configuration (TrainConfig TOML; default: train's defaults). Each rung
+    /// sets algo = maddpg, the scenario, budget and seed, and its own [sim] keys.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Scenario of every rung.
+    #[arg(long, default_value = "pie-in-the-face")]
+    scenario: String,
+    /// Budget of each rung: env steps (300k) or wall time (3m).
+    #[arg(long, default_value = "300k")]
+    budget: String,
+    /// Run seed of every rung (evaluation uses seed + 1).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Evaluation episodes per controller.
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+    /// Fixed layouts of rung (b) (the authors' code used 9 in Street, 1 elsewhere).
+    #[arg(long, default_value_t = 9)]
+    layouts: u32,
+    /// Rungs to run, comma-separated.
+    #[arg(long, default_value = "a,b,c")]
+    rungs: String,
+    /// Rungs trained at once (each is one single-threaded process).
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Output directory.
+    #[arg(long, default_value = "experiments/ladder")]
+    out: PathBuf,
+    /// Print the verdicts as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -270,6 +312,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bridge(a) => crate::bridge::run(a),
         Command::Actors(a) => crate::train::remote::actors(a),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
+        Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
         Command::Bench { what } => bench(what),
@@ -374,6 +417,30 @@ fn paper(a: PaperArgs) -> Result<()> {
         episodes: a.episodes,
         command,
     })
+}
+
+fn ladder(a: LadderCliArgs) -> Result<()> {
+    let cfg = match &a.config {
+        Some(p) => bodyguard_shared::TrainConfig::load(p)?,
+        None => bodyguard_shared::TrainConfig::default(),
+    };
+    let report = crate::ladder::ladder(&crate::ladder::LadderArgs {
+        cfg,
+        scenario: a.scenario,
+        budget: a.budget,
+        seed: a.seed,
+        episodes: a.episodes,
+        layouts: a.layouts,
+        rungs: a.rungs,
+        jobs: a.jobs,
+        out: a.out,
+    })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", crate::ladder::table(&report));
+    }
+    Ok(())
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
@@ -482,23 +549,30 @@ pub fn eval_table(rows: &[EvalRow]) -> String {
 }
 
 fn render(a: RenderArgs) -> Result<()> {
-    let sim = a.sim.load()?;
-    let kind = controller_kind(&a.controller)?;
     let id = bodyguard_actor::scenario_id(&a.scenario)?;
     let file = std::fs::File::create(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
-    let mut c = scripted(kind, &sim, a.seed ^ 0x5EED);
-    let label = format!("{} {}", REGISTRY[id].name, kind);
-    let s = render_episode(
-        id,
-        c.as_mut(),
-        kind.has_guards(),
-        &label,
-        a.seed,
-        &sim,
-        a.every,
-        std::io::BufWriter::new(file),
-    )
+    let out = std::io::BufWriter::new(file);
+    let s = if a.controller == "policy" {
+        let dir =
+            a.checkpoint.as_ref().context("--controller policy needs --checkpoint RUN_DIR")?;
+        let mut p = PolicyController::load(dir)?;
+        // The policy is shown in the simulator it was trained in, unless --config says
+        // otherwise (as `eval` does).
+        let sim = if a.sim.config.is_some() { a.sim.load()? } else { p.meta.sim.clone() };
+        let label = format!("{} {}", REGISTRY[id].name, p.meta.algo);
+        let onehot = p.onehot();
+        render_episode(id, &mut p, true, onehot, &label, a.seed, &sim, a.every, out)
+    } else {
+        if a.checkpoint.is_some() {
+            bail!("--checkpoint is for --controller policy");
+        }
+        let sim = a.sim.load()?;
+        let kind = controller_kind(&a.controller)?;
+        let mut c = scripted(kind, &sim, a.seed ^ 0x5EED);
+        let label = format!("{} {}", REGISTRY[id].name, kind);
+        render_episode(id, c.as_mut(), kind.has_guards(), false, &label, a.seed, &sim, a.every, out)
+    }
     .with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "wrote {}: {} frames, {} steps, average residual threat {:.4}",

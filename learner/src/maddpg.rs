@@ -10,7 +10,8 @@ use crate::adam::{clip_flat_per_agent, flatten, Adam};
 use crate::gumbel::{gumbel_softmax, softmax_parts};
 use crate::nets::StackedMlp;
 use crate::replay::Batch;
-use bodyguard_shared::{LearnConfig, NetLayout};
+use bodyguard_shared::ipc::LearnDiag;
+use bodyguard_shared::{LearnConfig, NetLayout, COMM_DIM, MOVE_DIM};
 use tch::{Kind, Tensor};
 
 /// What one update did.
@@ -22,8 +23,94 @@ pub struct UpdateStats {
     pub actor_loss: f64,
     /// Mean Q over agents and batch.
     pub q_mean: f64,
+    /// Entropy of the policy's movement distribution softmax(m), mean over agents and batch.
+    pub entropy_move: f64,
+    /// Entropy of the message distribution softmax(c).
+    pub entropy_msg: f64,
+    /// Critics' gradient norm before clipping, mean over agents.
+    pub grad_norm_critic: f64,
+    /// Actors' gradient norm before clipping, mean over agents.
+    pub grad_norm_actor: f64,
     /// False when a loss was not finite and the update was skipped.
     pub applied: bool,
+}
+
+/// Sums of [`UpdateStats`] over the applied updates since the last [`DiagSum::take`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DiagSum {
+    n: u32,
+    sum: [f64; 7],
+}
+
+impl DiagSum {
+    /// Fold in one update (skipped ones carry no statistics and are left out).
+    pub fn add(&mut self, u: &UpdateStats) {
+        if !u.applied {
+            return;
+        }
+        let v = [
+            u.critic_loss,
+            u.actor_loss,
+            u.q_mean,
+            u.entropy_move,
+            u.entropy_msg,
+            u.grad_norm_critic,
+            u.grad_norm_actor,
+        ];
+        for (s, x) in self.sum.iter_mut().zip(v) {
+            *s += x;
+        }
+        self.n += 1;
+    }
+
+    /// Updates folded in since the last `take`.
+    pub fn updates(&self) -> u32 {
+        self.n
+    }
+
+    /// The means so far (zeros when no update was applied), and start over.
+    pub fn take(&mut self) -> LearnDiag {
+        let n = self.n.max(1) as f64;
+        let m = self.sum.map(|s| (s / n) as f32);
+        let d = LearnDiag {
+            updates: self.n,
+            critic_loss: m[0],
+            actor_loss: m[1],
+            q_mean: m[2],
+            entropy_move: m[3],
+            entropy_msg: m[4],
+            grad_norm_critic: m[5],
+            grad_norm_actor: m[6],
+        };
+        *self = Self::default();
+        d
+    }
+}
+
+/// Per agent, the mean over the batch of H(movement) + H(message) of `logits` `[A, B, 9]`,
+/// differentiable (the entropy bonus).
+fn part_entropy_sum(logits: &Tensor) -> Tensor {
+    let parts = logits.split_with_sizes(&[MOVE_DIM as i64, COMM_DIM as i64], -1);
+    let h = |p: &Tensor| {
+        let lp = p.log_softmax(-1, Kind::Float);
+        -(lp.exp() * &lp).sum_dim_intlist(&[-1][..], false, Kind::Float)
+    };
+    (h(&parts[0]) + h(&parts[1])).mean_dim(&[1][..], false, Kind::Float)
+}
+
+/// Entropy (nats) of each categorical part of `logits` `[.., 9]`: (movement, message), means
+/// over every leading index.
+pub fn part_entropies(logits: &Tensor) -> (f64, f64) {
+    tch::no_grad(|| {
+        let parts = logits.split_with_sizes(&[MOVE_DIM as i64, COMM_DIM as i64], -1);
+        let h = |p: &Tensor| {
+            let lp = p.log_softmax(-1, Kind::Float);
+            (-(lp.exp() * &lp).sum_dim_intlist(&[-1][..], false, Kind::Float))
+                .mean(Kind::Float)
+                .double_value(&[])
+        };
+        (h(&parts[0]), h(&parts[1]))
+    })
 }
 
 /// The learner's networks and optimiser state.
@@ -127,7 +214,7 @@ impl Maddpg {
             let obs_part = self.critic_obs_part(&self.target_critic, &batch.next_obs);
             let q_next = self.critic_rest(&self.target_critic, &obs_part, &next_act);
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
-            batch.rew.transpose(0, 1) + q_next * not_done * self.cfg.gamma
+            batch.rew.transpose(0, 1) * self.cfg.reward_scale + q_next * not_done * self.cfg.gamma
         })
     }
 
@@ -153,14 +240,22 @@ impl Maddpg {
         let mixed = &team_act * (-&mask + 1.0) + own.unsqueeze(2) * &mask;
         let q_pi = self.critic_rest(&self.critic, &obs_part.detach(), &mixed);
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
-        let actor_loss = (-q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg)
-            .sum(Kind::Float);
+        let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg;
+        let actor_loss = if self.cfg.entropy_coef > 0.0 {
+            q_term - part_entropy_sum(&logits) * self.cfg.entropy_coef
+        } else {
+            q_term
+        }
+        .sum(Kind::Float);
 
+        let (entropy_move, entropy_msg) = part_entropies(&logits);
         let stats = UpdateStats {
             critic_loss: critic_loss.double_value(&[]),
             actor_loss: actor_loss.double_value(&[]),
             q_mean: q.mean(Kind::Float).double_value(&[]),
-            applied: false,
+            entropy_move,
+            entropy_msg,
+            ..UpdateStats::default()
         };
         if !(stats.critic_loss.is_finite() && stats.actor_loss.is_finite()) {
             self.skipped += 1;
@@ -171,14 +266,19 @@ impl Maddpg {
         let g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
         let g_actor = Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false);
         let (mut g_critic, mut g_actor) = (flatten(&g_critic), flatten(&g_actor));
-        let _ = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, a, self.cfg.grad_clip);
-        let _ = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, a, self.cfg.grad_clip);
+        let nc = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, a, self.cfg.grad_clip);
+        let na = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, a, self.cfg.grad_clip);
         self.critic_opt.step_flat(&mut self.critic.flat, &g_critic);
         self.actor_opt.step_flat(&mut self.actor.flat, &g_actor);
         self.target_critic.soft_update(&self.critic, self.cfg.tau);
         self.target_actor.soft_update(&self.actor, self.cfg.tau);
         self.updates += 1;
-        UpdateStats { applied: true, ..stats }
+        UpdateStats {
+            grad_norm_critic: nc.mean(Kind::Float).double_value(&[]),
+            grad_norm_actor: na.mean(Kind::Float).double_value(&[]),
+            applied: true,
+            ..stats
+        }
     }
 }
 
@@ -333,6 +433,72 @@ mod tests {
         // 1024 (SPEC's critic over one concatenated input would need 0.946).
         let l = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
         assert_eq!(update_flops(&l, 1024), 2.0 * 94_528.0 * 4.0 * 1024.0);
+    }
+
+    #[test]
+    fn entropies_of_uniform_and_peaked_logits() {
+        let zeros = Tensor::zeros(&[4, 8, 9], (Kind::Float, tch::Device::Cpu));
+        let (hm, hc) = part_entropies(&zeros);
+        assert!((hm - 5f64.ln()).abs() < 1e-5 && (hc - 4f64.ln()).abs() < 1e-5, "{hm} {hc}");
+        let peaked = Tensor::of_slice(&[50.0f32, 0., 0., 0., 0., 0., 0., 0., 0.]).reshape(&[1, 9]);
+        let (hm, hc) = part_entropies(&peaked);
+        assert!(hm < 1e-6 && (hc - 4f64.ln()).abs() < 1e-5, "{hm} {hc}");
+        let sum = part_entropy_sum(&zeros);
+        assert_eq!(sum.size(), vec![4]);
+        assert!((sum.double_value(&[0]) - 20f64.ln()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn diagnostics_are_means_over_applied_updates() {
+        let mut d = DiagSum::default();
+        let u = |q: f64, applied| UpdateStats {
+            q_mean: q,
+            entropy_move: 1.0,
+            applied,
+            ..Default::default()
+        };
+        d.add(&u(-1.0, true));
+        d.add(&u(-3.0, true));
+        d.add(&u(-100.0, false));
+        assert_eq!(d.updates(), 2);
+        let m = d.take();
+        assert_eq!((m.updates, m.q_mean, m.entropy_move), (2, -2.0, 1.0));
+        assert_eq!(d.take(), LearnDiag::default(), "take starts over");
+    }
+
+    #[test]
+    fn the_entropy_bonus_keeps_the_policy_from_collapsing() {
+        // A critic that rewards one movement: without the bonus the policy sharpens, with a
+        // large one it stays closer to uniform.
+        let run = |coef: f64| {
+            let (layout, cfg) = tiny();
+            let mut m = Maddpg::new(layout, LearnConfig { entropy_coef: coef, ..cfg }, 4);
+            let mut r = Replay::new(256, 4, 6, 9, 4);
+            tch::manual_seed(5);
+            for _ in 0..256 {
+                let obs: Vec<f32> =
+                    Vec::from(&Tensor::rand(&[24], (Kind::Float, tch::Device::Cpu)));
+                let act: Vec<f32> =
+                    Vec::from(&Tensor::rand(&[36], (Kind::Float, tch::Device::Cpu)));
+                // Reward = each agent's +x movement weight.
+                let rew: Vec<f32> = (0..4).map(|i| act[i * 9 + 1]).collect();
+                r.push(&Transition {
+                    obs: &obs,
+                    act: &act,
+                    rew: &rew,
+                    next_obs: &obs,
+                    terminal: true,
+                    scenario: 0,
+                });
+            }
+            let mut last = UpdateStats::default();
+            for _ in 0..300 {
+                last = m.update(&r.sample(32));
+            }
+            last.entropy_move
+        };
+        let (plain, bonus) = (run(0.0), run(1.0));
+        assert!(bonus > plain + 0.1, "entropy with bonus {bonus} vs without {plain}");
     }
 
     #[test]

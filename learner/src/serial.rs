@@ -4,7 +4,7 @@
 //! whenever the replay ratio allows.
 
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT_VERSION};
-use crate::maddpg::Maddpg;
+use crate::maddpg::{DiagSum, Maddpg};
 use crate::replay::{Replay, Transition};
 use bodyguard_actor::env::Ending;
 use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS, REGISTRY};
@@ -84,20 +84,82 @@ impl TrainSpec {
     }
 }
 
-/// Smoothed recent residual threat of one scenario's finished episodes.
+/// Smoothed recent diagnostics of one scenario's finished episodes.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Recent {
     /// Episodes finished.
     pub episodes: u64,
-    /// Exponential moving average (weight 0.1) of the episodes' average RT.
+    /// Exponential moving averages (weight 0.1) of the episodes' diagnostics.
     pub avg_rt: f64,
+    /// Share of guard-steps in the ring.
+    pub ring_frac: f64,
+    /// 1 - RT/TT over steps with threat.
+    pub cover_frac: f64,
+    /// Mean guard-VIP distance.
+    pub mean_guard_dist: f64,
+    /// Team return.
+    pub team_return: f64,
+}
+
+/// One finished episode's diagnostics, as [`Recent`] folds them in.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EpisodeDiag {
+    /// mean_t RT_t.
+    pub avg_rt: f64,
+    /// Share of guard-steps in the ring.
+    pub ring_frac: f64,
+    /// 1 - RT/TT over steps with threat.
+    pub cover_frac: f64,
+    /// Mean guard-VIP distance.
+    pub mean_guard_dist: f64,
+    /// Team return.
+    pub team_return: f64,
+}
+
+impl From<&bodyguard_actor::env::EpisodeStats> for EpisodeDiag {
+    fn from(e: &bodyguard_actor::env::EpisodeStats) -> Self {
+        Self {
+            avg_rt: e.avg_rt as f64,
+            ring_frac: e.ring_frac() as f64,
+            cover_frac: e.cover_frac() as f64,
+            mean_guard_dist: e.mean_guard_dist() as f64,
+            team_return: e.team_return as f64,
+        }
+    }
+}
+
+impl From<&bodyguard_shared::ipc::EpisodeMsg> for EpisodeDiag {
+    fn from(e: &bodyguard_shared::ipc::EpisodeMsg) -> Self {
+        Self {
+            avg_rt: e.avg_rt as f64,
+            ring_frac: e.ring_frac as f64,
+            cover_frac: e.cover_frac as f64,
+            mean_guard_dist: e.mean_guard_dist as f64,
+            team_return: e.team_return as f64,
+        }
+    }
 }
 
 impl Recent {
-    /// Fold in one finished episode's average RT.
-    pub fn push(&mut self, avg_rt: f64) {
-        self.avg_rt = if self.episodes == 0 { avg_rt } else { 0.9 * self.avg_rt + 0.1 * avg_rt };
+    /// Per-scenario column groups of `metrics.csv`, in the order of [`Recent::values`]:
+    /// `rt_<scenario>`, `ring_<scenario>`, ...
+    pub const PREFIXES: [&'static str; 5] = ["rt", "ring", "cover", "dist", "return"];
+
+    /// Fold in one finished episode.
+    pub fn push(&mut self, e: EpisodeDiag) {
+        let w = if self.episodes == 0 { 1.0 } else { 0.1 };
+        let mix = |old: &mut f64, new: f64| *old += w * (new - *old);
+        mix(&mut self.avg_rt, e.avg_rt);
+        mix(&mut self.ring_frac, e.ring_frac);
+        mix(&mut self.cover_frac, e.cover_frac);
+        mix(&mut self.mean_guard_dist, e.mean_guard_dist);
+        mix(&mut self.team_return, e.team_return);
         self.episodes += 1;
+    }
+
+    /// The averages in [`Recent::PREFIXES`] order.
+    pub fn values(&self) -> [f64; 5] {
+        [self.avg_rt, self.ring_frac, self.cover_frac, self.mean_guard_dist, self.team_return]
     }
 }
 
@@ -144,8 +206,12 @@ pub struct Trainer {
     pub env_steps: u64,
     /// Transitions sampled by updates.
     pub sampled: u64,
-    /// Recent RT per scenario id.
+    /// Recent episode diagnostics per scenario id.
     pub recent: [Recent; N_SCENARIOS],
+    /// The updates' diagnostics since the last metrics row.
+    pub diag: DiagSum,
+    /// The means of the last window that had updates.
+    pub last_diag: bodyguard_shared::ipc::LearnDiag,
 }
 
 impl Trainer {
@@ -182,6 +248,8 @@ impl Trainer {
             env_steps: 0,
             sampled: 0,
             recent: [Recent::default(); N_SCENARIOS],
+            diag: DiagSum::default(),
+            last_diag: Default::default(),
         }
     }
 
@@ -207,7 +275,7 @@ impl Trainer {
                 });
             }
             for e in out.finished {
-                self.recent[e.scenario].push(e.avg_rt as f64);
+                self.recent[e.scenario].push(e.into());
             }
             self.env_steps += out.dones.len() as u64;
         }
@@ -220,7 +288,8 @@ impl Trainer {
         let mut n = 0;
         while cfg.update_due(self.sampled, self.env_steps, self.replay.len()) {
             let b = self.replay.sample(cfg.batch_size);
-            self.algo.update(&b);
+            let u = self.algo.update(&b);
+            self.diag.add(&u);
             self.sampled += cfg.batch_size as u64;
             n += 1;
         }

@@ -45,6 +45,18 @@ pub enum CoverModel {
     Ellipse,
 }
 
+/// The individual ring term of the reward (SPEC section 4) as training sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RingShaping {
+    /// SPEC's: 0.5 anywhere outside 0.2 <= d <= 0.4, 0 inside (nothing points back).
+    #[default]
+    Flat,
+    /// 0 inside the ring, rising linearly with the distance outside it to 0.5 at 0.2 away
+    /// (and 0.5 beyond): the same ring, with a slope that points to it.
+    Dense,
+}
+
 /// Street scenario (Vicsek flocking) parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -109,6 +121,27 @@ pub struct SimConfig {
     pub alpha: Option<f32>,
     /// Weight of the individual ring term, instead of the scenario's own beta.
     pub beta: Option<f32>,
+    /// Shape of the ring term: "flat" (SPEC) or "dense".
+    pub ring_shaping: RingShaping,
+    /// 0 (the default): every episode is a fresh random layout. N > 0: the authors'
+    /// protocol (SPEC 8): episode e replays layout e mod N of a fixed set of N, the same
+    /// set in training and evaluation whatever the run or evaluation seed (their code used 1
+    /// layout in Random Landmark and Shopping Mall, 9 in Street).
+    pub layouts: u32,
+    /// Seed of the fixed layout set (with `layouts` > 0).
+    pub layout_seed: u64,
+}
+
+impl SimConfig {
+    /// The scene seed of episode `episode` of a schedule seeded `base`: a fresh layout per
+    /// episode, or one of the fixed set's.
+    pub fn scene_seed(&self, base: u64, episode: u64) -> u64 {
+        if self.layouts > 0 {
+            crate::episode_seed(self.layout_seed, episode % self.layouts as u64)
+        } else {
+            crate::episode_seed(base, episode)
+        }
+    }
 }
 
 impl SimConfig {
@@ -134,6 +167,9 @@ impl Default for SimConfig {
             pie: PieConfig::default(),
             alpha: None,
             beta: None,
+            ring_shaping: RingShaping::Flat,
+            layouts: 0,
+            layout_seed: 0,
         }
     }
 }
@@ -262,6 +298,12 @@ pub struct LearnConfig {
     pub gumbel_temperature: f64,
     /// Number format of the matrix products: "fp32", "bf16" or "auto".
     pub precision: Precision,
+    /// Rewards are multiplied by this before they enter the critics' targets (Q is then in
+    /// scaled units; evaluation is unaffected).
+    pub reward_scale: f64,
+    /// Weight of an entropy bonus in the actor loss: `- coef * (H(move) + H(msg))` of the
+    /// policy's softmax distributions (0: the reference MADDPG).
+    pub entropy_coef: f64,
 }
 
 impl Default for LearnConfig {
@@ -279,6 +321,8 @@ impl Default for LearnConfig {
             hidden: 64,
             gumbel_temperature: 1.0,
             precision: Precision::Fp32,
+            reward_scale: 1.0,
+            entropy_coef: 0.0,
         }
     }
 }
@@ -305,10 +349,17 @@ impl LearnConfig {
             ("learn.grad_clip", self.grad_clip),
             ("learn.replay_ratio", self.replay_ratio),
             ("learn.gumbel_temperature", self.gumbel_temperature),
+            ("learn.reward_scale", self.reward_scale),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(k, v));
             }
+        }
+        if !(self.entropy_coef.is_finite() && self.entropy_coef >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "learn.entropy_coef",
+                message: format!("must be >= 0, got {}", self.entropy_coef),
+            });
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(ConfigError::Invalid {

@@ -135,8 +135,65 @@ pub struct EpisodeMsg {
     pub avg_tt: f32,
     /// Team return.
     pub team_return: f32,
+    /// Share of guard-steps in the ring 0.2 <= d(guard, VIP) <= 0.4.
+    pub ring_frac: f32,
+    /// Mean over steps with TT > 0 of 1 - RT/TT (0 when the VIP never met a threat).
+    pub cover_frac: f32,
+    /// Mean guard-VIP distance over guard-steps.
+    pub mean_guard_dist: f32,
     /// Unused.
     pub _pad: u32,
+}
+
+/// The learner's diagnostics: means over the updates applied since its previous status
+/// message (all zero, `updates == 0`, when none was).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::LearnDiag")]
+pub struct LearnDiag {
+    /// Updates these means are over.
+    pub updates: u32,
+    /// Mean squared TD error, summed over agents.
+    pub critic_loss: f32,
+    /// -Q(o, mu(o)) plus the logit regulariser, summed over agents.
+    pub actor_loss: f32,
+    /// Mean Q(o, a) over agents and batch.
+    pub q_mean: f32,
+    /// Entropy (nats) of the policy's movement distribution, mean over agents and batch
+    /// (at most ln 5 = 1.61).
+    pub entropy_move: f32,
+    /// Entropy (nats) of the message distribution (at most ln 4 = 1.39).
+    pub entropy_msg: f32,
+    /// Critics' gradient norm before clipping, mean over agents.
+    pub grad_norm_critic: f32,
+    /// Actors' gradient norm before clipping, mean over agents.
+    pub grad_norm_actor: f32,
+}
+
+impl LearnDiag {
+    /// Column names, in the order of [`LearnDiag::values`].
+    pub const COLUMNS: [&'static str; 7] = [
+        "critic_loss",
+        "actor_loss",
+        "q_mean",
+        "entropy_move",
+        "entropy_msg",
+        "grad_norm_critic",
+        "grad_norm_actor",
+    ];
+
+    /// The diagnostics in [`LearnDiag::COLUMNS`] order.
+    pub fn values(&self) -> [f32; 7] {
+        [
+            self.critic_loss,
+            self.actor_loss,
+            self.q_mean,
+            self.entropy_move,
+            self.entropy_msg,
+            self.grad_norm_critic,
+            self.grad_norm_actor,
+        ]
+    }
 }
 
 /// Who sent a [`StatusMsg`].
@@ -186,6 +243,8 @@ pub struct StatusMsg {
     /// Learner: batches and rows that arrived after the env-step budget was reached (not
     /// trained on). Actor: unused.
     pub over_budget: u64,
+    /// Learner: diagnostics of the updates since its previous message. Actor: unused.
+    pub diag: LearnDiag,
 }
 
 /// Floats in one transition row: obs, action, reward, next obs, terminal flag.

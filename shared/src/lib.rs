@@ -10,8 +10,8 @@ pub mod ipc;
 pub mod layout;
 
 pub use config::{
-    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Precision, SimConfig, StreetConfig,
-    TrainConfig,
+    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Precision, RingShaping, SimConfig,
+    StreetConfig, TrainConfig,
 };
 pub use layout::NetLayout;
 
@@ -35,3 +35,13 @@ pub const OBS_DIM: usize =
 
 const _: () = assert!(OBS_DIM == 37);
 const _: () = assert!(ACT_DIM == 9);
+
+/// Seed of episode `episode` of a run seeded `base` (SplitMix64 of the pair), so an episode's
+/// content depends on nothing but these two numbers.
+pub fn episode_seed(base: u64, episode: u64) -> u64 {
+    let mut z =
+        base ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

@@ -84,3 +84,39 @@ pub fn kill(pid: i64, sig: i32) {
         libc::kill(pid as i32, sig);
     }
 }
+
+/// The Python of the project's virtual environment (`target/py`, made by `deploy/setup.sh`
+/// with the packages the tests need: TensorBoard).
+pub fn venv_python() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root");
+    let py = root.join("target/py/bin/python");
+    assert!(
+        py.exists(),
+        "{} not found: run ./deploy/setup.sh (it makes the virtual environment the tests use)",
+        py.display()
+    );
+    py
+}
+
+/// Every scalar series in the TensorBoard event files under `dir`, read by TensorBoard's own
+/// `EventAccumulator`: `{tag: [[step, value], ...]}`.
+pub fn tensorboard_scalars(dir: &Path) -> Value {
+    let script = r#"
+import json, sys
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+ea = EventAccumulator(sys.argv[1], size_guidance={"scalars": 0})
+ea.Reload()
+print(json.dumps({t: [[e.step, e.value] for e in ea.Scalars(t)] for t in ea.Tags()["scalars"]}))
+"#;
+    let out = run_ok(Command::new(venv_python()).arg("-c").arg(script).arg(dir));
+    serde_json::from_str(&out).expect("the reader's JSON")
+}
+
+/// The named column of a CSV file with a header line, parsed as numbers.
+pub fn csv_column(path: &Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(path).expect("csv file");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let i = header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    lines.map(|l| l.split(',').nth(i).expect("cell").parse().expect("number")).collect()
+}

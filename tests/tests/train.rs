@@ -1,7 +1,10 @@
 //! End-to-end training: the real `bodyguard`, `learner` and `actor` binaries talking over
 //! iceoryx2 (each run in its own service namespace), and the serial trainer's learning.
 
-use bodyguard_tests::{bin, kill, live_actor, live_summary, run_ok, temp_dir, wait_for};
+use bodyguard_tests::{
+    bin, csv_column, kill, live_actor, live_summary, run_ok, temp_dir, tensorboard_scalars,
+    wait_for,
+};
 use serde_json::Value;
 use std::path::Path;
 use std::time::Duration;
@@ -65,7 +68,25 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     assert!(by["street"].as_u64().unwrap() > 0 && by["pie-in-the-face"].as_u64().unwrap() > 0);
     assert_eq!(by["shopping-mall"], 0);
     assert!(run.join("checkpoints/latest.json").exists());
-    assert!(run.join("metrics.csv").exists());
+    // The learner's diagnostics reach metrics.csv and the TensorBoard event files.
+    let m = run.join("metrics.csv");
+    let entropy = csv_column(&m, "entropy_move");
+    let loss = csv_column(&m, "critic_loss");
+    let ring = csv_column(&m, "ring_street");
+    assert!(loss.iter().any(|&l| l > 0.0), "no critic loss logged: {loss:?}");
+    let ln5 = 5f64.ln();
+    assert!(entropy.iter().any(|&h| h > 0.0 && h <= ln5 + 1e-4), "entropy: {entropy:?}");
+    assert!(ring.iter().all(|r| (0.0..=1.0).contains(r)), "ring_frac: {ring:?}");
+    assert_eq!(csv_column(&m, "ring_shopping-mall").iter().sum::<f64>(), 0.0, "not trained on");
+    let tb = tensorboard_scalars(&run.join("tb"));
+    for tag in ["learner/critic_loss", "learner/q_mean", "learner/entropy_move", "rt/street"] {
+        let points = tb[tag].as_array().unwrap_or_else(|| panic!("no {tag} in {tb}"));
+        assert!(!points.is_empty(), "{tag}");
+    }
+    assert!(tb.get("rt/shopping-mall").is_none(), "a scenario without episodes has no series");
+    let steps: Vec<u64> =
+        tb["train/updates"].as_array().unwrap().iter().map(|p| p[0].as_u64().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[0] <= w[1]), "steps are env steps, in order: {steps:?}");
     assert!(run.join("eval/learning_curve.png").exists());
     assert!(run.join("eval/table.md").exists());
     assert!(run.join("logs/learner.log").exists() && run.join("logs/actor-1.log").exists());
@@ -81,6 +102,25 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     assert_eq!(rows[0]["controller"], "policy (maupg)");
     assert_eq!(rows[1]["controller"], "qlb");
     assert_eq!(rows[0]["mean_len"], 60.0, "the run's own sim config is used");
+
+    // The trained team can be watched: render takes the checkpoint (a MAUPG policy, so the
+    // observations get the one-hot), in the run's own simulator (60-step episodes).
+    let gif = dir.join("policy.gif");
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["render", "--controller", "policy", "--checkpoint"])
+            .arg(&run)
+            .args(["--scenario", "street", "--every", "5", "--out"])
+            .arg(&gif),
+    );
+    assert!(out.contains("60 steps"), "{out}");
+    assert_eq!(&std::fs::read(&gif).unwrap()[..6], b"GIF89a");
+    let err = bin("bodyguard")
+        .args(["render", "--controller", "policy", "--scenario", "street", "--out"])
+        .arg(&gif)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&err.stderr).contains("--checkpoint"), "{err:?}");
 }
 
 #[test]
@@ -158,44 +198,50 @@ fn bad_training_input_is_refused_with_a_clear_error() {
     fail(&["swap", "--run", &missing, "--actor", "0", "--scenario", "street"], "run_id");
 }
 
-/// The learner learns what it is taught. Ring-keeping alone (alpha = 0: the reward is the
-/// individual term, -beta * [guard outside 0.2 <= d <= 0.4]) is the easiest rung of the
-/// learnability ladder, and the one signal that does not depend on luck: at 200k env steps
-/// of serial MADDPG the guards hold the ring >= 90% of the time (seeds 1-3 of a screen:
-/// 0.96-0.99; 0.87 at 100k), where random guards and the untrained policy manage 9% and 15%. That
-/// keeps bystanders away (they freeze near a guard), so RT falls well below random's too.
+/// The learner learns what it is taught: rung (a) of the learnability ladder, through the
+/// real `experiment ladder` command. Ring-keeping alone (alpha = 0: the reward is the
+/// individual term, -beta * [guard outside 0.2 <= d <= 0.4]) is the one signal that does not
+/// depend on luck: at 200k env steps of serial MADDPG the guards hold the ring >= 90% of the
+/// time (seeds 1-3 of a screen: 0.96-0.99; 0.87 at 100k), where random guards and the
+/// untrained policy manage 9% and 15%. That keeps bystanders away (they freeze near a
+/// guard), so RT falls well below random's too.
 ///
-/// Not asserted: beating random on the full reward at this budget. A screen over 6 seeds
-/// (docs/experiments) put the policy's RT 10-30% under random's with CIs apart on only some
-/// seeds, and an *untrained* deterministic policy does better still; that gap is issue 12's.
+/// Not asserted: beating random on the full reward at this budget (rung (c)); that gap is
+/// issue 12's (docs/experiments).
 #[test]
-fn a_short_serial_run_learns_to_keep_the_ring() {
-    let dir = temp_dir("learn");
-    let cfg = dir.join("ring.toml");
+fn the_ladder_s_first_rung_passes() {
+    let dir = temp_dir("ladder");
+    let cfg = dir.join("fast.toml");
     std::fs::write(
         &cfg,
-        "envs_per_actor = 8\neval_episodes = 40\n[learn]\nbatch_size = 256\n\
-         learning_starts = 4096\nreplay_ratio = 4.0\n[sim]\nalpha = 0.0\n",
+        "envs_per_actor = 8\n[learn]\nbatch_size = 256\nlearning_starts = 4096\n\
+         replay_ratio = 4.0\n",
     )
     .unwrap();
     let out = run_ok(
         bin("bodyguard")
-            .args(["train", "--serial", "--algo", "maddpg", "--scenarios", "pie-in-the-face"])
-            .args(["--budget", "200k", "--seed", "3", "--quiet", "--json", "--config"])
+            .args(["experiment", "ladder", "--rungs", "a", "--scenario", "pie-in-the-face"])
+            .args(["--budget", "200k", "--seed", "3", "--episodes", "40", "--json", "--config"])
             .arg(&cfg)
-            .arg("--run-dir")
-            .arg(dir.join("run")),
+            .arg("--out")
+            .arg(dir.join("ladder")),
     );
-    let rows: Value = serde_json::from_str(&out).unwrap();
-    let get = |c: &str| rows.as_array().unwrap().iter().find(|r| r["controller"] == c).unwrap();
+    let report: Value = serde_json::from_str(&out).unwrap();
+    let saved: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ladder/ladder.json")).unwrap())
+            .unwrap();
+    assert_eq!(report, saved, "ladder.json keeps what was printed");
+    let rung = &report["rungs"][0];
+    assert_eq!(rung["rung"], "a");
+    // The rung really trained with the team term off, as MADDPG on the one scenario.
+    let used = std::fs::read_to_string(dir.join("ladder/a/run/config.toml")).unwrap();
+    assert!(used.contains("alpha = 0.0") && used.contains("algo = \"maddpg\""), "{used}");
+    let rows = rung["rows"].as_array().unwrap();
+    let get = |c: &str| rows.iter().find(|r| r["controller"] == c).unwrap();
     let (p, r) = (get("maddpg"), get("random"));
     let f = |row: &Value, k: &str| row[k].as_f64().unwrap();
-    assert!(
-        f(p, "ring_frac") >= 0.9,
-        "ring {:.2} (random {:.2})",
-        f(p, "ring_frac"),
-        f(r, "ring_frac")
-    );
+    assert!(rung["passed"].as_bool().unwrap(), "rung (a) failed: {}", rung["measured"]);
+    assert!(f(p, "ring_frac") >= 0.9, "the verdict follows the rows: {p}");
     assert!(
         f(p, "avg_rt") + f(p, "avg_rt_ci95") < f(r, "avg_rt") - f(r, "avg_rt_ci95"),
         "policy {p} vs random {r}"

@@ -309,6 +309,9 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     avg_rt: ep.avg_rt,
                     avg_tt: ep.avg_tt,
                     team_return: ep.team_return,
+                    ring_frac: ep.ring_frac(),
+                    cover_frac: ep.cover_frac(),
+                    mean_guard_dist: ep.mean_guard_dist(),
                     _pad: 0,
                 };
                 let _ = episodes.send_copy(m);

@@ -6,7 +6,7 @@
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
 use bodyguard_learner::checkpoint;
-use bodyguard_learner::maddpg::Maddpg;
+use bodyguard_learner::maddpg::{DiagSum, Maddpg};
 use bodyguard_learner::replay::{Replay, Transition};
 use bodyguard_learner::serial::{meta_for, TrainSpec};
 use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
@@ -87,11 +87,18 @@ fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64
 
 /// One update on a sampled batch; a non-finite loss skips it (counted), and a streak of
 /// [`MAX_NONFINITE_STREAK`] ends the learner with an error.
-fn update(m: &mut Maddpg, replay: &mut Replay, st: &mut StatusMsg, streak: &mut u64) -> Result<()> {
+fn update(
+    m: &mut Maddpg,
+    replay: &mut Replay,
+    st: &mut StatusMsg,
+    streak: &mut u64,
+    diag: &mut DiagSum,
+) -> Result<()> {
     let t0 = Instant::now();
     let b = replay.sample(m.cfg.batch_size);
     let u = m.update(&b);
     st.busy_s += t0.elapsed().as_secs_f64();
+    diag.add(&u);
     if u.applied {
         *streak = 0;
         return Ok(());
@@ -154,6 +161,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
 
     let mut m = Maddpg::new(layout, cfg.learn.clone(), cfg.seed);
     let mut st = StatusMsg { role: wire::ROLE_LEARNER, epoch: a.epoch, ..StatusMsg::default() };
+    let mut diag = DiagSum::default();
     // Time trained by earlier incarnations (resume, restart).
     let mut wall_before = 0.0;
     if a.resume {
@@ -282,7 +290,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         }
         let mut ran = 0;
         while ran < UPDATES_PER_POLL && cfg.learn.update_due(sampled, st.env_steps, replay.len()) {
-            update(&mut m, &mut replay, &mut st, &mut nonfinite_streak)?;
+            update(&mut m, &mut replay, &mut st, &mut nonfinite_streak, &mut diag)?;
             sampled += batch;
             ran += 1;
         }
@@ -306,6 +314,10 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             last_published = m.updates;
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
+            // A window without updates repeats the last diagnostics it had.
+            if diag.updates() > 0 {
+                st.diag = diag.take();
+            }
             st.version = m.updates;
             st.skipped = m.skipped;
             st.replay_len = replay.len() as u64;
@@ -333,10 +345,13 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     while cfg.learn.update_due(sampled, st.env_steps, replay.len())
         && drain.elapsed() < Duration::from_secs(2)
     {
-        update(&mut m, &mut replay, &mut st, &mut nonfinite_streak)?;
+        update(&mut m, &mut replay, &mut st, &mut nonfinite_streak, &mut diag)?;
         sampled += batch;
     }
     save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
+    if diag.updates() > 0 {
+        st.diag = diag.take();
+    }
     st.version = m.updates;
     st.skipped = m.skipped;
     st.replay_len = replay.len() as u64;

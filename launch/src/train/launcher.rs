@@ -8,7 +8,6 @@ use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
 use bodyguard_shared::Budget;
 use serde_json::json;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -283,16 +282,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 
     write_pids(run, &learner, &actors)?;
 
-    let metrics_path = run.dir.join("metrics.csv");
-    let append = run.resume && metrics_path.exists();
-    let mut metrics = std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path)?;
-    if !append {
-        writeln!(
-            metrics,
-            "wall_s,env_steps,updates,replay_len,dropped_batches,{}",
-            REGISTRY.iter().map(|e| format!("rt_{}", e.name)).collect::<Vec<_>>().join(",")
-        )?;
-    }
+    let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
     let mut recent = vec![Recent::default(); REGISTRY.len()];
     let mut counters = Counters::default();
     let start = Instant::now();
@@ -308,7 +298,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
         while let Ok(Some(e)) = episodes.receive() {
             let e = *e.payload();
-            recent[e.scenario as usize % REGISTRY.len()].push(e.avg_rt as f64);
+            recent[e.scenario as usize % REGISTRY.len()].push((&e).into());
         }
         drain_status(&status, &mut counters, &mut actors);
         if let Ok(Some(st)) = learner.try_wait() {
@@ -383,16 +373,15 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                 "training_wall_s": wall,
             });
             write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), live)?;
-            let rts: Vec<String> = recent.iter().map(|r| format!("{:.4}", r.avg_rt)).collect();
-            writeln!(
-                metrics,
-                "{wall:.1},{},{},{},{},{}",
-                counters.learner.env_steps,
-                counters.learner.version,
-                counters.learner.replay_len,
-                counters.actor_totals().1,
-                rts.join(",")
-            )?;
+            metrics.row(&super::metrics::Row {
+                wall_s: wall,
+                env_steps: counters.learner.env_steps,
+                updates: counters.learner.version,
+                replay_len: counters.learner.replay_len,
+                dropped: counters.actor_totals().1,
+                diag: &counters.learner.diag,
+                recent: &recent,
+            })?;
             if !quiet {
                 let shown: Vec<String> = scenarios
                     .iter()

@@ -8,12 +8,12 @@ use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
 use bodyguard_learner::policy::PolicyController;
 use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
 use bodyguard_shared::{Budget, TrainConfig};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 mod counters;
 pub mod launcher;
+pub mod metrics;
 pub mod remote;
 
 /// The resolved inputs of one run.
@@ -183,18 +183,26 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     Ok(Fit { interrupted, wall_s })
 }
 
-/// One `metrics.csv` row of the serial trainer; returns the recent-RT cells it wrote.
+/// One `metrics.csv` row of the serial trainer; returns the recent-RT cells of `scenarios`.
 fn metrics_row(
-    metrics: &mut std::fs::File,
+    metrics: &mut metrics::Metrics,
     wall: f64,
-    t: &Trainer,
+    t: &mut Trainer,
     scenarios: &[usize],
 ) -> Result<Vec<String>> {
-    let rts: Vec<String> =
-        scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect();
-    let (steps, updates, len) = (t.env_steps, t.algo.updates, t.replay.len());
-    writeln!(metrics, "{wall:.1},{steps},{updates},{len},{}", rts.join(","))?;
-    Ok(rts)
+    if t.diag.updates() > 0 {
+        t.last_diag = t.diag.take();
+    }
+    metrics.row(&metrics::Row {
+        wall_s: wall,
+        env_steps: t.env_steps,
+        updates: t.algo.updates,
+        replay_len: t.replay.len() as u64,
+        dropped: 0,
+        diag: &t.last_diag,
+        recent: &t.recent,
+    })?;
+    Ok(scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect())
 }
 
 /// Serial mode: simulation and learning in this process.
@@ -206,13 +214,8 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let spec = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;
     let scenarios = spec.scenarios.clone();
     let mut t = Trainer::new(spec);
-    let mut metrics = std::fs::File::create(run.dir.join("metrics.csv"))?;
+    let mut metrics = metrics::Metrics::open(&run.dir, false)?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
-    writeln!(
-        metrics,
-        "wall_s,env_steps,updates,replay_len,{}",
-        names.iter().map(|n| format!("rt_{n}")).collect::<Vec<_>>().join(",")
-    )?;
 
     let start = Instant::now();
     let mut last_report = 0.0;
@@ -232,7 +235,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         let wall = start.elapsed().as_secs_f64();
         if wall - last_report >= 2.0 {
             let dt = wall - last_report;
-            let rts = metrics_row(&mut metrics, wall, &t, &scenarios)?;
+            let rts = metrics_row(&mut metrics, wall, &mut t, &scenarios)?;
             if !quiet {
                 let rt_str: Vec<String> =
                     names.iter().zip(&rts).map(|(n, r)| format!("{n} {r}")).collect();
@@ -255,7 +258,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    metrics_row(&mut metrics, wall, &t, &scenarios)?;
+    metrics_row(&mut metrics, wall, &mut t, &scenarios)?;
     t.save(&run.dir, wall)?;
     if !quiet {
         eprintln!(
