@@ -223,7 +223,22 @@ impl Env {
 
     /// Stage 3: threat, rewards (`n_guards` floats) and the episode's ending.
     pub fn evaluate(&mut self, rewards: &mut [f32]) -> Ending {
-        let t = self.compute_threat();
+        // With difference credit, RT_-i for every guard comes from the same pass.
+        let mut without = [0.0f32; 32];
+        let w = self.cfg.credit;
+        let t = if w > 0.0 {
+            let s = &self.scene;
+            threat::threat_and_counterfactuals(
+                self.cfg.cover,
+                self.cfg.threat_range,
+                s.vip(),
+                s.bystander_pos(),
+                s.guard_pos(),
+                &mut without,
+            )
+        } else {
+            self.compute_threat()
+        };
         self.last_threat = t;
         let (alpha, beta) = self.cfg.reward_weights(self.scenario.reward_weights());
         let s = &self.scene;
@@ -235,7 +250,8 @@ impl Env {
             self.ring_steps += in_ring as u32;
             self.sum_guard_dist += d as f64;
             let pen = ring_penalty(d, self.cfg.ring_shaping);
-            *r = -alpha * t.residual - beta * pen;
+            let team_term = t.residual - w * without[g];
+            *r = -alpha * team_term - beta * pen;
             team += *r;
         }
         self.sum_rt += t.residual as f64;

@@ -35,7 +35,8 @@ const UNRULY: u8 = 13;
 const RAMP: u8 = 16;
 const RAMP_LEN: u8 = 32;
 
-fn palette() -> Vec<u8> {
+/// The RGB palette (256 entries) of every frame's indexed pixels.
+pub fn palette() -> Vec<u8> {
     let mut p = vec![0u8; 256 * 3];
     let fixed: [(u8, [u8; 3]); 14] = [
         (BG, [24, 24, 32]),
@@ -120,6 +121,7 @@ pub fn glyph(c: char) -> [u8; 5] {
 }
 
 /// An indexed-colour raster (also used for the learning-curve plots).
+#[derive(Clone)]
 pub struct Canvas {
     /// Width in pixels.
     pub w: usize,
@@ -335,4 +337,48 @@ pub fn render_episode(
             write(&canvas, &mut enc)?;
         }
     }
+}
+
+/// Frames of episode 0 of `seed` at each of the steps `at` (ascending), drawn as
+/// [`render_episode`] draws them (the header shows the step and RT_t). An episode that ends
+/// before a step gives its last frame for it.
+#[allow(clippy::too_many_arguments)]
+pub fn snapshots(
+    scenario: usize,
+    controller: &mut dyn Controller,
+    with_guards: bool,
+    onehot: bool,
+    label: &str,
+    seed: u64,
+    sim: &SimConfig,
+    at: &[u32],
+) -> Vec<Canvas> {
+    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot, sim: sim.clone() };
+    let mut envs = VecEnv::new(&cfg);
+    envs.reset(seed, Some(1));
+    let mut actions = vec![0.0; envs.n_guards() * ACT_DIM];
+    let mut out = Vec::with_capacity(at.len());
+    let mut last = Canvas::new(VIEW, VIEW + HEADER);
+    let shot = |c: &mut Canvas, envs: &VecEnv, rt: f32| {
+        draw(c, &envs.envs()[0].scene, sim, label, rt);
+    };
+    shot(&mut last, &envs, envs.envs()[0].threat().residual);
+    let mut t = 0u32;
+    for &step in at {
+        while t < step {
+            controller.act(&envs, &mut actions);
+            let o = envs.step(&actions);
+            if !o.finished.is_empty() {
+                t = u32::MAX;
+                break;
+            }
+            t += 1;
+            if t == step {
+                let rt = o.rt[0];
+                shot(&mut last, &envs, rt);
+            }
+        }
+        out.push(last.clone());
+    }
+    out
 }

@@ -77,12 +77,79 @@ pub fn threat(model: CoverModel, range: f32, vip: V2, bystanders: &[V2], guards:
     Threat { residual: 1.0 - safe_uncovered, total: 1.0 - safe_all }
 }
 
+/// RT and TT as [`threat`] gives them, and in `without[i]` the residual threat the scene would
+/// have if bodyguard i covered nobody (the counterfactual of a difference reward:
+/// `without[i] - residual` is the threat only bodyguard i removes). At most 32 bodyguards.
+pub fn threat_and_counterfactuals(
+    model: CoverModel,
+    range: f32,
+    vip: V2,
+    bystanders: &[V2],
+    guards: &[V2],
+    without: &mut [f32],
+) -> Threat {
+    assert!(guards.len() <= 32 && without.len() >= guards.len());
+    let mut safe_all = 1.0f32;
+    let mut safe_uncovered = 1.0f32;
+    let mut safe_without = [1.0f32; 32];
+    for &b in bystanders {
+        let p = p_attack(b.distance(vip), range);
+        if p == 0.0 {
+            continue;
+        }
+        safe_all *= 1.0 - p;
+        let mut mask = 0u32;
+        for (k, &g) in guards.iter().enumerate() {
+            mask |= (covers(model, b, vip, g) as u32) << k;
+        }
+        if mask == 0 {
+            safe_uncovered *= 1.0 - p;
+        }
+        for (k, s) in safe_without.iter_mut().enumerate().take(guards.len()) {
+            if mask & !(1 << k) == 0 {
+                *s *= 1.0 - p;
+            }
+        }
+    }
+    for (w, s) in without.iter_mut().zip(&safe_without).take(guards.len()) {
+        *w = 1.0 - s;
+    }
+    Threat { residual: 1.0 - safe_uncovered, total: 1.0 - safe_all }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn v(x: f32, y: f32) -> V2 {
         V2::new(x, y)
+    }
+
+    #[test]
+    fn counterfactuals_credit_only_the_cover_a_guard_alone_gives() {
+        let vip = v(0.0, 0.0);
+        let bys = [v(0.3, 0.0), v(-0.3, 0.0), v(0.0, 0.35)];
+        // Guards 0 and 1 both cover the first bystander, guard 2 the second, guard 3 nobody.
+        let guards = [v(0.15, 0.0), v(0.2, 0.01), v(-0.15, 0.0), v(0.0, -0.3)];
+        let mut without = [0.0; 4];
+        let t = threat_and_counterfactuals(CoverModel::Disc, 0.4, vip, &bys, &guards, &mut without);
+        assert_eq!(t, threat(CoverModel::Disc, 0.4, vip, &bys, &guards));
+        let p = |d: f32| p_attack(d, 0.4);
+        // Only the third bystander is uncovered.
+        assert!((t.residual - p(0.35)).abs() < 1e-6);
+        // Removing guard 0 or 1 changes nothing (the other still covers); guard 2's removal
+        // uncovers the second bystander; guard 3 covers nobody.
+        for k in [0, 1, 3] {
+            assert!((without[k] - t.residual).abs() < 1e-6, "guard {k}: {without:?}");
+        }
+        let want = 1.0 - (1.0 - p(0.3)) * (1.0 - p(0.35));
+        assert!((without[2] - want).abs() < 1e-6, "{without:?}");
+        for (k, w) in without.iter().enumerate() {
+            let mut others = guards.to_vec();
+            others.remove(k);
+            let direct = threat(CoverModel::Disc, 0.4, vip, &bys, &others).residual;
+            assert!((w - direct).abs() < 1e-6, "guard {k}: {w} vs {direct}");
+        }
     }
 
     #[test]

@@ -60,6 +60,32 @@ pub fn save(c: &Canvas, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Scene frames (`bodyguard_actor::render` canvases, all one size) tiled row by row into one
+/// PNG with the renderer's palette, 4 px apart.
+pub fn tile_frames(out: &Path, rows: &[Vec<Canvas>]) -> Result<()> {
+    let cols = rows.iter().map(|r| r.len()).max().unwrap_or(0);
+    let first = rows.iter().flatten().next().context("no frames to tile")?;
+    let (fw, fh, gap) = (first.w, first.h, 4);
+    let mut c = Canvas::new(cols * (fw + gap) - gap, rows.len() * (fh + gap) - gap);
+    for (r, row) in rows.iter().enumerate() {
+        for (k, f) in row.iter().enumerate() {
+            let (x0, y0) = (k * (fw + gap), r * (fh + gap));
+            for y in 0..fh.min(f.h) {
+                let src = &f.px[y * f.w..y * f.w + fw.min(f.w)];
+                let at = (y0 + y) * c.w + x0;
+                c.px[at..at + src.len()].copy_from_slice(src);
+            }
+        }
+    }
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), c.w as u32, c.h as u32);
+    enc.set_color(png::ColorType::Indexed);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_palette(bodyguard_actor::render::palette());
+    enc.write_header()?.write_image_data(&c.px)?;
+    Ok(())
+}
+
 /// An axis label: fewer decimals for larger values, so labels fit the margin.
 fn tick(v: f64) -> String {
     match v.abs() {

@@ -233,6 +233,8 @@ pub fn write(dir: &Path) -> Result<()> {
         2,
     )?;
 
+    let frames = team_frames(dir)?;
+
     // The text.
     let mut md = String::new();
     let train_wall: f64 = r.runs.values().map(|d| d.wall_s).sum();
@@ -437,6 +439,15 @@ pub fn write(dir: &Path) -> Result<()> {
         writeln!(md, "   - {l}")?;
     }
     writeln!(md, "\n## Learning curves\n\n![learning curves](learning_curves.png)\n")?;
+    if frames {
+        writeln!(
+            md,
+            "## The learned team beside QLB\n\nEpisode 0 of seed {FRAME_SEED} per scenario at steps \
+             {FRAME_STEPS:?}: QLB (left two), the seed-0 MAUPG policy (right two, deterministic). \
+             Bodyguards blue, the VIP yellow, bystanders green to red by their chance of attack, a \
+             white ring on each covered one.\n\n![frames](frames.png)\n"
+        )?;
+    }
     writeln!(md, "## Training runs\n\n| run | wall s | env steps | updates |\n|---|---|---|---|")?;
     for (name, d) in &r.runs {
         writeln!(md, "| {name} | {:.0} | {} | {} |", d.wall_s, d.env_steps, d.updates)?;
@@ -444,6 +455,52 @@ pub fn write(dir: &Path) -> Result<()> {
     std::fs::write(dir.join("report.md"), md)?;
     eprintln!("wrote {}", dir.join("report.md").display());
     Ok(())
+}
+
+/// Episode seed and steps of the report's frames of the learned team.
+const FRAME_SEED: u64 = 0;
+const FRAME_STEPS: [u32; 2] = [100, 250];
+
+/// `frames.png`: per scenario, QLB and the seed-0 MAUPG policy at [`FRAME_STEPS`]; false (no
+/// figure) when that run has no checkpoint.
+fn team_frames(dir: &Path) -> Result<bool> {
+    use bodyguard_actor::control::{scripted, ControllerKind};
+    use bodyguard_actor::render::snapshots;
+    let run = dir.join("runs").join("maupg-all-seed0");
+    if !run.join("checkpoints/latest.json").exists() {
+        return Ok(false);
+    }
+    let mut policy = bodyguard_learner::policy::PolicyController::load(&run)?;
+    let sim = policy.meta.sim.clone();
+    let onehot = policy.onehot();
+    let mut rows = Vec::new();
+    for (id, e) in REGISTRY.iter().enumerate() {
+        let mut qlb = scripted(ControllerKind::Qlb, &sim, FRAME_SEED);
+        let name = e.name.to_uppercase();
+        let mut row = snapshots(
+            id,
+            qlb.as_mut(),
+            true,
+            false,
+            &format!("{name} QLB"),
+            FRAME_SEED,
+            &sim,
+            &FRAME_STEPS,
+        );
+        row.extend(snapshots(
+            id,
+            &mut policy,
+            true,
+            onehot,
+            &format!("{name} MAUPG"),
+            FRAME_SEED,
+            &sim,
+            &FRAME_STEPS,
+        ));
+        rows.push(row);
+    }
+    figures::tile_frames(&dir.join("frames.png"), &rows)?;
+    Ok(true)
 }
 
 #[cfg(test)]

@@ -123,6 +123,11 @@ pub struct SimConfig {
     pub beta: Option<f32>,
     /// Shape of the ring term: "flat" (SPEC) or "dense".
     pub ring_shaping: RingShaping,
+    /// Weight w of the difference reward in the team term: guard i's team term becomes
+    /// `-alpha ((1 - w) RT + w (RT - RT_-i))`, where RT_-i is the residual threat had guard i
+    /// covered nobody; `RT_-i - RT` is the threat guard i alone removes. 0 (SPEC): the
+    /// shared -alpha RT; 1: pure difference reward (each guard credited for its own cover).
+    pub credit: f32,
     /// 0 (the default): every episode is a fresh random layout. N > 0: the authors'
     /// protocol (SPEC 8): episode e replays layout e mod N of a fixed set of N, the same
     /// set in training and evaluation whatever the run or evaluation seed (their code used 1
@@ -168,6 +173,7 @@ impl Default for SimConfig {
             alpha: None,
             beta: None,
             ring_shaping: RingShaping::Flat,
+            credit: 0.0,
             layouts: 0,
             layout_seed: 0,
         }
@@ -209,6 +215,12 @@ impl SimConfig {
         positive("qlb_gain", self.qlb_gain)?;
         positive("street.vicsek_radius", self.street.vicsek_radius)?;
         positive("pie.crowd_force", self.pie.crowd_force)?;
+        if !(0.0..=1.0).contains(&self.credit) {
+            return Err(ConfigError::Invalid {
+                key: "credit",
+                message: format!("must be in [0, 1], got {}", self.credit),
+            });
+        }
         if !(self.street.vicsek_eta.is_finite() && self.street.vicsek_eta >= 0.0) {
             return Err(ConfigError::Invalid {
                 key: "street.vicsek_eta",

@@ -226,10 +226,12 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     let (ok, err) = run(&[]);
     assert!(ok, "{err}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for needle in ["Experiment 1", "Experiment 2", "`learn.hidden`", "tiny: for the test"] {
+    for needle in
+        ["Experiment 1", "Experiment 2", "`learn.hidden`", "tiny: for the test", "beside QLB"]
+    {
         assert!(report.contains(needle), "report lacks {needle}:\n{report}");
     }
-    for png in ["confusion.png", "comparison.png", "learning_curves.png"] {
+    for png in ["confusion.png", "comparison.png", "learning_curves.png", "frames.png"] {
         assert!(out.join(png).exists(), "{png}");
     }
     // 5 runs and 8 controllers x 4 scenarios of cells.
