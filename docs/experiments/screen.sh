@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Usage: screen.sh OUTDIR SCENARIOS BUDGET SEEDS "name|toml" ...   (serial MADDPG screens)
+# Usage: [ALGO=maupg] screen.sh OUTDIR SCENARIOS BUDGET SEEDS "name|toml" ...  (serial screens;
+# ALGO defaults to maddpg)
 # Each config is the fast base (batch 256, replay ratio 4, learning_starts 5000) plus its toml.
 set -u
 out=$1; scn=$2; budget=$3; seeds=$4; shift 4
@@ -31,7 +32,7 @@ for k in order:
 open(p,'w').write(s)
 PY
     start=$(date +%s)
-    nice -n 19 ./target/release/bodyguard train --serial --algo maddpg --scenarios "$scn" --budget "$budget" --seed "$seed" --eval-episodes 100 --run-dir "$d" --quiet --config "$out/$name.toml" > "$d.log" 2>&1
+    nice -n 19 ./target/release/bodyguard train --serial --algo "${ALGO:-maddpg}" --scenarios "$scn" --budget "$budget" --seed "$seed" --eval-episodes 100 --run-dir "$d" --quiet --config "$out/$name.toml" > "$d.log" 2>&1
     echo "$name seed $seed: $(( $(date +%s) - start )) s" >> "$out/times.txt"
   done
 done

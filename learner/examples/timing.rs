@@ -6,7 +6,7 @@ use std::time::Instant;
 
 fn main() {
     bodyguard_learner::init_torch_threads();
-    let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
+    let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false };
     let mut m = Maddpg::new(layout, LearnConfig::default(), 0);
     let mut r = Replay::new(10_000, 4, 41, 9, 0);
     for _ in 0..5000 {

@@ -168,7 +168,13 @@ mod tests {
 
     #[test]
     fn flat_clipping_equals_clipping_per_tensor() {
-        let layout = bodyguard_shared::NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 8 };
+        let layout = bodyguard_shared::NetLayout {
+            agents: 4,
+            obs_dim: 6,
+            act_dim: 9,
+            hidden: 8,
+            shared: false,
+        };
         tch::manual_seed(11);
         let net = crate::nets::StackedMlp::new(&layout.critic_tensors());
         // Gradients of different sizes per agent, so some agents are clipped and some not.

@@ -66,6 +66,9 @@ pub struct CheckpointMeta {
     pub act_dim: usize,
     /// Hidden units.
     pub hidden: usize,
+    /// One actor and one critic for all agents, with the agent index as input.
+    #[serde(default)]
+    pub shared: bool,
     /// Layout hash, hex.
     pub layout_hash: String,
     /// Does the policy take the scenario one-hot?
@@ -112,6 +115,7 @@ impl CheckpointMeta {
             obs_dim: self.obs_dim,
             act_dim: self.act_dim,
             hidden: self.hidden,
+            shared: self.shared,
         }
     }
 }

@@ -178,23 +178,42 @@ impl Maddpg {
     /// does it for all agents.
     fn critic_obs_part(&self, net: &StackedMlp, obs: &Tensor) -> Tensor {
         let (a, b) = (self.layout.agents as i64, obs.size()[0]);
+        let s = net.stacks();
         let od = a * self.layout.obs_dim as i64;
         let h = self.layout.hidden as i64;
-        let w_obs = net.params[0].narrow(1, 0, od).permute(&[1, 0, 2]).reshape(&[od, a * h]);
+        let w_obs = net.params[0].narrow(1, 0, od).permute(&[1, 0, 2]).reshape(&[od, s * h]);
         let x = obs.reshape(&[b, od]).to_kind(self.kind);
-        x.mm(&w_obs.to_kind(self.kind)).reshape(&[b, a, h]).permute(&[1, 0, 2])
+        // `[stacks, B, H]`: a shared critic's observation part is the same for every agent.
+        x.mm(&w_obs.to_kind(self.kind)).reshape(&[b, s, h]).permute(&[1, 0, 2])
+    }
+
+    /// Observations `[agents, B, D]` as the actor takes them: with shared networks, each
+    /// agent's index one-hot appended.
+    fn actor_input(&self, x: &Tensor) -> Tensor {
+        with_index(x, &self.layout)
     }
 
     /// `Q_i` for every agent, `[agents, B]`, from the observation part of the first layer
     /// (`critic_obs_part`) and, per agent, the team's actions `[agents, B, A, 9]`.
     fn critic_rest(&self, net: &StackedMlp, obs_part: &Tensor, acts: &Tensor) -> Tensor {
         let k = self.kind;
-        let p: Vec<Tensor> = net.params.iter().map(|t| t.to_kind(k)).collect();
         let (a, b) = (self.layout.agents as i64, obs_part.size()[1]);
+        let p: Vec<Tensor> =
+            net.params.iter().map(|t| crate::nets::stack_to(&t.to_kind(k), a)).collect();
         let od = a * self.layout.obs_dim as i64;
-        let w_act = p[0].narrow(1, od, a * self.layout.act_dim as i64);
+        let ad = a * self.layout.act_dim as i64;
+        let w_act = p[0].narrow(1, od, ad);
         let x = acts.reshape(&[a, b, -1]).to_kind(k);
-        let h = (obs_part + p[1].baddbmm(&x, &w_act, 1.0, 1.0)).relu();
+        let pre = obs_part + p[1].baddbmm(&x, &w_act, 1.0, 1.0);
+        let pre = if self.layout.shared {
+            // Agent i's one-hot index input selects row i of the index rows: a per-agent
+            // bias of the first layer.
+            let idx = net.params[0].narrow(1, od + ad, a).to_kind(k); // [1, A, H]
+            pre + idx.reshape(&[a, 1, -1])
+        } else {
+            pre
+        };
+        let h = pre.relu();
         let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
         p[5].baddbmm(&h, &p[4], 1.0, 1.0).squeeze_dim(2).to_kind(Kind::Float)
     }
@@ -206,7 +225,7 @@ impl Maddpg {
             let a = self.layout.agents as i64;
             let b = batch.obs.size()[0];
             let next_obs = batch.next_obs.permute(&[1, 0, 2]);
-            let next_logits = self.target_actor.forward_as(&next_obs, self.kind);
+            let next_logits = self.target_actor.forward_as(&self.actor_input(&next_obs), self.kind);
             let next_act = gumbel_softmax(&next_logits, self.cfg.gumbel_temperature)
                 .permute(&[1, 0, 2])
                 .reshape(&[1, b, a, -1])
@@ -234,7 +253,8 @@ impl Maddpg {
         // Actors: agent i's own action is re-drawn from mu_i, the others come from the batch.
         // The actor loss only needs gradients with respect to the actions, so the shared
         // observation part enters it as a constant.
-        let logits = self.actor.forward_as(&batch.obs.permute(&[1, 0, 2]), self.kind);
+        let logits =
+            self.actor.forward_as(&self.actor_input(&batch.obs.permute(&[1, 0, 2])), self.kind);
         let own = gumbel_softmax(&logits, self.cfg.gumbel_temperature); // [A, B, 9]
         let mask = Tensor::eye(a, (Kind::Float, tch::Device::Cpu)).reshape(&[a, 1, a, 1]);
         let mixed = &team_act * (-&mask + 1.0) + own.unsqueeze(2) * &mask;
@@ -266,8 +286,10 @@ impl Maddpg {
         let g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
         let g_actor = Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false);
         let (mut g_critic, mut g_actor) = (flatten(&g_critic), flatten(&g_actor));
-        let nc = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, a, self.cfg.grad_clip);
-        let na = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, a, self.cfg.grad_clip);
+        // Per network: per agent, or the one shared network as a whole.
+        let (sc, sa) = (self.critic.stacks(), self.actor.stacks());
+        let nc = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, sc, self.cfg.grad_clip);
+        let na = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, sa, self.cfg.grad_clip);
         self.critic_opt.step_flat(&mut self.critic.flat, &g_critic);
         self.actor_opt.step_flat(&mut self.actor.flat, &g_actor);
         self.target_critic.soft_update(&self.critic, self.cfg.tau);
@@ -314,6 +336,18 @@ pub fn update_flops(l: &NetLayout, batch: usize) -> f64 {
     2.0 * (macs * l.agents * batch) as f64
 }
 
+/// `x` `[agents, B, D]` with, for shared networks, each agent's index one-hot appended
+/// (`[agents, B, D + agents]`); unchanged otherwise.
+pub fn with_index(x: &Tensor, layout: &NetLayout) -> Tensor {
+    if !layout.shared {
+        return x.shallow_clone();
+    }
+    let s = x.size();
+    let (a, b) = (s[0], s[1]);
+    let eye = Tensor::eye(a, (x.kind(), x.device())).reshape(&[a, 1, a]).expand(&[a, b, a], false);
+    Tensor::cat(&[x.shallow_clone(), eye], 2)
+}
+
 /// Batched policy forward shared by the learner and the evaluation controller.
 pub fn act_with(
     actor: &StackedMlp,
@@ -329,7 +363,7 @@ pub fn act_with(
     assert_eq!(out.len(), n * a * layout.act_dim, "actions must be [n][agents][act_dim]");
     tch::no_grad(|| {
         let x = Tensor::of_slice(obs).reshape(&[n as i64, a as i64, d as i64]).permute(&[1, 0, 2]);
-        let logits = actor.forward(&x);
+        let logits = actor.forward(&with_index(&x, layout));
         let y = if explore { gumbel_softmax(&logits, temperature) } else { softmax_parts(&logits) };
         let y = y.permute(&[1, 0, 2]).contiguous();
         y.copy_data(out, out.len());
@@ -342,7 +376,7 @@ mod tests {
     use crate::replay::{Replay, Transition};
 
     fn tiny() -> (NetLayout, LearnConfig) {
-        let layout = NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 16 };
+        let layout = NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 16, shared: false };
         let cfg = LearnConfig { batch_size: 32, ..LearnConfig::default() };
         (layout, cfg)
     }
@@ -428,10 +462,62 @@ mod tests {
     }
 
     #[test]
+    fn a_shared_critic_is_one_mlp_over_the_inputs_and_the_agent_index() {
+        let (layout, cfg) = tiny();
+        let layout = NetLayout { shared: true, ..layout };
+        let m = Maddpg::new(layout, cfg, 7);
+        assert_eq!(m.critic.stacks(), 1);
+        let (a, b) = (4i64, 5i64);
+        let obs = Tensor::randn(&[b, a, 6], (Kind::Float, tch::Device::Cpu));
+        let acts = Tensor::rand(&[a, b, a, 9], (Kind::Float, tch::Device::Cpu));
+        let split = m.critic_rest(&m.critic, &m.critic_obs_part(&m.critic, &obs), &acts);
+        let o = obs.reshape(&[1, b, -1]).expand(&[a, b, -1], false);
+        let idx = Tensor::eye(a, (Kind::Float, tch::Device::Cpu))
+            .reshape(&[a, 1, a])
+            .expand(&[a, b, a], false);
+        let x = Tensor::cat(&[o, acts.reshape(&[a, b, -1]), idx], 2);
+        let whole = m.critic.forward(&x).squeeze_dim(2);
+        let err = (split - whole).abs().max().double_value(&[]);
+        assert!(err < 1e-5, "{err}");
+    }
+
+    #[test]
+    fn a_shared_actor_tells_the_agents_apart_by_their_index() {
+        let (layout, cfg) = tiny();
+        let layout = NetLayout { shared: true, ..layout };
+        let m = Maddpg::new(layout, cfg.clone(), 3);
+        assert_eq!(m.actor.numel(), layout.actor_len());
+        let obs = vec![0.5f32; 4 * 6];
+        let mut out = vec![0.0f32; 4 * 9];
+        m.act(&obs, false, &mut out);
+        assert_ne!(out[..9], out[9..18], "same observation, other index, other action");
+        // And it learns: the constant-reward fit works through the shared networks.
+        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 1);
+        let mut r = Replay::new(256, 4, 6, 9, 1);
+        for k in 0..256 {
+            let obs = vec![(k % 7) as f32 / 7.0; 24];
+            r.push(&Transition {
+                obs: &obs,
+                act: &[0.2; 36],
+                rew: &[-1.0; 4],
+                next_obs: &obs,
+                terminal: true,
+                scenario: 0,
+            });
+        }
+        let mut last = UpdateStats::default();
+        for _ in 0..300 {
+            last = m.update(&r.sample(32));
+        }
+        assert!(last.applied && (last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
+        assert!(last.grad_norm_critic.is_finite());
+    }
+
+    #[test]
     fn the_counted_flops_match_the_reference_sizes() {
         // 94528 multiply-adds per agent and row at obs 41, hidden 64: 0.774 GFLOP at batch
         // 1024 (SPEC's critic over one concatenated input would need 0.946).
-        let l = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 };
+        let l = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false };
         assert_eq!(update_flops(&l, 1024), 2.0 * 94_528.0 * 4.0 * 1024.0);
     }
 

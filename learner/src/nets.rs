@@ -31,6 +31,20 @@ pub(crate) fn views(flat: &Tensor, shapes: &[Vec<i64>]) -> Vec<Tensor> {
         .collect()
 }
 
+/// `t` (`[stacks, ...]`) with `a` in its leading dimension: itself, or a shared network's
+/// single stack expanded.
+pub(crate) fn stack_to(t: &Tensor, a: i64) -> Tensor {
+    let s = t.size();
+    if s[0] == a {
+        t.shallow_clone()
+    } else {
+        assert_eq!(s[0], 1, "a stacked tensor of {} networks used for {a} agents", s[0]);
+        let mut to = s.clone();
+        to[0] = a;
+        t.expand(&to[..], false)
+    }
+}
+
 fn agent_index(shapes: &[Vec<i64>]) -> Tensor {
     let parts: Vec<Tensor> = shapes
         .iter()
@@ -73,12 +87,20 @@ impl StackedMlp {
         self.params.iter().map(|p| p.size()).collect()
     }
 
-    /// `x`: `[agents, batch, fan_in]` -> `[agents, batch, fan_out]`.
+    /// `x`: `[agents, batch, fan_in]` -> `[agents, batch, fan_out]`. A network shared by all
+    /// agents (leading dimension 1) is broadcast over them (`expand`: a view, whose
+    /// gradient sums the agents' contributions).
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        let p = &self.params;
+        let a = x.size()[0];
+        let p: Vec<Tensor> = self.params.iter().map(|t| stack_to(t, a)).collect();
         let h = p[1].baddbmm(x, &p[0], 1.0, 1.0).relu();
         let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
         p[5].baddbmm(&h, &p[4], 1.0, 1.0)
+    }
+
+    /// Networks stacked in the leading dimension (agents, or 1 if shared).
+    pub fn stacks(&self) -> i64 {
+        self.params[0].size()[0]
     }
 
     /// `forward` with the products in `kind` (bf16 for mixed precision): weights and input
@@ -87,7 +109,8 @@ impl StackedMlp {
         if kind == Kind::Float {
             return self.forward(x);
         }
-        let p: Vec<Tensor> = self.params.iter().map(|t| t.to_kind(kind)).collect();
+        let a = x.size()[0];
+        let p: Vec<Tensor> = self.params.iter().map(|t| stack_to(&t.to_kind(kind), a)).collect();
         let h = p[1].baddbmm(&x.to_kind(kind), &p[0], 1.0, 1.0).relu();
         let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
         p[5].baddbmm(&h, &p[4], 1.0, 1.0).to_kind(Kind::Float)
@@ -130,7 +153,7 @@ mod tests {
     use bodyguard_shared::NetLayout;
 
     fn layout() -> NetLayout {
-        NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 8 }
+        NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 8, shared: false }
     }
 
     #[test]

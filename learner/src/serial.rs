@@ -80,7 +80,13 @@ impl TrainSpec {
     /// The network layout this spec trains.
     pub fn layout(&self) -> NetLayout {
         let obs_dim = OBS_DIM + if self.algo.onehot() { N_SCENARIOS } else { 0 };
-        NetLayout { agents: N_GUARDS, obs_dim, act_dim: ACT_DIM, hidden: self.learn.hidden }
+        NetLayout {
+            agents: N_GUARDS,
+            obs_dim,
+            act_dim: ACT_DIM,
+            hidden: self.learn.hidden,
+            shared: self.learn.shared_networks,
+        }
     }
 }
 
@@ -174,6 +180,7 @@ pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> Ch
         obs_dim: l.obs_dim,
         act_dim: l.act_dim,
         hidden: l.hidden,
+        shared: l.shared,
         layout_hash: format!("{:016x}", l.hash()),
         onehot: spec.algo.onehot(),
         updates: m.updates,

@@ -313,6 +313,9 @@ pub struct LearnConfig {
     /// Rewards are multiplied by this before they enter the critics' targets (Q is then in
     /// scaled units; evaluation is unaffected).
     pub reward_scale: f64,
+    /// One actor and one critic shared by the four guards, with the guard's index (one-hot)
+    /// as input, instead of one of each per guard (four times the data per network).
+    pub shared_networks: bool,
     /// Weight of an entropy bonus in the actor loss: `- coef * (H(move) + H(msg))` of the
     /// policy's softmax distributions (0: the reference MADDPG).
     pub entropy_coef: f64,
@@ -335,6 +338,7 @@ impl Default for LearnConfig {
             precision: Precision::Fp32,
             reward_scale: 1.0,
             entropy_coef: 0.0,
+            shared_networks: false,
         }
     }
 }

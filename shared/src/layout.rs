@@ -14,18 +14,44 @@ pub struct NetLayout {
     pub act_dim: usize,
     /// Hidden units per layer.
     pub hidden: usize,
+    /// One actor and one critic shared by every agent, with the agent's index (one-hot)
+    /// appended to their inputs, instead of one of each per agent.
+    pub shared: bool,
 }
 
 impl NetLayout {
-    /// Input width of every critic: all observations and all actions.
-    pub fn critic_in(&self) -> usize {
-        self.agents * (self.obs_dim + self.act_dim)
+    /// Width of the agent-index one-hot appended to shared networks' inputs (0 otherwise).
+    pub fn index_dim(&self) -> usize {
+        if self.shared {
+            self.agents
+        } else {
+            0
+        }
     }
 
-    /// The actor's tensors (name, shape), stacked over agents: `[agents, fan_in, fan_out]`
-    /// weights and `[agents, 1, fan_out]` biases.
+    /// Networks stacked in each tensor's leading dimension: one per agent, or 1 if shared.
+    pub fn stacks(&self) -> usize {
+        if self.shared {
+            1
+        } else {
+            self.agents
+        }
+    }
+
+    /// Input width of every critic: all observations, all actions (and the agent index).
+    pub fn critic_in(&self) -> usize {
+        self.agents * (self.obs_dim + self.act_dim) + self.index_dim()
+    }
+
+    /// Input width of the actor: the observation (and the agent index).
+    pub fn actor_in(&self) -> usize {
+        self.obs_dim + self.index_dim()
+    }
+
+    /// The actor's tensors (name, shape), stacked: `[stacks, fan_in, fan_out]` weights and
+    /// `[stacks, 1, fan_out]` biases.
     pub fn actor_tensors(&self) -> Vec<(String, Vec<usize>)> {
-        self.mlp("actor", self.obs_dim, self.act_dim)
+        self.mlp("actor", self.actor_in(), self.act_dim)
     }
 
     /// The critics' tensors, stacked over agents.
@@ -37,8 +63,8 @@ impl NetLayout {
         let dims = [input, self.hidden, self.hidden, output];
         let mut v = Vec::new();
         for l in 0..3 {
-            v.push((format!("{prefix}.w{l}"), vec![self.agents, dims[l], dims[l + 1]]));
-            v.push((format!("{prefix}.b{l}"), vec![self.agents, 1, dims[l + 1]]));
+            v.push((format!("{prefix}.w{l}"), vec![self.stacks(), dims[l], dims[l + 1]]));
+            v.push((format!("{prefix}.b{l}"), vec![self.stacks(), 1, dims[l + 1]]));
         }
         v
     }
@@ -73,7 +99,7 @@ mod tests {
     use super::*;
 
     fn base() -> NetLayout {
-        NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64 }
+        NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false }
     }
 
     #[test]
@@ -85,6 +111,7 @@ mod tests {
             NetLayout { obs_dim: 37, ..b },
             NetLayout { act_dim: 8, ..b },
             NetLayout { hidden: 128, ..b },
+            NetLayout { shared: true, ..b },
         ] {
             assert_ne!(b.hash(), other.hash(), "{other:?}");
         }
@@ -96,5 +123,10 @@ mod tests {
         let per_agent = 41 * 64 + 64 + 64 * 64 + 64 + 64 * 9 + 9;
         assert_eq!(b.actor_len(), 4 * per_agent);
         assert_eq!(b.critic_in(), 4 * 50);
+        // Shared: one network of each, taking the agent index as 4 more inputs.
+        let s = NetLayout { shared: true, ..b };
+        assert_eq!(s.actor_len(), per_agent + 4 * 64);
+        assert_eq!(s.critic_in(), 4 * 50 + 4);
+        assert_eq!(s.critic_tensors()[0].1, vec![1, 204, 64]);
     }
 }

@@ -124,6 +124,42 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
 }
 
 #[test]
+fn shared_networks_train_through_the_pipeline_and_evaluate() {
+    let dir = temp_dir("e2e-shared");
+    let cfg = tiny_config(&dir, "policy");
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text = text.replace("[learn]\n", "[learn]\nshared_networks = true\n");
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    run_ok(
+        bin("bodyguard")
+            .args(["train", "--config"])
+            .arg(&cfg)
+            .args(["--actors", "2", "--scenarios", "street", "--budget", "6s", "--quiet"])
+            .arg("--run-dir")
+            .arg(&run),
+    );
+    let s = summary(&run);
+    assert!(s["learner"]["updates"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(s["learner"]["batches_rejected"], 0, "actors and learner agree on the layout");
+    for a in s["actors"].as_array().unwrap() {
+        assert!(a["weights_version"].as_u64().unwrap() > 0, "weights never reached {a}");
+        assert_eq!(a["weights_rejected"], 0, "{a}");
+    }
+    let meta = std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap();
+    assert!(meta.contains("\"shared\": true"), "{meta}");
+    let out =
+        run_ok(
+            bin("bodyguard")
+                .args(["eval", "--controller", "policy", "--checkpoint"])
+                .arg(&run)
+                .args(["--scenario", "street", "--episodes", "2", "--json"]),
+        );
+    let rows: Value = serde_json::from_str(&out).unwrap();
+    assert!(rows[0]["avg_rt"].as_f64().unwrap().is_finite());
+}
+
+#[test]
 fn swap_changes_the_scenario_of_arriving_transitions() {
     let dir = temp_dir("e2e-swap");
     // QLB drives the actor: the pipeline works without any learned policy.

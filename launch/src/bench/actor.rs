@@ -90,6 +90,7 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
         obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
         act_dim: ACT_DIM,
         hidden: LearnConfig::default().hidden,
+        shared: false,
     };
     tch::manual_seed(0);
     let policy = StackedMlp::new(&layout.actor_tensors());

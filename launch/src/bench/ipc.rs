@@ -27,6 +27,7 @@ fn layout() -> NetLayout {
         obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
         act_dim: ACT_DIM,
         hidden: 64,
+        shared: false,
     }
 }
 

@@ -109,6 +109,7 @@ pub fn run(o: Opts) -> Result<Part> {
         obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
         act_dim: ACT_DIM,
         hidden: 64,
+        shared: false,
     };
     let (default, why) = resolve(LearnConfig::default().precision);
     let (_, auto_why) = resolve(Precision::Auto);
