@@ -575,3 +575,55 @@ mod train_tests {
         assert!(toml::from_str::<TrainConfig>("[learn]\nlr_rate = 1.0\n").is_err());
     }
 }
+
+#[cfg(test)]
+mod committed_configs {
+    use super::*;
+
+    fn load(name: &str) -> TrainConfig {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(name);
+        let c = TrainConfig::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        c.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+        c
+    }
+
+    #[test]
+    fn every_committed_config_loads() {
+        for name in ["reference.toml", "paper.toml", "fast.toml"] {
+            load(name);
+        }
+    }
+
+    #[test]
+    fn the_reference_config_is_spec_s_reference() {
+        let c = load("reference.toml");
+        let spec = LearnConfig {
+            lr: 1e-2,
+            gamma: 0.95,
+            batch_size: 1024,
+            replay_capacity: 1_000_000,
+            tau: 0.01,
+            grad_clip: 0.5,
+            logit_reg: 1e-3,
+            learning_starts: 25_600,
+            replay_ratio: 10.24,
+            hidden: 64,
+            gumbel_temperature: 1.0,
+            precision: Precision::Fp32,
+            reward_scale: 1.0,
+            entropy_coef: 0.0,
+            shared_networks: false,
+        };
+        assert_eq!(c.learn, spec);
+        // SPEC's reward: the shared team term and the flat ring term, random layouts.
+        let sim = SimConfig {
+            credit: 0.0,
+            ring_shaping: RingShaping::Flat,
+            layouts: 0,
+            alpha: None,
+            beta: None,
+            ..SimConfig::default()
+        };
+        assert_eq!(c.sim, sim);
+    }
+}
