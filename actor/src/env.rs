@@ -240,6 +240,20 @@ impl Env {
             self.compute_threat()
         };
         self.last_threat = t;
+        // The training reward's threat term: the hard one, or its smooth relaxation.
+        let shaped_rt = if self.cfg.soft_cover > 0.0 {
+            let s = &self.scene;
+            threat::soft_threat_and_counterfactuals(
+                self.cfg.soft_cover,
+                self.cfg.threat_range,
+                s.vip(),
+                s.bystander_pos(),
+                s.guard_pos(),
+                &mut without,
+            )
+        } else {
+            t.residual
+        };
         let (alpha, beta) = self.cfg.reward_weights(self.scenario.reward_weights());
         let s = &self.scene;
         let vip = s.vip();
@@ -250,7 +264,7 @@ impl Env {
             self.ring_steps += in_ring as u32;
             self.sum_guard_dist += d as f64;
             let pen = ring_penalty(d, self.cfg.ring_shaping);
-            let team_term = t.residual - w * without[g];
+            let team_term = shaped_rt - w * without[g];
             *r = -alpha * team_term - beta * pen;
             team += *r;
         }

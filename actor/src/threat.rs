@@ -117,6 +117,50 @@ pub fn threat_and_counterfactuals(
     Threat { residual: 1.0 - safe_uncovered, total: 1.0 - safe_all }
 }
 
+/// A smooth relaxation of [`threat_and_counterfactuals`] for shaping the training reward
+/// (evaluation always uses the hard test): bodyguard k covers bystander b with "probability"
+/// `c = sigmoid((0.08 - dist(g_k, segment b-VIP)) / width)` (the disc test as `width -> 0`),
+/// a bystander stays a threat with `u_b = prod_k (1 - c_kb)`, and RT = 1 - prod_b
+/// (1 - p_b u_b). `without[i]` is the same without bodyguard i. A guard near the line gets
+/// part of the credit, so the reward slopes towards covering positions.
+pub fn soft_threat_and_counterfactuals(
+    width: f32,
+    range: f32,
+    vip: V2,
+    bystanders: &[V2],
+    guards: &[V2],
+    without: &mut [f32],
+) -> f32 {
+    assert!(guards.len() <= 32 && without.len() >= guards.len() && width > 0.0);
+    let mut safe = 1.0f32;
+    let mut safe_without = [1.0f32; 32];
+    let mut open = [1.0f32; 32];
+    for &b in bystanders {
+        let p = p_attack(b.distance(vip), range);
+        if p == 0.0 {
+            continue;
+        }
+        for (k, &g) in guards.iter().enumerate() {
+            let d = point_segment_distance(g, b, vip);
+            let c = 1.0 / (1.0 + ((d - GUARD_RADIUS) / width).exp());
+            open[k] = 1.0 - c;
+        }
+        let u: f32 = open[..guards.len()].iter().product();
+        safe *= 1.0 - p * u;
+        let n = guards.len();
+        for (k, sw) in safe_without.iter_mut().enumerate().take(n) {
+            // u without guard k's factor (recomputed: a factor may be 0).
+            let uk: f32 =
+                open[..n].iter().enumerate().filter(|&(j, _)| j != k).map(|(_, o)| o).product();
+            *sw *= 1.0 - p * uk;
+        }
+    }
+    for (w, s) in without.iter_mut().zip(&safe_without).take(guards.len()) {
+        *w = 1.0 - s;
+    }
+    1.0 - safe
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,6 +194,37 @@ mod tests {
             let direct = threat(CoverModel::Disc, 0.4, vip, &bys, &others).residual;
             assert!((w - direct).abs() < 1e-6, "guard {k}: {w} vs {direct}");
         }
+    }
+
+    #[test]
+    fn the_soft_cover_tends_to_the_hard_one_and_slopes_towards_the_line() {
+        let vip = v(0.0, 0.0);
+        let bys = [v(0.3, 0.0), v(-0.3, 0.0), v(0.0, 0.35)];
+        let guards = [v(0.15, 0.0), v(0.2, 0.01), v(-0.15, 0.0), v(0.0, -0.3)];
+        let (mut hard, mut soft) = ([0.0; 4], [0.0; 4]);
+        let t = threat_and_counterfactuals(CoverModel::Disc, 0.4, vip, &bys, &guards, &mut hard);
+        let rt = soft_threat_and_counterfactuals(1e-4, 0.4, vip, &bys, &guards, &mut soft);
+        assert!((rt - t.residual).abs() < 1e-4, "{rt} vs {}", t.residual);
+        for k in 0..4 {
+            assert!((soft[k] - hard[k]).abs() < 1e-4, "guard {k}: {soft:?} vs {hard:?}");
+        }
+        // One bystander, one guard moving towards its line: RT_-i - RT (the credit) grows.
+        let credit = |y: f32| {
+            let mut w = [0.0];
+            let rt = soft_threat_and_counterfactuals(
+                0.05,
+                0.4,
+                vip,
+                &[v(0.3, 0.0)],
+                &[v(0.15, y)],
+                &mut w,
+            );
+            w[0] - rt
+        };
+        assert!(
+            credit(0.3) < credit(0.2) && credit(0.2) < credit(0.1) && credit(0.1) < credit(0.0)
+        );
+        assert!(credit(0.3) >= 0.0);
     }
 
     #[test]

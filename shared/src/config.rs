@@ -128,6 +128,11 @@ pub struct SimConfig {
     /// covered nobody; `RT_-i - RT` is the threat guard i alone removes. 0 (SPEC): the
     /// shared -alpha RT; 1: pure difference reward (each guard credited for its own cover).
     pub credit: f32,
+    /// Width of a smooth cover test in the training reward's threat term (0, SPEC: the hard
+    /// disc test). With w > 0 a guard near a bystander-VIP line is credited in part
+    /// (`sigmoid((0.08 - distance to the segment) / width)`), so the team term slopes
+    /// towards covering positions. Evaluation always uses the hard test.
+    pub soft_cover: f32,
     /// 0 (the default): every episode is a fresh random layout. N > 0: the authors'
     /// protocol (SPEC 8): episode e replays layout e mod N of a fixed set of N, the same
     /// set in training and evaluation whatever the run or evaluation seed (their code used 1
@@ -174,6 +179,7 @@ impl Default for SimConfig {
             beta: None,
             ring_shaping: RingShaping::Flat,
             credit: 0.0,
+            soft_cover: 0.0,
             layouts: 0,
             layout_seed: 0,
         }
@@ -215,6 +221,12 @@ impl SimConfig {
         positive("qlb_gain", self.qlb_gain)?;
         positive("street.vicsek_radius", self.street.vicsek_radius)?;
         positive("pie.crowd_force", self.pie.crowd_force)?;
+        if !(self.soft_cover.is_finite() && self.soft_cover >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "soft_cover",
+                message: format!("must be >= 0, got {}", self.soft_cover),
+            });
+        }
         if !(0.0..=1.0).contains(&self.credit) {
             return Err(ConfigError::Invalid {
                 key: "credit",
