@@ -243,10 +243,15 @@ fn episodes_end_at_the_goal_or_the_time_limit() {
     assert_eq!(env.evaluate(&mut r), Ending::GoalReached);
 }
 
+/// SPEC section 4's reward: the shared team term and the flat ring term.
+fn spec_reward() -> SimConfig {
+    SimConfig { credit: 0.0, soft_cover: 0.0, ..SimConfig::default() }
+}
+
 #[test]
 fn rewards_follow_the_formula() {
     for id in 0..N_SCENARIOS {
-        let mut env = Env::new(id, N_GUARDS, &SimConfig::default());
+        let mut env = Env::new(id, N_GUARDS, &spec_reward());
         env.reset(4, 0);
         let mut r = [0.0; N_GUARDS];
         for _ in 0..20 {
@@ -263,4 +268,36 @@ fn rewards_follow_the_formula() {
             }
         }
     }
+}
+
+#[test]
+fn difference_credit_pays_each_guard_the_threat_only_it_removes() {
+    use bodyguard_actor::threat::threat;
+    let cfg = SimConfig { credit: 1.0, soft_cover: 0.0, ..SimConfig::default() };
+    let mut seen_credit = false;
+    for id in 0..N_SCENARIOS {
+        let mut env = Env::new(id, N_GUARDS, &cfg);
+        env.reset(5, 0);
+        let mut r = [0.0; N_GUARDS];
+        for _ in 0..60 {
+            env.behave(&[0.0; N_GUARDS * ACT_DIM]);
+            env.physics();
+            env.evaluate(&mut r);
+            let (alpha, beta) = env.reward_weights();
+            let s = &env.scene;
+            let (vip, bys, guards) = (s.vip(), s.bystander_pos(), s.guard_pos());
+            let rt = env.threat().residual;
+            for (g, &rg) in r.iter().enumerate() {
+                let mut others = guards.to_vec();
+                others.remove(g);
+                let rt_without = threat(cfg.cover, cfg.threat_range, vip, bys, &others).residual;
+                let d = s.pos[s.guard(g)].distance(vip);
+                let pen = if (0.2..=0.4).contains(&d) { 0.0 } else { 0.5 };
+                let want = alpha * (rt_without - rt) - beta * pen;
+                assert!((rg - want).abs() < 1e-5, "scenario {id} guard {g}: {rg} vs {want}");
+                seen_credit |= rt_without > rt;
+            }
+        }
+    }
+    assert!(seen_credit, "no guard covered anyone alone: the test saw no credit");
 }

@@ -1,5 +1,8 @@
-//! Simulator configuration. Every field has the SPEC default; a TOML file may override any
-//! of them, and an unknown key is an error (a typo must not silently fall back to a default).
+//! Simulator and training configuration. Every field has the SPEC default except the
+//! training reward's two shaping levers (`credit`, `soft_cover`, chosen by issue 12's runs);
+//! `configs/reference.toml` is SPEC's reference in full. A TOML file may
+//! override any field, and an unknown key is an error (a typo must not silently fall back
+//! to a default).
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -91,7 +94,9 @@ impl Default for PieConfig {
     }
 }
 
-/// Everything the simulator needs; defaults are SPEC's.
+/// Everything the simulator needs; defaults are SPEC's, except the training reward's
+/// `credit = 1` and `soft_cover = 0.02` (chosen by the lever screens of issue 12; SPEC's
+/// reward is `credit = 0, soft_cover = 0`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
@@ -178,8 +183,8 @@ impl Default for SimConfig {
             alpha: None,
             beta: None,
             ring_shaping: RingShaping::Flat,
-            credit: 0.0,
-            soft_cover: 0.0,
+            credit: 1.0,
+            soft_cover: 0.02,
             layouts: 0,
             layout_seed: 0,
         }
@@ -356,6 +361,28 @@ impl Default for LearnConfig {
 }
 
 impl LearnConfig {
+    /// SPEC section 6's reference hyper-parameters (openai/maddpg). The defaults are these
+    /// today; code that means the reference (bench e2e) says so, whatever the defaults become.
+    pub fn reference() -> Self {
+        Self {
+            lr: 1e-2,
+            gamma: 0.95,
+            batch_size: 1024,
+            replay_capacity: 1_000_000,
+            tau: 0.01,
+            grad_clip: 0.5,
+            logit_reg: 1e-3,
+            learning_starts: 25_600,
+            replay_ratio: 10.24,
+            hidden: 64,
+            gumbel_temperature: 1.0,
+            precision: Precision::Fp32,
+            reward_scale: 1.0,
+            entropy_coef: 0.0,
+            shared_networks: false,
+        }
+    }
+
     /// Is another update due, after `sampled` sampled transitions, `received` env steps
     /// received and `replay_len` transitions held? Updates start at `learning_starts` (and
     /// never before one batch is held), then keep sampled transitions at
@@ -626,10 +653,12 @@ mod committed_configs {
             entropy_coef: 0.0,
             shared_networks: false,
         };
+        assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);
         // SPEC's reward: the shared team term and the flat ring term, random layouts.
         let sim = SimConfig {
             credit: 0.0,
+            soft_cover: 0.0,
             ring_shaping: RingShaping::Flat,
             layouts: 0,
             alpha: None,

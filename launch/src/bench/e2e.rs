@@ -118,8 +118,12 @@ pub fn run(o: Opts) -> Result<Part> {
     let dir = std::env::temp_dir().join(format!("bodyguard-bench-e2e-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
-    let mut cfg =
-        TrainConfig { eval_episodes: 1, checkpoint_every_s: 1e9, ..TrainConfig::default() };
+    let mut cfg = TrainConfig {
+        eval_episodes: 1,
+        checkpoint_every_s: 1e9,
+        learn: bodyguard_shared::LearnConfig::reference(),
+        ..TrainConfig::default()
+    };
     let (budget, sizes): (f64, &[usize]) = if o.quick {
         cfg.learn.batch_size = 64;
         cfg.learn.learning_starts = 256;
