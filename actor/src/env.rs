@@ -223,10 +223,12 @@ impl Env {
 
     /// Stage 3: threat, rewards (`n_guards` floats) and the episode's ending.
     pub fn evaluate(&mut self, rewards: &mut [f32]) -> Ending {
-        // With difference credit, RT_-i for every guard comes from the same pass.
+        // With difference credit, RT_-i for every guard comes from the same pass as RT, or,
+        // with a soft cover test, from the soft pass below (the hard ones would go unused).
         let mut without = [0.0f32; 32];
         let w = self.cfg.credit;
-        let t = if w > 0.0 {
+        let soft = self.cfg.soft_cover;
+        let t = if w > 0.0 && soft == 0.0 {
             let s = &self.scene;
             threat::threat_and_counterfactuals(
                 self.cfg.cover,
@@ -241,10 +243,10 @@ impl Env {
         };
         self.last_threat = t;
         // The training reward's threat term: the hard one, or its smooth relaxation.
-        let shaped_rt = if self.cfg.soft_cover > 0.0 {
+        let shaped_rt = if soft > 0.0 {
             let s = &self.scene;
             threat::soft_threat_and_counterfactuals(
-                self.cfg.soft_cover,
+                soft,
                 self.cfg.threat_range,
                 s.vip(),
                 s.bystander_pos(),

@@ -291,6 +291,21 @@ pub struct RenderSummary {
     pub avg_rt: f32,
 }
 
+/// One env set to play episode 0 of `seed` (and no other), with its action buffer.
+fn one_episode(
+    scenario: usize,
+    with_guards: bool,
+    onehot: bool,
+    seed: u64,
+    sim: &SimConfig,
+) -> (VecEnv, Vec<f32>) {
+    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot, sim: sim.clone() };
+    let mut envs = VecEnv::new(&cfg);
+    envs.reset(seed, Some(1));
+    let actions = vec![0.0; envs.n_guards() * ACT_DIM];
+    (envs, actions)
+}
+
 /// Render episode 0 of `seed` of scenario `scenario` under `controller` as an animated GIF,
 /// one frame every `every` steps (100 ms per frame). `onehot` appends the scenario one-hot
 /// to the observations (what a MAUPG policy takes).
@@ -306,10 +321,7 @@ pub fn render_episode(
     every: u32,
     out: impl Write,
 ) -> Result<RenderSummary, gif::EncodingError> {
-    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot, sim: sim.clone() };
-    let mut envs = VecEnv::new(&cfg);
-    envs.reset(seed, Some(1));
-    let mut actions = vec![0.0; envs.n_guards() * ACT_DIM];
+    let (mut envs, mut actions) = one_episode(scenario, with_guards, onehot, seed, sim);
     let mut canvas = Canvas::new(VIEW, VIEW + HEADER);
     let mut enc = gif::Encoder::new(out, VIEW as u16, (VIEW + HEADER) as u16, &palette())?;
     enc.set_repeat(gif::Repeat::Infinite)?;
@@ -353,10 +365,7 @@ pub fn snapshots(
     sim: &SimConfig,
     at: &[u32],
 ) -> Vec<Canvas> {
-    let cfg = VecEnvConfig { scenario, num_envs: 1, with_guards, onehot, sim: sim.clone() };
-    let mut envs = VecEnv::new(&cfg);
-    envs.reset(seed, Some(1));
-    let mut actions = vec![0.0; envs.n_guards() * ACT_DIM];
+    let (mut envs, mut actions) = one_episode(scenario, with_guards, onehot, seed, sim);
     let mut out = Vec::with_capacity(at.len());
     let mut last = Canvas::new(VIEW, VIEW + HEADER);
     let shot = |c: &mut Canvas, envs: &VecEnv, rt: f32| {

@@ -35,11 +35,13 @@ pub struct UpdateStats {
     pub applied: bool,
 }
 
-/// Sums of [`UpdateStats`] over the applied updates since the last [`DiagSum::take`].
+/// Sums of [`UpdateStats`] over the applied updates since the last [`DiagSum::take`], and
+/// the means of the last window that had any.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct DiagSum {
     n: u32,
     sum: [f64; 7],
+    last: LearnDiag,
 }
 
 impl DiagSum {
@@ -82,8 +84,17 @@ impl DiagSum {
             grad_norm_critic: m[5],
             grad_norm_actor: m[6],
         };
-        *self = Self::default();
+        (self.n, self.sum) = (0, [0.0; 7]);
         d
+    }
+
+    /// The means of the window since the last call, or, when it had no update, those of the
+    /// last window that had (what a status line or metrics row shows), and start over.
+    pub fn latest(&mut self) -> LearnDiag {
+        if self.n > 0 {
+            self.last = self.take();
+        }
+        self.last
     }
 }
 
@@ -417,10 +428,9 @@ mod tests {
         assert!(boot.abs().min().double_value(&[]) > 1e-6);
     }
 
-    #[test]
-    fn updates_fit_a_constant_reward() {
-        // All rewards -1, every transition terminal: Q must converge to -1.
-        let (layout, cfg) = tiny();
+    /// 300 updates on a replay of 256 terminal transitions with reward -1 everywhere (random
+    /// observations): Q must converge to -1. Every update must apply.
+    fn fit_constant_reward(layout: NetLayout, cfg: LearnConfig) -> (Maddpg, UpdateStats) {
         let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 1);
         let mut r = Replay::new(256, 4, 6, 9, 1);
         tch::manual_seed(9);
@@ -440,6 +450,14 @@ mod tests {
             last = m.update(&r.sample(32));
             assert!(last.applied);
         }
+        (m, last)
+    }
+
+    #[test]
+    fn updates_fit_a_constant_reward() {
+        // All rewards -1, every transition terminal: Q must converge to -1.
+        let (layout, cfg) = tiny();
+        let (m, last) = fit_constant_reward(layout, cfg);
         assert!((last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
         assert_eq!(m.updates, 300);
     }
@@ -492,23 +510,7 @@ mod tests {
         m.act(&obs, false, &mut out);
         assert_ne!(out[..9], out[9..18], "same observation, other index, other action");
         // And it learns: the constant-reward fit works through the shared networks.
-        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 1);
-        let mut r = Replay::new(256, 4, 6, 9, 1);
-        for k in 0..256 {
-            let obs = vec![(k % 7) as f32 / 7.0; 24];
-            r.push(&Transition {
-                obs: &obs,
-                act: &[0.2; 36],
-                rew: &[-1.0; 4],
-                next_obs: &obs,
-                terminal: true,
-                scenario: 0,
-            });
-        }
-        let mut last = UpdateStats::default();
-        for _ in 0..300 {
-            last = m.update(&r.sample(32));
-        }
+        let (_, last) = fit_constant_reward(layout, cfg);
         assert!(last.applied && (last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
         assert!(last.grad_norm_critic.is_finite());
     }
@@ -550,6 +552,9 @@ mod tests {
         let m = d.take();
         assert_eq!((m.updates, m.q_mean, m.entropy_move), (2, -2.0, 1.0));
         assert_eq!(d.take(), LearnDiag::default(), "take starts over");
+        d.add(&u(-5.0, true));
+        assert_eq!(d.latest().q_mean, -5.0);
+        assert_eq!(d.latest().q_mean, -5.0, "a window without updates repeats the last one");
     }
 
     #[test]

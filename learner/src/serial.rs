@@ -217,8 +217,6 @@ pub struct Trainer {
     pub recent: [Recent; N_SCENARIOS],
     /// The updates' diagnostics since the last metrics row.
     pub diag: DiagSum,
-    /// The means of the last window that had updates.
-    pub last_diag: bodyguard_shared::ipc::LearnDiag,
 }
 
 impl Trainer {
@@ -256,7 +254,6 @@ impl Trainer {
             sampled: 0,
             recent: [Recent::default(); N_SCENARIOS],
             diag: DiagSum::default(),
-            last_diag: Default::default(),
         }
     }
 

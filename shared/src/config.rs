@@ -339,30 +339,15 @@ pub struct LearnConfig {
 }
 
 impl Default for LearnConfig {
+    /// SPEC's reference ([`LearnConfig::reference`]).
     fn default() -> Self {
-        Self {
-            lr: 1e-2,
-            gamma: 0.95,
-            batch_size: 1024,
-            replay_capacity: 1_000_000,
-            tau: 0.01,
-            grad_clip: 0.5,
-            logit_reg: 1e-3,
-            learning_starts: 25_600,
-            replay_ratio: 10.24,
-            hidden: 64,
-            gumbel_temperature: 1.0,
-            precision: Precision::Fp32,
-            reward_scale: 1.0,
-            entropy_coef: 0.0,
-            shared_networks: false,
-        }
+        Self::reference()
     }
 }
 
 impl LearnConfig {
-    /// SPEC section 6's reference hyper-parameters (openai/maddpg). The defaults are these
-    /// today; code that means the reference (bench e2e) says so, whatever the defaults become.
+    /// SPEC section 6's reference hyper-parameters (openai/maddpg), which are the defaults;
+    /// code that means the reference (bench e2e) says so, whatever the defaults become.
     pub fn reference() -> Self {
         Self {
             lr: 1e-2,

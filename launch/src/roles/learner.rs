@@ -315,9 +315,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             // A window without updates repeats the last diagnostics it had.
-            if diag.updates() > 0 {
-                st.diag = diag.take();
-            }
+            st.diag = diag.latest();
             st.version = m.updates;
             st.skipped = m.skipped;
             st.replay_len = replay.len() as u64;
@@ -349,9 +347,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         sampled += batch;
     }
     save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
-    if diag.updates() > 0 {
-        st.diag = diag.take();
-    }
+    st.diag = diag.latest();
     st.version = m.updates;
     st.skipped = m.skipped;
     st.replay_len = replay.len() as u64;

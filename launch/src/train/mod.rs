@@ -190,16 +190,14 @@ fn metrics_row(
     t: &mut Trainer,
     scenarios: &[usize],
 ) -> Result<Vec<String>> {
-    if t.diag.updates() > 0 {
-        t.last_diag = t.diag.take();
-    }
+    let diag = t.diag.latest();
     metrics.row(&metrics::Row {
         wall_s: wall,
         env_steps: t.env_steps,
         updates: t.algo.updates,
         replay_len: t.replay.len() as u64,
         dropped: 0,
-        diag: &t.last_diag,
+        diag: &diag,
         recent: &t.recent,
     })?;
     Ok(scenarios.iter().map(|&i| format!("{:.4}", t.recent[i].avg_rt)).collect())
