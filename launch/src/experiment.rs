@@ -5,7 +5,7 @@
 //!
 //! Layout of `DIR`:
 //! - `experiment.json`: the plan (seeds, budget, episodes, actors, the training config).
-//! - `runs/{maddpg-<scenario>|maupg-all}-seed<S>/`: ordinary `bodyguard train` run directories;
+//! - `runs/{maddpg-<scenario>|maupg-all|mappo-all}-seed<S>/`: ordinary `bodyguard train` run directories;
 //!   `done.json` marks a finished one.
 //! - `eval/seed<S>/<controller>__<scenario>.json`: one evaluation cell (100 episodes by
 //!   default, episode seeds `EVAL_SEED_BASE + S`, the same for every controller).
@@ -59,7 +59,7 @@ pub struct RunDone {
 /// One evaluation cell: a controller on a scenario for one seed.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Cell {
-    /// `maupg`, `maddpg-<trained scenario>`, `qlb`, `random` or `none`.
+    /// `maupg`, `mappo`, `maddpg-<trained scenario>`, `qlb`, `random` or `none`.
     pub controller: String,
     /// Scenario evaluated on.
     pub scenario: String,
@@ -84,9 +84,9 @@ pub struct Cell {
 /// One training run of the plan.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
-    /// `maddpg` or `maupg`.
+    /// `maddpg`, `maupg` or `mappo`.
     pub algo: &'static str,
-    /// Scenario id trained on (MADDPG) or None (MAUPG: all four).
+    /// Scenario id trained on (MADDPG) or None (MAUPG, MAPPO: all four).
     pub scenario: Option<usize>,
     /// Seed.
     pub seed: u64,
@@ -97,7 +97,7 @@ impl RunSpec {
     pub fn name(&self) -> String {
         match self.scenario {
             Some(s) => format!("maddpg-{}-seed{}", REGISTRY[s].name, self.seed),
-            None => format!("maupg-all-seed{}", self.seed),
+            None => format!("{}-all-seed{}", self.algo, self.seed),
         }
     }
 
@@ -105,12 +105,13 @@ impl RunSpec {
     pub fn controller(&self) -> String {
         match self.scenario {
             Some(s) => format!("maddpg-{}", REGISTRY[s].name),
-            None => "maupg".into(),
+            None => self.algo.into(),
         }
     }
 }
 
-/// Every training run, seed-major, MADDPG per scenario first then MAUPG.
+/// Every training run, seed-major: MADDPG per scenario, then MAUPG, then universal MAPPO
+/// (beside the paper's methods: the same budget, config and seeds).
 pub fn runs(seeds: u64) -> Vec<RunSpec> {
     let mut v = Vec::new();
     for seed in 0..seeds {
@@ -118,6 +119,7 @@ pub fn runs(seeds: u64) -> Vec<RunSpec> {
             v.push(RunSpec { algo: "maddpg", scenario: Some(s), seed });
         }
         v.push(RunSpec { algo: "maupg", scenario: None, seed });
+        v.push(RunSpec { algo: "mappo", scenario: None, seed });
     }
     v
 }

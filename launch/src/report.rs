@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Methods of the comparison, in table order.
-const METHODS: [&str; 5] = ["maupg", "maddpg (own)", "qlb", "random", "none"];
+const METHODS: [&str; 6] = ["maupg", "mappo", "maddpg (own)", "qlb", "random", "none"];
 
 /// Mean over seeds with a 95% CI; with one seed, that seed's CI over episodes.
 #[derive(Debug, Clone, Copy)]
@@ -196,14 +196,14 @@ pub fn write(dir: &Path) -> Result<()> {
     for (si, name) in names.iter().enumerate() {
         let mut curves = Vec::new();
         for seed in 0..r.plan.seeds {
-            for (colour, run) in [
-                (0usize, format!("maupg-all-seed{seed}")),
-                (1, format!("maddpg-{name}-seed{seed}")),
+            for (colour, run, label) in [
+                (0usize, format!("maupg-all-seed{seed}"), "MAUPG"),
+                (1, format!("maddpg-{name}-seed{seed}"), "MADDPG (OWN)"),
+                (4, format!("mappo-all-seed{seed}"), "MAPPO"),
             ] {
                 let m = dir.join("runs").join(&run).join("metrics.csv");
                 if let Ok((x, series)) = crate::plot::read_metrics(&m) {
                     if let Some((_, y)) = series.into_iter().find(|(n, _)| n == name) {
-                        let label = if colour == 0 { "MAUPG" } else { "MADDPG (OWN)" };
                         // Before a scenario's first episode its recent RT reads 0: skip those.
                         let (x, y): (Vec<f64>, Vec<f64>) = x
                             .iter()
@@ -297,22 +297,37 @@ pub fn write(dir: &Path) -> Result<()> {
         writeln!(md)?;
     }
 
-    writeln!(md, "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB\n")?;
+    writeln!(
+        md,
+        "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB (and universal MAPPO)\n"
+    )?;
     writeln!(md, "![comparison](comparison.png)\n")?;
     writeln!(
         md,
-        "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) |",
+        "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) | MAPPO < QLB (CIs apart) |",
         METHODS.iter().map(|m| m.to_uppercase()).collect::<Vec<_>>().join(" | ")
     )?;
-    writeln!(md, "|---|{}---|---|", "---|".repeat(METHODS.len()))?;
+    writeln!(md, "|---|{}---|---|---|", "---|".repeat(METHODS.len()))?;
     let mut beats_qlb = 0;
     let mut not_worse_than_maddpg = 0;
+    let mut mappo_beats_qlb = 0;
     let mut claim2_lines = Vec::new();
     for name in &names {
         let s: Vec<Option<Stat>> = METHODS.iter().map(|m| r.method(m, name)).collect();
         let cells: Vec<String> =
             s.iter().map(|x| x.map(|x| x.show()).unwrap_or("-".into())).collect();
-        let (vs_qlb, vs_own) = match (s[0], s[1], s[2]) {
+        let mappo_vs_qlb = match (s[1], s[3]) {
+            (Some(p), Some(q)) => {
+                mappo_beats_qlb += p.clearly_below(&q) as usize;
+                if p.clearly_below(&q) {
+                    "yes"
+                } else {
+                    "no"
+                }
+            }
+            _ => "-",
+        };
+        let (vs_qlb, vs_own) = match (s[0], s[2], s[3]) {
             (Some(u), Some(d), Some(q)) => {
                 let a = u.clearly_below(&q);
                 let b = !d.clearly_below(&u);
@@ -330,7 +345,7 @@ pub fn write(dir: &Path) -> Result<()> {
             }
             _ => ("-", "-"),
         };
-        writeln!(md, "| {name} | {} | {vs_qlb} | {vs_own} |", cells.join(" | "))?;
+        writeln!(md, "| {name} | {} | {vs_qlb} | {vs_own} | {mappo_vs_qlb} |", cells.join(" | "))?;
     }
     writeln!(
         md,
@@ -390,7 +405,7 @@ pub fn write(dir: &Path) -> Result<()> {
             .collect();
         writeln!(md, "| {tr} | {} |", cells.join(" | "))?;
     }
-    for m in ["maupg", "qlb", "random", "none"] {
+    for m in ["maupg", "mappo", "qlb", "random", "none"] {
         let cells: Vec<String> =
             names.iter().map(|s| r.stat(m, s).map(|x| x.show()).unwrap_or("-".into())).collect();
         writeln!(md, "| *{m} (reference)* | {} |", cells.join(" | "))?;
@@ -438,6 +453,13 @@ pub fn write(dir: &Path) -> Result<()> {
     for l in &claim2_lines {
         writeln!(md, "   - {l}")?;
     }
+    writeln!(
+        md,
+        "3. *Beyond the paper*: universal MAPPO (one shared actor on observation, scenario \
+         one-hot and guard index; centralised value), trained with the same budget and seeds, is \
+         below QLB with CIs apart on {mappo_beats_qlb} of {} scenarios.",
+        names.len()
+    )?;
     writeln!(md, "\n## Learning curves\n\n![learning curves](learning_curves.png)\n")?;
     if frames {
         writeln!(

@@ -6,7 +6,14 @@ use std::time::Instant;
 
 fn main() {
     bodyguard_learner::init_torch_threads();
-    let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false };
+    let layout = NetLayout {
+        agents: 4,
+        obs_dim: 41,
+        act_dim: 9,
+        hidden: 64,
+        shared: false,
+        critic: bodyguard_shared::Critic::Q,
+    };
     let mut m = Maddpg::new(layout, LearnConfig::default(), 0);
     let mut r = Replay::new(10_000, 4, 41, 9, 0);
     for _ in 0..5000 {
@@ -44,6 +51,7 @@ fn main() {
         envs_per_actor: 8,
         seed: 0,
         learn: LearnConfig { learning_starts: usize::MAX, ..LearnConfig::default() },
+        ppo: bodyguard_shared::PpoConfig::default(),
         sim: bodyguard_shared::SimConfig::default(),
     };
     let mut tr = Trainer::new(spec);

@@ -174,6 +174,7 @@ mod tests {
             act_dim: 9,
             hidden: 8,
             shared: false,
+            critic: bodyguard_shared::Critic::Q,
         };
         tch::manual_seed(11);
         let net = crate::nets::StackedMlp::new(&layout.critic_tensors());

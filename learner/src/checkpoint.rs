@@ -8,7 +8,9 @@
 
 use crate::maddpg::Maddpg;
 use crate::nets::StackedMlp;
-use bodyguard_shared::{LearnConfig, NetLayout, SimConfig};
+use crate::ppo::Mappo;
+use crate::serial::Algo;
+use bodyguard_shared::{LearnConfig, NetLayout, PpoConfig, SimConfig};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -54,7 +56,7 @@ pub enum CheckpointError {
 pub struct CheckpointMeta {
     /// [`FORMAT_VERSION`] of the writer.
     pub format_version: u32,
-    /// `maddpg` or `maupg`.
+    /// `maddpg`, `maupg`, `mappo` or `ippo`.
     pub algo: String,
     /// Scenario names trained on.
     pub scenarios: Vec<String>,
@@ -87,6 +89,9 @@ pub struct CheckpointMeta {
     pub wall_s: f64,
     /// Hyper-parameters.
     pub learn: LearnConfig,
+    /// MAPPO / IPPO hyper-parameters (defaults in checkpoints written before they existed).
+    #[serde(default)]
+    pub ppo: PpoConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
     /// The tensor file of this checkpoint, in the same folder.
@@ -116,7 +121,82 @@ impl CheckpointMeta {
             act_dim: self.act_dim,
             hidden: self.hidden,
             shared: self.shared,
+            critic: Algo::parse(&self.algo).map(Algo::critic).unwrap_or_default(),
         }
+    }
+}
+
+/// A learner's state as a checkpoint holds it: every tensor by name, and its counters.
+pub trait Checkpointed {
+    /// The networks' layout.
+    fn layout(&self) -> NetLayout;
+    /// Every tensor (networks, targets, optimiser moments, statistics), by name: shallow
+    /// clones, so loading writes into the learner's own storage.
+    fn named_tensors(&self) -> Vec<(String, Tensor)>;
+    /// Updates applied, updates skipped, Adam steps (actor, critic).
+    fn counters(&self) -> (u64, u64, [i64; 2]);
+    /// Restore the counters.
+    fn set_counters(&mut self, updates: u64, skipped: u64, adam: [i64; 2]);
+}
+
+fn add_named(out: &mut Vec<(String, Tensor)>, prefix: &str, names: &[String], ts: &[Tensor]) {
+    for (n, t) in names.iter().zip(ts) {
+        out.push((format!("{prefix}{n}"), t.shallow_clone()));
+    }
+}
+
+impl Checkpointed for Maddpg {
+    fn layout(&self) -> NetLayout {
+        self.layout
+    }
+
+    fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        add_named(&mut out, "", &self.actor.names, &self.actor.params);
+        add_named(&mut out, "", &self.critic.names, &self.critic.params);
+        add_named(&mut out, "target.", &self.target_actor.names, &self.target_actor.params);
+        add_named(&mut out, "target.", &self.target_critic.names, &self.target_critic.params);
+        add_named(&mut out, "adam.m.", &self.actor.names, &self.actor_opt.m);
+        add_named(&mut out, "adam.v.", &self.actor.names, &self.actor_opt.v);
+        add_named(&mut out, "adam.m.", &self.critic.names, &self.critic_opt.m);
+        add_named(&mut out, "adam.v.", &self.critic.names, &self.critic_opt.v);
+        out
+    }
+
+    fn counters(&self) -> (u64, u64, [i64; 2]) {
+        (self.updates, self.skipped, [self.actor_opt.t, self.critic_opt.t])
+    }
+
+    fn set_counters(&mut self, updates: u64, skipped: u64, adam: [i64; 2]) {
+        (self.updates, self.skipped) = (updates, skipped);
+        (self.actor_opt.t, self.critic_opt.t) = (adam[0], adam[1]);
+    }
+}
+
+impl Checkpointed for Mappo {
+    fn layout(&self) -> NetLayout {
+        self.layout
+    }
+
+    fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        add_named(&mut out, "", &self.actor.names, &self.actor.params);
+        add_named(&mut out, "", &self.value.names, &self.value.params);
+        add_named(&mut out, "adam.m.", &self.actor.names, &self.actor_opt.m);
+        add_named(&mut out, "adam.v.", &self.actor.names, &self.actor_opt.v);
+        add_named(&mut out, "adam.m.", &self.value.names, &self.value_opt.m);
+        add_named(&mut out, "adam.v.", &self.value.names, &self.value_opt.v);
+        out.push(("value_norm.stats".into(), self.value_norm.stats.shallow_clone()));
+        out
+    }
+
+    fn counters(&self) -> (u64, u64, [i64; 2]) {
+        (self.updates, self.skipped, [self.actor_opt.t, self.value_opt.t])
+    }
+
+    fn set_counters(&mut self, updates: u64, skipped: u64, adam: [i64; 2]) {
+        (self.updates, self.skipped) = (updates, skipped);
+        (self.actor_opt.t, self.value_opt.t) = (adam[0], adam[1]);
     }
 }
 
@@ -136,24 +216,6 @@ fn to_bytes(t: &Tensor) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-fn named_tensors(m: &Maddpg) -> Vec<(String, Tensor)> {
-    let mut out = Vec::new();
-    let mut add = |prefix: &str, names: &[String], ts: &[Tensor]| {
-        for (n, t) in names.iter().zip(ts) {
-            out.push((format!("{prefix}{n}"), t.shallow_clone()));
-        }
-    };
-    add("", &m.actor.names, &m.actor.params);
-    add("", &m.critic.names, &m.critic.params);
-    add("target.", &m.target_actor.names, &m.target_actor.params);
-    add("target.", &m.target_critic.names, &m.target_critic.params);
-    add("adam.m.", &m.actor.names, &m.actor_opt.m);
-    add("adam.v.", &m.actor.names, &m.actor_opt.v);
-    add("adam.m.", &m.critic.names, &m.critic_opt.m);
-    add("adam.v.", &m.critic.names, &m.critic_opt.v);
-    out
-}
-
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
@@ -163,10 +225,14 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
 }
 
 /// Write `m` and `meta` as the run's latest checkpoint (`meta.tensors` is set here).
-pub fn save(run_dir: &Path, m: &Maddpg, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
+pub fn save(
+    run_dir: &Path,
+    m: &dyn Checkpointed,
+    meta: &CheckpointMeta,
+) -> Result<(), CheckpointError> {
     let dir = checkpoint_dir(run_dir);
     std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-    let tensors = named_tensors(m);
+    let tensors = m.named_tensors();
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .iter()
         .map(|(n, t)| (n.clone(), to_bytes(t), t.size().iter().map(|&d| d as usize).collect()))
@@ -230,6 +296,9 @@ pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
             ),
         });
     }
+    if let Err(e) = Algo::parse(&meta.algo) {
+        return Err(CheckpointError::Corrupt { path: path.display().to_string(), message: e });
+    }
     if meta.layout_hash != format!("{:016x}", meta.layout().hash()) {
         return Err(CheckpointError::Layout(format!(
             "{} records hash {} for its own layout, which hashes to {:016x}",
@@ -242,7 +311,20 @@ pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
 }
 
 /// Load every tensor of the run's latest checkpoint into `m`, whose layout must match.
-pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(), CheckpointError> {
+pub fn load_into(
+    run_dir: &Path,
+    m: &mut dyn Checkpointed,
+    actor_only: bool,
+) -> Result<(), CheckpointError> {
+    load_named(run_dir, m.named_tensors(), actor_only)
+}
+
+/// Load the named tensors `targets` from the run's latest checkpoint (into their storage).
+fn load_named(
+    run_dir: &Path,
+    targets: Vec<(String, Tensor)>,
+    actor_only: bool,
+) -> Result<(), CheckpointError> {
     let meta = load_meta(run_dir)?;
     let path = checkpoint_dir(run_dir).join(&meta.tensors);
     if !path.exists() {
@@ -252,7 +334,6 @@ pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(),
     let corrupt =
         |message: String| CheckpointError::Corrupt { path: path.display().to_string(), message };
     let st = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let targets = named_tensors(m);
     for (name, dst) in targets {
         if actor_only && !name.starts_with("actor.") {
             continue;
@@ -286,28 +367,32 @@ pub fn load_into(run_dir: &Path, m: &mut Maddpg, actor_only: bool) -> Result<(),
 /// Continue from the run's latest checkpoint: every tensor (networks, targets, Adam moments)
 /// into `m`, whose layout must be the checkpoint's, and the update and Adam step counters.
 /// Returns the metadata (the caller restores its own counters from it).
-pub fn resume(run_dir: &Path, m: &mut Maddpg) -> Result<CheckpointMeta, CheckpointError> {
+pub fn resume(run_dir: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta, CheckpointError> {
     let meta = load_meta(run_dir)?;
-    if meta.layout() != m.layout {
+    if meta.layout() != m.layout() {
         return Err(CheckpointError::Layout(format!(
-            "{} holds networks {:?}, the run's config.toml asks for {:?}",
+            "{} holds networks {:?} ({}), the run's config.toml asks for {:?}",
             checkpoint_dir(run_dir).display(),
             meta.layout(),
-            m.layout
+            meta.algo,
+            m.layout()
         )));
     }
     load_into(run_dir, m, false)?;
-    m.updates = meta.updates;
-    m.skipped = meta.skipped_updates;
-    m.actor_opt.t = meta.adam_steps[0];
-    m.critic_opt.t = meta.adam_steps[1];
+    m.set_counters(meta.updates, meta.skipped_updates, meta.adam_steps);
     Ok(meta)
 }
 
 /// The actor networks of a checkpoint, for evaluation.
 pub fn load_actor(run_dir: &Path) -> Result<(CheckpointMeta, StackedMlp), CheckpointError> {
     let meta = load_meta(run_dir)?;
-    let mut m = Maddpg::new(meta.layout(), meta.learn.clone(), 0);
-    load_into(run_dir, &mut m, true)?;
-    Ok((meta, m.actor))
+    let actor = StackedMlp::new(&meta.layout().actor_tensors());
+    let targets = actor
+        .names
+        .iter()
+        .zip(&actor.params)
+        .map(|(n, t)| (n.clone(), t.shallow_clone()))
+        .collect();
+    load_named(run_dir, targets, true)?;
+    Ok((meta, actor))
 }

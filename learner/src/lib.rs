@@ -8,10 +8,12 @@
 pub mod adam;
 pub mod checkpoint;
 pub mod gumbel;
+pub mod learn;
 pub mod maddpg;
 pub mod nets;
 pub mod per_agent;
 pub mod policy;
+pub mod ppo;
 pub mod precision;
 pub mod replay;
 pub mod serial;

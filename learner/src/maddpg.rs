@@ -31,6 +31,10 @@ pub struct UpdateStats {
     pub grad_norm_critic: f64,
     /// Actors' gradient norm before clipping, mean over agents.
     pub grad_norm_actor: f64,
+    /// On-policy: approximate KL divergence between the acting and the updated policy.
+    pub approx_kl: f64,
+    /// On-policy: share of samples with the ratio outside the clip range.
+    pub clip_frac: f64,
     /// False when a loss was not finite and the update was skipped.
     pub applied: bool,
 }
@@ -40,7 +44,7 @@ pub struct UpdateStats {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct DiagSum {
     n: u32,
-    sum: [f64; 7],
+    sum: [f64; 9],
     last: LearnDiag,
 }
 
@@ -58,6 +62,8 @@ impl DiagSum {
             u.entropy_msg,
             u.grad_norm_critic,
             u.grad_norm_actor,
+            u.approx_kl,
+            u.clip_frac,
         ];
         for (s, x) in self.sum.iter_mut().zip(v) {
             *s += x;
@@ -83,8 +89,10 @@ impl DiagSum {
             entropy_msg: m[4],
             grad_norm_critic: m[5],
             grad_norm_actor: m[6],
+            approx_kl: m[7],
+            clip_frac: m[8],
         };
-        (self.n, self.sum) = (0, [0.0; 7]);
+        (self.n, self.sum) = (0, [0.0; 9]);
         d
     }
 
@@ -387,7 +395,14 @@ mod tests {
     use crate::replay::{Replay, Transition};
 
     fn tiny() -> (NetLayout, LearnConfig) {
-        let layout = NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 16, shared: false };
+        let layout = NetLayout {
+            agents: 4,
+            obs_dim: 6,
+            act_dim: 9,
+            hidden: 16,
+            shared: false,
+            critic: bodyguard_shared::Critic::Q,
+        };
         let cfg = LearnConfig { batch_size: 32, ..LearnConfig::default() };
         (layout, cfg)
     }
@@ -519,7 +534,14 @@ mod tests {
     fn the_counted_flops_match_the_reference_sizes() {
         // 94528 multiply-adds per agent and row at obs 41, hidden 64: 0.774 GFLOP at batch
         // 1024 (SPEC's critic over one concatenated input would need 0.946).
-        let l = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false };
+        let l = NetLayout {
+            agents: 4,
+            obs_dim: 41,
+            act_dim: 9,
+            hidden: 64,
+            shared: false,
+            critic: bodyguard_shared::Critic::Q,
+        };
         assert_eq!(update_flops(&l, 1024), 2.0 * 94_528.0 * 4.0 * 1024.0);
     }
 

@@ -92,6 +92,12 @@ impl StackedMlp {
     /// gradient sums the agents' contributions).
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let a = x.size()[0];
+        if self.stacks() == 1 && a > 1 {
+            // One network for every agent: the agents are more rows of one product.
+            let s = x.size();
+            let y = self.forward(&x.reshape(&[1, a * s[1], s[2]]));
+            return y.reshape(&[a, s[1], -1]);
+        }
         let p: Vec<Tensor> = self.params.iter().map(|t| stack_to(t, a)).collect();
         let h = p[1].baddbmm(x, &p[0], 1.0, 1.0).relu();
         let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
@@ -153,7 +159,14 @@ mod tests {
     use bodyguard_shared::NetLayout;
 
     fn layout() -> NetLayout {
-        NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 8, shared: false }
+        NetLayout {
+            agents: 4,
+            obs_dim: 6,
+            act_dim: 9,
+            hidden: 8,
+            shared: false,
+            critic: bodyguard_shared::Critic::Q,
+        }
     }
 
     #[test]

@@ -168,7 +168,14 @@ mod tests {
 
     #[test]
     fn per_agent_networks_compute_what_the_stacked_ones_do() {
-        let layout = NetLayout { agents: 4, obs_dim: 6, act_dim: 9, hidden: 16, shared: false };
+        let layout = NetLayout {
+            agents: 4,
+            obs_dim: 6,
+            act_dim: 9,
+            hidden: 16,
+            shared: false,
+            critic: bodyguard_shared::Critic::Q,
+        };
         let m = Maddpg::new(layout, LearnConfig::default(), 3);
         let p = PerAgentMaddpg::from_stacked(&m);
         let mut r = Replay::new(64, 4, 6, 9, 0);

@@ -1,16 +1,17 @@
 //! Serial mode: actors and learner in one process (Sample Factory's idea), for tests,
 //! debugging, and boxes where the process split is not worth it. One `VecEnv` per scenario
-//! trained on, stepped in turn; every env step goes into the replay buffer; updates run
-//! whenever the replay ratio allows.
+//! trained on, stepped in turn; every env step goes to the learner as the rows an actor
+//! would publish; updates run whenever they are due (the replay ratio, or a full rollout).
 
-use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT_VERSION};
-use crate::maddpg::{DiagSum, Maddpg};
-use crate::replay::{Replay, Transition};
+use crate::checkpoint::{self, CheckpointError, CheckpointMeta, Checkpointed, FORMAT_VERSION};
+use crate::learn::Learner;
+use crate::maddpg::DiagSum;
 use bodyguard_actor::env::Ending;
 use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS, REGISTRY};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_shared::{
-    LearnConfig, NetLayout, SimConfig, TrainConfig, ACT_DIM, N_GUARDS, OBS_DIM,
+    Critic, LearnConfig, NetLayout, PpoConfig, Row, RowLayout, SimConfig, TrainConfig, ACT_DIM,
+    N_GUARDS, OBS_DIM,
 };
 use std::path::Path;
 
@@ -21,29 +22,55 @@ pub enum Algo {
     Maddpg,
     /// MAUPG: observations carry the scenario one-hot.
     Maupg,
+    /// Universal MAPPO: a shared actor on observation + one-hot + guard index, and a
+    /// centralised value function.
+    Mappo,
+    /// Universal IPPO: MAPPO with a value function on the guard's own observation.
+    Ippo,
 }
 
 impl Algo {
+    /// Every algorithm, as on the command line.
+    pub const NAMES: [&'static str; 4] = ["maupg", "maddpg", "mappo", "ippo"];
+
     /// Name as on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Algo::Maddpg => "maddpg",
             Algo::Maupg => "maupg",
+            Algo::Mappo => "mappo",
+            Algo::Ippo => "ippo",
         }
     }
 
-    /// Parse `maddpg` / `maupg`.
+    /// Parse a name of [`Algo::NAMES`].
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "maddpg" => Ok(Algo::Maddpg),
             "maupg" => Ok(Algo::Maupg),
-            _ => Err(format!("unknown algorithm `{s}`; valid: maupg, maddpg")),
+            "mappo" => Ok(Algo::Mappo),
+            "ippo" => Ok(Algo::Ippo),
+            _ => Err(format!("unknown algorithm `{s}`; valid: {}", Self::NAMES.join(", "))),
         }
     }
 
     /// Does the policy see the scenario one-hot?
     pub fn onehot(self) -> bool {
-        self == Algo::Maupg
+        self != Algo::Maddpg
+    }
+
+    /// On-policy (MAPPO, IPPO): rows carry log-probabilities, the learner keeps a rollout.
+    pub fn on_policy(self) -> bool {
+        matches!(self, Algo::Mappo | Algo::Ippo)
+    }
+
+    /// What the second network estimates.
+    pub fn critic(self) -> Critic {
+        match self {
+            Algo::Maddpg | Algo::Maupg => Critic::Q,
+            Algo::Mappo => Critic::CentralV,
+            Algo::Ippo => Critic::LocalV,
+        }
     }
 }
 
@@ -60,6 +87,8 @@ pub struct TrainSpec {
     pub seed: u64,
     /// Hyper-parameters.
     pub learn: LearnConfig,
+    /// MAPPO / IPPO hyper-parameters.
+    pub ppo: PpoConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
 }
@@ -73,6 +102,7 @@ impl TrainSpec {
             envs_per_actor: cfg.envs_per_actor,
             seed: cfg.seed,
             learn: cfg.learn.clone(),
+            ppo: cfg.ppo.clone(),
             sim: cfg.sim.clone(),
         })
     }
@@ -85,8 +115,15 @@ impl TrainSpec {
             obs_dim,
             act_dim: ACT_DIM,
             hidden: self.learn.hidden,
-            shared: self.learn.shared_networks,
+            // MAPPO's actor and value function are always shared by the guards.
+            shared: self.learn.shared_networks || self.algo.on_policy(),
+            critic: self.algo.critic(),
         }
+    }
+
+    /// The transition rows its actors write.
+    pub fn rows(&self) -> RowLayout {
+        RowLayout::new(&self.layout(), self.algo.on_policy())
     }
 }
 
@@ -170,8 +207,14 @@ impl Recent {
 }
 
 /// Checkpoint metadata for networks `m` trained under `spec`.
-pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> CheckpointMeta {
+pub fn meta_for(
+    spec: &TrainSpec,
+    m: &dyn Checkpointed,
+    env_steps: u64,
+    wall_s: f64,
+) -> CheckpointMeta {
     let l = spec.layout();
+    let (updates, skipped_updates, adam_steps) = m.counters();
     CheckpointMeta {
         format_version: FORMAT_VERSION,
         algo: spec.algo.name().to_string(),
@@ -183,13 +226,14 @@ pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> Ch
         shared: l.shared,
         layout_hash: format!("{:016x}", l.hash()),
         onehot: spec.algo.onehot(),
-        updates: m.updates,
-        skipped_updates: m.skipped,
+        updates,
+        skipped_updates,
         env_steps,
-        adam_steps: [m.actor_opt.t, m.critic_opt.t],
+        adam_steps,
         seed: spec.seed,
         wall_s,
         learn: spec.learn.clone(),
+        ppo: spec.ppo.clone(),
         sim: spec.sim.clone(),
         tensors: String::new(),
         batches_received: 0,
@@ -202,17 +246,18 @@ pub fn meta_for(spec: &TrainSpec, m: &Maddpg, env_steps: u64, wall_s: f64) -> Ch
 pub struct Trainer {
     /// What it trains.
     pub spec: TrainSpec,
-    /// The networks.
-    pub algo: Maddpg,
-    /// Replay buffer.
-    pub replay: Replay,
+    /// The learner: networks, optimiser state, replay or rollout.
+    pub learner: Learner,
     envs: Vec<VecEnv>,
     prev_obs: Vec<f32>,
     actions: Vec<f32>,
+    logp: Vec<f32>,
+    rows: Vec<f32>,
+    rng: rand_pcg::Pcg64,
     /// Env steps taken (one per env per step).
     pub env_steps: u64,
-    /// Transitions sampled by updates.
-    pub sampled: u64,
+    /// Steps of each scenario's envs (the rows' sequence numbers).
+    seq: u64,
     /// Recent episode diagnostics per scenario id.
     pub recent: [Recent; N_SCENARIOS],
     /// The updates' diagnostics since the last metrics row.
@@ -220,12 +265,10 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// Fresh networks and empty replay.
+    /// Fresh networks and an empty replay (or rollout).
     pub fn new(spec: TrainSpec) -> Self {
         let layout = spec.layout();
-        let algo = Maddpg::new(layout, spec.learn.clone(), spec.seed);
-        let replay =
-            Replay::new(spec.learn.replay_capacity, N_GUARDS, layout.obs_dim, ACT_DIM, spec.seed);
+        let learner = Learner::new(&spec, spec.seed);
         let envs = spec
             .scenarios
             .iter()
@@ -242,71 +285,86 @@ impl Trainer {
                 v
             })
             .collect();
-        let row = spec.envs_per_actor * N_GUARDS;
+        let k = spec.envs_per_actor;
         Self {
-            prev_obs: vec![0.0; row * layout.obs_dim],
-            actions: vec![0.0; row * ACT_DIM],
+            prev_obs: vec![0.0; k * N_GUARDS * layout.obs_dim],
+            actions: vec![0.0; k * N_GUARDS * ACT_DIM],
+            logp: vec![0.0; k * N_GUARDS],
+            rows: vec![0.0; k * spec.rows().len()],
+            rng: crate::ppo::acting_rng(spec.seed),
             spec,
-            algo,
-            replay,
+            learner,
             envs,
             env_steps: 0,
-            sampled: 0,
+            seq: 0,
             recent: [Recent::default(); N_SCENARIOS],
             diag: DiagSum::default(),
         }
     }
 
-    /// Step every scenario's envs once (exploring), store the transitions, then run the updates
-    /// the replay ratio allows. Returns the number of updates run.
+    /// Step every scenario's envs once (exploring), hand the rows to the learner as an actor
+    /// would, then run the updates that are due. Returns the number of updates run.
     pub fn step(&mut self) -> u64 {
-        let d = self.spec.layout().obs_dim;
-        let (a_row, o_row) = (N_GUARDS * ACT_DIM, N_GUARDS * d);
+        let rl = self.spec.rows();
         for v in &mut self.envs {
             self.prev_obs.copy_from_slice(v.obs());
-            self.algo.act(&self.prev_obs, true, &mut self.actions);
-            let scenario = v.envs()[0].scenario_id() as u8;
+            self.learner.act(&self.prev_obs, &mut self.rng, &mut self.actions, &mut self.logp);
+            let scenario = v.envs()[0].scenario_id();
             let out = v.step(&self.actions);
-            for k in 0..out.dones.len() {
-                let next = if out.dones[k] { out.final_obs } else { out.obs };
-                self.replay.push(&Transition {
-                    obs: &self.prev_obs[k * o_row..(k + 1) * o_row],
-                    act: &self.actions[k * a_row..(k + 1) * a_row],
-                    rew: &out.rewards[k * N_GUARDS..(k + 1) * N_GUARDS],
-                    next_obs: &next[k * o_row..(k + 1) * o_row],
-                    terminal: out.endings[k] == Ending::GoalReached,
-                    scenario,
-                });
-            }
+            write_rows(&rl, &mut self.rows, &self.prev_obs, &self.actions, &self.logp, &out);
+            let version = self.learner.version();
+            let stream = crate::ppo::stream_key(0, 0, scenario as u32);
+            self.learner.push_batch(&rl, stream, self.seq, version, scenario as u8, &self.rows);
             for e in out.finished {
                 self.recent[e.scenario].push(e.into());
             }
             self.env_steps += out.dones.len() as u64;
         }
-        self.run_due_updates()
-    }
-
-    /// Updates until the sampled transitions catch up with `replay_ratio * env_steps`.
-    fn run_due_updates(&mut self) -> u64 {
-        let cfg = &self.spec.learn;
+        self.seq += 1;
         let mut n = 0;
-        while cfg.update_due(self.sampled, self.env_steps, self.replay.len()) {
-            let b = self.replay.sample(cfg.batch_size);
-            let u = self.algo.update(&b);
-            self.diag.add(&u);
-            self.sampled += cfg.batch_size as u64;
-            n += 1;
+        while self.learner.due(self.env_steps) {
+            if let Some(u) = self.learner.step() {
+                self.diag.add(&u);
+                n += 1;
+            }
         }
         n
     }
 
     /// The checkpoint metadata for the current state.
     pub fn meta(&self, wall_s: f64) -> CheckpointMeta {
-        meta_for(&self.spec, &self.algo, self.env_steps, wall_s)
+        meta_for(&self.spec, self.learner.nets(), self.env_steps, wall_s)
     }
 
     /// Write the run's latest checkpoint.
     pub fn save(&self, run_dir: &Path, wall_s: f64) -> Result<(), CheckpointError> {
-        checkpoint::save(run_dir, &self.algo, &self.meta(wall_s))
+        checkpoint::save(run_dir, self.learner.nets(), &self.meta(wall_s))
+    }
+}
+
+/// Write one `VecEnv` step as K transition rows into `buf` (`[K][rl.len()]`): the
+/// observations the actions were chosen on, the actions, rewards, the next observation (the
+/// final one where an episode ended), the ending flags, and on-policy the log-probabilities.
+pub fn write_rows(
+    rl: &RowLayout,
+    buf: &mut [f32],
+    prev: &[f32],
+    actions: &[f32],
+    logp: &[f32],
+    out: &bodyguard_actor::env::StepOut<'_>,
+) {
+    let (o, ar, a) = (rl.agents * rl.obs_dim, rl.agents * rl.act_dim, rl.agents);
+    for (e, r) in buf.chunks_exact_mut(rl.len()).enumerate() {
+        let next = if out.dones[e] { out.final_obs } else { out.obs };
+        let row = Row {
+            obs: &prev[e * o..(e + 1) * o],
+            act: &actions[e * ar..(e + 1) * ar],
+            rew: &out.rewards[e * a..(e + 1) * a],
+            next_obs: &next[e * o..(e + 1) * o],
+            terminal: out.endings[e] == Ending::GoalReached,
+            logp: if rl.on_policy { &logp[e * a..(e + 1) * a] } else { &[] },
+            done: out.dones[e],
+        };
+        rl.write(r, &row);
     }
 }

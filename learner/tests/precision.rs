@@ -11,7 +11,14 @@ use tch::{Kind, Tensor};
 fn a_bf16_update_agrees_with_the_fp32_one() {
     // The same networks, batch and Gumbel noise; only the products' number format
     // differs. bf16 keeps 8 significant bits (relative error 2^-9 per rounding).
-    let layout = NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false };
+    let layout = NetLayout {
+        agents: 4,
+        obs_dim: 41,
+        act_dim: 9,
+        hidden: 64,
+        shared: false,
+        critic: bodyguard_shared::Critic::Q,
+    };
     let cfg = LearnConfig { batch_size: 256, ..LearnConfig::default() };
     let mut r = Replay::new(512, 4, 41, 9, 3);
     tch::manual_seed(21);

@@ -420,12 +420,129 @@ impl LearnConfig {
     }
 }
 
+/// MAPPO / IPPO hyper-parameters (`[ppo]`; `algo = "mappo"` or `"ippo"`). Defaults are the
+/// MAPPO paper's MPE values (Yu et al. 2022, SPEC section 8); the rollout is sized for this
+/// project's longer episodes. The networks' width is `learn.hidden`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Adam learning rate (actor and value function).
+    pub lr: f64,
+    /// Adam epsilon (MAPPO's 1e-5).
+    pub adam_eps: f64,
+    /// Discount factor.
+    pub gamma: f64,
+    /// GAE(lambda).
+    pub gae_lambda: f64,
+    /// Surrogate clip: the ratio is clipped to [1 - clip, 1 + clip].
+    pub clip: f64,
+    /// Value clip: a new value prediction may move at most this far (in normalised units)
+    /// from the rollout's before its loss stops growing (0: no value clipping).
+    pub value_clip: f64,
+    /// Huber loss threshold of the value loss (normalised units).
+    pub huber_delta: f64,
+    /// Weight of the value loss.
+    pub value_coef: f64,
+    /// Passes over each rollout.
+    pub epochs: usize,
+    /// Minibatches per pass (the rollout's team steps split at random).
+    pub minibatches: usize,
+    /// Weight of the entropy bonus (movement + message parts).
+    pub entropy_coef: f64,
+    /// Gradient norm clip, per network.
+    pub grad_clip: f64,
+    /// Value targets normalised by running statistics of the returns.
+    pub value_norm: bool,
+    /// Team env steps per rollout (one update round of `epochs` x `minibatches` steps).
+    pub rollout: usize,
+    /// Rows whose acting policy is more than this many versions older than the learner's are
+    /// dropped (counted as `stale_rows`); the rest enter the clipped ratio with the log-prob
+    /// of the policy that acted.
+    pub max_policy_lag: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            lr: 7e-4,
+            adam_eps: 1e-5,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            value_clip: 0.2,
+            huber_delta: 10.0,
+            value_coef: 1.0,
+            epochs: 10,
+            minibatches: 1,
+            entropy_coef: 0.01,
+            grad_clip: 10.0,
+            value_norm: true,
+            rollout: 4096,
+            max_policy_lag: 1,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Reject values no update can run with.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |key: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid { key, message: format!("must be > 0, got {v}") })
+            }
+        };
+        positive("ppo.lr", self.lr)?;
+        positive("ppo.adam_eps", self.adam_eps)?;
+        positive("ppo.clip", self.clip)?;
+        positive("ppo.huber_delta", self.huber_delta)?;
+        positive("ppo.grad_clip", self.grad_clip)?;
+        for (key, v) in [("ppo.gamma", self.gamma), ("ppo.gae_lambda", self.gae_lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(ConfigError::Invalid {
+                    key,
+                    message: format!("must be in [0, 1], got {v}"),
+                });
+            }
+        }
+        for (key, v) in [
+            ("ppo.value_clip", self.value_clip),
+            ("ppo.value_coef", self.value_coef),
+            ("ppo.entropy_coef", self.entropy_coef),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ConfigError::Invalid {
+                    key,
+                    message: format!("must be >= 0, got {v}"),
+                });
+            }
+        }
+        for (key, v) in [("ppo.epochs", self.epochs), ("ppo.minibatches", self.minibatches)] {
+            if v == 0 {
+                return Err(ConfigError::Invalid { key, message: "must be at least 1".into() });
+            }
+        }
+        if self.rollout < self.minibatches {
+            return Err(ConfigError::Invalid {
+                key: "ppo.rollout",
+                message: format!(
+                    "{} team steps cannot be split into {} minibatches",
+                    self.rollout, self.minibatches
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// A training run's configuration file (`bodyguard train --config FILE`); command-line flags
 /// override it. The run directory gets the resolved copy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// `maupg` (one policy, scenario one-hot) or `maddpg` (scenario-specific).
+    /// `maupg` (one policy, scenario one-hot), `maddpg` (scenario-specific), `mappo`
+    /// (universal MAPPO: shared actor, centralised value) or `ippo` (its local-value twin).
     pub algo: String,
     /// `all` or a comma-separated list of scenario names.
     pub scenarios: String,
@@ -446,8 +563,10 @@ pub struct TrainConfig {
     pub checkpoint_every_s: f64,
     /// Episodes per scenario and controller in the final evaluation table.
     pub eval_episodes: u64,
-    /// Learning hyper-parameters.
+    /// Learning hyper-parameters (MADDPG / MAUPG; `hidden` for every algorithm).
     pub learn: LearnConfig,
+    /// MAPPO / IPPO hyper-parameters.
+    pub ppo: PpoConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
 }
@@ -466,6 +585,7 @@ impl Default for TrainConfig {
             checkpoint_every_s: 60.0,
             eval_episodes: 50,
             learn: LearnConfig::default(),
+            ppo: PpoConfig::default(),
             sim: SimConfig::default(),
         }
     }
@@ -520,6 +640,7 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.sim.validate()?;
         self.learn.validate()?;
+        self.ppo.validate()?;
         Budget::parse(&self.budget)?;
         if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
             return Err(ConfigError::Invalid {

@@ -153,11 +153,12 @@ pub struct EpisodeMsg {
 pub struct LearnDiag {
     /// Updates these means are over.
     pub updates: u32,
-    /// Mean squared TD error, summed over agents.
+    /// Mean squared TD error, summed over agents (on-policy: the value loss).
     pub critic_loss: f32,
-    /// -Q(o, mu(o)) plus the logit regulariser, summed over agents.
+    /// -Q(o, mu(o)) plus the logit regulariser, summed over agents (on-policy: the clipped
+    /// surrogate loss with the entropy bonus).
     pub actor_loss: f32,
-    /// Mean Q(o, a) over agents and batch.
+    /// Mean Q(o, a) over agents and batch (on-policy: mean V(o), in return units).
     pub q_mean: f32,
     /// Entropy (nats) of the policy's movement distribution, mean over agents and batch
     /// (at most ln 5 = 1.61).
@@ -168,11 +169,16 @@ pub struct LearnDiag {
     pub grad_norm_critic: f32,
     /// Actors' gradient norm before clipping, mean over agents.
     pub grad_norm_actor: f32,
+    /// On-policy: mean over minibatch steps of the approximate KL divergence
+    /// E[log pi_old - log pi_new] between the policy that acted and the updated one.
+    pub approx_kl: f32,
+    /// On-policy: share of samples whose ratio was outside the clip range.
+    pub clip_frac: f32,
 }
 
 impl LearnDiag {
     /// Column names, in the order of [`LearnDiag::values`].
-    pub const COLUMNS: [&'static str; 7] = [
+    pub const COLUMNS: [&'static str; 9] = [
         "critic_loss",
         "actor_loss",
         "q_mean",
@@ -180,10 +186,12 @@ impl LearnDiag {
         "entropy_msg",
         "grad_norm_critic",
         "grad_norm_actor",
+        "approx_kl",
+        "clip_frac",
     ];
 
     /// The diagnostics in [`LearnDiag::COLUMNS`] order.
-    pub fn values(&self) -> [f32; 7] {
+    pub fn values(&self) -> [f32; 9] {
         [
             self.critic_loss,
             self.actor_loss,
@@ -192,6 +200,8 @@ impl LearnDiag {
             self.entropy_msg,
             self.grad_norm_critic,
             self.grad_norm_actor,
+            self.approx_kl,
+            self.clip_frac,
         ]
     }
 }
@@ -245,11 +255,15 @@ pub struct StatusMsg {
     pub over_budget: u64,
     /// Learner: diagnostics of the updates since its previous message. Actor: unused.
     pub diag: LearnDiag,
+    /// Learner (on-policy): rows dropped because the policy that acted was more than
+    /// `ppo.max_policy_lag` versions old. Actor: unused.
+    pub stale: u64,
 }
 
-/// Floats in one transition row: obs, action, reward, next obs, terminal flag.
+/// Floats in one off-policy transition row: obs, action, reward, next obs, terminal flag
+/// ([`crate::layout::RowLayout`] has the fields, and the on-policy row).
 pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
-    agents * (2 * obs_dim + act_dim + 1) + 1
+    crate::layout::RowLayout { agents, obs_dim, act_dim, on_policy: false }.len()
 }
 
 /// `bodyguard/<run>/<what>`.

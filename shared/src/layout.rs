@@ -2,8 +2,20 @@
 //! order and shape. A flat weight vector means the same thing to the learner and every actor
 //! exactly when their layouts hash the same.
 
-/// Shapes of the MADDPG / MAUPG networks: per agent an actor `obs -> H -> H -> act` and a
-/// centralised critic `(all obs, all actions) -> H -> H -> 1`, stacked over agents.
+/// What the second network of a layout estimates, and so what it takes as input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Critic {
+    /// MADDPG's centralised action value `Q_i(o_1..o_N, a_1..a_N)`.
+    #[default]
+    Q,
+    /// MAPPO's centralised state value `V(o_1..o_N)` (per agent through the agent index).
+    CentralV,
+    /// IPPO's local state value `V(o_i)`.
+    LocalV,
+}
+
+/// Shapes of the networks: per agent an actor `obs -> H -> H -> act` and a critic
+/// `input -> H -> H -> 1` (the input as [`Critic`] says), stacked over agents.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NetLayout {
     /// Number of agents (bodyguards).
@@ -17,6 +29,8 @@ pub struct NetLayout {
     /// One actor and one critic shared by every agent, with the agent's index (one-hot)
     /// appended to their inputs, instead of one of each per agent.
     pub shared: bool,
+    /// The critic's kind: MADDPG's Q, or MAPPO's / IPPO's value function.
+    pub critic: Critic,
 }
 
 impl NetLayout {
@@ -38,9 +52,15 @@ impl NetLayout {
         }
     }
 
-    /// Input width of every critic: all observations, all actions (and the agent index).
+    /// Input width of every critic: all observations and all actions (Q), all observations
+    /// (central V) or the agent's own (local V); and the agent index.
     pub fn critic_in(&self) -> usize {
-        self.agents * (self.obs_dim + self.act_dim) + self.index_dim()
+        self.index_dim()
+            + match self.critic {
+                Critic::Q => self.agents * (self.obs_dim + self.act_dim),
+                Critic::CentralV => self.agents * self.obs_dim,
+                Critic::LocalV => self.obs_dim,
+            }
     }
 
     /// Input width of the actor: the observation (and the agent index).
@@ -54,9 +74,10 @@ impl NetLayout {
         self.mlp("actor", self.actor_in(), self.act_dim)
     }
 
-    /// The critics' tensors, stacked over agents.
+    /// The critics' tensors, stacked over agents (`critic.*` for Q, `value.*` for V).
     pub fn critic_tensors(&self) -> Vec<(String, Vec<usize>)> {
-        self.mlp("critic", self.critic_in(), 1)
+        let prefix = if self.critic == Critic::Q { "critic" } else { "value" };
+        self.mlp(prefix, self.critic_in(), 1)
     }
 
     fn mlp(&self, prefix: &str, input: usize, output: usize) -> Vec<(String, Vec<usize>)> {
@@ -94,12 +115,115 @@ impl NetLayout {
     }
 }
 
+/// The floats of one transition row, as actors write them and the learner (and the serial
+/// trainer) reads them: `obs | action | reward | next obs | terminal`, and for on-policy
+/// learners `| log-prob | done`. `next obs` is the final observation where an episode ended;
+/// `terminal` is 1 only when the VIP reached the goal (a time limit is not terminal), `done`
+/// is 1 for either ending.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RowLayout {
+    /// Agents per row (the team).
+    pub agents: usize,
+    /// Floats per observation.
+    pub obs_dim: usize,
+    /// Floats per action.
+    pub act_dim: usize,
+    /// With the behaviour policy's log-probability of each agent's action and a done flag.
+    pub on_policy: bool,
+}
+
+/// One row, split into its fields (views into the row).
+#[derive(Debug, Clone, Copy)]
+pub struct Row<'a> {
+    /// `[agents][obs_dim]`.
+    pub obs: &'a [f32],
+    /// `[agents][act_dim]`: what the env was given.
+    pub act: &'a [f32],
+    /// `[agents]`.
+    pub rew: &'a [f32],
+    /// `[agents][obs_dim]`: the next observation, or the final one where the episode ended.
+    pub next_obs: &'a [f32],
+    /// The VIP reached the goal.
+    pub terminal: bool,
+    /// `[agents]` log pi_behaviour(a_i | o_i) (empty off-policy).
+    pub logp: &'a [f32],
+    /// The episode ended here, by goal or time limit (on-policy rows only; else `terminal`).
+    pub done: bool,
+}
+
+impl RowLayout {
+    /// The rows of `layout`'s team; `on_policy` for MAPPO and IPPO.
+    pub fn new(layout: &NetLayout, on_policy: bool) -> Self {
+        Self { agents: layout.agents, obs_dim: layout.obs_dim, act_dim: layout.act_dim, on_policy }
+    }
+
+    fn offsets(&self) -> [usize; 6] {
+        let (o, a) = (self.agents * self.obs_dim, self.agents * self.act_dim);
+        let act = o;
+        let rew = act + a;
+        let next = rew + self.agents;
+        let terminal = next + o;
+        let logp = terminal + 1;
+        let done = logp + if self.on_policy { self.agents } else { 0 };
+        [act, rew, next, terminal, logp, done]
+    }
+
+    /// Floats per row.
+    pub fn len(&self) -> usize {
+        let [.., done] = self.offsets();
+        done + usize::from(self.on_policy)
+    }
+
+    /// A row always holds at least the observation: never empty.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The fields of row `r` (exactly [`RowLayout::len`] floats).
+    pub fn split<'a>(&self, r: &'a [f32]) -> Row<'a> {
+        assert_eq!(r.len(), self.len(), "a transition row of the wrong length");
+        let [act, rew, next, terminal, logp, done] = self.offsets();
+        Row {
+            obs: &r[..act],
+            act: &r[act..rew],
+            rew: &r[rew..next],
+            next_obs: &r[next..terminal],
+            terminal: r[terminal] > 0.5,
+            logp: &r[logp..done],
+            done: if self.on_policy { r[done] > 0.5 } else { r[terminal] > 0.5 },
+        }
+    }
+
+    /// Write `row`'s fields into `out` (exactly [`RowLayout::len`] floats); off-policy rows
+    /// leave out `logp` and `done`.
+    pub fn write(&self, out: &mut [f32], row: &Row<'_>) {
+        assert_eq!(out.len(), self.len(), "a transition row of the wrong length");
+        let [act, rew, next, terminal, logp, done] = self.offsets();
+        out[..act].copy_from_slice(row.obs);
+        out[act..rew].copy_from_slice(row.act);
+        out[rew..next].copy_from_slice(row.rew);
+        out[next..terminal].copy_from_slice(row.next_obs);
+        out[terminal] = f32::from(u8::from(row.terminal));
+        if self.on_policy {
+            out[logp..done].copy_from_slice(row.logp);
+            out[done] = f32::from(u8::from(row.done));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn base() -> NetLayout {
-        NetLayout { agents: 4, obs_dim: 41, act_dim: 9, hidden: 64, shared: false }
+        NetLayout {
+            agents: 4,
+            obs_dim: 41,
+            act_dim: 9,
+            hidden: 64,
+            shared: false,
+            critic: Critic::Q,
+        }
     }
 
     #[test]
@@ -112,6 +236,8 @@ mod tests {
             NetLayout { act_dim: 8, ..b },
             NetLayout { hidden: 128, ..b },
             NetLayout { shared: true, ..b },
+            NetLayout { critic: Critic::CentralV, ..b },
+            NetLayout { critic: Critic::LocalV, ..b },
         ] {
             assert_ne!(b.hash(), other.hash(), "{other:?}");
         }
@@ -128,5 +254,41 @@ mod tests {
         assert_eq!(s.actor_len(), per_agent + 4 * 64);
         assert_eq!(s.critic_in(), 4 * 50 + 4);
         assert_eq!(s.critic_tensors()[0].1, vec![1, 204, 64]);
+        // MAPPO's value: all observations and the index; IPPO's: its own and the index.
+        let v = NetLayout { critic: Critic::CentralV, ..s };
+        assert_eq!(v.critic_tensors()[0], ("value.w0".to_string(), vec![1, 4 * 41 + 4, 64]));
+        assert_eq!(NetLayout { critic: Critic::LocalV, ..s }.critic_in(), 41 + 4);
+        assert_eq!(v.actor_len(), s.actor_len());
+    }
+
+    #[test]
+    fn rows_round_trip_through_write_and_split() {
+        let l = base();
+        for on_policy in [false, true] {
+            let rl = RowLayout::new(&l, on_policy);
+            assert_eq!(rl.len(), 4 * (2 * 41 + 9 + 1) + 1 + if on_policy { 5 } else { 0 });
+            let obs: Vec<f32> = (0..164).map(|i| i as f32).collect();
+            let next: Vec<f32> = (0..164).map(|i| -(i as f32)).collect();
+            let act = [0.5f32; 36];
+            let (rew, logp) = ([1.0f32, 2.0, 3.0, 4.0], [-0.1f32, -0.2, -0.3, -0.4]);
+            let row = Row {
+                obs: &obs,
+                act: &act,
+                rew: &rew,
+                next_obs: &next,
+                terminal: false,
+                logp: if on_policy { &logp } else { &[] },
+                done: on_policy,
+            };
+            let mut buf = vec![f32::NAN; rl.len()];
+            rl.write(&mut buf, &row);
+            assert!(buf.iter().all(|x| x.is_finite()), "every float written");
+            let back = rl.split(&buf);
+            assert_eq!((back.obs, back.act, back.rew), (&obs[..], &act[..], &rew[..]));
+            assert_eq!(back.next_obs, &next[..]);
+            assert!(!back.terminal);
+            assert_eq!(back.done, on_policy, "off-policy rows know only terminal endings");
+            assert_eq!(back.logp, row.logp);
+        }
     }
 }

@@ -10,10 +10,10 @@ pub mod ipc;
 pub mod layout;
 
 pub use config::{
-    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Precision, RingShaping, SimConfig,
-    StreetConfig, TrainConfig,
+    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision, RingShaping,
+    SimConfig, StreetConfig, TrainConfig,
 };
-pub use layout::NetLayout;
+pub use layout::{Critic, NetLayout, Row, RowLayout};
 
 /// Number of robot bodyguards (the learning agents) in every scene.
 pub const N_GUARDS: usize = 4;

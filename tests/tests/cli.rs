@@ -207,7 +207,7 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         &cfg,
         "# tiny: for the test\nenvs_per_actor = 2\ncheckpoint_every_s = 1.0\n[learn]\n\
          batch_size = 64\nlearning_starts = 256\nreplay_ratio = 1.0\nhidden = 16\n\
-         [sim]\nmax_steps = 40\n",
+         [ppo]\nrollout = 256\nepochs = 2\n[sim]\nmax_steps = 40\n",
     )
     .unwrap();
     let out = dir.join("exp");
@@ -226,17 +226,28 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     let (ok, err) = run(&[]);
     assert!(ok, "{err}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for needle in
-        ["Experiment 1", "Experiment 2", "`learn.hidden`", "tiny: for the test", "beside QLB"]
-    {
+    for needle in [
+        "Experiment 1",
+        "Experiment 2",
+        "`learn.hidden`",
+        "tiny: for the test",
+        "beside QLB",
+        "MAPPO < QLB",
+        "universal MAPPO",
+    ] {
         assert!(report.contains(needle), "report lacks {needle}:\n{report}");
     }
     for png in ["confusion.png", "comparison.png", "learning_curves.png", "frames.png"] {
         assert!(out.join(png).exists(), "{png}");
     }
-    // 5 runs and 8 controllers x 4 scenarios of cells.
+    // 6 runs (4 MADDPG, MAUPG, MAPPO) and 9 controllers x 4 scenarios of cells.
     let cells = std::fs::read_dir(out.join("eval/seed0")).unwrap().count();
-    assert_eq!(cells, 32);
+    assert_eq!(cells, 36);
+    let mappo: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("runs/mappo-all-seed0/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(mappo["learner"]["updates"].as_u64().unwrap() >= 1, "MAPPO updated: {mappo}");
     // A rerun repeats nothing; a run whose completion was lost continues from its checkpoint.
     let done = out.join("runs/maupg-all-seed0/done.json");
     std::fs::remove_file(&done).unwrap();

@@ -160,6 +160,107 @@ fn shared_networks_train_through_the_pipeline_and_evaluate() {
 }
 
 #[test]
+fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() {
+    let dir = temp_dir("e2e-mappo");
+    let cfg = tiny_config(&dir, "policy");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, format!("algo = \"mappo\"\n{text}[ppo]\nrollout = 128\nepochs = 2\n"))
+        .unwrap();
+    let run = dir.join("run");
+    let train = |budget: &str, resume: bool| {
+        let mut c = bin("bodyguard");
+        c.arg("train");
+        if resume {
+            c.arg("--resume").arg(&run);
+        } else {
+            c.arg("--config").arg(&cfg).args([
+                "--actors",
+                "2",
+                "--scenarios",
+                "street,shopping-mall",
+            ]);
+            c.arg("--run-dir").arg(&run);
+        }
+        run_ok(c.args(["--budget", budget, "--quiet", "--no-eval"]));
+        let meta: Value = serde_json::from_str(
+            &std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap(),
+        )
+        .unwrap();
+        (summary(&run), meta)
+    };
+    let (s, meta) = train("6k", false);
+    let l = &s["learner"];
+    assert_eq!(l["env_steps_received"], 6000, "{s}");
+    assert_eq!(l["batches_rejected"], 0, "actors write the rows the learner expects: {s}");
+    // 6000 rows make 46 full rollouts of 128 (less what a lagging actor's rows cost).
+    let updates = l["updates"].as_u64().unwrap();
+    let stale = l["rows_stale_dropped"].as_u64().unwrap();
+    assert!(updates >= 30 && stale < 1500, "updates {updates}, stale rows {stale}: {s}");
+    for a in s["actors"].as_array().unwrap() {
+        assert!(a["weights_version"].as_u64().unwrap() > 0, "weights never reached {a}");
+    }
+    assert_eq!(meta["algo"], "mappo");
+    assert_eq!(meta["updates"].as_u64(), Some(updates));
+    // Both optimisers stepped: 2 epochs x 1 minibatch per round.
+    assert_eq!(meta["adam_steps"][0].as_u64(), Some(2 * updates), "{meta}");
+    let kl = csv_column(&run.join("metrics.csv"), "approx_kl");
+    assert!(kl.iter().any(|&x| x != 0.0) && kl.iter().all(|x| x.is_finite()), "{kl:?}");
+
+    // Resume to a larger budget: counters, Adam state and value statistics carry on.
+    let (s2, meta2) = train("9k", true);
+    assert_eq!(s2["learner"]["env_steps_received"], 9000, "{s2}");
+    let u2 = meta2["updates"].as_u64().unwrap();
+    assert!(u2 > updates, "resumed training updated further: {u2} vs {updates}");
+    assert_eq!(meta2["adam_steps"][0].as_u64(), Some(2 * u2), "Adam's step count continued");
+
+    let out =
+        run_ok(
+            bin("bodyguard")
+                .args(["eval", "--controller", "policy", "--checkpoint"])
+                .arg(&run)
+                .args(["--scenario", "street", "--episodes", "2", "--json"]),
+        );
+    let rows: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(rows[0]["controller"], "policy (mappo)");
+    assert!(rows[0]["avg_rt"].as_f64().unwrap().is_finite());
+    // Evaluation draws from the policy with a fixed seed: the same numbers twice.
+    let again =
+        run_ok(
+            bin("bodyguard")
+                .args(["eval", "--controller", "policy", "--checkpoint"])
+                .arg(&run)
+                .args(["--scenario", "street", "--episodes", "2", "--json"]),
+        );
+    assert_eq!(out, again);
+}
+
+#[test]
+fn mappo_and_ippo_train_in_serial_mode() {
+    let dir = temp_dir("serial-mappo");
+    let cfg = tiny_config(&dir, "policy");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, format!("{text}[ppo]\nrollout = 64\nepochs = 2\n")).unwrap();
+    for algo in ["mappo", "ippo"] {
+        let run = dir.join(algo);
+        run_ok(
+            bin("bodyguard")
+                .args(["train", "--serial", "--algo", algo, "--config"])
+                .arg(&cfg)
+                .args(["--scenarios", "street", "--budget", "1k", "--quiet", "--no-eval"])
+                .arg("--run-dir")
+                .arg(&run),
+        );
+        let meta: Value = serde_json::from_str(
+            &std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap(),
+        )
+        .unwrap();
+        // 1000 env steps: rounds of 64 team steps.
+        assert_eq!(meta["algo"], algo);
+        assert_eq!(meta["updates"].as_u64(), Some(1000 / 64), "{algo}: {meta}");
+    }
+}
+
+#[test]
 fn swap_changes_the_scenario_of_arriving_transitions() {
     let dir = temp_dir("e2e-swap");
     // QLB drives the actor: the pipeline works without any learned policy.

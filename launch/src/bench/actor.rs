@@ -4,13 +4,13 @@
 //! (here in the same process, drained outside the timed region). Street, MAUPG layout.
 
 use super::{Opts, Part};
-use crate::roles::actor::write_rows;
 use crate::table;
 use anyhow::Result;
 use bodyguard_actor::scenario::scenario_id;
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::maddpg::act_with;
 use bodyguard_learner::nets::StackedMlp;
+use bodyguard_learner::serial::write_rows;
 use bodyguard_shared::ipc::{self as wire, TransitionHeader};
 use bodyguard_shared::{LearnConfig, NetLayout, SimConfig, ACT_DIM, N_GUARDS, OBS_DIM};
 use serde_json::json;
@@ -64,7 +64,8 @@ impl Loop {
             scenario: self.scenario as u32,
             ..TransitionHeader::default()
         };
-        write_rows(sample.payload_mut(), d, &self.prev, &self.actions, &out);
+        let rl = bodyguard_shared::RowLayout::new(&self.layout, false);
+        write_rows(&rl, sample.payload_mut(), &self.prev, &self.actions, &[], &out);
         sample.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let t3 = Instant::now();
         t[0] += t1 - t0;
@@ -91,6 +92,7 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
         act_dim: ACT_DIM,
         hidden: LearnConfig::default().hidden,
         shared: false,
+        critic: bodyguard_shared::Critic::Q,
     };
     tch::manual_seed(0);
     let policy = StackedMlp::new(&layout.actor_tensors());

@@ -1,7 +1,8 @@
 //! End to end: `bodyguard train` with the reference configuration (MAUPG, all four scenarios,
 //! batch 1024, replay ratio 10.24, K = 8 envs per scenario and actor), the learner and 1, 2, 4,
 //! 8 actor processes sharing the box; then the same workload in one process (`--serial`),
-//! to isolate what the process split costs. Rates are taken from each run's `metrics.csv`
+//! to isolate what the process split costs; then universal MAPPO at its defaults with the
+//! default 2 actors, beside MAUPG's 2-actor row (env steps/s, learner time per env step). Rates are taken from each run's `metrics.csv`
 //! after a warm-up (learning starts at 25 600 env steps), peak RSS from /proc, sampled every 50 ms while it runs.
 
 use super::{rss_mb, Opts, Part};
@@ -41,7 +42,11 @@ fn metrics_window(path: &Path, from_s: f64) -> Result<(f64, f64, f64)> {
 
 /// One configuration: `actors = None` is the serial mode.
 fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) -> Result<Value> {
-    let name = actors.map(|n| format!("actors-{n}")).unwrap_or_else(|| "serial".into());
+    let name = format!(
+        "{}{}",
+        if cfg.algo == "maupg" { String::new() } else { format!("{}-", cfg.algo) },
+        actors.map(|n| format!("actors-{n}")).unwrap_or_else(|| "serial".into())
+    );
     let run = dir.join(&name);
     let cfg_path = dir.join(format!("{name}.toml"));
     let mut c = cfg.clone();
@@ -92,15 +97,24 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         bail!("{name}: train failed: {}", String::from_utf8_lossy(&out.stderr));
     }
     let (env_s, upd_s, _) = metrics_window(&run.join("metrics.csv"), budget_s * 0.4)?;
-    let (dropped, sent) = if actors.is_some() {
+    let (dropped, sent, learner_s_per_step) = if actors.is_some() {
         let s: Value = serde_json::from_str(&std::fs::read_to_string(run.join("summary.json"))?)?;
-        (s["batches_dropped"].as_u64().unwrap_or(0), s["batches_sent"].as_u64().unwrap_or(0))
+        let busy = s["learner"]["update_busy_s"].as_f64().unwrap_or(0.0);
+        let steps = s["learner"]["env_steps_received"].as_f64().unwrap_or(0.0);
+        (
+            s["batches_dropped"].as_u64().unwrap_or(0),
+            s["batches_sent"].as_u64().unwrap_or(0),
+            if steps > 0.0 { busy / steps } else { 0.0 },
+        )
     } else {
-        (0, 0)
+        (0, 0, 0.0)
     };
     let ratio = if env_s > 0.0 { upd_s * cfg.learn.batch_size as f64 / env_s } else { 0.0 };
     Ok(json!({
         "config": name,
+        "algo": cfg.algo,
+        // Learner seconds in updates per env step received, over the whole run.
+        "learner_s_per_env_step": learner_s_per_step,
         "actors": actors,
         "env_steps_per_s": env_s,
         "updates_per_s": upd_s,
@@ -128,6 +142,8 @@ pub fn run(o: Opts) -> Result<Part> {
         cfg.learn.batch_size = 64;
         cfg.learn.learning_starts = 256;
         cfg.learn.hidden = 16;
+        cfg.ppo.rollout = 256;
+        cfg.ppo.epochs = 2;
         (5.0, &ACTORS[..2])
     } else {
         (30.0, &ACTORS)
@@ -137,7 +153,18 @@ pub fn run(o: Opts) -> Result<Part> {
         rows.push(measure(&dir, &cfg, Some(n), budget)?);
     }
     let serial = measure(&dir, &cfg, None, budget)?;
+    // Universal MAPPO at its defaults (the MAPPO paper's MPE values), the default process
+    // layout (2 actors), beside MAUPG's row of the same layout above.
+    let mappo_cfg = TrainConfig { algo: "mappo".into(), ..cfg.clone() };
+    let mappo = measure(&dir, &mappo_cfg, Some(TrainConfig::default().actors), budget)?;
     let _ = std::fs::remove_dir_all(&dir);
+    let maupg_same = rows
+        .iter()
+        .find(|r| r["actors"].as_u64() == Some(TrainConfig::default().actors as u64))
+        .cloned()
+        .unwrap_or(Value::Null);
+    let rate = |r: &Value| r["env_steps_per_s"].as_f64().unwrap_or(0.0);
+    let mappo_vs_maupg = rate(&mappo) / rate(&maupg_same).max(1e-9);
     let best = rows.iter().filter_map(|r| r["env_steps_per_s"].as_f64()).fold(0.0, f64::max);
     let with_most = rows.last().and_then(|r| r["env_steps_per_s"].as_f64()).unwrap_or(0.0);
     let fmt_row = |r: &Value| {
@@ -168,6 +195,28 @@ pub fn run(o: Opts) -> Result<Part> {
         ),
         sizes.last().unwrap_or(&0),
         100.0 * with_most / best.max(1e-9),
+    ) + &format!(
+        "\ne2e by algorithm, {} actors, {budget:.0} s each (MAUPG at the reference config, MAPPO at \
+         its defaults: rollout {} team steps, {} epochs x {} minibatch)\n{}\
+         MAPPO trains on {mappo_vs_maupg:.2}x MAUPG's env steps per second\n",
+        TrainConfig::default().actors,
+        cfg.ppo.rollout,
+        cfg.ppo.epochs,
+        cfg.ppo.minibatches,
+        table::render(
+            &["algo", "env steps/s", "learner ms per 1000 env steps", "learner RSS MB"],
+            &[&maupg_same, &mappo]
+                .iter()
+                .map(|r| {
+                    vec![
+                        r["algo"].as_str().unwrap_or("").to_string(),
+                        format!("{:.0}", rate(r)),
+                        format!("{:.1}", 1e6 * r["learner_s_per_env_step"].as_f64().unwrap_or(0.0)),
+                        format!("{:.0}", r["learner_rss_mb"].as_f64().unwrap_or(0.0)),
+                    ]
+                })
+                .collect::<Vec<_>>()
+        ),
     );
     Ok(Part {
         key: "e2e",
@@ -178,6 +227,8 @@ pub fn run(o: Opts) -> Result<Part> {
             "runs": rows,
             "serial": serial,
             "most_actors_vs_best": with_most / best.max(1e-9),
+            "mappo": mappo,
+            "mappo_vs_maupg_env_steps": mappo_vs_maupg,
         }),
         table,
     })

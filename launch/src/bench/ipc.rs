@@ -28,6 +28,7 @@ fn layout() -> NetLayout {
         act_dim: ACT_DIM,
         hidden: 64,
         shared: false,
+        critic: bodyguard_shared::Critic::Q,
     }
 }
 

@@ -110,6 +110,7 @@ pub fn run(o: Opts) -> Result<Part> {
         act_dim: ACT_DIM,
         hidden: 64,
         shared: false,
+        critic: bodyguard_shared::Critic::Q,
     };
     let (default, why) = resolve(LearnConfig::default().precision);
     let (_, auto_why) = resolve(Precision::Auto);

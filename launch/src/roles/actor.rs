@@ -1,6 +1,7 @@
 //! The actor role. Per step: take the newest weights if any arrived, one batched policy
-//! forward for all K envs and 4 bodyguards (exploring by Gumbel-softmax sampling), one
-//! `VecEnv` step, and the K transitions written into one loaned iceoryx2 sample.
+//! forward for all K envs and 4 bodyguards (exploring: Gumbel-softmax samples for MADDPG,
+//! categorical draws with their log-probabilities for MAPPO), one `VecEnv` step, and the K
+//! transition rows written into one loaned iceoryx2 sample.
 
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
@@ -9,6 +10,8 @@ use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::maddpg::act_with;
 use bodyguard_learner::nets::StackedMlp;
+use bodyguard_learner::ppo::{act_categorical, acting_rng};
+use bodyguard_learner::serial::write_rows;
 use bodyguard_shared::ipc::{
     self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
 };
@@ -60,36 +63,13 @@ fn make_env(
     v
 }
 
-/// Write one VecEnv step as transition rows into `buf` (`[K][row_len]`, as many whole rows as
-/// fit): `obs | action | reward | next obs (the terminal one where an episode ended) |
-/// terminal flag (goal reached; a time limit is not terminal)`.
-pub fn write_rows(
-    buf: &mut [f32],
-    obs_dim: usize,
-    prev: &[f32],
-    actions: &[f32],
-    out: &bodyguard_actor::env::StepOut<'_>,
-) {
-    let row = wire::row_len(N_GUARDS, obs_dim, ACT_DIM);
-    let (o, ar) = (N_GUARDS * obs_dim, N_GUARDS * ACT_DIM);
-    for (e, r) in buf.chunks_exact_mut(row).enumerate() {
-        let next = if out.dones[e] { out.final_obs } else { out.obs };
-        r[..o].copy_from_slice(&prev[e * o..(e + 1) * o]);
-        r[o..o + ar].copy_from_slice(&actions[e * ar..(e + 1) * ar]);
-        r[o + ar..o + ar + N_GUARDS]
-            .copy_from_slice(&out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
-        r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS].copy_from_slice(&next[e * o..(e + 1) * o]);
-        let terminal = out.endings[e] == bodyguard_actor::Ending::GoalReached;
-        r[row - 1] = if terminal { 1.0 } else { 0.0 };
-    }
-}
-
 /// Run until stopped (control message or SIGINT/SIGTERM).
 pub fn run(a: ActorArgs) -> Result<()> {
     wire::quiet_logs();
     bodyguard_learner::init_torch_threads();
     let (cfg, spec) = load_run_config(&a.config)?;
     let layout = spec.layout();
+    let rl = spec.rows();
     let mut scenarios = parse_scenarios(&a.scenarios)?;
     let k = cfg.envs_per_actor;
     let sizing = wire::Sizing { actors: cfg.actors };
@@ -97,7 +77,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
     let publisher = tx
         .publisher_builder()
-        .initial_max_slice_len(k * wire::row_len(N_GUARDS, layout.obs_dim, ACT_DIM))
+        .initial_max_slice_len(k * rl.len())
         .backpressure_strategy(wire::BACKPRESSURE)
         .create()
         .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
@@ -169,9 +149,13 @@ pub fn run(a: ActorArgs) -> Result<()> {
     // checkpoint, so its weights are taken whatever their version.
     let mut weights_epoch = u64::MAX;
     let d = layout.obs_dim;
-    let row = wire::row_len(N_GUARDS, d, ACT_DIM);
+    let row = rl.len();
     let mut prev = vec![0.0f32; k * N_GUARDS * d];
     let mut actions = vec![0.0f32; k * N_GUARDS * ACT_DIM];
+    // On-policy: the log-probability of each guard's draw (a scripted behaviour's actions are
+    // one-hot-free floats; their rows carry log 1 = 0 and are only for exercising the pipe).
+    let mut logp = vec![0.0f32; k * N_GUARDS];
+    let mut rng = acting_rng(seed);
 
     let mut st = StatusMsg {
         role: wire::ROLE_ACTOR,
@@ -258,6 +242,15 @@ pub fn run(a: ActorArgs) -> Result<()> {
             prev.copy_from_slice(venv.obs());
             match scripted.as_mut() {
                 Some(c) => c.act(venv, &mut actions),
+                None if rl.on_policy => act_categorical(
+                    &policy,
+                    &layout,
+                    &prev,
+                    true,
+                    &mut rng,
+                    &mut actions,
+                    &mut logp,
+                ),
                 None => act_with(
                     &policy,
                     &layout,
@@ -285,7 +278,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 generation: a.generation,
             };
             let buf = sample.payload_mut();
-            write_rows(buf, d, &prev, &actions, &out);
+            write_rows(&rl, &mut buf[..], &prev, &actions, &logp, &out);
             if fault == "nan" {
                 buf[0] = f32::NAN;
             }

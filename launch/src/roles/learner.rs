@@ -1,16 +1,18 @@
 //! The learner role: drain every transition batch the actors published (checking layout,
-//! sequence and values), keep sampled transitions at `replay_ratio` times the env steps
-//! received, broadcast the actor weights every `publish_every` updates, checkpoint every
-//! `checkpoint_every_s` and at exit.
+//! sequence and values), update when due (MADDPG: sampled transitions kept at
+//! `replay_ratio` times the env steps received; MAPPO: a full rollout, rows from a policy
+//! beyond `ppo.max_policy_lag` dropped), broadcast the actor weights every `publish_every`
+//! updates (every round for MAPPO), checkpoint every `checkpoint_every_s` and at exit.
 
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
 use bodyguard_learner::checkpoint;
-use bodyguard_learner::maddpg::{DiagSum, Maddpg};
-use bodyguard_learner::replay::{Replay, Transition};
+use bodyguard_learner::learn::{Learner, Pushed};
+use bodyguard_learner::maddpg::DiagSum;
+use bodyguard_learner::ppo::stream_key;
 use bodyguard_learner::serial::{meta_for, TrainSpec};
 use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
-use bodyguard_shared::{Budget, ACT_DIM, N_GUARDS};
+use bodyguard_shared::Budget;
 use clap::Parser;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -85,45 +87,42 @@ fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64
     gap
 }
 
-/// One update on a sampled batch; a non-finite loss skips it (counted), and a streak of
-/// [`MAX_NONFINITE_STREAK`] ends the learner with an error.
-fn update(
-    m: &mut Maddpg,
-    replay: &mut Replay,
-    st: &mut StatusMsg,
-    streak: &mut u64,
-    diag: &mut DiagSum,
-) -> Result<()> {
+/// One step of work (an update on a sampled batch, or one minibatch step of a MAPPO round);
+/// a non-finite loss skips the update (counted), and a streak of [`MAX_NONFINITE_STREAK`] ends the learner with an error.
+fn update(m: &mut Learner, st: &mut StatusMsg, streak: &mut u64, diag: &mut DiagSum) -> Result<()> {
     let t0 = Instant::now();
-    let b = replay.sample(m.cfg.batch_size);
-    let u = m.update(&b);
+    let u = m.step();
     st.busy_s += t0.elapsed().as_secs_f64();
+    let Some(u) = u else {
+        return Ok(()); // a MAPPO round goes on
+    };
     diag.add(&u);
     if u.applied {
         *streak = 0;
         return Ok(());
     }
     *streak += 1;
-    if m.skipped <= 10 || m.skipped.is_multiple_of(100) {
-        eprintln!("learner: skipped an update with a non-finite loss ({} so far)", m.skipped);
+    let skipped = m.skipped();
+    if skipped <= 10 || skipped.is_multiple_of(100) {
+        eprintln!("learner: skipped an update with a non-finite loss ({skipped} so far)");
     }
     if *streak >= MAX_NONFINITE_STREAK {
         bail!(
             "{MAX_NONFINITE_STREAK} updates in a row had non-finite losses after update {}: the \
-             training diverged (try a lower learn.lr); the last checkpoint is kept",
-            m.updates
+             training diverged (try a lower learning rate); the last checkpoint is kept",
+            m.version()
         );
     }
     Ok(())
 }
 
 /// Checkpoint with the learner's counters.
-fn save(a: &LearnerArgs, spec: &TrainSpec, m: &Maddpg, st: &StatusMsg, wall_s: f64) -> Result<()> {
-    let mut meta = meta_for(spec, m, st.env_steps, wall_s);
+fn save(a: &LearnerArgs, spec: &TrainSpec, m: &Learner, st: &StatusMsg, wall_s: f64) -> Result<()> {
+    let mut meta = meta_for(spec, m.nets(), st.env_steps, wall_s);
     meta.batches_received = st.batches;
     meta.env_steps_by_scenario = st.per_scenario.to_vec();
     meta.epoch = a.epoch;
-    checkpoint::save(&a.run_dir, m, &meta)?;
+    checkpoint::save(&a.run_dir, m.nets(), &meta)?;
     Ok(())
 }
 
@@ -159,13 +158,15 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         .create()
         .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
 
-    let mut m = Maddpg::new(layout, cfg.learn.clone(), cfg.seed);
+    // The replay buffer is not checkpointed: it refills, and updates wait for
+    // `learning_starts` transitions again. Its sampling stream differs per incarnation.
+    let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));
     let mut st = StatusMsg { role: wire::ROLE_LEARNER, epoch: a.epoch, ..StatusMsg::default() };
     let mut diag = DiagSum::default();
     // Time trained by earlier incarnations (resume, restart).
     let mut wall_before = 0.0;
     if a.resume {
-        let meta = checkpoint::resume(&a.run_dir, &mut m)?;
+        let meta = m.resume(&a.run_dir)?;
         st.env_steps = meta.env_steps;
         st.batches = meta.batches_received;
         for (d, s) in st.per_scenario.iter_mut().zip(&meta.env_steps_by_scenario) {
@@ -181,27 +182,18 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         Budget::EnvSteps(n) => n,
         Budget::Seconds(_) => u64::MAX,
     };
-    // The replay buffer is not checkpointed: it refills, and updates wait for
-    // `learning_starts` transitions again. Its sampling stream differs per incarnation.
-    let mut replay = Replay::new(
-        cfg.learn.replay_capacity,
-        N_GUARDS,
-        layout.obs_dim,
-        ACT_DIM,
-        cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)),
-    );
     let hash = layout.hash();
-    let row = wire::row_len(N_GUARDS, layout.obs_dim, ACT_DIM);
-    let (o, ar) = (N_GUARDS * layout.obs_dim, N_GUARDS * ACT_DIM);
+    let rl = spec.rows();
+    let row = rl.len();
 
-    let publish = |m: &Maddpg| -> Result<()> {
-        let flat = m.actor.to_flat();
+    let publish = |m: &Learner| -> Result<()> {
+        let flat = m.actor().to_flat();
         let mut s = weights
             .loan_slice(flat.len())
             .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
         *s.user_header_mut() = WeightsHeader {
             layout_hash: hash,
-            version: m.updates,
+            version: m.version(),
             len: flat.len() as u64,
             epoch: a.epoch,
         };
@@ -212,22 +204,22 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     publish(&m)?;
 
     // Env steps each actor may run ahead of what has arrived here: a few of its batches, plus
-    // two updates' worth at the replay ratio.
+    // two updates' worth at the replay ratio (MADDPG) or its share of a rollout (MAPPO).
     let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
-    let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios
-        + (2.0 * cfg.learn.batch_size as f64 / cfg.learn.replay_ratio) as u64;
+    let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios + m.headroom(cfg.actors);
     // Credit counts in each actor's own batch sequence numbers (from the headers), so the two
     // sides can never disagree about a base: an actor may send batch `seq` while
     // `seq < allow`. Until a batch of an actor's current generation has arrived, it is not
     // limited (u64::MAX).
-    let headroom_batches = headroom.div_ceil(cfg.envs_per_actor as u64).max(1);
+    // Never more in flight than half the learner's receive buffer holds, so a learner busy
+    // with an update does not lose batches to a full buffer.
+    let headroom_batches =
+        headroom.div_ceil(cfg.envs_per_actor as u64).clamp(1, wire::TRANSITION_BUFFER as u64 / 2);
     let mut grant = CreditMsg { epoch: a.epoch, ..CreditMsg::default() };
     let mut next_seq_of = [u64::MAX; wire::MAX_ACTORS];
     grant.allow.fill(u64::MAX);
     let _ = credit.send_copy(grant);
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
-    // Every update attempt (applied or skipped) sampled one batch.
-    let mut sampled = (m.updates + m.skipped) * cfg.learn.batch_size as u64;
     let mut nonfinite_streak = 0u64;
     // Rejected batches by reason (the first few of each are logged).
     let mut rejections: HashMap<Reject, u64> = HashMap::new();
@@ -236,7 +228,8 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let mut last_status = Instant::now();
     let mut last_ckpt = Instant::now();
     let mut last_credit = Instant::now();
-    let batch = cfg.learn.batch_size as u64;
+    // MAPPO publishes every round: rows of older policies are dropped beyond the lag.
+    let publish_every = if spec.algo.on_policy() { 1 } else { cfg.publish_every };
     while node.wait(Duration::ZERO).is_ok() {
         let mut got = 0;
         while let Ok(Some(sample)) = transitions.receive() {
@@ -267,17 +260,21 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             // An env-step budget is exact: rows past it are not trained on.
             let take = (h.rows as u64).min(budget_steps.saturating_sub(st.env_steps)) as usize;
             st.over_budget += h.rows as u64 - take as u64;
-            let p = &p[..take * row];
-            for r in p.chunks_exact(row) {
-                replay.push(&Transition {
-                    obs: &r[..o],
-                    act: &r[o..o + ar],
-                    rew: &r[o + ar..o + ar + N_GUARDS],
-                    next_obs: &r[o + ar + N_GUARDS..2 * o + ar + N_GUARDS],
-                    terminal: r[row - 1] > 0.5,
-                    scenario: h.scenario as u8,
-                });
-            }
+            let stream = stream_key(h.actor_id, h.generation, h.scenario);
+            let pushed = if take == 0 {
+                Pushed::default()
+            } else {
+                m.push_batch(
+                    &rl,
+                    stream,
+                    h.seq,
+                    h.policy_version,
+                    h.scenario as u8,
+                    &p[..take * row],
+                )
+            };
+            st.stale += pushed.stale;
+            let take = pushed.accepted as usize;
             st.env_steps += take as u64;
             let i = h.actor_id as usize;
             if i < wire::MAX_ACTORS {
@@ -289,12 +286,11 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             }
         }
         let mut ran = 0;
-        while ran < UPDATES_PER_POLL && cfg.learn.update_due(sampled, st.env_steps, replay.len()) {
-            update(&mut m, &mut replay, &mut st, &mut nonfinite_streak, &mut diag)?;
-            sampled += batch;
+        while ran < UPDATES_PER_POLL && m.due(st.env_steps) {
+            update(&mut m, &mut st, &mut nonfinite_streak, &mut diag)?;
             ran += 1;
         }
-        let behind = cfg.learn.update_due(sampled, st.env_steps, replay.len());
+        let behind = m.throttle(st.env_steps);
         // Grants go out when something changed, and at least every 200 ms: a grant lost on
         // the way (a Zenoh bridge across a cut link) must not leave an actor waiting forever.
         if got > 0 || ran > 0 || last_credit.elapsed() >= Duration::from_millis(200) {
@@ -309,16 +305,16 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             }
             let _ = credit.send_copy(grant);
         }
-        if m.updates >= last_published + cfg.publish_every {
+        if m.version() >= last_published + publish_every {
             publish(&m)?;
-            last_published = m.updates;
+            last_published = m.version();
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             // A window without updates repeats the last diagnostics it had.
             st.diag = diag.latest();
-            st.version = m.updates;
-            st.skipped = m.skipped;
-            st.replay_len = replay.len() as u64;
+            st.version = m.version();
+            st.skipped = m.skipped();
+            st.replay_len = m.held() as u64;
             st.uptime_s = started.elapsed().as_secs_f64();
             let _ = status.send_copy(st);
             last_status = Instant::now();
@@ -340,23 +336,21 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // The updates the env steps received are owed (a bounded few: credit keeps actors within
     // two updates of the ratio), so a stopped-and-resumed run does as many as an unbroken one.
     let drain = Instant::now();
-    while cfg.learn.update_due(sampled, st.env_steps, replay.len())
-        && drain.elapsed() < Duration::from_secs(2)
-    {
-        update(&mut m, &mut replay, &mut st, &mut nonfinite_streak, &mut diag)?;
-        sampled += batch;
+    while m.due(st.env_steps) && drain.elapsed() < Duration::from_secs(2) {
+        update(&mut m, &mut st, &mut nonfinite_streak, &mut diag)?;
     }
     save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
     st.diag = diag.latest();
-    st.version = m.updates;
-    st.skipped = m.skipped;
-    st.replay_len = replay.len() as u64;
+    st.version = m.version();
+    st.skipped = m.skipped();
+    st.replay_len = m.held() as u64;
     st.final_msg = 1;
     st.uptime_s = started.elapsed().as_secs_f64();
     let _ = status.send_copy(st);
     eprintln!(
         "learner: stopped after {} updates, {} env steps received; checkpoint written",
-        m.updates, st.env_steps
+        m.version(),
+        st.env_steps
     );
     Ok(())
 }

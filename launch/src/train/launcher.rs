@@ -582,6 +582,8 @@ fn write_summary(
             "replay_len": l.replay_len,
             "env_steps_by_scenario": per,
             "rows_over_budget_or_after_stop": l.over_budget,
+            // On-policy: rows whose acting policy was beyond `ppo.max_policy_lag`.
+            "rows_stale_dropped": l.stale,
             "epoch": l.epoch,
             "final": l.final_msg == 1,
         },

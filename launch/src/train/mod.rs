@@ -194,8 +194,8 @@ fn metrics_row(
     metrics.row(&metrics::Row {
         wall_s: wall,
         env_steps: t.env_steps,
-        updates: t.algo.updates,
-        replay_len: t.replay.len() as u64,
+        updates: t.learner.version(),
+        replay_len: t.learner.held() as u64,
         dropped: 0,
         diag: &diag,
         recent: &t.recent,
@@ -241,14 +241,14 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
                     "[{wall:6.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  recent RT: {}",
                     t.env_steps,
                     (t.env_steps - last_steps) as f64 / dt,
-                    t.algo.updates,
-                    (t.algo.updates - last_updates) as f64 / dt,
+                    t.learner.version(),
+                    (t.learner.version() - last_updates) as f64 / dt,
                     rt_str.join(", ")
                 );
             }
             last_report = wall;
             last_steps = t.env_steps;
-            last_updates = t.algo.updates;
+            last_updates = t.learner.version();
         }
         if wall - last_ckpt >= cfg.checkpoint_every_s {
             t.save(&run.dir, wall)?;
@@ -263,8 +263,8 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
             "trained {:.0}s: {} env steps, {} updates ({} skipped); checkpoint in {}",
             wall,
             t.env_steps,
-            t.algo.updates,
-            t.algo.skipped,
+            t.learner.version(),
+            t.learner.skipped(),
             run.dir.join("checkpoints").display()
         );
     }
