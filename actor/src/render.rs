@@ -280,6 +280,20 @@ fn draw(c: &mut Canvas, s: &Scene, sim: &SimConfig, label: &str, rt: f32) {
     c.rect(6, 18, 6 + bar_w, 24, BAR);
 }
 
+/// One frame of `scene` as [`render_episode`] draws it (header `label`, step, `rt`), as RGB
+/// bytes, row-major: `(height, width, pixels)`. What Python's `render_mode="rgb_array"`
+/// returns, so its frames are the GIF's.
+pub fn frame_rgb(scene: &Scene, sim: &SimConfig, label: &str, rt: f32) -> (usize, usize, Vec<u8>) {
+    let mut c = Canvas::new(VIEW, VIEW + HEADER);
+    draw(&mut c, scene, sim, label, rt);
+    let pal = palette();
+    let mut rgb = Vec::with_capacity(c.px.len() * 3);
+    for &i in &c.px {
+        rgb.extend_from_slice(&pal[i as usize * 3..i as usize * 3 + 3]);
+    }
+    (c.h, c.w, rgb)
+}
+
 /// Summary of a rendered episode.
 #[derive(Debug, Clone, Copy)]
 pub struct RenderSummary {
