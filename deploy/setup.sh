@@ -33,13 +33,51 @@ else
 fi
 
 # The tests' Python packages, in a virtual environment under target/ (never the system's):
-# TensorBoard, whose own reader must load the event files a run writes.
+# TensorBoard, whose own reader must load the event files a run writes; PettingZoo, Gymnasium
+# and NumPy, which the Python package (python/, `bodyguard_env`) is tested against; maturin,
+# which builds it. Pinned, so every machine tests against the same versions.
 VENV=target/py
-PY_PACKAGES=(tensorboard==2.18.0)
-if ! "$VENV/bin/python" -c "import tensorboard" >/dev/null 2>&1; then
-    say "making $VENV with ${PY_PACKAGES[*]}"
+PY_PACKAGES=(tensorboard==2.18.0 numpy==2.4.6 gymnasium==1.4.0 pettingzoo==1.28.0 maturin==1.16.0)
+if [ ! -x "$VENV/bin/python" ]; then
+    say "making $VENV"
     /usr/bin/env python3 -m venv "$VENV"
-    "$VENV/bin/pip" install -q --disable-pip-version-check "${PY_PACKAGES[@]}"
+fi
+# `pip freeze` lists what is installed as name==version: install only what is not there.
+installed="$("$VENV/bin/python" -m pip freeze --disable-pip-version-check 2>/dev/null | tr 'A-Z_' 'a-z-')"
+want=()
+for p in "${PY_PACKAGES[@]}"; do
+    grep -qx "$(printf '%s' "$p" | tr 'A-Z_' 'a-z-')" <<<"$installed" || want+=("$p")
+done
+if ((${#want[@]})); then
+    say "installing ${want[*]} into $VENV"
+    "$VENV/bin/pip" install -q --disable-pip-version-check "${want[@]}"
 else
     say "python packages present ($VENV)"
+fi
+
+# The Python package itself, built by maturin (release) into the same environment as an
+# editable install: python/bodyguard_env/ plus the compiled bodyguard_env/_core*.so. Rebuilt
+# when a Rust source, manifest or the lock file it is built from is newer than the last build
+# (a no-op build would still cost cargo's and pip's start-up).
+STAMP="$VENV/.bodyguard_env.stamp"
+stale=""
+if [ ! -f "$STAMP" ] || ! "$VENV/bin/python" -c "import bodyguard_env" >/dev/null 2>&1; then
+    stale=yes
+elif [ -n "$(find python actor shared Cargo.toml Cargo.lock -newer "$STAMP" \
+        \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock \) -print -quit)" ]; then
+    stale=yes
+fi
+if [ -n "$stale" ]; then
+    say "building the Python package (maturin develop --release) into $VENV"
+    touch "$STAMP.new"
+    log="$VENV/maturin.log"
+    if ! VIRTUAL_ENV="$PWD/$VENV" "$VENV/bin/maturin" develop --release -m python/Cargo.toml \
+        >"$log" 2>&1; then
+        cat "$log" >&2
+        say "building the Python package failed (log: $log)"
+        exit 1
+    fi
+    mv "$STAMP.new" "$STAMP"
+else
+    say "python package bodyguard_env up to date ($VENV)"
 fi
