@@ -1,0 +1,209 @@
+//! The Python package (`bodyguard_env`, built from python/ into the virtual environment
+//! `target/py` by `deploy/setup.sh`): its own checks (PettingZoo's API and seed tests on
+//! every scenario, the VecEnv's arrays, seeding, errors, the GIL), and what it must share
+//! with the `bodyguard` binary: evaluation figures (QLB, random, none) bit for bit, error
+//! messages, the rendered frames. The README's Python examples and the benchmark run too.
+
+use bodyguard_tests::{bin, run_ok, temp_dir, venv_python};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// The venv's Python, in the workspace root, once `bodyguard_env` imports there.
+fn python() -> Command {
+    let py = venv_python();
+    let probe = Command::new(&py).args(["-c", "import bodyguard_env"]).output().expect("spawn");
+    assert!(
+        probe.status.success(),
+        "bodyguard_env does not import in target/py: run ./deploy/setup.sh (it builds python/ \
+         into the virtual environment)\n{}",
+        String::from_utf8_lossy(&probe.stderr)
+    );
+    let mut c = Command::new(py);
+    c.current_dir(root());
+    c
+}
+
+/// Run `cmd`; on failure show both streams (the Python scripts report on stdout).
+fn run_script(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("spawn");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed ({}):\n{text}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+fn stderr_of_failing(cmd: &mut Command) -> String {
+    let out: Output = cmd.output().expect("spawn");
+    assert!(!out.status.success(), "{cmd:?} should have failed");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// `python python/tests/check.py`: PettingZoo's `parallel_api_test`, `parallel_seed_test`,
+/// `seed_test` and `api_test` on every scenario, and the package's own checks.
+#[test]
+fn python_package_checks_pass() {
+    let out = run_script(python().arg("python/tests/check.py"));
+    println!("{out}");
+    assert!(out.contains(" passed, 0 failed"), "{out}");
+    assert!(out.contains("ok   check_pettingzoo_parallel_api_test_every_scenario"), "{out}");
+    assert!(out.contains("ok   check_pettingzoo_seed_tests_every_scenario"), "{out}");
+}
+
+/// QLB, random and none evaluated from Python (VecEnv; QLB also through the PettingZoo env
+/// and another number of envs) give `bodyguard eval`'s rows exactly.
+#[test]
+fn python_evaluation_gives_bodyguard_evals_figures_exactly() {
+    let dir = temp_dir("py-eval");
+    let rows = run_ok(bin("bodyguard").args([
+        "eval",
+        "--controller",
+        "qlb,random,none",
+        "--scenario",
+        "all",
+        "--episodes",
+        "12",
+        "--seed",
+        "5",
+        "--json",
+    ]));
+    let path = dir.join("rows.json");
+    std::fs::write(&path, rows).expect("write rows");
+    let out = run_script(python().arg("python/tests/match_eval.py").arg(&path).arg("5"));
+    println!("{out}");
+    assert!(out.contains("16 passed, 0 failed"), "{out}");
+}
+
+/// An unknown scenario and bad config keys or values raise Python exceptions whose
+/// messages are the ones the CLI prints.
+#[test]
+fn python_errors_carry_the_cli_messages() {
+    let dir = temp_dir("py-errors");
+    let unknown = dir.join("unknown.toml");
+    std::fs::write(&unknown, "bogus = 1\n").expect("write");
+    let range = dir.join("range.toml");
+    std::fs::write(&range, "[street]\nvicsek_eta = -1.0\n").expect("write");
+    let script = r#"
+import json, sys, bodyguard_env as be
+def msg(f):
+    try:
+        f()
+    except ValueError as e:
+        return type(e).__name__, str(e)
+    raise SystemExit("no error")
+print(json.dumps([
+    msg(lambda: be.VecEnv("mall", 1)),
+    msg(lambda: be.parallel_env("mall")),
+    msg(lambda: be.VecEnv("street", 1, config=sys.argv[1])),
+    msg(lambda: be.parallel_env("street", config=sys.argv[2])),
+    msg(lambda: be.VecEnv("street", 1, config={"street": {"vicsek_eta": -1.0}})),
+    msg(lambda: be.VecEnv("street", 1, config={"bogus": 1})),
+]))
+"#;
+    let out = run_script(python().arg("-c").arg(script).arg(&unknown).arg(&range));
+    let got: Vec<(String, String)> = serde_json::from_str(&out).expect("JSON");
+    let cli = |args: &[&str]| stderr_of_failing(bin("bodyguard").args(args));
+    let scenario = cli(&["eval", "--scenario", "mall", "--episodes", "1"]);
+    let with_config = |f: &Path| {
+        cli(&["eval", "--scenario", "street", "--episodes", "1", "--config", f.to_str().unwrap()])
+    };
+    let (key, value) = (with_config(&unknown), with_config(&range));
+    let want = [
+        ("UnknownScenario", &scenario),
+        ("UnknownScenario", &scenario),
+        ("ConfigError", &key),
+        ("ConfigError", &value),
+        ("ConfigError", &value),
+    ];
+    for ((kind, msg), (want_kind, stderr)) in got.iter().zip(want) {
+        assert_eq!(kind, want_kind);
+        assert!(msg.len() > 20 && stderr.contains(msg.as_str()), "{msg:?} not in CLI's {stderr:?}");
+    }
+    assert!(scenario.contains("unknown scenario `mall`; valid scenarios: random-landmark"));
+    assert!(key.contains("unknown field `bogus`"), "{key}");
+    assert!(value.contains("invalid config value `street.vicsek_eta`"), "{value}");
+    // A dict has no file name, but the parser's message is the file's.
+    let (kind, dict_msg) = &got[5];
+    assert_eq!(kind, "ConfigError");
+    let tail = |m: &str| m[m.find("unknown field").expect("parser message")..].trim().to_string();
+    assert_eq!(tail(dict_msg), tail(&key));
+}
+
+/// `render_mode="rgb_array"` frames are the frames of `bodyguard render --every 1`'s GIF.
+#[test]
+fn python_rgb_frames_are_bodyguard_renders_frames() {
+    let dir = temp_dir("py-render");
+    for scenario in ["street", "pie-in-the-face"] {
+        let gif_path = dir.join(format!("{scenario}.gif"));
+        run_ok(
+            bin("bodyguard")
+                .args(["render", "--scenario", scenario, "--controller", "qlb"])
+                .args(["--seed", "2", "--every", "1", "--out", gif_path.to_str().unwrap()]),
+        );
+        let frames = 30;
+        let raw = dir.join(format!("{scenario}.rgb"));
+        let script = r#"
+import sys, numpy as np, bodyguard_env as be
+scenario, n, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+e = be.parallel_env(scenario, seed=2, render_mode="rgb_array", render_label=f"{scenario} qlb")
+e.reset()
+frames = [e.render()]
+while len(frames) < n:
+    e.step(be.qlb_actions(e))
+    frames.append(e.render())
+np.stack(frames).tofile(out)
+"#;
+        run_script(python().arg("-c").arg(script).arg(scenario).arg(frames.to_string()).arg(&raw));
+        let ours = std::fs::read(&raw).expect("frames");
+        let mut opts = gif::DecodeOptions::new();
+        opts.set_color_output(gif::ColorOutput::RGBA);
+        let mut dec = opts.read_info(std::fs::File::open(&gif_path).expect("gif")).expect("gif");
+        let (w, h) = (dec.width() as usize, dec.height() as usize);
+        assert_eq!(ours.len(), frames * w * h * 3, "Python frames are {h}x{w} RGB");
+        for (i, want) in ours.chunks_exact(w * h * 3).enumerate() {
+            let f = dec.read_next_frame().expect("decode").expect("a frame");
+            assert_eq!((f.width as usize, f.height as usize), (w, h));
+            let rgb: Vec<u8> = f.buffer.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
+            assert!(rgb == want, "{scenario}: frame {i} differs from the GIF's");
+        }
+    }
+}
+
+/// The ```python blocks of the README's Python section run as they stand.
+#[test]
+fn readme_python_examples_run() {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let start = readme.find("\n## Python\n").expect("a `## Python` section in the README");
+    let section = &readme[start + 1..];
+    let section = &section[..section[3..].find("\n## ").map_or(section.len(), |e| e + 3)];
+    let blocks: Vec<&str> = section
+        .split("```python\n")
+        .skip(1)
+        .map(|b| &b[..b.find("```").expect("closed code block")])
+        .collect();
+    assert!(blocks.len() >= 2, "the Python section shows a rollout and a gymnasium-style loop");
+    for code in blocks {
+        let out = run_script(python().arg("-c").arg(code));
+        println!("{out}");
+    }
+}
+
+/// `python/bench.py` runs (tiny sizes; its numbers are for the README, not for a test).
+#[test]
+fn python_benchmark_runs() {
+    let out = run_script(python().args(["python/bench.py", "--quick", "--json"]));
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 8, "4 scenarios x 2 controllers");
+    for r in rows {
+        assert!(r["rust_env_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["python_env_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
+}
