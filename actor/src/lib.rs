@@ -10,6 +10,7 @@ pub mod control;
 pub mod env;
 pub mod eval;
 pub mod geom;
+pub mod policy;
 pub mod qlb;
 pub mod render;
 pub mod scenario;

@@ -124,7 +124,7 @@ struct TrainArgs {
     /// TOML file with the run's configuration (TrainConfig: top-level fields, [learn], [sim]).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// maupg | maddpg
+    /// maupg | maddpg | mappo | ippo (universal MAPPO: shared actor, centralised value; IPPO: local value)
     #[arg(long)]
     algo: Option<String>,
     /// `all` or a comma-separated list of scenario names.
@@ -369,6 +369,7 @@ fn train(a: TrainArgs) -> Result<()> {
     if let Some(v) = a.eval_episodes {
         cfg.eval_episodes = v;
     }
+    cfg.apply_algo_defaults();
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
     let hosts = match &a.hosts {
         Some(p) => {

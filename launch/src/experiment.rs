@@ -237,6 +237,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         }
         let mut cfg = a.cfg.clone();
         cfg.algo = spec.algo.into();
+        cfg.apply_algo_defaults();
         cfg.scenarios = match spec.scenario {
             Some(s) => REGISTRY[s].name.into(),
             None => "all".into(),

@@ -4,7 +4,7 @@
 //! an update is due, so the two modes share every step between a row and an update.
 
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, Checkpointed};
-use crate::maddpg::{act_with, Maddpg, UpdateStats};
+use crate::maddpg::{Maddpg, UpdateStats};
 use crate::nets::StackedMlp;
 use crate::ppo::{act_categorical, Mappo};
 use crate::replay::{Replay, Transition};
@@ -204,23 +204,5 @@ impl Learner {
             }
             Learner::OnPolicy(p) => p.cfg.rollout.div_ceil(actors.max(1)) as u64,
         }
-    }
-}
-
-/// Deterministic actions of a trained actor (evaluation): the softmax of each part
-/// (MADDPG's deterministic policy), or the most likely movement and message (MAPPO).
-pub fn act_deterministic(
-    actor: &StackedMlp,
-    layout: &NetLayout,
-    on_policy: bool,
-    obs: &[f32],
-    actions: &mut [f32],
-) {
-    if on_policy {
-        let mut logp = vec![0.0f32; actions.len() / layout.act_dim];
-        let mut rng = crate::ppo::acting_rng(0);
-        act_categorical(actor, layout, obs, false, &mut rng, actions, &mut logp);
-    } else {
-        act_with(actor, layout, 1.0, obs, false, actions);
     }
 }

@@ -19,76 +19,14 @@
 use crate::adam::{clip_flat_per_agent, flatten, Adam};
 use crate::maddpg::{part_entropies, with_index, UpdateStats};
 use crate::nets::StackedMlp;
+use bodyguard_actor::policy::argmax;
+pub use bodyguard_actor::policy::sample_from_logits;
 use bodyguard_shared::{Critic, NetLayout, PpoConfig, Row, COMM_DIM, MOVE_DIM};
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use std::collections::HashMap;
 use tch::{Kind, Tensor};
-
-/// Index of the largest of `xs` (the first one on ties).
-fn argmax(xs: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &x) in xs.iter().enumerate() {
-        if x > xs[best] {
-            best = i;
-        }
-    }
-    best
-}
-
-/// `log softmax(logits)` into `out`.
-fn log_softmax(logits: &[f32], out: &mut [f32]) {
-    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let lse = m + logits.iter().map(|&x| (x - m).exp()).sum::<f32>().ln();
-    for (o, &x) in out.iter_mut().zip(logits) {
-        *o = x - lse;
-    }
-}
-
-/// One categorical part: draw an index from softmax(`logits`) (or take the most likely one),
-/// write its one-hot into `onehot`, return its log-probability.
-fn draw(logits: &[f32], explore: bool, rng: &mut Pcg64, onehot: &mut [f32]) -> f32 {
-    let mut lp = [0.0f32; 8];
-    let lp = &mut lp[..logits.len()];
-    log_softmax(logits, lp);
-    let i = if explore {
-        let u: f32 = rng.random();
-        let mut acc = 0.0;
-        let mut pick = lp.len() - 1;
-        for (j, &l) in lp.iter().enumerate() {
-            acc += l.exp();
-            if u < acc {
-                pick = j;
-                break;
-            }
-        }
-        pick
-    } else {
-        argmax(logits)
-    };
-    onehot.fill(0.0);
-    onehot[i] = 1.0;
-    lp[i]
-}
-
-/// Actions for every guard from `logits` (`[n][9]`): the one-hot of a movement and a message
-/// drawn from their softmax (or the modes, `explore == false`) into `actions` (`[n][9]`),
-/// the draws' joint log-probabilities into `logp` (`[n]`).
-pub fn sample_from_logits(
-    logits: &[f32],
-    explore: bool,
-    rng: &mut Pcg64,
-    actions: &mut [f32],
-    logp: &mut [f32],
-) {
-    let d = MOVE_DIM + COMM_DIM;
-    for ((l, a), p) in logits.chunks_exact(d).zip(actions.chunks_exact_mut(d)).zip(logp) {
-        let (lm, lc) = l.split_at(MOVE_DIM);
-        let (am, ac) = a.split_at_mut(MOVE_DIM);
-        *p = draw(lm, explore, rng, am) + draw(lc, explore, rng, ac);
-    }
-}
 
 /// The policy's actions for `n` teams (`obs` `[n][agents][obs_dim]`, `actions`
 /// `[n][agents][act_dim]`, `logp` `[n][agents]`): one batched forward, then categorical
@@ -291,6 +229,8 @@ pub struct Mappo {
     pub updates: u64,
     /// Rounds skipped because a loss was not finite.
     pub skipped: u64,
+    /// Rounds ended early by `ppo.target_kl`.
+    pub early_stops: u64,
     /// Steps gathered for the next round.
     pub rollout: Rollout,
     round: Option<Round>,
@@ -323,6 +263,7 @@ impl Mappo {
             value_norm: ValueNorm::default(),
             updates: 0,
             skipped: 0,
+            early_stops: 0,
             rollout: Rollout::default(),
             round: None,
             rng: Pcg64::seed_from_u64(seed ^ 0x5050_0000),
@@ -469,6 +410,14 @@ impl Mappo {
         let (logp, ent, logits) = self.log_probs(&o, &ac);
         let log_ratio = logp.transpose(0, 1) - &olp; // [B, A]
         let ratio = log_ratio.exp();
+        // KL(acting || current), the non-negative estimator E[(r - 1) - log r].
+        let kl = tch::no_grad(|| ((&ratio - 1.0) - &log_ratio).mean(Kind::Float).double_value(&[]));
+        let tk = self.cfg.target_kl;
+        if tk > 0.0 && round.done > 0 && kl > 1.5 * tk {
+            // The policy has moved far enough from the one that acted: end the round here.
+            self.early_stops += 1;
+            return Some(self.finish_round(round));
+        }
         let ent_mean = ent.mean(Kind::Float);
         let policy_loss = -clipped_surrogate_of_ratio(&ratio, &adv_b, clip).mean(Kind::Float)
             - &ent_mean * self.cfg.entropy_coef;
@@ -504,10 +453,9 @@ impl Mappo {
         self.value_opt.step_flat(&mut self.value.flat, &gv);
 
         let (em, ec) = part_entropies(&logits);
-        let (kl, cf) = tch::no_grad(|| {
-            let kl = (-&log_ratio).mean(Kind::Float).double_value(&[]);
+        let cf = tch::no_grad(|| {
             let out = (&ratio - 1.0).abs().gt(clip).to_kind(Kind::Float);
-            (kl, out.mean(Kind::Float).double_value(&[]))
+            out.mean(Kind::Float).double_value(&[])
         });
         let s = &mut round.sum;
         s.actor_loss += pl;
@@ -523,10 +471,15 @@ impl Mappo {
             self.round = Some(round);
             return None;
         }
+        Some(self.finish_round(round))
+    }
+
+    /// End `round`: the version moves on; the means over its steps.
+    fn finish_round(&mut self, round: Round) -> UpdateStats {
         self.updates += 1;
-        let k = round.done as f64;
+        let k = round.done.max(1) as f64;
         let s = round.sum;
-        Some(UpdateStats {
+        UpdateStats {
             critic_loss: s.critic_loss / k,
             actor_loss: s.actor_loss / k,
             q_mean: round.v_mean,
@@ -537,7 +490,7 @@ impl Mappo {
             approx_kl: s.approx_kl / k,
             clip_frac: s.clip_frac / k,
             applied: true,
-        })
+        }
     }
 
     /// A whole update round on the full rollout (every step of [`Mappo::step`]).
@@ -590,10 +543,7 @@ pub fn stream_key(actor: u32, generation: u32, scenario: u32) -> u64 {
     ((actor as u64) << 40) | ((generation as u64) << 8) | scenario as u64
 }
 
-/// A fresh generator for acting (actors and the serial trainer).
-pub fn acting_rng(seed: u64) -> Pcg64 {
-    Pcg64::seed_from_u64(seed ^ 0xAC7_0000)
-}
+pub use bodyguard_actor::policy::acting_rng;
 
 #[cfg(test)]
 mod tests {
@@ -731,28 +681,6 @@ mod tests {
         assert!(!m.stale(5) && !m.stale(4), "current and one behind are trained on");
         assert!(m.stale(3) && m.stale(0));
         assert!(!m.stale(9), "a newer version (a restarted learner) is not stale");
-    }
-
-    #[test]
-    fn sampling_draws_from_the_softmax_and_the_mode_is_deterministic() {
-        let mut rng = acting_rng(1);
-        // Movement strongly prefers index 3, message is uniform.
-        let logits = [0.0f32, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let (mut act, mut lp) = ([0.0f32; 9], [0.0f32; 1]);
-        let mut hits = 0;
-        let mut msg = [0usize; 4];
-        for _ in 0..4000 {
-            sample_from_logits(&logits, true, &mut rng, &mut act, &mut lp);
-            hits += (act[3] == 1.0) as usize;
-            msg[argmax(&act[5..])] += 1;
-            assert_eq!(act.iter().sum::<f32>(), 2.0, "one-hot movement and message");
-        }
-        let p3 = 5f32.exp() / (5f32.exp() + 4.0);
-        assert!((hits as f32 / 4000.0 - p3).abs() < 0.02, "{hits}");
-        assert!(msg.iter().all(|&c| (c as f32 / 4000.0 - 0.25).abs() < 0.03), "{msg:?}");
-        sample_from_logits(&logits, false, &mut rng, &mut act, &mut lp);
-        assert_eq!(act[3], 1.0);
-        assert!((lp[0] - (p3.ln() + 0.25f32.ln())).abs() < 1e-5);
     }
 
     #[test]

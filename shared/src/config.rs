@@ -455,6 +455,9 @@ pub struct PpoConfig {
     pub value_norm: bool,
     /// Team env steps per rollout (one update round of `epochs` x `minibatches` steps).
     pub rollout: usize,
+    /// A round ends early once the KL divergence between the policy that acted and the
+    /// updated one exceeds 1.5 x this (0: never; Stable-Baselines3's `target_kl`).
+    pub target_kl: f64,
     /// Rows whose acting policy is more than this many versions older than the learner's are
     /// dropped (counted as `stale_rows`); the rest enter the clipped ratio with the log-prob
     /// of the policy that acted.
@@ -478,6 +481,7 @@ impl Default for PpoConfig {
             grad_clip: 10.0,
             value_norm: true,
             rollout: 4096,
+            target_kl: 0.0,
             max_policy_lag: 1,
         }
     }
@@ -507,6 +511,7 @@ impl PpoConfig {
             }
         }
         for (key, v) in [
+            ("ppo.target_kl", self.target_kl),
             ("ppo.value_clip", self.value_clip),
             ("ppo.value_coef", self.value_coef),
             ("ppo.entropy_coef", self.entropy_coef),
@@ -569,6 +574,10 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
+    /// The `[sim]` keys the file this came from set ([`TrainConfig::load`]): the keys whose
+    /// per-algorithm defaults ([`TrainConfig::apply_algo_defaults`]) it overrides.
+    #[serde(skip)]
+    pub sim_keys_set: Vec<String>,
 }
 
 impl Default for TrainConfig {
@@ -587,6 +596,7 @@ impl Default for TrainConfig {
             learn: LearnConfig::default(),
             ppo: PpoConfig::default(),
             sim: SimConfig::default(),
+            sim_keys_set: Vec::new(),
         }
     }
 }
@@ -631,9 +641,31 @@ impl TrainConfig {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Read { path: p.clone(), source })?;
-        let cfg: TrainConfig = toml::from_str(&text)
+        let mut cfg: TrainConfig = toml::from_str(&text)
             .map_err(|e| ConfigError::Parse { path: p, message: e.to_string() })?;
+        let table: toml::Table = toml::from_str(&text).unwrap_or_default();
+        if let Some(toml::Value::Table(sim)) = table.get("sim") {
+            cfg.sim_keys_set = sim.keys().cloned().collect();
+        }
         Ok(cfg)
+    }
+
+    /// The training reward's per-algorithm defaults, for the `[sim]` keys the config file did
+    /// not set: MAPPO and IPPO train on SPEC's reward (`credit = 0`, `soft_cover = 0`: the
+    /// team's shared threat term, which their centralised value is made for); MADDPG and MAUPG
+    /// keep `SimConfig`'s defaults (`credit = 1`, `soft_cover = 0.02`, chosen for them by
+    /// issue 12's runs). Call it once the algorithm is final (after command-line flags).
+    pub fn apply_algo_defaults(&mut self) {
+        if !["mappo", "ippo"].contains(&self.algo.as_str()) {
+            return;
+        }
+        let unset = |k: &str| !self.sim_keys_set.iter().any(|s| s == k);
+        if unset("credit") {
+            self.sim.credit = 0.0;
+        }
+        if unset("soft_cover") {
+            self.sim.soft_cover = 0.0;
+        }
     }
 
     /// Reject values no run can use.
@@ -730,6 +762,24 @@ mod committed_configs {
         let c = TrainConfig::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         c.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
         c
+    }
+
+    #[test]
+    fn mappo_defaults_to_spec_s_reward_unless_the_file_sets_it() {
+        let mut c = TrainConfig { algo: "mappo".into(), ..TrainConfig::default() };
+        c.apply_algo_defaults();
+        assert_eq!((c.sim.credit, c.sim.soft_cover), (0.0, 0.0));
+        let mut m = TrainConfig::default();
+        m.apply_algo_defaults();
+        assert_eq!((m.sim.credit, m.sim.soft_cover), (1.0, 0.02), "MAUPG keeps its defaults");
+        let dir = std::env::temp_dir().join(format!("bg-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.toml");
+        std::fs::write(&p, "algo = \"mappo\"\n[sim]\ncredit = 0.5\n").unwrap();
+        let mut f = TrainConfig::load(&p).unwrap();
+        f.apply_algo_defaults();
+        assert_eq!((f.sim.credit, f.sim.soft_cover), (0.5, 0.0), "the file's credit stays");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

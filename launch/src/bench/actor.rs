@@ -1,15 +1,14 @@
-//! An actor's loop, in this process, as the `actor` role runs it: one batched policy forward
-//! for K envs x 4 bodyguards (Gumbel-softmax exploration, one libtorch thread), one VecEnv
-//! step, and the K transitions written into a loaned iceoryx2 sample and sent to a subscriber
+//! An actor's loop, in this process, as the `actor` role runs it: the policy forward for K
+//! envs x 4 bodyguards (plain Rust over the flat weights, Gumbel-softmax exploration), one
+//! VecEnv step, and the K transitions written into a loaned iceoryx2 sample and sent to a subscriber
 //! (here in the same process, drained outside the timed region). Street, MAUPG layout.
 
 use super::{Opts, Part};
 use crate::table;
 use anyhow::Result;
+use bodyguard_actor::policy::{acting_rng, gumbel_softmax, Mlp, Pcg64};
 use bodyguard_actor::scenario::scenario_id;
 use bodyguard_actor::{VecEnv, VecEnvConfig};
-use bodyguard_learner::maddpg::act_with;
-use bodyguard_learner::nets::StackedMlp;
 use bodyguard_learner::serial::write_rows;
 use bodyguard_shared::ipc::{self as wire, TransitionHeader};
 use bodyguard_shared::{LearnConfig, NetLayout, SimConfig, ACT_DIM, N_GUARDS, OBS_DIM};
@@ -36,7 +35,8 @@ type Publisher =
 /// The actor's per-step work.
 struct Loop {
     venv: VecEnv,
-    policy: StackedMlp,
+    policy: Mlp,
+    rng: Pcg64,
     layout: NetLayout,
     scenario: usize,
     prev: Vec<f32>,
@@ -51,7 +51,8 @@ impl Loop {
         let row = wire::row_len(N_GUARDS, d, ACT_DIM);
         let t0 = Instant::now();
         self.prev.copy_from_slice(self.venv.obs());
-        act_with(&self.policy, &self.layout, 1.0, &self.prev, true, &mut self.actions);
+        self.policy.logits(&self.prev, &mut self.actions);
+        gumbel_softmax(&mut self.actions, 1.0, &mut self.rng);
         let t1 = Instant::now();
         let out = self.venv.step(&self.actions);
         let t2 = Instant::now();
@@ -94,8 +95,7 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
         shared: false,
         critic: bodyguard_shared::Critic::Q,
     };
-    tch::manual_seed(0);
-    let policy = StackedMlp::new(&layout.actor_tensors());
+    let policy = Mlp::new(&layout, 0);
     let d = layout.obs_dim;
     let _ = &venv;
     let row = wire::row_len(N_GUARDS, d, ACT_DIM);
@@ -114,6 +114,7 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
         actions: vec![0.0f32; k * N_GUARDS * ACT_DIM],
         venv,
         policy,
+        rng: acting_rng(0),
         layout,
         scenario: id,
     };
@@ -153,7 +154,6 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
 
 /// The actor part.
 pub fn run(o: Opts) -> Result<Part> {
-    bodyguard_learner::init_torch_threads();
     wire::quiet_logs();
     let run_id = format!("bench-actor-{}", std::process::id());
     let sizes: &[usize] = if o.quick { &SIZES[..2] } else { &SIZES };

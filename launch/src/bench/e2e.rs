@@ -155,7 +155,8 @@ pub fn run(o: Opts) -> Result<Part> {
     let serial = measure(&dir, &cfg, None, budget)?;
     // Universal MAPPO at its defaults (the MAPPO paper's MPE values), the default process
     // layout (2 actors), beside MAUPG's row of the same layout above.
-    let mappo_cfg = TrainConfig { algo: "mappo".into(), ..cfg.clone() };
+    let mut mappo_cfg = TrainConfig { algo: "mappo".into(), ..cfg.clone() };
+    mappo_cfg.apply_algo_defaults();
     let mappo = measure(&dir, &mappo_cfg, Some(TrainConfig::default().actors), budget)?;
     let _ = std::fs::remove_dir_all(&dir);
     let maupg_same = rows

@@ -1,16 +1,16 @@
-//! The actor role. Per step: take the newest weights if any arrived, one batched policy
-//! forward for all K envs and 4 bodyguards (exploring: Gumbel-softmax samples for MADDPG,
-//! categorical draws with their log-probabilities for MAPPO), one `VecEnv` step, and the K
-//! transition rows written into one loaned iceoryx2 sample.
+//! The actor role. Per step: take the newest weights if any arrived, the policy forward for
+//! all K envs and 4 bodyguards (plain Rust over the flat weights, `actor::policy`; exploring:
+//! Gumbel-softmax samples for MADDPG, categorical draws with their log-probabilities for
+//! MAPPO), one `VecEnv` step, and the K transition rows written into one loaned iceoryx2
+//! sample.
 
 use super::{ipc, load_run_config};
 use anyhow::{bail, Result};
 use bodyguard_actor::control::{scripted as scripted_controller, Controller, ControllerKind};
+use bodyguard_actor::policy::{gumbel_softmax, sample_from_logits, Mlp};
 use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
-use bodyguard_learner::maddpg::act_with;
-use bodyguard_learner::nets::StackedMlp;
-use bodyguard_learner::ppo::{act_categorical, acting_rng};
+use bodyguard_learner::ppo::acting_rng;
 use bodyguard_learner::serial::write_rows;
 use bodyguard_shared::ipc::{
     self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
@@ -66,7 +66,6 @@ fn make_env(
 /// Run until stopped (control message or SIGINT/SIGTERM).
 pub fn run(a: ActorArgs) -> Result<()> {
     wire::quiet_logs();
-    bodyguard_learner::init_torch_threads();
     let (cfg, spec) = load_run_config(&a.config)?;
     let layout = spec.layout();
     let rl = spec.rows();
@@ -111,8 +110,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
 
     // Until the first broadcast arrives the actor explores with its own random weights.
     let seed = cfg.seed ^ (0x00AC_7000 + ((a.actor_id as u64) << 8) + a.generation as u64);
-    tch::manual_seed(seed as i64);
-    let mut policy = StackedMlp::new(&layout.actor_tensors());
+    let mut policy = Mlp::new(&layout, seed);
     // `behaviour = "qlb" | "random"` lets a scripted controller act instead of the policy, so
     // the pipeline can be exercised (and the replay seeded) without any learning.
     let mut scripted: Option<Box<dyn Controller>> = match cfg.behaviour.as_str() {
@@ -155,6 +153,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
     // On-policy: the log-probability of each guard's draw (a scripted behaviour's actions are
     // one-hot-free floats; their rows carry log 1 = 0 and are only for exercising the pipe).
     let mut logp = vec![0.0f32; k * N_GUARDS];
+    let mut logits = vec![0.0f32; k * N_GUARDS * ACT_DIM];
     let mut rng = acting_rng(seed);
 
     let mut st = StatusMsg {
@@ -242,23 +241,14 @@ pub fn run(a: ActorArgs) -> Result<()> {
             prev.copy_from_slice(venv.obs());
             match scripted.as_mut() {
                 Some(c) => c.act(venv, &mut actions),
-                None if rl.on_policy => act_categorical(
-                    &policy,
-                    &layout,
-                    &prev,
-                    true,
-                    &mut rng,
-                    &mut actions,
-                    &mut logp,
-                ),
-                None => act_with(
-                    &policy,
-                    &layout,
-                    cfg.learn.gumbel_temperature,
-                    &prev,
-                    true,
-                    &mut actions,
-                ),
+                None if rl.on_policy => {
+                    policy.logits(&prev, &mut logits);
+                    sample_from_logits(&logits, true, &mut rng, &mut actions, &mut logp);
+                }
+                None => {
+                    policy.logits(&prev, &mut actions);
+                    gumbel_softmax(&mut actions, cfg.learn.gumbel_temperature as f32, &mut rng);
+                }
             }
             let out = venv.step(&actions);
             let publish = Instant::now();
