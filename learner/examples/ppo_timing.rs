@@ -33,7 +33,7 @@ fn main() {
                 logp: &[-3.0; 4],
                 done: false,
             };
-            m.rollout.push_batch(0, round * 100_000 + s, &[row; 8]);
+            m.rollout.push_batch(0, s > 0, &[row; 8]);
         }
         let t = Instant::now();
         let mut steps = 0;

@@ -107,13 +107,14 @@ impl Learner {
         }
     }
 
-    /// Take one batch of `rl` rows (`rows`, K of them) of `stream`, its batch `seq`, acted
-    /// by policy `version`, from scenario `scenario`.
+    /// Take one batch of `rl` rows (`rows`, K of them) of `stream` (an actor generation's
+    /// scenario), acted by policy `version`, from scenario `scenario`; `contiguous`: it is
+    /// the next step of the stream's previous batch (no batch of it lost in between).
     pub fn push_batch(
         &mut self,
         rl: &RowLayout,
         stream: u64,
-        seq: u64,
+        contiguous: bool,
         version: u64,
         scenario: u8,
         rows: &[f32],
@@ -140,7 +141,7 @@ impl Learner {
                 }
                 let split: Vec<Row<'_>> =
                     rows.chunks_exact(rl.len()).map(|r| rl.split(r)).collect();
-                p.rollout.push_batch(stream, seq, &split);
+                p.rollout.push_batch(stream, contiguous, &split);
                 Pushed { accepted: n, stale: 0 }
             }
         }

@@ -144,7 +144,6 @@ impl ValueNorm {
 /// Where rows of one stream (an actor generation's scenario) last ended in the rollout.
 #[derive(Debug, Clone, Copy)]
 struct StreamEnd {
-    seq: u64,
     base: usize,
     envs: usize,
 }
@@ -177,13 +176,14 @@ impl Rollout {
         self.steps == 0
     }
 
-    /// Add one batch: `rows` are the K envs of one step of `stream`, batch `seq` of it. A
-    /// batch right after the stream's previous one (`seq + 1`, same K) continues its envs'
-    /// episodes; after a gap (lost batches) the chains start over.
-    pub fn push_batch(&mut self, stream: u64, seq: u64, rows: &[Row<'_>]) {
+    /// Add one batch: `rows` are the K envs of one step of `stream` (an actor generation's
+    /// scenario). `contiguous`: it is the next step of the envs of the stream's previous
+    /// batch, nothing of the stream lost in between; then (same K) it continues their
+    /// episodes, otherwise (lost batches) the chains start over.
+    pub fn push_batch(&mut self, stream: u64, contiguous: bool, rows: &[Row<'_>]) {
         let base = self.steps;
         if let Some(end) = self.ends.get(&stream) {
-            if end.seq + 1 == seq && end.envs == rows.len() {
+            if contiguous && end.envs == rows.len() {
                 for k in 0..rows.len() {
                     if !self.done[end.base + k] {
                         self.next[end.base + k] = Some(base + k);
@@ -205,7 +205,7 @@ impl Rollout {
             self.next.push(None);
         }
         self.steps += rows.len();
-        self.ends.insert(stream, StreamEnd { seq, base, envs: rows.len() });
+        self.ends.insert(stream, StreamEnd { base, envs: rows.len() });
     }
 }
 
@@ -371,10 +371,20 @@ impl Mappo {
         let var = adv.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / adv.len() as f32;
         let adv_t =
             (Tensor::of_slice(&adv).reshape(&[n, a]) - mean as f64) / (var.sqrt() + 1e-5) as f64;
+        // Decoupled PPO (Hilton et al. 2021): the trust region is centred on the policy at the
+        // round's start (the proximal policy), and rows acted by an older one (one version
+        // behind: acted while the previous round ran) are importance-weighted by
+        // pi_prox / pi_acting, truncated at 1 as V-trace truncates (IMPALA). Rows of the
+        // current policy get weight 1: plain PPO.
+        let act = Tensor::of_slice(&r.act).reshape(&[n, a, 2]);
+        let behaviour = Tensor::of_slice(&r.logp).reshape(&[n, a]);
+        let prox = tch::no_grad(|| self.log_probs(&obs, &act).0.transpose(0, 1).contiguous());
+        let is_weight = (&prox - &behaviour).exp().clamp_max(1.0);
         Round {
             obs,
-            act: Tensor::of_slice(&r.act).reshape(&[n, a, 2]),
-            old_logp: Tensor::of_slice(&r.logp).reshape(&[n, a]),
+            act,
+            old_logp: prox,
+            is_weight,
             adv: adv_t,
             ret: Tensor::of_slice(&targets).reshape(&[n, a]),
             v_old: v_raw.transpose(0, 1).contiguous(),
@@ -404,22 +414,24 @@ impl Mappo {
         let idx = Tensor::of_slice(chunk);
         let pick = |t: &Tensor| t.index_select(0, &idx);
         let (o, ac, olp) = (pick(&round.obs), pick(&round.act), pick(&round.old_logp));
+        let w = pick(&round.is_weight);
         let (adv_b, ret_b, vold_b) = (pick(&round.adv), pick(&round.ret), pick(&round.v_old));
         let (clip, vclip, delta) = (self.cfg.clip, self.cfg.value_clip, self.cfg.huber_delta);
 
         let (logp, ent, logits) = self.log_probs(&o, &ac);
         let log_ratio = logp.transpose(0, 1) - &olp; // [B, A]
         let ratio = log_ratio.exp();
-        // KL(acting || current), the non-negative estimator E[(r - 1) - log r].
+        // KL(proximal || current), the non-negative estimator E[(r - 1) - log r].
         let kl = tch::no_grad(|| ((&ratio - 1.0) - &log_ratio).mean(Kind::Float).double_value(&[]));
         let tk = self.cfg.target_kl;
         if tk > 0.0 && round.done > 0 && kl > 1.5 * tk {
-            // The policy has moved far enough from the one that acted: end the round here.
+            // The policy has moved far enough this round: end it here.
             self.early_stops += 1;
             return Some(self.finish_round(round));
         }
         let ent_mean = ent.mean(Kind::Float);
-        let policy_loss = -clipped_surrogate_of_ratio(&ratio, &adv_b, clip).mean(Kind::Float)
+        let policy_loss = -(clipped_surrogate_of_ratio(&ratio, &adv_b, clip) * &w)
+            .mean(Kind::Float)
             - &ent_mean * self.cfg.entropy_coef;
 
         let vals = self.values(&o).transpose(0, 1); // [B, A]
@@ -509,8 +521,10 @@ struct Round {
     obs: Tensor,
     /// `[B, A, 2]` drawn indices.
     act: Tensor,
-    /// `[B, A]` log-probabilities under the acting policy.
+    /// `[B, A]` log-probabilities under the policy at the round's start (the proximal one).
     old_logp: Tensor,
+    /// `[B, A]` importance weights min(1, pi_prox / pi_acting) of the rows.
+    is_weight: Tensor,
     /// `[B, A]` normalised advantages.
     adv: Tensor,
     /// `[B, A]` value targets (normalised when `value_norm`).
@@ -599,10 +613,10 @@ mod tests {
             done,
         };
         let mut r = Rollout::default();
-        r.push_batch(7, 10, &[row(false), row(true)]);
-        r.push_batch(7, 11, &[row(false), row(false)]); // env 1's episode ended at seq 10
-        r.push_batch(7, 13, &[row(false), row(false)]); // seq 12 was lost
-        r.push_batch(8, 0, &[row(false), row(false)]); // another stream
+        r.push_batch(7, true, &[row(false), row(true)]);
+        r.push_batch(7, true, &[row(false), row(false)]); // env 1's episode ended before
+        r.push_batch(7, false, &[row(false), row(false)]); // a batch was lost
+        r.push_batch(8, true, &[row(false), row(false)]); // another stream's first
         assert_eq!(r.len(), 8);
         assert_eq!(r.next[..4], [Some(2), None, None, None]);
         assert_eq!(r.next[4..], [None; 4]);
@@ -722,7 +736,7 @@ mod tests {
                     logp: &lp,
                     done: true,
                 };
-                m.rollout.push_batch(0, round * 1000 + s, &[row]);
+                m.rollout.push_batch(0, s > 0, &[row]);
             }
             assert!(m.due());
             let u = m.update();

@@ -256,8 +256,6 @@ pub struct Trainer {
     rng: rand_pcg::Pcg64,
     /// Env steps taken (one per env per step).
     pub env_steps: u64,
-    /// Steps of each scenario's envs (the rows' sequence numbers).
-    seq: u64,
     /// Recent episode diagnostics per scenario id.
     pub recent: [Recent; N_SCENARIOS],
     /// The updates' diagnostics since the last metrics row.
@@ -296,7 +294,6 @@ impl Trainer {
             learner,
             envs,
             env_steps: 0,
-            seq: 0,
             recent: [Recent::default(); N_SCENARIOS],
             diag: DiagSum::default(),
         }
@@ -314,13 +311,12 @@ impl Trainer {
             write_rows(&rl, &mut self.rows, &self.prev_obs, &self.actions, &self.logp, &out);
             let version = self.learner.version();
             let stream = crate::ppo::stream_key(0, 0, scenario as u32);
-            self.learner.push_batch(&rl, stream, self.seq, version, scenario as u8, &self.rows);
+            self.learner.push_batch(&rl, stream, true, version, scenario as u8, &self.rows);
             for e in out.finished {
                 self.recent[e.scenario].push(e.into());
             }
             self.env_steps += out.dones.len() as u64;
         }
-        self.seq += 1;
         let mut n = 0;
         while self.learner.due(self.env_steps) {
             if let Some(u) = self.learner.step() {

@@ -420,6 +420,9 @@ impl LearnConfig {
     }
 }
 
+/// The team term's weight MAPPO and IPPO train with unless the config sets `[sim] alpha`.
+pub const MAPPO_ALPHA: f32 = 20.0;
+
 /// MAPPO / IPPO hyper-parameters (`[ppo]`; `algo = "mappo"` or `"ippo"`). Defaults are the
 /// MAPPO paper's MPE values (Yu et al. 2022, SPEC section 8); the rollout is sized for this
 /// project's longer episodes. The networks' width is `learn.hidden`.
@@ -651,10 +654,12 @@ impl TrainConfig {
     }
 
     /// The training reward's per-algorithm defaults, for the `[sim]` keys the config file did
-    /// not set: MAPPO and IPPO train on SPEC's reward (`credit = 0`, `soft_cover = 0`: the
-    /// team's shared threat term, which their centralised value is made for); MADDPG and MAUPG
-    /// keep `SimConfig`'s defaults (`credit = 1`, `soft_cover = 0.02`, chosen for them by
-    /// issue 12's runs). Call it once the algorithm is final (after command-line flags).
+    /// not set: MAPPO and IPPO train on SPEC's shared team term (`credit = 0`, `soft_cover =
+    /// 0`, which their centralised value is made for) weighted `alpha = 20` in every scenario
+    /// (SPEC's 2-4 let the ring penalty win: the team settles in the ring and stops screening;
+    /// issue 13's screens in docs/experiments); MADDPG and MAUPG keep `SimConfig`'s defaults
+    /// (`credit = 1`, `soft_cover = 0.02`, the scenarios' own alpha, chosen for them by issue
+    /// 12's runs). Call it once the algorithm is final (after command-line flags).
     pub fn apply_algo_defaults(&mut self) {
         if !["mappo", "ippo"].contains(&self.algo.as_str()) {
             return;
@@ -665,6 +670,9 @@ impl TrainConfig {
         }
         if unset("soft_cover") {
             self.sim.soft_cover = 0.0;
+        }
+        if unset("alpha") {
+            self.sim.alpha = Some(MAPPO_ALPHA);
         }
     }
 
@@ -768,17 +776,19 @@ mod committed_configs {
     fn mappo_defaults_to_spec_s_reward_unless_the_file_sets_it() {
         let mut c = TrainConfig { algo: "mappo".into(), ..TrainConfig::default() };
         c.apply_algo_defaults();
-        assert_eq!((c.sim.credit, c.sim.soft_cover), (0.0, 0.0));
+        assert_eq!((c.sim.credit, c.sim.soft_cover, c.sim.alpha), (0.0, 0.0, Some(MAPPO_ALPHA)));
         let mut m = TrainConfig::default();
         m.apply_algo_defaults();
         assert_eq!((m.sim.credit, m.sim.soft_cover), (1.0, 0.02), "MAUPG keeps its defaults");
+        assert_eq!(m.sim.alpha, None);
         let dir = std::env::temp_dir().join(format!("bg-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("c.toml");
-        std::fs::write(&p, "algo = \"mappo\"\n[sim]\ncredit = 0.5\n").unwrap();
+        std::fs::write(&p, "algo = \"mappo\"\n[sim]\ncredit = 0.5\nalpha = 3.0\n").unwrap();
         let mut f = TrainConfig::load(&p).unwrap();
         f.apply_algo_defaults();
         assert_eq!((f.sim.credit, f.sim.soft_cover), (0.5, 0.0), "the file's credit stays");
+        assert_eq!(f.sim.alpha, Some(3.0));
         let _ = std::fs::remove_dir_all(&dir);
     }
 

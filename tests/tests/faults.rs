@@ -168,6 +168,40 @@ fn a_killed_learner_restarts_from_its_checkpoint_and_counters_continue() {
 }
 
 #[test]
+fn mappo_survives_a_killed_learner_and_a_killed_actor() {
+    let _g = serial();
+    let dir = temp_dir("fault-mappo");
+    let run = dir.join("run");
+    let cfg = config(&dir, "algo = \"mappo\"\n[ppo]\nrollout = 128\nepochs = 2");
+    let child = spawn_train(&cfg, &run, &["--budget", "30k"]);
+    wait_for("a checkpoint with rounds", Duration::from_secs(30), || ckpt_updates(&run) > 10);
+    kill(pids(&run)["learner"].as_i64().unwrap(), libc::SIGKILL);
+    wait_for("the learner's restart", Duration::from_secs(30), || {
+        std::fs::read_to_string(run.join("logs/learner.log"))
+            .is_ok_and(|l| l.contains("resumed from update"))
+    });
+    let actor = pids(&run)["actors"][0].as_i64().unwrap();
+    kill(actor, libc::SIGKILL);
+    finish(child);
+    let s = json(&run.join("summary.json"));
+    assert_eq!(s["learner_restarts"], 1, "{s}");
+    let actor_restarts: u64 =
+        s["actors"].as_array().unwrap().iter().map(|a| a["restarts"].as_u64().unwrap()).sum();
+    assert_eq!(actor_restarts, 1, "{s}");
+    let log = std::fs::read_to_string(run.join("logs/learner.log")).unwrap();
+    let line = log.lines().find(|l| l.contains("resumed from update")).expect(&log);
+    let resumed_at: u64 = line.split_whitespace().nth(4).unwrap().parse().unwrap();
+    assert!(resumed_at > 10, "restarted from the checkpoint, not from scratch: {line}");
+    // The budget is exact whatever was lost; the rounds went on after both restarts.
+    assert_eq!(s["learner"]["env_steps_received"], 30_000, "{s}");
+    assert!(s["learner"]["updates"].as_u64().unwrap() > resumed_at + 10, "{s}");
+    assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
+    let meta = json(&run.join("checkpoints/latest.json"));
+    assert_eq!(meta["algo"], "mappo");
+    assert_eq!(meta["epoch"], 1, "written by the restarted learner");
+}
+
+#[test]
 fn interrupt_stops_everything_in_5s_and_resume_matches_an_unbroken_run() {
     let _g = serial();
     let dir = temp_dir("fault-resume");

@@ -220,6 +220,8 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     grant.allow.fill(u64::MAX);
     let _ = credit.send_copy(grant);
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
+    let mut lost_of: HashMap<(u32, u32), u64> = HashMap::new();
+    let mut stream_lost: HashMap<u64, u64> = HashMap::new();
     let mut nonfinite_streak = 0u64;
     // Rejected batches by reason (the first few of each are logged).
     let mut rejections: HashMap<Reject, u64> = HashMap::new();
@@ -237,7 +239,14 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             st.batches += 1;
             let h = *sample.user_header();
             let p = sample.payload();
-            st.dropped += seq_gap(&mut next_seq, &h);
+            let gap = seq_gap(&mut next_seq, &h);
+            st.dropped += gap;
+            // Lost batches of an actor so far; a stream's batch continues its previous one
+            // when none was lost since (an actor steps its scenarios in turn, so one stream's
+            // batches are not consecutive in the actor's sequence).
+            let lost = lost_of.entry((h.actor_id, h.generation)).or_insert(0u64);
+            *lost += gap;
+            let lost = *lost;
             if let Err(why) = check_batch(&h, p, hash, row, layout.obs_dim) {
                 st.rejected += 1;
                 let seen = rejections.entry(why).or_insert(0u64);
@@ -261,17 +270,12 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             let take = (h.rows as u64).min(budget_steps.saturating_sub(st.env_steps)) as usize;
             st.over_budget += h.rows as u64 - take as u64;
             let stream = stream_key(h.actor_id, h.generation, h.scenario);
+            let contiguous = stream_lost.insert(stream, lost) == Some(lost);
             let pushed = if take == 0 {
                 Pushed::default()
             } else {
-                m.push_batch(
-                    &rl,
-                    stream,
-                    h.seq,
-                    h.policy_version,
-                    h.scenario as u8,
-                    &p[..take * row],
-                )
+                let rows = &p[..take * row];
+                m.push_batch(&rl, stream, contiguous, h.policy_version, h.scenario as u8, rows)
             };
             st.stale += pushed.stale;
             let take = pushed.accepted as usize;
