@@ -740,7 +740,7 @@ mod tests {
             }
             assert!(m.due());
             let u = m.update();
-            assert!(u.applied && u.approx_kl.is_finite() && u.clip_frac >= 0.0);
+            assert!(u.applied && u.approx_kl > 0.0 && u.clip_frac >= 0.0, "{u:?}");
             assert!(m.rollout.is_empty() && m.updates == round + 1);
         }
         let after = p_move1(&m);

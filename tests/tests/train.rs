@@ -203,8 +203,14 @@ fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() 
     assert_eq!(meta["updates"].as_u64(), Some(updates));
     // Both optimisers stepped: 2 epochs x 1 minibatch per round.
     assert_eq!(meta["adam_steps"][0].as_u64(), Some(2 * updates), "{meta}");
-    let kl = csv_column(&run.join("metrics.csv"), "approx_kl");
-    assert!(kl.iter().any(|&x| x != 0.0) && kl.iter().all(|x| x.is_finite()), "{kl:?}");
+    // The last row carries the learner's final diagnostics: a value loss, the policy's
+    // entropy, and the round's KL (tiny at these sizes, but a number).
+    let metrics = run.join("metrics.csv");
+    let kl = csv_column(&metrics, "approx_kl");
+    assert!(kl.iter().all(|&x| x.is_finite() && x >= 0.0), "{kl:?}");
+    assert!(*csv_column(&metrics, "critic_loss").last().unwrap() > 0.0);
+    let h = *csv_column(&metrics, "entropy_move").last().unwrap();
+    assert!(h > 1.0 && h <= 5f64.ln() + 1e-6, "movement entropy {h}");
 
     // Resume to a larger budget: counters, Adam state and value statistics carry on.
     let (s2, meta2) = train("9k", true);

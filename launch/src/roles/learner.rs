@@ -226,6 +226,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // Rejected batches by reason (the first few of each are logged).
     let mut rejections: HashMap<Reject, u64> = HashMap::new();
     let mut last_published = 0u64;
+    let mut last_publish_at = Instant::now();
     let started = Instant::now();
     let mut last_status = Instant::now();
     let mut last_ckpt = Instant::now();
@@ -309,9 +310,15 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             }
             let _ = credit.send_copy(grant);
         }
-        if m.version() >= last_published + publish_every {
+        // Also every second whatever the updates: an actor that missed the broadcasts (one
+        // started after them) would otherwise act on its own weights until the next update,
+        // and for MAPPO, whose rows from such an actor are all stale, that never comes.
+        if m.version() >= last_published + publish_every
+            || last_publish_at.elapsed() >= Duration::from_secs(1)
+        {
             publish(&m)?;
             last_published = m.version();
+            last_publish_at = Instant::now();
         }
         if last_status.elapsed() >= Duration::from_millis(500) {
             // A window without updates repeats the last diagnostics it had.

@@ -284,6 +284,8 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
     let mut recent = vec![Recent::default(); REGISTRY.len()];
+    // Training wall time when the loop last looked (the final metrics row's time).
+    let mut end_wall = wall_before;
     let mut counters = Counters::default();
     let start = Instant::now();
     let mut last_report = Instant::now();
@@ -356,6 +358,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             write_pids(run, &learner, &actors)?;
         }
         let wall = wall_before + start.elapsed().as_secs_f64();
+        end_wall = wall;
         let done = match budget {
             Budget::Seconds(s) => wall >= s,
             Budget::EnvSteps(n) => counters.learner.env_steps >= n,
@@ -465,6 +468,18 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         "iceoryx2_leftovers": { "nodes": nodes_left, "services": services_left },
     });
     write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), extra)?;
+    // The learner's last message (sent after the stop, with its final counters and the
+    // diagnostics of its last updates) as the final metrics row: the loop's rows are 2 s
+    // apart and its last one may predate the end of a short run.
+    metrics.row(&super::metrics::Row {
+        wall_s: end_wall,
+        env_steps: counters.learner.env_steps,
+        updates: counters.learner.version,
+        replay_len: counters.learner.replay_len,
+        dropped: counters.actor_totals().1,
+        diag: &counters.learner.diag,
+        recent: &recent,
+    })?;
     if let Some(f) = failure {
         bail!(f);
     }
