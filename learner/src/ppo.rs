@@ -9,8 +9,9 @@
 //! learner keeps one rollout of `ppo.rollout` team steps, and when it is full: values of
 //! every observation and next observation (IMPALA-style: actors run the policy only),
 //! GAE(lambda) per env along each chain of consecutive steps, value targets normalised by
-//! running statistics, then `epochs` passes of `minibatches` clipped-surrogate steps, and
-//! the rollout starts over.
+//! running statistics, then `epochs` passes of `minibatches` clipped-surrogate steps (the
+//! ratio taken against the policy at the round's start; rows acted by an older policy
+//! importance-weighted, as decoupled PPO does), and the rollout starts over.
 //!
 //! Endings: a terminal step (the VIP reached the goal) does not bootstrap; a time-limit
 //! step bootstraps from V of its final observation (the row's next observation) and cuts
