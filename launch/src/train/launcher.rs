@@ -376,15 +376,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                 "training_wall_s": wall,
             });
             write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), live)?;
-            metrics.row(&super::metrics::Row {
-                wall_s: wall,
-                env_steps: counters.learner.env_steps,
-                updates: counters.learner.version,
-                replay_len: counters.learner.replay_len,
-                dropped: counters.actor_totals().1,
-                diag: &counters.learner.diag,
-                recent: &recent,
-            })?;
+            metrics_row(&mut metrics, wall, &counters, &recent)?;
             if !quiet {
                 let shown: Vec<String> = scenarios
                     .iter()
@@ -471,15 +463,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     // The learner's last message (sent after the stop, with its final counters and the
     // diagnostics of its last updates) as the final metrics row: the loop's rows are 2 s
     // apart and its last one may predate the end of a short run.
-    metrics.row(&super::metrics::Row {
-        wall_s: end_wall,
-        env_steps: counters.learner.env_steps,
-        updates: counters.learner.version,
-        replay_len: counters.learner.replay_len,
-        dropped: counters.actor_totals().1,
-        diag: &counters.learner.diag,
-        recent: &recent,
-    })?;
+    metrics_row(&mut metrics, end_wall, &counters, &recent)?;
     if let Some(f) = failure {
         bail!(f);
     }
@@ -518,6 +502,24 @@ fn drain_status(
             }
         }
     }
+}
+
+/// One `metrics.csv` row of the learner's latest counters and diagnostics at `wall`.
+fn metrics_row(
+    metrics: &mut super::metrics::Metrics,
+    wall: f64,
+    counters: &Counters,
+    recent: &[Recent],
+) -> Result<()> {
+    metrics.row(&super::metrics::Row {
+        wall_s: wall,
+        env_steps: counters.learner.env_steps,
+        updates: counters.learner.version,
+        replay_len: counters.learner.replay_len,
+        dropped: counters.actor_totals().1,
+        diag: &counters.learner.diag,
+        recent,
+    })
 }
 
 fn write_summary(
