@@ -446,7 +446,10 @@ pub struct PpoConfig {
     pub huber_delta: f64,
     /// Weight of the value loss.
     pub value_coef: f64,
-    /// Passes over each rollout.
+    /// Passes over each rollout. The MAPPO paper uses 5 to 15 (10 on MPE, 5 on its hard
+    /// SMAC maps); 5 here halves the learner's time per env step (it is the learner that
+    /// bounds MAPPO's throughput on 2 cores) with the same learning per env step
+    /// (docs/experiments, 2026-12-15 session 4).
     pub epochs: usize,
     /// Minibatches per pass (the rollout's team steps split at random).
     pub minibatches: usize,
@@ -478,7 +481,7 @@ impl Default for PpoConfig {
             value_clip: 0.2,
             huber_delta: 10.0,
             value_coef: 1.0,
-            epochs: 10,
+            epochs: 5,
             minibatches: 1,
             entropy_coef: 0.01,
             grad_clip: 10.0,

@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""One table of several seeds' runs against QLB and random, from each run's eval/table.md.
+
+    python3 docs/experiments/long_table.py experiments/long/mappo-60m-seed{1,2,3}
+
+Each run's final table evaluates the learned policy, QLB and random on the same episodes
+(those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
+- over seeds: the mean of the per-seed means, Student t over the seeds (what varies between
+  training runs);
+- pooled: all seeds' episodes as one sample (n = seeds x episodes), the per-seed standard
+  deviations recovered from their CIs (t with n - 1 degrees of freedom) plus the spread of
+  the seed means.
+A cell is "apart" when the learned policy's CI and QLB's do not overlap.
+"""
+import math
+import os
+import sys
+
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
+       9: 2.262, 10: 2.228, 20: 2.086, 30: 2.042, 60: 2.000, 99: 1.984, 120: 1.980}
+
+
+def t95(df):
+    """Two-sided 95% Student t quantile (the nearest tabulated df at or below, else 1.96)."""
+    if df <= 0:
+        return float('nan')
+    keys = [k for k in sorted(T95) if k <= df]
+    return T95[keys[-1]] if df <= 120 else 1.96
+
+
+def read(run):
+    """{(scenario, controller): (episodes, mean, ci)} from RUN/eval/table.md."""
+    out = {}
+    with open(os.path.join(run, 'eval', 'table.md')) as f:
+        for line in f.read().splitlines()[2:]:
+            p = line.split()
+            if len(p) < 6 or p[4] != '±':
+                continue
+            out[(p[0], p[1])] = (int(p[2]), float(p[3]), float(p[5]))
+    return out
+
+
+def over_seeds(cells):
+    means = [m for _, m, _ in cells]
+    k = len(means)
+    mu = sum(means) / k
+    if k < 2:
+        return mu, cells[0][2]
+    sd = math.sqrt(sum((m - mu) ** 2 for m in means) / (k - 1))
+    return mu, t95(k - 1) * sd / math.sqrt(k)
+
+
+def pooled(cells):
+    n_tot = sum(n for n, _, _ in cells)
+    mu = sum(n * m for n, m, _ in cells) / n_tot
+    ss = 0.0
+    for n, m, ci in cells:
+        sd = ci / t95(n - 1) * math.sqrt(n)
+        ss += (n - 1) * sd * sd + n * (m - mu) ** 2
+    var = ss / (n_tot - 1)
+    return mu, t95(n_tot - 1) * math.sqrt(var / n_tot)
+
+
+def main(runs):
+    tables = [read(r) for r in runs]
+    learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
+    scenarios = []
+    for (s, _) in tables[0]:
+        if s not in scenarios:
+            scenarios.append(s)
+    print(f"{len(runs)} runs: " + ", ".join(os.path.basename(r.rstrip('/')) for r in runs))
+    print()
+    for algo in learned:
+        print(f"| scenario | {algo} (over seeds) | QLB (over seeds) | random (over seeds) | "
+              f"{algo} (pooled) | QLB (pooled) | per-seed {algo} | below QLB, CIs apart "
+              "(seeds / pooled) |")
+        print("|---|---|---|---|---|---|---|---|")
+        for s in scenarios:
+            cell = {c: [t[(s, c)] for t in tables if (s, c) in t] for c in (algo, 'qlb', 'random')}
+            if any(len(v) != len(runs) for v in cell.values()):
+                continue
+            a, q, r = (over_seeds(cell[c]) for c in (algo, 'qlb', 'random'))
+            ap, qp = pooled(cell[algo]), pooled(cell['qlb'])
+            apart = lambda x, y: 'yes' if x[0] + x[1] < y[0] - y[1] else 'no'
+            per = " / ".join(f"{m:.4f}" for _, m, _ in cell[algo])
+            print(f"| {s} | {a[0]:.4f} ± {a[1]:.4f} | {q[0]:.4f} ± {q[1]:.4f} | "
+                  f"{r[0]:.4f} ± {r[1]:.4f} | {ap[0]:.4f} ± {ap[1]:.4f} | "
+                  f"{qp[0]:.4f} ± {qp[1]:.4f} | {per} | {apart(a, q)} / {apart(ap, qp)} |")
+        print()
+
+
+if __name__ == '__main__':
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    main(sys.argv[1:])
