@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
 """One table of several seeds' runs against QLB and random, from each run's eval/table.md.
 
-    python3 docs/experiments/long_table.py experiments/long/mappo-60m-seed{1,2,3}
+    python3 docs/experiments/long_table.py [--table SUBDIR] experiments/long/mappo-60m-seed{1,2,3}
+
+SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
+table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
+that no setting was chosen on.
 
 Each run's final table evaluates the learned policy, QLB and random on the same episodes
 (those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
@@ -14,7 +18,11 @@ A cell is "apart" when the learned policy's CI and QLB's do not overlap.
 """
 import math
 import os
+import re
 import sys
+
+# scenario, controller (one or two words), episodes, mean ± ci
+ROW = re.compile(r'^(\S+)\s+(.+?)\s+(\d+)\s+([\d.]+) ± ([\d.]+)')
 
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
        9: 2.262, 10: 2.228, 20: 2.086, 30: 2.042, 60: 2.000, 99: 1.984, 120: 1.980}
@@ -28,15 +36,18 @@ def t95(df):
     return T95[keys[-1]] if df <= 120 else 1.96
 
 
-def read(run):
-    """{(scenario, controller): (episodes, mean, ci)} from RUN/eval/table.md."""
+def read(run, sub):
+    """{(scenario, controller): (episodes, mean, ci)} from RUN/SUB/table.md."""
     out = {}
-    with open(os.path.join(run, 'eval', 'table.md')) as f:
+    with open(os.path.join(run, sub, 'table.md')) as f:
         for line in f.read().splitlines()[2:]:
-            p = line.split()
-            if len(p) < 6 or p[4] != '±':
+            m = ROW.match(line)
+            if not m:
                 continue
-            out[(p[0], p[1])] = (int(p[2]), float(p[3]), float(p[5]))
+            ctl = m[2].strip()
+            if ctl.startswith('policy ('):  # `bodyguard eval`'s name for a checkpoint's policy
+                ctl = ctl[len('policy ('):-1]
+            out[(m[1], ctl)] = (int(m[3]), float(m[4]), float(m[5]))
     return out
 
 
@@ -61,14 +72,14 @@ def pooled(cells):
     return mu, t95(n_tot - 1) * math.sqrt(var / n_tot)
 
 
-def main(runs):
-    tables = [read(r) for r in runs]
+def main(runs, sub):
+    tables = [read(r, sub) for r in runs]
     learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
     scenarios = []
     for (s, _) in tables[0]:
         if s not in scenarios:
             scenarios.append(s)
-    print(f"{len(runs)} runs: " + ", ".join(os.path.basename(r.rstrip('/')) for r in runs))
+    print(f"{len(runs)} runs ({sub}/table.md): " + ", ".join(os.path.basename(r.rstrip('/')) for r in runs))
     print()
     for algo in learned:
         print(f"| scenario | {algo} (over seeds) | QLB (over seeds) | random (over seeds) | "
@@ -90,6 +101,10 @@ def main(runs):
 
 
 if __name__ == '__main__':
-    if len(sys.argv) < 2:
+    args = sys.argv[1:]
+    sub = 'eval'
+    if args[:1] == ['--table']:
+        sub, args = args[1], args[2:]
+    if not args:
         sys.exit(__doc__)
-    main(sys.argv[1:])
+    main(args, sub)
