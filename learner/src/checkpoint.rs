@@ -160,6 +160,12 @@ impl Checkpointed for Maddpg {
         add_named(&mut out, "adam.v.", &self.actor.names, &self.actor_opt.v);
         add_named(&mut out, "adam.m.", &self.critic.names, &self.critic_opt.m);
         add_named(&mut out, "adam.v.", &self.critic.names, &self.critic_opt.v);
+        if let Some(t) = &self.twin {
+            add_named(&mut out, "twin.", &t.critic.names, &t.critic.params);
+            add_named(&mut out, "target.twin.", &t.target.names, &t.target.params);
+            add_named(&mut out, "adam.m.twin.", &t.critic.names, &t.opt.m);
+            add_named(&mut out, "adam.v.twin.", &t.critic.names, &t.opt.v);
+        }
         out
     }
 
@@ -170,6 +176,10 @@ impl Checkpointed for Maddpg {
     fn set_counters(&mut self, updates: u64, skipped: u64, adam: [i64; 2]) {
         (self.updates, self.skipped) = (updates, skipped);
         (self.actor_opt.t, self.critic_opt.t) = (adam[0], adam[1]);
+        if let Some(t) = self.twin.as_mut() {
+            // The twin critics step with the first ones.
+            t.opt.t = adam[1];
+        }
     }
 }
 

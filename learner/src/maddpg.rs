@@ -29,7 +29,8 @@ pub struct UpdateStats {
     pub entropy_msg: f64,
     /// Critics' gradient norm before clipping, mean over agents.
     pub grad_norm_critic: f64,
-    /// Actors' gradient norm before clipping, mean over agents.
+    /// Actors' gradient norm before clipping, mean over agents (NaN in an update that left
+    /// the actors alone: TD3's delayed policy updates).
     pub grad_norm_actor: f64,
     /// On-policy: approximate KL divergence between the acting and the updated policy.
     pub approx_kl: f64,
@@ -44,6 +45,8 @@ pub struct UpdateStats {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct DiagSum {
     n: u32,
+    /// Updates that moved the actors (the actor gradient norm is their mean).
+    n_actor: u32,
     sum: [f64; 9],
     last: LearnDiag,
 }
@@ -65,10 +68,14 @@ impl DiagSum {
             u.approx_kl,
             u.clip_frac,
         ];
-        for (s, x) in self.sum.iter_mut().zip(v) {
+        for (i, (s, x)) in self.sum.iter_mut().zip(v).enumerate() {
+            if i == 6 && x.is_nan() {
+                continue;
+            }
             *s += x;
         }
         self.n += 1;
+        self.n_actor += !u.grad_norm_actor.is_nan() as u32;
     }
 
     /// Updates folded in since the last `take`.
@@ -79,7 +86,8 @@ impl DiagSum {
     /// The means so far (zeros when no update was applied), and start over.
     pub fn take(&mut self) -> LearnDiag {
         let n = self.n.max(1) as f64;
-        let m = self.sum.map(|s| (s / n) as f32);
+        let mut m = self.sum.map(|s| (s / n) as f32);
+        m[6] = (self.sum[6] / self.n_actor.max(1) as f64) as f32;
         let d = LearnDiag {
             updates: self.n,
             critic_loss: m[0],
@@ -92,7 +100,7 @@ impl DiagSum {
             approx_kl: m[7],
             clip_frac: m[8],
         };
-        (self.n, self.sum) = (0, [0.0; 9]);
+        (self.n, self.n_actor, self.sum) = (0, 0, [0.0; 9]);
         d
     }
 
@@ -132,6 +140,17 @@ pub fn part_entropies(logits: &Tensor) -> (f64, f64) {
     })
 }
 
+/// The second critic of TD3-style twin critics (`learn.twin_critics`), its target and its
+/// optimiser.
+pub struct Twin {
+    /// Second critics, stacked like the first.
+    pub critic: StackedMlp,
+    /// Their targets.
+    pub target: StackedMlp,
+    /// Adam over them (its step counter follows the first critic's).
+    pub opt: Adam,
+}
+
 /// The learner's networks and optimiser state.
 pub struct Maddpg {
     /// Network shapes.
@@ -150,6 +169,8 @@ pub struct Maddpg {
     pub actor_opt: Adam,
     /// Adam over the critics.
     pub critic_opt: Adam,
+    /// Twin critics (TD3 style), when configured.
+    pub twin: Option<Twin>,
     /// Updates applied.
     pub updates: u64,
     /// Updates skipped because a loss was not finite.
@@ -168,6 +189,13 @@ impl Maddpg {
         let target_critic = critic.deep_clone();
         let actor_opt = Adam::new(&actor.params, cfg.lr);
         let critic_opt = Adam::new(&critic.params, cfg.lr);
+        // Drawn after the other networks, so a run without twins is initialised as before.
+        let twin = cfg.twin_critics.then(|| {
+            let critic = StackedMlp::new(&layout.critic_tensors());
+            let target = critic.deep_clone();
+            let opt = Adam::new(&critic.params, cfg.lr);
+            Twin { critic, target, opt }
+        });
         let kind = crate::precision::kind(cfg.precision);
         Self {
             layout,
@@ -178,6 +206,7 @@ impl Maddpg {
             target_critic,
             actor_opt,
             critic_opt,
+            twin,
             updates: 0,
             skipped: 0,
             kind,
@@ -238,7 +267,8 @@ impl Maddpg {
     }
 
     /// The TD target y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o')), `[agents, B]`, with
-    /// target actions drawn by Gumbel-softmax from the target actors.
+    /// target actions drawn by Gumbel-softmax from the target actors (with twin critics,
+    /// Q' is the smaller of the two target critics' values on the same target actions).
     pub fn td_target(&self, batch: &Batch) -> Tensor {
         tch::no_grad(|| {
             let a = self.layout.agents as i64;
@@ -250,7 +280,11 @@ impl Maddpg {
                 .reshape(&[1, b, a, -1])
                 .expand(&[a, b, a, -1], false);
             let obs_part = self.critic_obs_part(&self.target_critic, &batch.next_obs);
-            let q_next = self.critic_rest(&self.target_critic, &obs_part, &next_act);
+            let mut q_next = self.critic_rest(&self.target_critic, &obs_part, &next_act);
+            if let Some(t) = &self.twin {
+                let obs_part2 = self.critic_obs_part(&t.target, &batch.next_obs);
+                q_next = q_next.minimum(&self.critic_rest(&t.target, &obs_part2, &next_act));
+            }
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
             batch.rew.transpose(0, 1) * self.cfg.reward_scale + q_next * not_done * self.cfg.gamma
         })
@@ -266,8 +300,17 @@ impl Maddpg {
         let team_act = batch.act.reshape(&[1, b, a, -1]).expand(&[a, b, a, -1], false);
         let obs_part = self.critic_obs_part(&self.critic, &batch.obs);
         let q = self.critic_rest(&self.critic, &obs_part, &team_act);
-        let critic_loss =
-            (&q - &y).pow_tensor_scalar(2).mean_dim(&[1][..], false, Kind::Float).sum(Kind::Float);
+        let mse = |q: &Tensor| {
+            (q - &y).pow_tensor_scalar(2).mean_dim(&[1][..], false, Kind::Float).sum(Kind::Float)
+        };
+        let critic_loss = mse(&q);
+        let twin_loss = self.twin.as_ref().map(|t| {
+            let obs_part2 = self.critic_obs_part(&t.critic, &batch.obs);
+            mse(&self.critic_rest(&t.critic, &obs_part2, &team_act))
+        });
+        // TD3's delayed policy updates: the actors (and the targets) move once per
+        // `policy_delay` critic updates.
+        let actor_step = (self.updates + 1) % self.cfg.policy_delay.max(1) as u64 == 0;
 
         // Actors: agent i's own action is re-drawn from mu_i, the others come from the batch.
         // The actor loss only needs gradients with respect to the actions, so the shared
@@ -288,8 +331,9 @@ impl Maddpg {
         .sum(Kind::Float);
 
         let (entropy_move, entropy_msg) = part_entropies(&logits);
+        let twin_value = twin_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
         let stats = UpdateStats {
-            critic_loss: critic_loss.double_value(&[]),
+            critic_loss: critic_loss.double_value(&[]) + twin_value,
             actor_loss: actor_loss.double_value(&[]),
             q_mean: q.mean(Kind::Float).double_value(&[]),
             entropy_move,
@@ -302,21 +346,47 @@ impl Maddpg {
         }
         // Both losses are differentiated before either network changes, as in the
         // reference implementation's per-agent update.
+        let twin_ok = twin_value.is_finite();
+        if !twin_ok {
+            self.skipped += 1;
+            return UpdateStats { critic_loss: twin_value, ..stats };
+        }
+        let clip = self.cfg.grad_clip;
         let g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
-        let g_actor = Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false);
-        let (mut g_critic, mut g_actor) = (flatten(&g_critic), flatten(&g_actor));
+        let g_twin = match (&self.twin, &twin_loss) {
+            (Some(t), Some(l)) => {
+                Some(flatten(&Tensor::run_backward(&[l], &t.critic.params, false, false)))
+            }
+            _ => None,
+        };
+        let g_actor = actor_step.then(|| {
+            flatten(&Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false))
+        });
+        let mut g_critic = flatten(&g_critic);
         // Per network: per agent, or the one shared network as a whole.
-        let (sc, sa) = (self.critic.stacks(), self.actor.stacks());
-        let nc = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, sc, self.cfg.grad_clip);
-        let na = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, sa, self.cfg.grad_clip);
+        let sc = self.critic.stacks();
+        let nc = clip_flat_per_agent(&mut g_critic, &self.critic.agent_of, sc, clip);
         self.critic_opt.step_flat(&mut self.critic.flat, &g_critic);
-        self.actor_opt.step_flat(&mut self.actor.flat, &g_actor);
-        self.target_critic.soft_update(&self.critic, self.cfg.tau);
-        self.target_actor.soft_update(&self.actor, self.cfg.tau);
+        if let (Some(t), Some(mut g)) = (self.twin.as_mut(), g_twin) {
+            let _ = clip_flat_per_agent(&mut g, &t.critic.agent_of, sc, clip);
+            t.opt.step_flat(&mut t.critic.flat, &g);
+        }
+        let mut grad_norm_actor = f64::NAN;
+        if let Some(mut g_actor) = g_actor {
+            let sa = self.actor.stacks();
+            let na = clip_flat_per_agent(&mut g_actor, &self.actor.agent_of, sa, clip);
+            grad_norm_actor = na.mean(Kind::Float).double_value(&[]);
+            self.actor_opt.step_flat(&mut self.actor.flat, &g_actor);
+            self.target_critic.soft_update(&self.critic, self.cfg.tau);
+            self.target_actor.soft_update(&self.actor, self.cfg.tau);
+            if let Some(t) = self.twin.as_mut() {
+                t.target.soft_update(&t.critic, self.cfg.tau);
+            }
+        }
         self.updates += 1;
         UpdateStats {
             grad_norm_critic: nc.mean(Kind::Float).double_value(&[]),
-            grad_norm_actor: na.mean(Kind::Float).double_value(&[]),
+            grad_norm_actor,
             applied: true,
             ..stats
         }
@@ -475,6 +545,148 @@ mod tests {
         let (m, last) = fit_constant_reward(layout, cfg);
         assert!((last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
         assert_eq!(m.updates, 300);
+    }
+
+    fn twin(policy_delay: u32) -> Maddpg {
+        let (layout, cfg) = tiny();
+        Maddpg::new(layout, LearnConfig { twin_critics: true, policy_delay, ..cfg }, 3)
+    }
+
+    /// Shift the last bias of a stacked critic, i.e. its Q, by `d`.
+    fn shift_q(net: &mut StackedMlp, d: f64) {
+        tch::no_grad(|| {
+            let _ = net.params[5].g_add_scalar_(d);
+        });
+    }
+
+    #[test]
+    fn twin_critics_bootstrap_from_the_smaller_target_value() {
+        let gamma = tiny().1.gamma;
+        let batch = batch_with_done(0.0);
+        let mut m = twin(1);
+        // The twin's target is a copy of the first target critic, shifted.
+        let copy = m.target_critic.deep_clone();
+        let t = m.twin.as_mut().unwrap();
+        t.target = copy;
+        let target = |m: &Maddpg| {
+            tch::manual_seed(5); // the same Gumbel draws of the target actions
+            m.td_target(&batch)
+        };
+        shift_q(&mut m.twin.as_mut().unwrap().target, 5.0);
+        let above = target(&m);
+        let no_twin = {
+            let t = m.twin.take();
+            let y = target(&m);
+            m.twin = t;
+            y
+        };
+        assert!((&above - &no_twin).abs().max().double_value(&[]) < 1e-5, "min takes Q1'");
+        shift_q(&mut m.twin.as_mut().unwrap().target, -10.0);
+        let below = target(&m);
+        let want = &no_twin - 5.0 * gamma;
+        assert!((below - want).abs().max().double_value(&[]) < 1e-4, "min takes Q2' = Q1' - 5");
+    }
+
+    #[test]
+    fn delayed_policy_updates_move_the_actors_every_second_update_only() {
+        let mut r = Replay::new(64, 4, 6, 9, 2);
+        for k in 0..64 {
+            let obs = [k as f32 / 64.0; 24];
+            let t = Transition {
+                obs: &obs,
+                act: &[0.1; 36],
+                rew: &[-0.5; 4],
+                next_obs: &obs,
+                terminal: k % 7 == 0,
+                scenario: 0,
+            };
+            r.push(&t);
+        }
+        let mut m = twin(2);
+        let snap = |m: &Maddpg| {
+            let t = m.twin.as_ref().unwrap();
+            [&m.actor, &m.critic, &t.critic, &m.target_actor, &m.target_critic, &t.target]
+                .map(|n| n.to_flat())
+        };
+        let before = snap(&m);
+        let u1 = m.update(&r.sample(32));
+        let after1 = snap(&m);
+        // Update 1: both critics move; actors and every target stay.
+        let moved = |a: &[Vec<f32>; 6], b: &[Vec<f32>; 6]| {
+            a.iter().zip(b).map(|(x, y)| x != y).collect::<Vec<_>>()
+        };
+        assert_eq!(moved(&before, &after1), [false, true, true, false, false, false]);
+        assert!(u1.applied && u1.grad_norm_actor.is_nan());
+        let u2 = m.update(&r.sample(32));
+        let after2 = snap(&m);
+        assert_eq!(moved(&after1, &after2), [true; 6]);
+        assert!(u2.grad_norm_actor.is_finite() && u2.grad_norm_actor > 0.0);
+        // The diagnostics average the actor gradient norm over the updates that had one.
+        let mut d = DiagSum::default();
+        d.add(&u1);
+        d.add(&u2);
+        let diag = d.take();
+        assert!((diag.grad_norm_actor as f64 - u2.grad_norm_actor).abs() < 1e-4);
+        assert_eq!(diag.updates, 2);
+    }
+
+    #[test]
+    fn twin_critics_fit_a_constant_reward() {
+        let (layout, cfg) = tiny();
+        let (m, last) = fit_constant_reward(layout, LearnConfig { twin_critics: true, ..cfg });
+        assert!((last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
+        assert!(last.critic_loss.is_finite());
+        let t = m.twin.as_ref().unwrap();
+        assert_ne!(t.critic.to_flat(), m.critic.to_flat(), "the twin is a second network");
+    }
+
+    #[test]
+    fn a_checkpoint_holds_the_twin_critics_and_a_twinless_one_is_refused() {
+        use crate::checkpoint::{self, CheckpointMeta, Checkpointed, FORMAT_VERSION};
+        let dir = std::env::temp_dir().join(format!("bg-twin-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut m = twin(2);
+        m.updates = 7;
+        let meta = |m: &Maddpg| CheckpointMeta {
+            format_version: FORMAT_VERSION,
+            algo: "maddpg".into(),
+            scenarios: vec!["street".into()],
+            agents: m.layout.agents,
+            obs_dim: m.layout.obs_dim,
+            act_dim: m.layout.act_dim,
+            hidden: m.layout.hidden,
+            shared: m.layout.shared,
+            layout_hash: format!("{:016x}", m.layout.hash()),
+            onehot: false,
+            updates: m.updates,
+            skipped_updates: 0,
+            env_steps: 0,
+            adam_steps: [3, 4],
+            seed: 0,
+            wall_s: 0.0,
+            learn: m.cfg.clone(),
+            ppo: Default::default(),
+            sim: Default::default(),
+            tensors: String::new(),
+            batches_received: 0,
+            env_steps_by_scenario: vec![],
+            epoch: 0,
+        };
+        checkpoint::save(&dir, &m, &meta(&m)).unwrap();
+        let mut back = twin(2);
+        checkpoint::resume(&dir, &mut back).unwrap();
+        let t = (m.twin.as_ref().unwrap(), back.twin.as_ref().unwrap());
+        assert_eq!(t.0.critic.to_flat(), t.1.critic.to_flat());
+        assert_eq!(t.0.target.to_flat(), t.1.target.to_flat());
+        assert_eq!((back.updates, back.critic_opt.t, t.1.opt.t), (7, 4, 4));
+        // A checkpoint without twins does not load into a learner with them.
+        let (layout, cfg) = tiny();
+        let plain = Maddpg::new(layout, cfg, 3);
+        checkpoint::save(&dir, &plain, &meta(&plain)).unwrap();
+        let err = checkpoint::load_into(&dir, &mut back, false).unwrap_err().to_string();
+        assert!(err.contains("twin.critic"), "{err}");
+        assert_eq!(plain.named_tensors().len() + 24, back.named_tensors().len());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

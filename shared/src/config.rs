@@ -336,6 +336,13 @@ pub struct LearnConfig {
     /// Weight of an entropy bonus in the actor loss: `- coef * (H(move) + H(msg))` of the
     /// policy's softmax distributions (0: the reference MADDPG).
     pub entropy_coef: f64,
+    /// TD3-style twin critics (MATD3: Ackermann et al. 2019): a second critic per agent,
+    /// trained on the same target; the target takes the smaller of the two target critics'
+    /// values (against Q overestimation), and the actors follow the first critic.
+    pub twin_critics: bool,
+    /// The actors and every target network are updated once per this many critic updates
+    /// (TD3's delayed policy updates; 1: every update, the reference MADDPG).
+    pub policy_delay: u32,
 }
 
 impl Default for LearnConfig {
@@ -365,6 +372,8 @@ impl LearnConfig {
             reward_scale: 1.0,
             entropy_coef: 0.0,
             shared_networks: false,
+            twin_critics: false,
+            policy_delay: 1,
         }
     }
 
@@ -411,6 +420,7 @@ impl LearnConfig {
             ("learn.batch_size", self.batch_size),
             ("learn.replay_capacity", self.replay_capacity),
             ("learn.hidden", self.hidden),
+            ("learn.policy_delay", self.policy_delay as usize),
         ] {
             if v == 0 {
                 return Err(bad(k, 0.0));
@@ -821,6 +831,8 @@ mod committed_configs {
             reward_scale: 1.0,
             entropy_coef: 0.0,
             shared_networks: false,
+            twin_critics: false,
+            policy_delay: 1,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);
