@@ -310,7 +310,7 @@ impl Maddpg {
         });
         // TD3's delayed policy updates: the actors (and the targets) move once per
         // `policy_delay` critic updates.
-        let actor_step = (self.updates + 1) % self.cfg.policy_delay.max(1) as u64 == 0;
+        let actor_step = (self.updates + 1).is_multiple_of(self.cfg.policy_delay.max(1) as u64);
 
         // Actors: agent i's own action is re-drawn from mu_i, the others come from the batch.
         // The actor loss only needs gradients with respect to the actions, so the shared

@@ -710,7 +710,8 @@ mod tests {
             shared: true,
             critic: Critic::CentralV,
         };
-        let cfg = PpoConfig { rollout: 256, lr: 3e-3, ..PpoConfig::default() };
+        // 10 epochs per round (the default is 5): five rounds must move the policy by 0.3.
+        let cfg = PpoConfig { rollout: 256, lr: 3e-3, epochs: 10, ..PpoConfig::default() };
         let mut m = Mappo::new(layout, cfg, 3);
         let mut rng = acting_rng(3);
         let obs = vec![0.5f32; 4 * 6];
