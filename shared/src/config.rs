@@ -458,8 +458,8 @@ pub struct PpoConfig {
     pub value_coef: f64,
     /// Passes over each rollout. The MAPPO paper uses 5 to 15 (10 on MPE, 5 on its hard
     /// SMAC maps); 5 here halves the learner's time per env step (it is the learner that
-    /// bounds MAPPO's throughput on 2 cores) with the same learning per env step
-    /// (docs/experiments, 2026-12-15 session 4).
+    /// bounds MAPPO's throughput on 2 cores), and learned about as well in the same wall
+    /// time (one 10-minute seed: docs/experiments, 2026-12-15 session 4).
     pub epochs: usize,
     /// Minibatches per pass (the rollout's team steps split at random).
     pub minibatches: usize,
