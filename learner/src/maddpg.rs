@@ -57,6 +57,7 @@ impl DiagSum {
         if !u.applied {
             return;
         }
+        let actor_moved = !u.grad_norm_actor.is_nan();
         let v = [
             u.critic_loss,
             u.actor_loss,
@@ -64,18 +65,15 @@ impl DiagSum {
             u.entropy_move,
             u.entropy_msg,
             u.grad_norm_critic,
-            u.grad_norm_actor,
+            if actor_moved { u.grad_norm_actor } else { 0.0 },
             u.approx_kl,
             u.clip_frac,
         ];
-        for (i, (s, x)) in self.sum.iter_mut().zip(v).enumerate() {
-            if i == 6 && x.is_nan() {
-                continue;
-            }
+        for (s, x) in self.sum.iter_mut().zip(v) {
             *s += x;
         }
         self.n += 1;
-        self.n_actor += !u.grad_norm_actor.is_nan() as u32;
+        self.n_actor += actor_moved as u32;
     }
 
     /// Updates folded in since the last `take`.
@@ -266,6 +264,11 @@ impl Maddpg {
         p[5].baddbmm(&h, &p[4], 1.0, 1.0).squeeze_dim(2).to_kind(Kind::Float)
     }
 
+    /// `Q_i(o, acts)` of every agent under the critics `net`, `[agents, B]`.
+    fn q_of(&self, net: &StackedMlp, obs: &Tensor, acts: &Tensor) -> Tensor {
+        self.critic_rest(net, &self.critic_obs_part(net, obs), acts)
+    }
+
     /// The TD target y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o')), `[agents, B]`, with
     /// target actions drawn by Gumbel-softmax from the target actors (with twin critics,
     /// Q' is the smaller of the two target critics' values on the same target actions).
@@ -279,11 +282,9 @@ impl Maddpg {
                 .permute(&[1, 0, 2])
                 .reshape(&[1, b, a, -1])
                 .expand(&[a, b, a, -1], false);
-            let obs_part = self.critic_obs_part(&self.target_critic, &batch.next_obs);
-            let mut q_next = self.critic_rest(&self.target_critic, &obs_part, &next_act);
+            let mut q_next = self.q_of(&self.target_critic, &batch.next_obs, &next_act);
             if let Some(t) = &self.twin {
-                let obs_part2 = self.critic_obs_part(&t.target, &batch.next_obs);
-                q_next = q_next.minimum(&self.critic_rest(&t.target, &obs_part2, &next_act));
+                q_next = q_next.minimum(&self.q_of(&t.target, &batch.next_obs, &next_act));
             }
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
             batch.rew.transpose(0, 1) * self.cfg.reward_scale + q_next * not_done * self.cfg.gamma
@@ -304,10 +305,8 @@ impl Maddpg {
             (q - &y).pow_tensor_scalar(2).mean_dim(&[1][..], false, Kind::Float).sum(Kind::Float)
         };
         let critic_loss = mse(&q);
-        let twin_loss = self.twin.as_ref().map(|t| {
-            let obs_part2 = self.critic_obs_part(&t.critic, &batch.obs);
-            mse(&self.critic_rest(&t.critic, &obs_part2, &team_act))
-        });
+        let twin_loss =
+            self.twin.as_ref().map(|t| mse(&self.q_of(&t.critic, &batch.obs, &team_act)));
         // TD3's delayed policy updates: the actors (and the targets) move once per
         // `policy_delay` critic updates.
         let actor_step = (self.updates + 1).is_multiple_of(self.cfg.policy_delay.max(1) as u64);
@@ -331,6 +330,7 @@ impl Maddpg {
         .sum(Kind::Float);
 
         let (entropy_move, entropy_msg) = part_entropies(&logits);
+        // The twins' loss is in `critic_loss`, so a non-finite one skips the update below.
         let twin_value = twin_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
         let stats = UpdateStats {
             critic_loss: critic_loss.double_value(&[]) + twin_value,
@@ -346,11 +346,6 @@ impl Maddpg {
         }
         // Both losses are differentiated before either network changes, as in the
         // reference implementation's per-agent update.
-        let twin_ok = twin_value.is_finite();
-        if !twin_ok {
-            self.skipped += 1;
-            return UpdateStats { critic_loss: twin_value, ..stats };
-        }
         let clip = self.cfg.grad_clip;
         let g_critic = Tensor::run_backward(&[&critic_loss], &self.critic.params, false, false);
         let g_twin = match (&self.twin, &twin_loss) {
