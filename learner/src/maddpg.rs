@@ -559,14 +559,18 @@ mod tests {
         let gamma = tiny().1.gamma;
         let batch = batch_with_done(0.0);
         let mut m = twin(1);
+        // The target critic ignores the actions (their first-layer rows zeroed), so the
+        // Gumbel draws of the target actions, from libtorch's global generator that tests
+        // on other threads share, do not enter the comparison.
+        let (od, ad) = (4 * 6, 4 * 9);
+        tch::no_grad(|| {
+            let _ = m.target_critic.params[0].narrow(1, od, ad).zero_();
+        });
         // The twin's target is a copy of the first target critic, shifted.
         let copy = m.target_critic.deep_clone();
         let t = m.twin.as_mut().unwrap();
         t.target = copy;
-        let target = |m: &Maddpg| {
-            tch::manual_seed(5); // the same Gumbel draws of the target actions
-            m.td_target(&batch)
-        };
+        let target = |m: &Maddpg| m.td_target(&batch);
         shift_q(&mut m.twin.as_mut().unwrap().target, 5.0);
         let above = target(&m);
         let no_twin = {
