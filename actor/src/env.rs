@@ -11,7 +11,8 @@ use crate::scenario::{self, Scenario, SimRng, UnknownScenario, WALK_FORCE};
 use crate::scene::{Scene, GUARD_MAX_FORCE, VIP};
 use crate::threat::{self, Threat};
 use bodyguard_shared::{
-    RingShaping, SimConfig, ACT_DIM, COMM_DIM, MOVE_DIM, N_GUARDS, OBS_DIM, OBS_NEAREST,
+    RingShaping, Row, RowLayout, SimConfig, ACT_DIM, COMM_DIM, MOVE_DIM, N_GUARDS, OBS_DIM,
+    OBS_NEAREST,
 };
 use rand::SeedableRng;
 use std::time::{Duration, Instant};
@@ -616,6 +617,34 @@ impl VecEnv {
     }
 }
 
+/// Write one `VecEnv` step as K transition rows into `buf` (`[K][rl.len()]`), as actors
+/// publish them and the serial trainer hands them to the learner: the observations the
+/// actions were chosen on, the actions, rewards, the next observation (the final one where an
+/// episode ended), the ending flags, and on-policy the log-probabilities.
+pub fn write_rows(
+    rl: &RowLayout,
+    buf: &mut [f32],
+    prev: &[f32],
+    actions: &[f32],
+    logp: &[f32],
+    out: &StepOut<'_>,
+) {
+    let (o, ar, a) = (rl.agents * rl.obs_dim, rl.agents * rl.act_dim, rl.agents);
+    for (e, r) in buf.chunks_exact_mut(rl.len()).enumerate() {
+        let next = if out.dones[e] { out.final_obs } else { out.obs };
+        let row = Row {
+            obs: &prev[e * o..(e + 1) * o],
+            act: &actions[e * ar..(e + 1) * ar],
+            rew: &out.rewards[e * a..(e + 1) * a],
+            next_obs: &next[e * o..(e + 1) * o],
+            terminal: out.endings[e] == Ending::GoalReached,
+            logp: if rl.on_policy { &logp[e * a..(e + 1) * a] } else { &[] },
+            done: out.dones[e],
+        };
+        rl.write(r, &row);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::{ring_penalty, RING_PENALTY};
@@ -643,6 +672,51 @@ mod tests {
         assert_eq!(a, first_obs(2, 99));
         assert_eq!(a[..per_env], a[2 * per_env..]);
         assert_ne!(a[..per_env], a[per_env..2 * per_env]);
+    }
+
+    #[test]
+    fn written_rows_split_back_into_the_step_they_record() {
+        use crate::{VecEnv, VecEnvConfig};
+        use bodyguard_shared::{NetLayout, ACT_DIM, N_GUARDS};
+        let mut v = VecEnv::new(&VecEnvConfig {
+            scenario: 2,
+            num_envs: 2,
+            with_guards: true,
+            onehot: false,
+            sim: bodyguard_shared::SimConfig { max_steps: 3, ..Default::default() },
+        });
+        v.reset(4, None);
+        let d = v.obs_dim();
+        let layout = NetLayout {
+            agents: N_GUARDS,
+            obs_dim: d,
+            act_dim: ACT_DIM,
+            hidden: 8,
+            shared: true,
+            critic: bodyguard_shared::Critic::CentralV,
+        };
+        let rl = super::RowLayout::new(&layout, true);
+        let actions: Vec<f32> = (0..2 * N_GUARDS * ACT_DIM).map(|i| (i % 3) as f32).collect();
+        let logp: Vec<f32> = (0..2 * N_GUARDS).map(|i| -(i as f32)).collect();
+        let mut buf = vec![0.0f32; 2 * rl.len()];
+        // Three steps: the last ends both episodes at the time limit.
+        for step in 0..3 {
+            let prev = v.obs().to_vec();
+            let out = v.step(&actions);
+            super::write_rows(&rl, &mut buf, &prev, &actions, &logp, &out);
+            for e in 0..2 {
+                let r = rl.split(&buf[e * rl.len()..(e + 1) * rl.len()]);
+                let team = N_GUARDS * d;
+                assert_eq!(r.obs, &prev[e * team..(e + 1) * team]);
+                assert_eq!(r.act, &actions[e * N_GUARDS * ACT_DIM..(e + 1) * N_GUARDS * ACT_DIM]);
+                assert_eq!(r.rew, &out.rewards[e * N_GUARDS..(e + 1) * N_GUARDS]);
+                assert_eq!(r.logp, &logp[e * N_GUARDS..(e + 1) * N_GUARDS]);
+                let next = if out.dones[e] { out.final_obs } else { out.obs };
+                assert_eq!(r.next_obs, &next[e * team..(e + 1) * team]);
+                assert_eq!(r.done, step == 2, "step {step}");
+                assert!(!r.terminal || r.done);
+            }
+        }
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! The bodyguard crowd simulator: rapier2d scenes, the threat model, the four scenarios,
-//! and the scripted controllers (none, random, QLB).
+//! the scripted controllers (none, random, QLB), the policy forward in plain Rust over the
+//! learner's flat weights (and a checkpoint's policy as a controller), and the actor process
+//! (`process`, the `actor` binary). It depends on `bodyguard-shared` only: no libtorch.
 //!
 //! Data flow of one step of a [`env::VecEnv`]: actions `[K][4][9]` in; per env, the scenario's
 //! behaviours set forces, rapier2d integrates, the threat model scores the state; observations
@@ -11,6 +13,7 @@ pub mod env;
 pub mod eval;
 pub mod geom;
 pub mod policy;
+pub mod process;
 pub mod qlb;
 pub mod render;
 pub mod scenario;

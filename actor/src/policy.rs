@@ -1,19 +1,19 @@
 //! The policy forward in plain Rust over the flat actor weights the learner broadcasts (the
-//! layout order of `NetLayout::actor_tensors`), and the action draws actors make from its
-//! logits: Gumbel-softmax (MADDPG's exploration), the plain softmax (its deterministic
-//! policy), and categorical draws with their log-probabilities (MAPPO). A 45-64-64-9 MLP over
+//! layout order of `NetLayout::actor_tensors`), the action draws actors make from its logits
+//! (re-exported from `bodyguard_shared::action`, which the learner draws with too), and a
+//! checkpoint's policy as a [`Controller`] for evaluation. A 45-64-64-9 MLP over
 //! 32 rows is a few hundred thousand multiply-adds: loops the compiler vectorises do it in
 //! microseconds, where a libtorch call costs more in dispatch than in arithmetic.
 
-use bodyguard_shared::{NetLayout, COMM_DIM, MOVE_DIM};
+use crate::control::Controller;
+use crate::VecEnv;
+pub use bodyguard_shared::action::{
+    acting_rng, argmax, gumbel_softmax, sample_from_logits, softmax_parts, Pcg64,
+};
+use bodyguard_shared::checkpoint::{read_actor, CheckpointError, CheckpointMeta};
+use bodyguard_shared::{Algo, NetLayout};
 use rand::{Rng, SeedableRng};
-/// The generator of every draw.
-pub use rand_pcg::Pcg64;
-
-/// The generator of an actor's (or an evaluation's) draws, from its seed.
-pub fn acting_rng(seed: u64) -> Pcg64 {
-    Pcg64::seed_from_u64(seed ^ 0xAC7_0000)
-}
+use std::path::Path;
 
 /// The actor networks of a layout: stacked per agent, or one shared by all (with the agent's
 /// index one-hot appended to its input).
@@ -124,90 +124,59 @@ impl Mlp {
     }
 }
 
-/// `softmax` of `logits` into `out`.
-fn softmax(logits: &[f32], out: &mut [f32]) {
-    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut z = 0.0;
-    for (o, &l) in out.iter_mut().zip(logits) {
-        *o = (l - m).exp();
-        z += *o;
+/// A trained policy as a [`Controller`]: a checkpoint's actor weights (read from its
+/// safetensors file, no libtorch) run by [`Mlp`]. MADDPG's policy is deterministic (the
+/// softmax of the logits, no Gumbel noise). MAPPO's is the stochastic policy it was trained
+/// as: movement and message drawn from their softmax by a generator seeded at load, so an
+/// evaluation is reproducible (its mode, the most likely action every step, is a different
+/// and worse policy: see docs/experiments).
+pub struct PolicyController {
+    actor: Mlp,
+    layout: NetLayout,
+    /// The checkpoint's metadata.
+    pub meta: CheckpointMeta,
+    /// On-policy checkpoints: the generator of the draws, and scratch logits and
+    /// log-probabilities.
+    sampled: Option<(Pcg64, Vec<f32>, Vec<f32>)>,
+}
+
+impl PolicyController {
+    /// Load the latest checkpoint of `run_dir`.
+    pub fn load(run_dir: &Path) -> Result<Self, CheckpointError> {
+        let (meta, weights) = read_actor(run_dir)?;
+        let layout = meta.layout();
+        let mut actor = Mlp::new(&layout, 0);
+        actor.load_flat(&weights);
+        let on_policy = Algo::parse(&meta.algo).is_ok_and(|a| a.on_policy());
+        let sampled = on_policy.then(|| (acting_rng(meta.seed), Vec::new(), Vec::new()));
+        Ok(Self { actor, layout, meta, sampled })
     }
-    for o in out.iter_mut() {
-        *o /= z;
+
+    /// Does the policy want the scenario one-hot in its observations?
+    pub fn onehot(&self) -> bool {
+        self.meta.onehot
     }
 }
 
-/// In place, per action (`[.., 9]`): the softmax of the movement part and of the message
-/// part (MADDPG's deterministic action).
-pub fn softmax_parts(actions: &mut [f32]) {
-    let mut tmp = [0.0f32; MOVE_DIM + COMM_DIM];
-    for a in actions.chunks_exact_mut(MOVE_DIM + COMM_DIM) {
-        softmax(&a[..MOVE_DIM], &mut tmp[..MOVE_DIM]);
-        softmax(&a[MOVE_DIM..], &mut tmp[MOVE_DIM..]);
-        a.copy_from_slice(&tmp);
-    }
-}
-
-/// In place, per action: a Gumbel-softmax sample at temperature `tau` of each part.
-pub fn gumbel_softmax(actions: &mut [f32], tau: f32, rng: &mut Pcg64) {
-    for x in actions.iter_mut() {
-        let u: f32 = rng.random::<f32>().clamp(1e-10, 1.0 - 1e-7);
-        *x = (*x - (-u.ln()).ln()) / tau;
-    }
-    softmax_parts(actions);
-}
-
-/// Index of the largest of `xs` (the first one on ties).
-pub fn argmax(xs: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &x) in xs.iter().enumerate() {
-        if x > xs[best] {
-            best = i;
-        }
-    }
-    best
-}
-
-/// One categorical part: draw an index from softmax(`logits`) (or take the most likely one),
-/// write its one-hot into `onehot`, return its log-probability.
-fn draw(logits: &[f32], explore: bool, rng: &mut Pcg64, onehot: &mut [f32]) -> f32 {
-    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let lse = m + logits.iter().map(|&x| (x - m).exp()).sum::<f32>().ln();
-    let i = if explore {
-        let u: f32 = rng.random();
-        let mut acc = 0.0;
-        let mut pick = logits.len() - 1;
-        for (j, &l) in logits.iter().enumerate() {
-            acc += (l - lse).exp();
-            if u < acc {
-                pick = j;
-                break;
+impl Controller for PolicyController {
+    fn act(&mut self, envs: &VecEnv, actions: &mut [f32]) {
+        assert_eq!(
+            envs.obs_dim(),
+            self.layout.obs_dim,
+            "observation width differs from the policy's"
+        );
+        match &mut self.sampled {
+            Some((rng, logits, logp)) => {
+                logits.resize(actions.len(), 0.0);
+                logp.resize(actions.len() / self.layout.act_dim, 0.0);
+                self.actor.logits(envs.obs(), logits);
+                sample_from_logits(logits, true, rng, actions, logp);
+            }
+            None => {
+                self.actor.logits(envs.obs(), actions);
+                softmax_parts(actions);
             }
         }
-        pick
-    } else {
-        argmax(logits)
-    };
-    onehot.fill(0.0);
-    onehot[i] = 1.0;
-    logits[i] - lse
-}
-
-/// Actions for every guard from `logits` (`[n][9]`): the one-hot of a movement and a message
-/// drawn from their softmax (or the modes, `explore == false`) into `actions` (`[n][9]`),
-/// the draws' joint log-probabilities into `logp` (`[n]`).
-pub fn sample_from_logits(
-    logits: &[f32],
-    explore: bool,
-    rng: &mut Pcg64,
-    actions: &mut [f32],
-    logp: &mut [f32],
-) {
-    let d = MOVE_DIM + COMM_DIM;
-    for ((l, a), p) in logits.chunks_exact(d).zip(actions.chunks_exact_mut(d)).zip(logp) {
-        let (lm, lc) = l.split_at(MOVE_DIM);
-        let (am, ac) = a.split_at_mut(MOVE_DIM);
-        *p = draw(lm, explore, rng, am) + draw(lc, explore, rng, ac);
     }
 }
 
@@ -241,39 +210,5 @@ mod tests {
             assert_eq!(out[0], 1.0);
             assert_eq!(out[9], if shared { 1.0 } else { 2.0 });
         }
-    }
-
-    #[test]
-    fn gumbel_and_softmax_parts_are_distributions() {
-        let mut rng = Pcg64::seed_from_u64(0);
-        let mut a: Vec<f32> = (0..18).map(|i| (i as f32 * 0.7).sin() * 3.0).collect();
-        gumbel_softmax(&mut a, 1.0, &mut rng);
-        for x in a.chunks_exact(9) {
-            assert!((x[..5].iter().sum::<f32>() - 1.0).abs() < 1e-5);
-            assert!((x[5..].iter().sum::<f32>() - 1.0).abs() < 1e-5);
-            assert!(x.iter().all(|&v| v >= 0.0));
-        }
-    }
-
-    #[test]
-    fn sampling_draws_from_the_softmax_and_the_mode_is_deterministic() {
-        let mut rng = Pcg64::seed_from_u64(1);
-        // Movement strongly prefers index 3, message is uniform.
-        let logits = [0.0f32, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let (mut act, mut lp) = ([0.0f32; 9], [0.0f32; 1]);
-        let mut hits = 0;
-        let mut msg = [0usize; 4];
-        for _ in 0..4000 {
-            sample_from_logits(&logits, true, &mut rng, &mut act, &mut lp);
-            hits += (act[3] == 1.0) as usize;
-            msg[argmax(&act[5..])] += 1;
-            assert_eq!(act.iter().sum::<f32>(), 2.0, "one-hot movement and message");
-        }
-        let p3 = 5f32.exp() / (5f32.exp() + 4.0);
-        assert!((hits as f32 / 4000.0 - p3).abs() < 0.02, "{hits}");
-        assert!(msg.iter().all(|&c| (c as f32 / 4000.0 - 0.25).abs() < 0.03), "{msg:?}");
-        sample_from_logits(&logits, false, &mut rng, &mut act, &mut lp);
-        assert_eq!(act[3], 1.0);
-        assert!((lp[0] - (p3.ln() + 0.25f32.ln())).abs() < 1e-5);
     }
 }

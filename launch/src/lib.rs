@@ -1,6 +1,7 @@
-//! The bodyguard processes: the user-facing CLI (`bodyguard`), and the two roles it spawns,
-//! `actor` (simulation + batched policy inference, publishing transitions) and `learner`
-//! (replay, MADDPG/MAUPG updates, weight broadcasts, checkpoints).
+//! The composition root: the user-facing CLI (`bodyguard`), the launcher that spawns and
+//! supervises the `actor` (crate `bodyguard-actor`) and `learner` (crate `bodyguard-learner`)
+//! processes, serial mode, evaluation, benchmarks, experiments and reports, the Zenoh bridge.
+//! Nothing depends on this crate.
 
 pub mod bench;
 pub mod bridge;
@@ -10,7 +11,6 @@ pub mod figures;
 pub mod ladder;
 pub mod plot;
 pub mod report;
-pub mod roles;
 pub mod table;
 pub mod tfevents;
 pub mod train;

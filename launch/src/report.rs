@@ -492,7 +492,7 @@ fn team_frames(dir: &Path) -> Result<bool> {
     if !run.join("checkpoints/latest.json").exists() {
         return Ok(false);
     }
-    let mut policy = bodyguard_learner::policy::PolicyController::load(&run)?;
+    let mut policy = bodyguard_actor::policy::PolicyController::load(&run)?;
     let sim = policy.meta.sim.clone();
     let onehot = policy.onehot();
     let mut rows = Vec::new();

@@ -44,20 +44,4 @@ fn main() {
         m.update(&b);
     }
     println!("update: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
-    use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
-    let spec = TrainSpec {
-        algo: Algo::Maddpg,
-        scenarios: vec![3],
-        envs_per_actor: 8,
-        seed: 0,
-        learn: LearnConfig { learning_starts: usize::MAX, ..LearnConfig::default() },
-        ppo: bodyguard_shared::PpoConfig::default(),
-        sim: bodyguard_shared::SimConfig::default(),
-    };
-    let mut tr = Trainer::new(spec);
-    let t = Instant::now();
-    for _ in 0..500 {
-        tr.step();
-    }
-    println!("trainer: {:.0} env steps/s", tr.env_steps as f64 / t.elapsed().as_secs_f64());
 }

@@ -5,126 +5,23 @@
 //! `latest.json` the same way: that rename is the commit. A crash at any point leaves a
 //! `latest.json` that names a complete tensor file of the same save, so the previous checkpoint
 //! stays whole and loadable. The previous tensor file is kept, older ones are removed.
+//!
+//! The file format and its read side (metadata, tensors by name) are the contract in
+//! `bodyguard_shared::checkpoint`, re-exported here; this module writes, and loads into
+//! libtorch tensors for a resume.
 
 use crate::maddpg::Maddpg;
-use crate::nets::StackedMlp;
 use crate::ppo::Mappo;
-use crate::serial::Algo;
-use bodyguard_shared::{LearnConfig, NetLayout, PpoConfig, SimConfig};
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use serde::{Deserialize, Serialize};
+pub use bodyguard_shared::checkpoint::{
+    checkpoint_dir, load_meta, read_actor, read_tensors, CheckpointError, CheckpointMeta,
+    FORMAT_VERSION,
+};
+use bodyguard_shared::scenario::SCENARIO_NAMES;
+use bodyguard_shared::{NetLayout, TrainSpec};
+use safetensors::tensor::{Dtype, TensorView};
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use tch::Tensor;
-
-/// Bumped whenever the file layout changes.
-pub const FORMAT_VERSION: u32 = 1;
-
-/// Why a checkpoint could not be written or read.
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    /// No checkpoint where one was expected.
-    #[error("no checkpoint in {0} (expected checkpoints/latest.json and its tensor file)")]
-    Missing(String),
-    /// A tensor holds NaN or infinity: refused rather than written over a good checkpoint.
-    #[error("refusing to checkpoint non-finite values in {0} (the previous checkpoint is kept)")]
-    NonFinite(String),
-    /// Reading or writing failed.
-    #[error("checkpoint I/O on {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The error.
-        source: std::io::Error,
-    },
-    /// The file exists but cannot be parsed.
-    #[error("corrupt checkpoint {path}: {message}")]
-    Corrupt {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// The checkpoint holds networks of another shape than asked for.
-    #[error("checkpoint network layout mismatch: {0}")]
-    Layout(String),
-}
-
-/// The JSON half of a checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct CheckpointMeta {
-    /// [`FORMAT_VERSION`] of the writer.
-    pub format_version: u32,
-    /// `maddpg`, `maupg`, `mappo` or `ippo`.
-    pub algo: String,
-    /// Scenario names trained on.
-    pub scenarios: Vec<String>,
-    /// Agents in the layout.
-    pub agents: usize,
-    /// Observation width (41 when the one-hot is appended).
-    pub obs_dim: usize,
-    /// Action width.
-    pub act_dim: usize,
-    /// Hidden units.
-    pub hidden: usize,
-    /// One actor and one critic for all agents, with the agent index as input.
-    #[serde(default)]
-    pub shared: bool,
-    /// Layout hash, hex.
-    pub layout_hash: String,
-    /// Does the policy take the scenario one-hot?
-    pub onehot: bool,
-    /// Updates applied.
-    pub updates: u64,
-    /// Updates skipped for non-finite losses.
-    pub skipped_updates: u64,
-    /// Env steps received.
-    pub env_steps: u64,
-    /// Adam step counters (actor, critic).
-    pub adam_steps: [i64; 2],
-    /// Run seed.
-    pub seed: u64,
-    /// Wall time trained, seconds.
-    pub wall_s: f64,
-    /// Hyper-parameters.
-    pub learn: LearnConfig,
-    /// MAPPO / IPPO hyper-parameters (defaults in checkpoints written before they existed).
-    #[serde(default)]
-    pub ppo: PpoConfig,
-    /// Simulator parameters.
-    pub sim: SimConfig,
-    /// The tensor file of this checkpoint, in the same folder.
-    #[serde(default = "legacy_tensor_file")]
-    pub tensors: String,
-    /// Transition batches received (learner counter, continued on resume).
-    #[serde(default)]
-    pub batches_received: u64,
-    /// Env steps received per scenario id.
-    #[serde(default)]
-    pub env_steps_by_scenario: Vec<u64>,
-    /// Learner incarnation that wrote it (0, +1 per restart or resume).
-    #[serde(default)]
-    pub epoch: u64,
-}
-
-fn legacy_tensor_file() -> String {
-    "latest.safetensors".into()
-}
-
-impl CheckpointMeta {
-    /// The layout this checkpoint's networks have.
-    pub fn layout(&self) -> NetLayout {
-        NetLayout {
-            agents: self.agents,
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            hidden: self.hidden,
-            shared: self.shared,
-            critic: Algo::parse(&self.algo).map(Algo::critic).unwrap_or_default(),
-        }
-    }
-}
 
 /// A learner's state as a checkpoint holds it: every tensor by name, and its counters.
 pub trait Checkpointed {
@@ -200,11 +97,6 @@ impl Checkpointed for Mappo {
     }
 }
 
-/// `RUN_DIR/checkpoints`.
-pub fn checkpoint_dir(run_dir: &Path) -> PathBuf {
-    run_dir.join("checkpoints")
-}
-
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     move |source| CheckpointError::Io { path: path.display().to_string(), source }
 }
@@ -277,39 +169,6 @@ pub fn save(
     Ok(())
 }
 
-/// Read the run's latest checkpoint's metadata.
-pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
-    let path = checkpoint_dir(run_dir).join("latest.json");
-    if !path.exists() {
-        return Err(CheckpointError::Missing(run_dir.display().to_string()));
-    }
-    let text = std::fs::read(&path).map_err(io(&path))?;
-    let meta: CheckpointMeta = serde_json::from_slice(&text).map_err(|e| {
-        CheckpointError::Corrupt { path: path.display().to_string(), message: e.to_string() }
-    })?;
-    if meta.format_version != FORMAT_VERSION {
-        return Err(CheckpointError::Corrupt {
-            path: path.display().to_string(),
-            message: format!(
-                "format version {} (this build reads {FORMAT_VERSION})",
-                meta.format_version
-            ),
-        });
-    }
-    if let Err(e) = Algo::parse(&meta.algo) {
-        return Err(CheckpointError::Corrupt { path: path.display().to_string(), message: e });
-    }
-    if meta.layout_hash != format!("{:016x}", meta.layout().hash()) {
-        return Err(CheckpointError::Layout(format!(
-            "{} records hash {} for its own layout, which hashes to {:016x}",
-            path.display(),
-            meta.layout_hash,
-            meta.layout().hash()
-        )));
-    }
-    Ok(meta)
-}
-
 /// Load every tensor of the run's latest checkpoint into `m`, whose layout must match.
 pub fn load_into(
     run_dir: &Path,
@@ -325,37 +184,14 @@ fn load_named(
     targets: Vec<(String, Tensor)>,
     actor_only: bool,
 ) -> Result<(), CheckpointError> {
-    let meta = load_meta(run_dir)?;
-    let path = checkpoint_dir(run_dir).join(&meta.tensors);
-    if !path.exists() {
-        return Err(CheckpointError::Missing(run_dir.display().to_string()));
-    }
-    let bytes = std::fs::read(&path).map_err(io(&path))?;
-    let corrupt =
-        |message: String| CheckpointError::Corrupt { path: path.display().to_string(), message };
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    for (name, dst) in targets {
-        if actor_only && !name.starts_with("actor.") {
-            continue;
-        }
-        let view = st.tensor(&name).map_err(|e| corrupt(format!("{name}: {e}")))?;
-        let want: Vec<usize> = dst.size().iter().map(|&d| d as usize).collect();
-        if view.shape() != want.as_slice() || view.dtype() != Dtype::F32 {
-            return Err(CheckpointError::Layout(format!(
-                "{name} is {:?} {:?} in the file, {want:?} F32 here",
-                view.shape(),
-                view.dtype()
-            )));
-        }
-        let vals: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        if vals.iter().any(|v| !v.is_finite()) {
-            return Err(corrupt(format!("{name} holds non-finite values")));
-        }
-        let mut dst = dst;
+    let targets: Vec<(String, Tensor)> =
+        targets.into_iter().filter(|(n, _)| !actor_only || n.starts_with("actor.")).collect();
+    let wanted: Vec<(String, Vec<usize>)> = targets
+        .iter()
+        .map(|(n, t)| (n.clone(), t.size().iter().map(|&d| d as usize).collect()))
+        .collect();
+    let values = read_tensors(run_dir, &wanted)?;
+    for ((_, mut dst), vals) in targets.into_iter().zip(values) {
         tch::no_grad(|| {
             let src = Tensor::of_slice(&vals).reshape(&dst.size());
             dst.copy_(&src);
@@ -383,16 +219,38 @@ pub fn resume(run_dir: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta
     Ok(meta)
 }
 
-/// The actor networks of a checkpoint, for evaluation.
-pub fn load_actor(run_dir: &Path) -> Result<(CheckpointMeta, StackedMlp), CheckpointError> {
-    let meta = load_meta(run_dir)?;
-    let actor = StackedMlp::new(&meta.layout().actor_tensors());
-    let targets = actor
-        .names
-        .iter()
-        .zip(&actor.params)
-        .map(|(n, t)| (n.clone(), t.shallow_clone()))
-        .collect();
-    load_named(run_dir, targets, true)?;
-    Ok((meta, actor))
+/// Checkpoint metadata for networks `m` trained under `spec`.
+pub fn meta_for(
+    spec: &TrainSpec,
+    m: &dyn Checkpointed,
+    env_steps: u64,
+    wall_s: f64,
+) -> CheckpointMeta {
+    let l = spec.layout();
+    let (updates, skipped_updates, adam_steps) = m.counters();
+    CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        algo: spec.algo.name().to_string(),
+        scenarios: spec.scenarios.iter().map(|&i| SCENARIO_NAMES[i].to_string()).collect(),
+        agents: l.agents,
+        obs_dim: l.obs_dim,
+        act_dim: l.act_dim,
+        hidden: l.hidden,
+        shared: l.shared,
+        layout_hash: format!("{:016x}", l.hash()),
+        onehot: spec.algo.onehot(),
+        updates,
+        skipped_updates,
+        env_steps,
+        adam_steps,
+        seed: spec.seed,
+        wall_s,
+        learn: spec.learn.clone(),
+        ppo: spec.ppo.clone(),
+        sim: spec.sim.clone(),
+        tensors: String::new(),
+        batches_received: 0,
+        env_steps_by_scenario: Vec::new(),
+        epoch: 0,
+    }
 }

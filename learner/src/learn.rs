@@ -8,8 +8,7 @@ use crate::maddpg::{Maddpg, UpdateStats};
 use crate::nets::StackedMlp;
 use crate::ppo::{act_categorical, Mappo};
 use crate::replay::{Replay, Transition};
-use crate::serial::TrainSpec;
-use bodyguard_shared::{NetLayout, Row, RowLayout, ACT_DIM, N_GUARDS};
+use bodyguard_shared::{NetLayout, Row, RowLayout, TrainSpec, ACT_DIM, N_GUARDS};
 use rand_pcg::Pcg64;
 use std::path::Path;
 

@@ -1,7 +1,8 @@
-//! MADDPG and MAUPG on tch (libtorch 1.13): the replay buffer, the four agents' networks
-//! stacked into batched tensors, the update, target networks, a hand-written Adam (so its
-//! moments can be checkpointed), safetensors checkpoints, and the learned policy as a
-//! controller for evaluation.
+//! MADDPG / MAUPG and MAPPO / IPPO on tch (libtorch 1.13): the replay buffer, the four
+//! agents' networks stacked into batched tensors, the updates, target networks, a
+//! hand-written Adam (so its moments can be checkpointed), safetensors checkpoints, and the
+//! learner process (`process`, the `learner` binary). It depends on `bodyguard-shared` only,
+//! never on the simulator: rows arrive as `shared::RowLayout` floats.
 //!
 //! The algorithm reads top to bottom in [`maddpg::Maddpg::update`].
 
@@ -12,11 +13,10 @@ pub mod learn;
 pub mod maddpg;
 pub mod nets;
 pub mod per_agent;
-pub mod policy;
 pub mod ppo;
 pub mod precision;
+pub mod process;
 pub mod replay;
-pub mod serial;
 
 /// Use one intra-op thread: on 2 cores, parallelism comes from processes. Idempotent
 /// (libtorch refuses a second interop setting).

@@ -20,8 +20,8 @@
 use crate::adam::{clip_flat_per_agent, flatten, Adam};
 use crate::maddpg::{part_entropies, with_index, UpdateStats};
 use crate::nets::StackedMlp;
-use bodyguard_actor::policy::argmax;
-pub use bodyguard_actor::policy::sample_from_logits;
+use bodyguard_shared::action::argmax;
+pub use bodyguard_shared::action::sample_from_logits;
 use bodyguard_shared::{Critic, NetLayout, PpoConfig, Row, COMM_DIM, MOVE_DIM};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -558,7 +558,7 @@ pub fn stream_key(actor: u32, generation: u32, scenario: u32) -> u64 {
     ((actor as u64) << 40) | ((generation as u64) << 8) | scenario as u64
 }
 
-pub use bodyguard_actor::policy::acting_rng;
+pub use bodyguard_shared::action::acting_rng;
 
 #[cfg(test)]
 mod tests {

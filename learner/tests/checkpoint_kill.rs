@@ -3,10 +3,9 @@
 //! describes (each save k fills every tensor with k and records `updates = k`), so a torn
 //! pair of files (new tensors with old metadata, or a half-written file) fails the test.
 
-use bodyguard_learner::checkpoint;
+use bodyguard_learner::checkpoint::{self, meta_for};
 use bodyguard_learner::maddpg::Maddpg;
-use bodyguard_learner::serial::{meta_for, TrainSpec};
-use bodyguard_shared::TrainConfig;
+use bodyguard_shared::{TrainConfig, TrainSpec};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};

@@ -1,19 +1,27 @@
-//! What every bodyguard process agrees on.
+//! What every bodyguard process agrees on: the contract between the actor and the learner,
+//! which depend on this crate and never on each other.
 //!
-//! The dimensions of an observation and an action, and the simulator configuration, are
-//! shared by the simulator, the scripted controllers, the learner and (later) the wire
-//! formats: a mismatch between two processes must be impossible to express, so they live
-//! here and nowhere else.
+//! The dimensions of an observation and an action, the scenario names, the configuration and
+//! what it trains (algorithm, network layout, transition rows), how actions are drawn from a
+//! policy's logits, the wire formats, and the checkpoint files: a mismatch between two
+//! processes must be impossible to express, so they live here and nowhere else. No tch, no
+//! rapier.
 
+pub mod action;
+pub mod checkpoint;
 pub mod config;
 pub mod ipc;
 pub mod layout;
+pub mod scenario;
+pub mod spec;
 
 pub use config::{
     Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision, RingShaping,
     SimConfig, StreetConfig, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
+pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};
+pub use spec::{Algo, TrainSpec};
 
 /// Number of robot bodyguards (the learning agents) in every scene.
 pub const N_GUARDS: usize = 4;

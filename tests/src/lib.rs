@@ -13,16 +13,21 @@ fn bin_dir() -> PathBuf {
     exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf()
 }
 
-/// A command for workspace binary `name`. The binaries must have been built in the same
+/// The path of workspace binary `name`. The binaries must have been built in the same
 /// profile (the README's test command runs `cargo build --bins` first).
-pub fn bin(name: &str) -> Command {
+pub fn bin_path(name: &str) -> PathBuf {
     let path = bin_dir().join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     assert!(
         path.exists(),
         "{} not found: build the binaries first (`cargo build --workspace --bins`)",
         path.display()
     );
-    Command::new(path)
+    path
+}
+
+/// A command for workspace binary `name` (see [`bin_path`]).
+pub fn bin(name: &str) -> Command {
+    Command::new(bin_path(name))
 }
 
 /// A fresh, empty directory for one test.

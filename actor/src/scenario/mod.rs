@@ -57,37 +57,12 @@ pub struct ScenarioEntry {
 pub const REGISTRY: &[ScenarioEntry] =
     &[random_landmark::ENTRY, shopping_mall::ENTRY, street::ENTRY, pie_in_the_face::ENTRY];
 
-/// Length of the scenario one-hot.
-pub const N_SCENARIOS: usize = REGISTRY.len();
+pub use bodyguard_shared::scenario::{
+    parse_scenarios, scenario_id, valid_names, UnknownScenario, N_SCENARIOS,
+};
 
-/// A scenario name that is not registered.
-#[derive(Debug, Clone, thiserror::Error)]
-#[error("unknown scenario `{name}`; valid scenarios: {}", valid_names().join(", "))]
-pub struct UnknownScenario {
-    /// What was asked for.
-    pub name: String,
-}
-
-/// All registered names, in order.
-pub fn valid_names() -> Vec<&'static str> {
-    REGISTRY.iter().map(|e| e.name).collect()
-}
-
-/// The id (one-hot index) of a scenario by name.
-pub fn scenario_id(name: &str) -> Result<usize, UnknownScenario> {
-    REGISTRY
-        .iter()
-        .position(|e| e.name == name)
-        .ok_or_else(|| UnknownScenario { name: name.to_string() })
-}
-
-/// Parse `all` or a comma-separated list of names into ids (in the order given).
-pub fn parse_scenarios(spec: &str) -> Result<Vec<usize>, UnknownScenario> {
-    if spec.trim() == "all" {
-        return Ok((0..N_SCENARIOS).collect());
-    }
-    spec.split(',').map(|s| scenario_id(s.trim())).collect()
-}
+// The registry builds the scenarios `shared` names, in its order (a test holds the names).
+const _: () = assert!(REGISTRY.len() == N_SCENARIOS);
 
 /// Build scenario `id`.
 pub fn make(id: usize, cfg: &SimConfig) -> Box<dyn Scenario> {
@@ -171,8 +146,9 @@ mod tests {
 
     #[test]
     fn registry_names_are_unique_and_resolvable() {
-        let names = valid_names();
+        let names: Vec<&str> = REGISTRY.iter().map(|e| e.name).collect();
         assert_eq!(names, ["random-landmark", "shopping-mall", "street", "pie-in-the-face"]);
+        assert_eq!(names, bodyguard_shared::scenario::SCENARIO_NAMES);
         for (id, n) in names.iter().enumerate() {
             assert_eq!(scenario_id(n).unwrap(), id);
             assert_eq!(make(id, &SimConfig::default()).name(), *n);

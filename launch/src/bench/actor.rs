@@ -1,4 +1,4 @@
-//! An actor's loop, in this process, as the `actor` role runs it: the policy forward for K
+//! An actor's loop, in this process, as the `actor` process runs it: the policy forward for K
 //! envs x 4 bodyguards (plain Rust over the flat weights, Gumbel-softmax exploration), one
 //! VecEnv step, and the K transitions written into a loaned iceoryx2 sample and sent to a subscriber
 //! (here in the same process, drained outside the timed region). Street, MAUPG layout.
@@ -6,10 +6,10 @@
 use super::{Opts, Part};
 use crate::table;
 use anyhow::Result;
+use bodyguard_actor::env::write_rows;
 use bodyguard_actor::policy::{acting_rng, gumbel_softmax, Mlp, Pcg64};
 use bodyguard_actor::scenario::scenario_id;
 use bodyguard_actor::{VecEnv, VecEnvConfig};
-use bodyguard_learner::serial::write_rows;
 use bodyguard_shared::ipc::{self as wire, TransitionHeader};
 use bodyguard_shared::{LearnConfig, NetLayout, SimConfig, ACT_DIM, N_GUARDS, OBS_DIM};
 use serde_json::json;

@@ -2,9 +2,9 @@
 //! shows progress, stops everything at the budget or on Ctrl-C, and writes the run's
 //! metrics and summary.
 
+use super::serial::Recent;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
-use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
 use bodyguard_shared::Budget;
 use serde_json::json;

@@ -7,10 +7,10 @@
 //! the recent episodes' moving averages `rt_<s>`, `ring_<s>`, `cover_<s>`, `dist_<s>`,
 //! `return_<s>` (0 for a scenario with no finished episode yet).
 
+use super::serial::Recent;
 use crate::tfevents::EventWriter;
 use anyhow::{Context, Result};
 use bodyguard_actor::scenario::REGISTRY;
-use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::LearnDiag;
 use std::io::Write;
 use std::path::Path;

@@ -4,10 +4,10 @@
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_learner::policy::PolicyController;
-use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
-use bodyguard_shared::{Budget, TrainConfig};
+use bodyguard_shared::{Algo, Budget, TrainConfig, TrainSpec};
+use serial::Trainer;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
@@ -15,6 +15,7 @@ mod counters;
 pub mod launcher;
 pub mod metrics;
 pub mod remote;
+pub mod serial;
 
 /// The resolved inputs of one run.
 pub struct Run {

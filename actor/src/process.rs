@@ -1,23 +1,21 @@
-//! The actor role. Per step: take the newest weights if any arrived, the policy forward for
+//! The actor process (the `actor` binary; the launcher spawns it). Per step: take the newest weights if any arrived, the policy forward for
 //! all K envs and 4 bodyguards (plain Rust over the flat weights, `actor::policy`; exploring:
 //! Gumbel-softmax samples for MADDPG, categorical draws with their log-probabilities for
 //! MAPPO), one `VecEnv` step, and the K transition rows written into one loaned iceoryx2
 //! sample.
 
-use super::{ipc, load_run_config};
-use anyhow::{bail, Result};
-use bodyguard_actor::control::{scripted as scripted_controller, Controller, ControllerKind};
-use bodyguard_actor::policy::{gumbel_softmax, sample_from_logits, Mlp};
-use bodyguard_actor::scenario::{parse_scenarios, N_SCENARIOS};
-use bodyguard_actor::{VecEnv, VecEnvConfig};
-use bodyguard_learner::ppo::acting_rng;
-use bodyguard_learner::serial::write_rows;
+use crate::control::{scripted as scripted_controller, Controller, ControllerKind};
+use crate::env::write_rows;
+use crate::policy::{acting_rng, gumbel_softmax, sample_from_logits, Mlp};
+use crate::scenario::{parse_scenarios, N_SCENARIOS};
+use crate::{VecEnv, VecEnvConfig};
+use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
     self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
 };
-use bodyguard_shared::{ACT_DIM, N_GUARDS};
+use bodyguard_shared::{TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
 use clap::Parser;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// `actor` command line (the launcher fills it in).
@@ -43,6 +41,19 @@ pub struct ActorArgs {
     /// (a NaN in every batch), `short` (a batch one float short of its header's rows).
     #[arg(long, hide = true)]
     pub fault: Option<String>,
+}
+
+/// The run configuration (the run directory's config.toml), and what it trains.
+pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
+    let cfg = TrainConfig::load(path)?;
+    cfg.validate()?;
+    let spec = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?;
+    Ok((cfg, spec))
+}
+
+/// An iceoryx2 error string as an anyhow error, with context.
+fn ipc<T>(r: std::result::Result<T, String>, what: &str) -> Result<T> {
+    r.map_err(anyhow::Error::msg).with_context(|| what.to_string())
 }
 
 fn make_env(

@@ -2,8 +2,8 @@
 use clap::Parser;
 
 fn main() {
-    let args = bodyguard::roles::actor::ActorArgs::parse();
-    if let Err(e) = bodyguard::roles::actor::run(args) {
+    let args = bodyguard_actor::process::ActorArgs::parse();
+    if let Err(e) = bodyguard_actor::process::run(args) {
         eprintln!("actor error: {e:#}");
         std::process::exit(2);
     }

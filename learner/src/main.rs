@@ -2,8 +2,8 @@
 use clap::Parser;
 
 fn main() {
-    let args = bodyguard::roles::learner::LearnerArgs::parse();
-    if let Err(e) = bodyguard::roles::learner::run(args) {
+    let args = bodyguard_learner::process::LearnerArgs::parse();
+    if let Err(e) = bodyguard_learner::process::run(args) {
         eprintln!("learner error: {e:#}");
         std::process::exit(2);
     }

@@ -1,21 +1,19 @@
-//! The learner role: drain every transition batch the actors published (checking layout,
+//! The learner process (the `learner` binary; the launcher spawns it): drain every transition batch the actors published (checking layout,
 //! sequence and values), update when due (MADDPG: sampled transitions kept at
 //! `replay_ratio` times the env steps received; MAPPO: a full rollout, rows from a policy
 //! beyond `ppo.max_policy_lag` dropped), broadcast the actor weights every `publish_every`
 //! updates (every round for MAPPO), checkpoint every `checkpoint_every_s` and at exit.
 
-use super::{ipc, load_run_config};
-use anyhow::{bail, Result};
-use bodyguard_learner::checkpoint;
-use bodyguard_learner::learn::{Learner, Pushed};
-use bodyguard_learner::maddpg::DiagSum;
-use bodyguard_learner::ppo::stream_key;
-use bodyguard_learner::serial::{meta_for, TrainSpec};
+use crate::checkpoint::{self, meta_for};
+use crate::learn::{Learner, Pushed};
+use crate::maddpg::DiagSum;
+use crate::ppo::stream_key;
+use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
-use bodyguard_shared::Budget;
+use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
 use clap::Parser;
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// `learner` command line (the launcher fills it in).
@@ -34,6 +32,19 @@ pub struct LearnerArgs {
     /// Incarnation of the learner in this run (the launcher counts restarts).
     #[arg(long, default_value_t = 0)]
     pub epoch: u64,
+}
+
+/// The run configuration (the run directory's config.toml), and what it trains.
+pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
+    let cfg = TrainConfig::load(path)?;
+    cfg.validate()?;
+    let spec = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?;
+    Ok((cfg, spec))
+}
+
+/// An iceoryx2 error string as an anyhow error, with context.
+fn ipc<T>(r: std::result::Result<T, String>, what: &str) -> Result<T> {
+    r.map_err(anyhow::Error::msg).with_context(|| what.to_string())
 }
 
 /// Consecutive updates with a non-finite loss after which the learner gives up: the
@@ -132,7 +143,7 @@ const UPDATES_PER_POLL: u32 = 1;
 /// Run until SIGINT/SIGTERM, then write the final checkpoint.
 pub fn run(a: LearnerArgs) -> Result<()> {
     wire::quiet_logs();
-    bodyguard_learner::init_torch_threads();
+    crate::init_torch_threads();
     let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
     let layout = spec.layout();
     let sizing = wire::Sizing { actors: cfg.actors };
@@ -364,4 +375,59 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         st.env_steps
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(rows: u32) -> TransitionHeader {
+        TransitionHeader { layout_hash: 7, rows, row_len: 5, obs_dim: 2, ..Default::default() }
+    }
+
+    #[test]
+    fn a_batch_is_checked_for_layout_then_shape_then_values() {
+        let ok = vec![0.5f32; 10];
+        assert_eq!(check_batch(&header(2), &ok, 7, 5, 2), Ok(()));
+        assert_eq!(check_batch(&header(2), &ok, 8, 5, 2), Err(Reject::Layout), "hash");
+        assert_eq!(check_batch(&header(2), &ok, 7, 6, 2), Err(Reject::Layout), "row length");
+        assert_eq!(check_batch(&header(2), &ok, 7, 5, 3), Err(Reject::Layout), "obs width");
+        assert_eq!(check_batch(&header(2), &ok[..9], 7, 5, 2), Err(Reject::Shape), "short");
+        assert_eq!(check_batch(&header(0), &[], 7, 5, 2), Err(Reject::Shape), "empty");
+        let mut nan = ok.clone();
+        nan[9] = f32::NAN;
+        assert_eq!(check_batch(&header(2), &nan, 7, 5, 2), Err(Reject::NonFinite));
+        nan[9] = f32::INFINITY;
+        assert_eq!(check_batch(&header(2), &nan, 7, 5, 2), Err(Reject::NonFinite));
+    }
+
+    #[test]
+    fn sequence_gaps_count_per_actor_generation_from_its_first_batch() {
+        let mut next = HashMap::new();
+        let h = |actor_id, generation, seq| TransitionHeader {
+            actor_id,
+            generation,
+            seq,
+            ..Default::default()
+        };
+        // The first batch seen sets the baseline, whatever its number.
+        assert_eq!(seq_gap(&mut next, &h(0, 0, 5)), 0);
+        assert_eq!(seq_gap(&mut next, &h(0, 0, 6)), 0);
+        assert_eq!(seq_gap(&mut next, &h(0, 0, 9)), 2, "7 and 8 lost");
+        // Another actor, and a restarted generation of the first, count on their own.
+        assert_eq!(seq_gap(&mut next, &h(1, 0, 0)), 0);
+        assert_eq!(seq_gap(&mut next, &h(0, 1, 0)), 0);
+        assert_eq!(seq_gap(&mut next, &h(0, 1, 3)), 2);
+        assert_eq!(seq_gap(&mut next, &h(0, 0, 10)), 0);
+        // A batch from the past (reordered) is no gap.
+        assert_eq!(seq_gap(&mut next, &h(0, 0, 4)), 0);
+    }
+
+    #[test]
+    fn scenarios_spread_round_robin_give_each_actor_at_least_one() {
+        assert_eq!(scenarios_per_actor(4, 2), 2);
+        assert_eq!(scenarios_per_actor(4, 3), 2);
+        assert_eq!(scenarios_per_actor(1, 8), 1);
+        assert_eq!(scenarios_per_actor(4, 1), 4);
+    }
 }

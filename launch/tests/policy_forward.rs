@@ -1,0 +1,118 @@
+//! The actors' plain-Rust policy forward (`bodyguard_actor::policy::Mlp`, no libtorch) against
+//! the learner's tch networks, and a checkpoint the learner wrote evaluated through the
+//! safetensors reader (`PolicyController`) against the learner's own acting. This test lives
+//! in the composition root because it is the one crate that sees both.
+
+use bodyguard_actor::control::Controller;
+use bodyguard_actor::policy::{acting_rng, Mlp, PolicyController};
+use bodyguard_actor::{VecEnv, VecEnvConfig};
+use bodyguard_learner::checkpoint::{self, meta_for};
+use bodyguard_learner::maddpg::{with_index, Maddpg};
+use bodyguard_learner::nets::StackedMlp;
+use bodyguard_learner::ppo::{act_categorical, Mappo};
+use bodyguard_shared::{Critic, NetLayout, TrainConfig, TrainSpec};
+use rand::Rng;
+use std::path::PathBuf;
+use tch::Tensor;
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn the_plain_rust_forward_equals_the_learner_s_networks_on_random_inputs() {
+    let mut rng = acting_rng(11);
+    for (shared, obs_dim, hidden) in
+        [(false, 41, 64), (true, 41, 64), (false, 37, 32), (true, 45, 128)]
+    {
+        let layout =
+            NetLayout { agents: 4, obs_dim, act_dim: 9, hidden, shared, critic: Critic::Q };
+        tch::manual_seed(5);
+        let net = StackedMlp::new(&layout.actor_tensors());
+        let mut mlp = Mlp::new(&layout, 9);
+        mlp.load_flat(&net.to_flat());
+        for n in [1usize, 3, 32] {
+            let obs: Vec<f32> = (0..n * 4 * obs_dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+            let mut ours = vec![0.0f32; n * 4 * 9];
+            mlp.logits(&obs, &mut ours);
+            let x =
+                Tensor::of_slice(&obs).reshape(&[n as i64, 4, obs_dim as i64]).permute(&[1, 0, 2]);
+            let y = tch::no_grad(|| net.forward(&with_index(&x, &layout)));
+            let y = y.permute(&[1, 0, 2]).contiguous();
+            let mut theirs = vec![0.0f32; ours.len()];
+            let len = theirs.len();
+            y.copy_data(&mut theirs, len);
+            let err = max_diff(&ours, &theirs);
+            assert!(err < 1e-5, "shared {shared}, obs {obs_dim}, hidden {hidden}, n {n}: {err}");
+            assert!(theirs.iter().any(|v| v.abs() > 1e-3), "a trivial forward proves nothing");
+        }
+    }
+}
+
+fn temp_run(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bodyguard-forward-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn venv(scenario: usize, onehot: bool) -> VecEnv {
+    let mut v = VecEnv::new(&VecEnvConfig {
+        scenario,
+        num_envs: 3,
+        with_guards: true,
+        onehot,
+        sim: Default::default(),
+    });
+    v.reset(7, None);
+    v
+}
+
+#[test]
+fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_acts() {
+    let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 3);
+    let run = temp_run("maupg");
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let mut policy = PolicyController::load(&run).unwrap();
+    assert_eq!(policy.meta.layout(), spec.layout());
+    assert!(policy.onehot());
+    for scenario in 0..4 {
+        let mut v = venv(scenario, true);
+        for _ in 0..5 {
+            let mut ours = vec![0.0f32; 3 * 4 * 9];
+            let mut theirs = ours.clone();
+            policy.act(&v, &mut ours);
+            m.act(v.obs(), false, &mut theirs);
+            let err = max_diff(&ours, &theirs);
+            assert!(err < 1e-5, "scenario {scenario}: {err}");
+            v.step(&ours);
+        }
+    }
+    std::fs::remove_dir_all(&run).unwrap();
+}
+
+#[test]
+fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
+    let cfg = TrainConfig { algo: "mappo".into(), seed: 4, ..TrainConfig::default() };
+    let spec = TrainSpec::from_config(&cfg).unwrap();
+    let m = Mappo::new(spec.layout(), spec.ppo.clone(), 4);
+    let run = temp_run("mappo");
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let mut policy = PolicyController::load(&run).unwrap();
+    assert_eq!(policy.meta.layout(), spec.layout());
+    // The controller seeds its draws with the checkpoint's seed.
+    let mut rng = acting_rng(4);
+    let mut v = venv(2, true);
+    for step in 0..20 {
+        let mut ours = vec![0.0f32; 3 * 4 * 9];
+        let mut theirs = ours.clone();
+        let mut logp = vec![0.0f32; 3 * 4];
+        policy.act(&v, &mut ours);
+        act_categorical(&m.actor, &m.layout, v.obs(), true, &mut rng, &mut theirs, &mut logp);
+        assert_eq!(ours, theirs, "step {step}: the draws differ");
+        v.step(&ours);
+    }
+    std::fs::remove_dir_all(&run).unwrap();
+}

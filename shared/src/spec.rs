@@ -1,0 +1,144 @@
+//! What a run trains: the algorithm and the scenarios, read once from its configuration, and
+//! the network layout and transition rows they imply. Actors and the learner both derive
+//! their layout here, so they cannot disagree about it.
+
+use crate::scenario::{parse_scenarios, N_SCENARIOS};
+use crate::{
+    Critic, LearnConfig, NetLayout, PpoConfig, RowLayout, SimConfig, TrainConfig, ACT_DIM,
+    N_GUARDS, OBS_DIM,
+};
+
+/// Which algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Algo {
+    /// Scenario-specific MADDPG: observations without the one-hot.
+    Maddpg,
+    /// MAUPG: observations carry the scenario one-hot.
+    Maupg,
+    /// Universal MAPPO: a shared actor on observation + one-hot + guard index, and a
+    /// centralised value function.
+    Mappo,
+    /// Universal IPPO: MAPPO with a value function on the guard's own observation.
+    Ippo,
+}
+
+impl Algo {
+    /// Every algorithm, as on the command line.
+    pub const NAMES: [&'static str; 4] = ["maupg", "maddpg", "mappo", "ippo"];
+
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Maddpg => "maddpg",
+            Algo::Maupg => "maupg",
+            Algo::Mappo => "mappo",
+            Algo::Ippo => "ippo",
+        }
+    }
+
+    /// Parse a name of [`Algo::NAMES`].
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "maddpg" => Ok(Algo::Maddpg),
+            "maupg" => Ok(Algo::Maupg),
+            "mappo" => Ok(Algo::Mappo),
+            "ippo" => Ok(Algo::Ippo),
+            _ => Err(format!("unknown algorithm `{s}`; valid: {}", Self::NAMES.join(", "))),
+        }
+    }
+
+    /// Does the policy see the scenario one-hot?
+    pub fn onehot(self) -> bool {
+        self != Algo::Maddpg
+    }
+
+    /// On-policy (MAPPO, IPPO): rows carry log-probabilities, the learner keeps a rollout.
+    pub fn on_policy(self) -> bool {
+        matches!(self, Algo::Mappo | Algo::Ippo)
+    }
+
+    /// What the second network estimates.
+    pub fn critic(self) -> Critic {
+        match self {
+            Algo::Maddpg | Algo::Maupg => Critic::Q,
+            Algo::Mappo => Critic::CentralV,
+            Algo::Ippo => Critic::LocalV,
+        }
+    }
+}
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainSpec {
+    /// Algorithm.
+    pub algo: Algo,
+    /// Scenario ids.
+    pub scenarios: Vec<usize>,
+    /// Environments per scenario.
+    pub envs_per_actor: usize,
+    /// Run seed (networks, replay sampling, episode seeds).
+    pub seed: u64,
+    /// Hyper-parameters.
+    pub learn: LearnConfig,
+    /// MAPPO / IPPO hyper-parameters.
+    pub ppo: PpoConfig,
+    /// Simulator parameters.
+    pub sim: SimConfig,
+}
+
+impl TrainSpec {
+    /// The spec a run configuration describes.
+    pub fn from_config(cfg: &TrainConfig) -> Result<Self, String> {
+        Ok(Self {
+            algo: Algo::parse(&cfg.algo)?,
+            scenarios: parse_scenarios(&cfg.scenarios).map_err(|e| e.to_string())?,
+            envs_per_actor: cfg.envs_per_actor,
+            seed: cfg.seed,
+            learn: cfg.learn.clone(),
+            ppo: cfg.ppo.clone(),
+            sim: cfg.sim.clone(),
+        })
+    }
+
+    /// The network layout this spec trains.
+    pub fn layout(&self) -> NetLayout {
+        let obs_dim = OBS_DIM + if self.algo.onehot() { N_SCENARIOS } else { 0 };
+        NetLayout {
+            agents: N_GUARDS,
+            obs_dim,
+            act_dim: ACT_DIM,
+            hidden: self.learn.hidden,
+            // MAPPO's actor and value function are always shared by the guards.
+            shared: self.learn.shared_networks || self.algo.on_policy(),
+            critic: self.algo.critic(),
+        }
+    }
+
+    /// The transition rows its actors write.
+    pub fn rows(&self) -> RowLayout {
+        RowLayout::new(&self.layout(), self.algo.on_policy())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_algorithm_parses_from_its_name_and_implies_its_layout() {
+        for name in Algo::NAMES {
+            let algo = Algo::parse(name).unwrap();
+            assert_eq!(algo.name(), name);
+            let cfg = TrainConfig { algo: name.into(), ..TrainConfig::default() };
+            let spec = TrainSpec::from_config(&cfg).unwrap();
+            let l = spec.layout();
+            assert_eq!(l.obs_dim, if name == "maddpg" { OBS_DIM } else { OBS_DIM + N_SCENARIOS });
+            assert_eq!(l.shared, algo.on_policy(), "{name}: shared only by default for PPO");
+            assert_eq!(spec.rows().on_policy, algo.on_policy());
+        }
+        let err = Algo::parse("dqn").unwrap_err();
+        assert!(err.contains("`dqn`") && err.contains("maupg, maddpg, mappo, ippo"), "{err}");
+        let bad = TrainConfig { scenarios: "street,mall".into(), ..TrainConfig::default() };
+        assert!(TrainSpec::from_config(&bad).unwrap_err().contains("unknown scenario `mall`"));
+    }
+}
