@@ -2,9 +2,10 @@
 use clap::Parser;
 
 fn main() {
+    bodyguard_shared::logging::init();
     let args = bodyguard_actor::process::ActorArgs::parse();
     if let Err(e) = bodyguard_actor::process::run(args) {
-        eprintln!("actor error: {e:#}");
+        tracing::error!("actor error: {e:#}");
         std::process::exit(2);
     }
 }

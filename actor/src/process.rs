@@ -191,7 +191,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     scenarios = vec![m.scenario as usize];
                     env_seed = env_seed.wrapping_add(0x9E37_79B9);
                     venvs = make_all(&scenarios, env_seed);
-                    eprintln!("actor {}: swapped to scenario {}", a.actor_id, m.scenario);
+                    tracing::info!("actor {}: swapped to scenario {}", a.actor_id, m.scenario);
                 }
                 _ => {}
             }
@@ -208,7 +208,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 || p.iter().any(|x| !x.is_finite())
             {
                 st.rejected += 1;
-                eprintln!(
+                tracing::warn!(
                     "actor {}: rejected weights v{} (layout {:016x} vs {hash:016x}, len {})",
                     a.actor_id,
                     h.version,

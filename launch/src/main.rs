@@ -4,6 +4,7 @@
 use clap::Parser;
 
 fn main() {
+    bodyguard_shared::logging::init();
     let args = bodyguard::cli::Cli::parse();
     if let Err(e) = bodyguard::cli::run(args) {
         eprintln!("error: {e:#}");

@@ -2,9 +2,10 @@
 use clap::Parser;
 
 fn main() {
+    bodyguard_shared::logging::init();
     let args = bodyguard_learner::process::LearnerArgs::parse();
     if let Err(e) = bodyguard_learner::process::run(args) {
-        eprintln!("learner error: {e:#}");
+        tracing::error!("learner error: {e:#}");
         std::process::exit(2);
     }
 }

@@ -115,7 +115,7 @@ fn update(m: &mut Learner, st: &mut StatusMsg, streak: &mut u64, diag: &mut Diag
     *streak += 1;
     let skipped = m.skipped();
     if skipped <= 10 || skipped.is_multiple_of(100) {
-        eprintln!("learner: skipped an update with a non-finite loss ({skipped} so far)");
+        tracing::warn!("learner: skipped an update with a non-finite loss ({skipped} so far)");
     }
     if *streak >= MAX_NONFINITE_STREAK {
         bail!(
@@ -184,9 +184,11 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             *d = *s;
         }
         wall_before = meta.wall_s;
-        eprintln!(
+        tracing::info!(
             "learner: resumed from update {} at {} env steps (epoch {})",
-            meta.updates, meta.env_steps, a.epoch
+            meta.updates,
+            meta.env_steps,
+            a.epoch
         );
     }
     let budget_steps = match Budget::parse(&cfg.budget)? {
@@ -264,7 +266,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
                 let seen = rejections.entry(why).or_insert(0u64);
                 *seen += 1;
                 if *seen <= 3 {
-                    eprintln!(
+                    tracing::warn!(
                         "learner: rejected batch {} of actor {} generation {}: {why:?} \
                          (layout {:016x}, ours {hash:016x}; {} rows of {} floats, payload {})",
                         h.seq,
@@ -369,7 +371,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     st.final_msg = 1;
     st.uptime_s = started.elapsed().as_secs_f64();
     let _ = status.send_copy(st);
-    eprintln!(
+    tracing::info!(
         "learner: stopped after {} updates, {} env steps received; checkpoint written",
         m.version(),
         st.env_steps

@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod ipc;
 pub mod layout;
+pub mod logging;
 pub mod scenario;
 pub mod spec;
 

@@ -158,13 +158,19 @@ fn a_killed_learner_restarts_from_its_checkpoint_and_counters_continue() {
     assert_eq!(pids(&run)["actors"], actors, "actors were not restarted");
     let log = std::fs::read_to_string(run.join("logs/learner.log")).unwrap();
     let line = log.lines().find(|l| l.contains("resumed from update")).expect(&log);
-    let resumed_at: u64 = line.split_whitespace().nth(4).unwrap().parse().unwrap();
+    let resumed_at: u64 = resumed_update(line);
     assert!(resumed_at > 20, "restarted from the checkpoint, not from scratch: {line}");
     assert_eq!(s["learner"]["env_steps_received"], 30_000, "{s}");
     assert_eq!(s["learner"]["updates"], 468, "{s}");
     for a in s["actors"].as_array().unwrap() {
         assert!(a["weights_version"].as_u64().unwrap() > 0, "{a}");
     }
+}
+
+/// The update a learner's "resumed from update N at ..." log line names.
+fn resumed_update(line: &str) -> u64 {
+    let (_, rest) = line.split_once("resumed from update ").expect(line);
+    rest.split_whitespace().next().and_then(|n| n.parse().ok()).expect(line)
 }
 
 #[test]
@@ -190,7 +196,7 @@ fn mappo_survives_a_killed_learner_and_a_killed_actor() {
     assert_eq!(actor_restarts, 1, "{s}");
     let log = std::fs::read_to_string(run.join("logs/learner.log")).unwrap();
     let line = log.lines().find(|l| l.contains("resumed from update")).expect(&log);
-    let resumed_at: u64 = line.split_whitespace().nth(4).unwrap().parse().unwrap();
+    let resumed_at: u64 = resumed_update(line);
     assert!(resumed_at > 10, "restarted from the checkpoint, not from scratch: {line}");
     // The budget is exact whatever was lost; the rounds went on after both restarts.
     assert_eq!(s["learner"]["env_steps_received"], 30_000, "{s}");

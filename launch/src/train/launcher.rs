@@ -135,6 +135,14 @@ fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
     spawn(run, &exe, "bridge", &args)
 }
 
+/// The message of a log line (without the time and level `tracing` writes before it).
+fn log_message(line: &str) -> String {
+    match line.split_once(" ERROR ") {
+        Some((_, msg)) => msg.trim_start().to_string(),
+        None => line.to_string(),
+    }
+}
+
 pub(crate) fn describe(st: &std::process::ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match st.signal() {
@@ -223,7 +231,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     wire::quiet_logs();
     let cleaned = wire::clean_dead_nodes();
     if cleaned > 0 && !quiet {
-        eprintln!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
+        tracing::info!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
     }
     let run_id = match &run.hosts {
         Some(h) => h.run_id.clone(),
@@ -259,7 +267,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         Some(h) => {
             let b = spawn_bridge(run, &run_id, h)?;
             for (name, first, n) in h.remote_ids() {
-                eprintln!(
+                tracing::info!(
                     "waiting for host {name}: run `bodyguard actors --run {run_id} --connect \
                      tcp/<this host>:{} --first-id {first} --count {n}` there",
                     h.listen.rsplit(':').next().unwrap_or("7447")
@@ -311,7 +319,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             if st.signal().is_none() || learner_restarts >= MAX_LEARNER_RESTARTS {
                 let said = std::fs::read_to_string(&log)
                     .ok()
-                    .and_then(|t| t.lines().rev().find(|l| l.contains("error")).map(String::from))
+                    .and_then(|t| t.lines().rev().find(|l| l.contains("error")).map(log_message))
                     .unwrap_or_default();
                 failure = Some(format!(
                     "the learner exited ({}): {said}; see {}",
@@ -324,7 +332,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             epoch += 1;
             learner_restarts += 1;
             let resume = bodyguard_learner::checkpoint::load_meta(&run.dir).is_ok();
-            eprintln!(
+            tracing::warn!(
                 "the learner {}; restarting it {}",
                 describe(&st),
                 if resume { "from its newest checkpoint" } else { "afresh (no checkpoint yet)" }
@@ -335,7 +343,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
         if let (Some(b), Some(h)) = (bridge.as_mut(), &run.hosts) {
             if let Ok(Some(st)) = b.try_wait() {
-                eprintln!("the bridge {}; restarting it", describe(&st));
+                tracing::warn!("the bridge {}; restarting it", describe(&st));
                 dead_cleaned += wire::clean_dead_nodes();
                 *b = spawn_bridge(run, &run_id, h)?;
             }
@@ -349,7 +357,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                 dead_cleaned += wire::clean_dead_nodes();
                 a.generation += 1;
                 a.restarts += 1;
-                eprintln!("actor {i} {}; restarting it on {}", describe(&st), names(&a.scenarios));
+                tracing::warn!(
+                    "actor {i} {}; restarting it on {}",
+                    describe(&st),
+                    names(&a.scenarios)
+                );
                 a.child = spawn_actor(run, &actor_exe, &run_id, i, &a.scenarios, a.generation)?;
                 respawned = true;
             }
@@ -414,7 +426,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         // One deadline for all of them (they stop in parallel): 2 s.
         let left = Duration::from_secs(2).saturating_sub(stop.elapsed());
         if !reap(&mut a.child, left.max(Duration::from_millis(50))) {
-            eprintln!("an actor did not stop in time and was killed");
+            tracing::warn!("an actor did not stop in time and was killed");
         }
     }
     std::thread::sleep(Duration::from_millis(100));
@@ -438,8 +450,8 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     dead_cleaned += wire::clean_dead_nodes();
     let (nodes_left, services_left) = wire::leftovers(&run_id);
     if !nodes_left.is_empty() || !services_left.is_empty() {
-        eprintln!(
-            "warning: iceoryx2 still lists {} node(s) and {} service(s) of this run",
+        tracing::warn!(
+            "iceoryx2 still lists {} node(s) and {} service(s) of this run",
             nodes_left.len(),
             services_left.len()
         );
@@ -471,7 +483,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         bail!("the learner did not stop in time; its last checkpoint may be older than the run");
     }
     if interrupted {
-        eprintln!(
+        tracing::info!(
             "interrupted: stopped all processes, final checkpoint written; continue with \
              `bodyguard train --resume {}`",
             run.dir.display()
@@ -659,4 +671,16 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
         }
     }
     bail!("actor {actor} did not confirm the swap within 10 s")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::log_message;
+
+    #[test]
+    fn a_logged_error_is_quoted_without_its_time_and_level() {
+        let line = "2026-12-15T04:00:00.123456Z ERROR learner error: the training diverged";
+        assert_eq!(log_message(line), "learner error: the training diverged");
+        assert_eq!(log_message("learner error: plain"), "learner error: plain");
+    }
 }

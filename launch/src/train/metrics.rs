@@ -83,7 +83,7 @@ impl Metrics {
         let tb = match EventWriter::create(&run_dir.join("tb")) {
             Ok(w) => Some(w),
             Err(e) => {
-                eprintln!("warning: no TensorBoard event file ({e}); metrics.csv has the same");
+                tracing::warn!("no TensorBoard event file ({e}); metrics.csv has the same");
                 None
             }
         };
@@ -123,7 +123,7 @@ impl Metrics {
                 }
             }
             if let Err(e) = tb.scalars(r.env_steps, s.iter().map(|(t, v)| (t.as_str(), *v))) {
-                eprintln!("warning: TensorBoard event file no longer written: {e}");
+                tracing::warn!("TensorBoard event file no longer written: {e}");
                 self.tb = None;
             }
         }

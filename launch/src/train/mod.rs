@@ -160,7 +160,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         let (p, why) = bodyguard_learner::precision::resolve(cfg.learn.precision);
         resolved.learn.precision = p;
         if !quiet {
-            eprintln!("learner precision: {why}");
+            tracing::info!("learner precision: {why}");
         }
         std::fs::write(run.dir.join("config.toml"), resolved.to_toml())?;
     }
@@ -179,7 +179,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         &run.dir.join("eval").join("learning_curve.png"),
         &title,
     ) {
-        eprintln!("no learning curve: {e:#}");
+        tracing::warn!("no learning curve: {e:#}");
     }
     Ok(Fit { interrupted, wall_s })
 }
