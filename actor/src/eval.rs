@@ -1,8 +1,9 @@
 //! Evaluation: play N episodes of a scenario under a controller and summarise them as the
 //! paper does (average residual threat), with a 95% confidence interval over episodes.
 
-use crate::control::Controller;
+use crate::control::{scripted, Controller, ControllerKind};
 use crate::env::{EpisodeStats, VecEnv, VecEnvConfig};
+use crate::policy::PolicyController;
 use crate::scenario::REGISTRY;
 use crate::stats::{mean, mean_ci95};
 use bodyguard_shared::{SimConfig, ACT_DIM};
@@ -69,6 +70,45 @@ pub fn run_episodes(
     done
 }
 
+/// Who plays an evaluation.
+pub enum Evaluee<'a> {
+    /// A checkpoint's policy, on observations with the scenario one-hot if it was trained so.
+    Policy(&'a mut PolicyController),
+    /// A scripted controller.
+    Scripted(ControllerKind),
+}
+
+/// The seed of a scripted controller's own randomness (`random`'s actions) on `scenario` in
+/// an evaluation seeded `seed`: distinct per scenario, reproducible. The scenes (episode
+/// seeds) do not depend on it: they are the same for every controller.
+pub fn controller_seed(seed: u64, scenario: usize) -> u64 {
+    seed ^ (0xA5A5_0000 + scenario as u64)
+}
+
+/// The one evaluation of every command (`eval`, `train`'s final table, `experiment`):
+/// episodes `0..episodes` of seed `seed` on `scenario`, played by `who` in simulator `sim`,
+/// summarised as a row labelled `label`.
+pub fn evaluate(
+    scenario: usize,
+    who: Evaluee<'_>,
+    label: &str,
+    episodes: u64,
+    seed: u64,
+    sim: &SimConfig,
+) -> EvalRow {
+    let eps = match who {
+        Evaluee::Policy(p) => {
+            let onehot = p.onehot();
+            run_episodes(scenario, p, true, onehot, episodes, seed, sim)
+        }
+        Evaluee::Scripted(kind) => {
+            let mut c = scripted(kind, sim, controller_seed(seed, scenario));
+            run_episodes(scenario, c.as_mut(), kind.has_guards(), false, episodes, seed, sim)
+        }
+    };
+    summarise(scenario, label, &eps)
+}
+
 /// Summarise episodes as one table row.
 pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> EvalRow {
     let rt: Vec<f64> = eps.iter().map(|e| e.avg_rt as f64).collect();
@@ -94,5 +134,23 @@ pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> Eva
         mean_guard_dist: sum(|e| e.sum_guard_dist as f64) / guard_steps,
         mean_return,
         mean_return_ci95,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_evaluation_is_reproducible_from_its_seed() {
+        let sim = SimConfig { max_steps: 40, ..SimConfig::default() };
+        let row = |kind, seed| evaluate(2, Evaluee::Scripted(kind), "x", 3, seed, &sim);
+        let random = row(ControllerKind::Random, 5);
+        assert_eq!(random, row(ControllerKind::Random, 5), "same seed, same row");
+        assert_ne!(random, row(ControllerKind::Random, 6));
+        // Without bodyguards nothing is covered: RT is TT.
+        let none = row(ControllerKind::None, 5);
+        assert_eq!((none.avg_rt, none.cover_frac, none.episodes), (none.avg_tt, 0.0, 3));
+        assert_ne!(controller_seed(5, 1), controller_seed(5, 2));
     }
 }

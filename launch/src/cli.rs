@@ -4,7 +4,7 @@ use crate::table;
 use crate::train::launcher;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
-use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
@@ -470,18 +470,12 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut rows: Vec<EvalRow> = Vec::new();
     for &id in &scenarios {
         if let Some(p) = policy.as_mut() {
-            let onehot = p.onehot();
             let label = format!("policy ({})", p.meta.algo);
-            let eps = run_episodes(id, p, true, onehot, a.episodes, a.seed, &sim);
-            rows.push(summarise(id, &label, &eps));
+            rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
         }
         for &kind in &kinds {
-            // Distinct but reproducible action noise per scenario for `random`; the scenes
-            // (episode seeds) are the same for every controller.
-            let mut c = scripted(kind, &sim, a.seed ^ (0xA5A5_0000 + id as u64));
-            let eps =
-                run_episodes(id, c.as_mut(), kind.has_guards(), false, a.episodes, a.seed, &sim);
-            rows.push(summarise(id, &kind.to_string(), &eps));
+            let label = kind.to_string();
+            rows.push(evaluate(id, Evaluee::Scripted(kind), &label, a.episodes, a.seed, &sim));
         }
     }
     if a.json {

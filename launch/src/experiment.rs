@@ -14,8 +14,8 @@
 
 use crate::train::{Fit, Run};
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::control::{scripted, ControllerKind};
-use bodyguard_actor::eval::{run_episodes, summarise};
+use bodyguard_actor::control::ControllerKind;
+use bodyguard_actor::eval::{self, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_shared::{Budget, TrainConfig};
@@ -323,26 +323,11 @@ fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
                     Some(p) => p.meta.sim.clone(),
                     None => bodyguard_shared::SimConfig::default(),
                 };
-                let eps = match policy.as_mut() {
-                    Some(p) => {
-                        let onehot = p.onehot();
-                        run_episodes(s, p, true, onehot, episodes, eval_seed, &sim)
-                    }
-                    None => {
-                        let kind: ControllerKind = label.parse().map_err(anyhow::Error::msg)?;
-                        let mut c = scripted(kind, &sim, eval_seed ^ (0xA5A5_0000 + s as u64));
-                        run_episodes(
-                            s,
-                            c.as_mut(),
-                            kind.has_guards(),
-                            false,
-                            episodes,
-                            eval_seed,
-                            &sim,
-                        )
-                    }
+                let who = match policy.as_mut() {
+                    Some(p) => Evaluee::Policy(p),
+                    None => Evaluee::Scripted(label.parse().map_err(anyhow::Error::msg)?),
                 };
-                let row = summarise(s, &label, &eps);
+                let row = eval::evaluate(s, who, &label, episodes, eval_seed, &sim);
                 let cell = Cell {
                     controller: label.clone(),
                     scenario: row.scenario.clone(),

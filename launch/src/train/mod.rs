@@ -2,8 +2,8 @@
 //! periodic checkpoints and metrics, ending in the evaluation table against QLB and random.
 
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::control::{scripted, ControllerKind};
-use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::control::ControllerKind;
+use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
 use bodyguard_shared::{Algo, Budget, TrainConfig, TrainSpec};
@@ -283,14 +283,11 @@ pub fn evaluate_against_baselines(
     let sim = policy.meta.sim.clone();
     let label = policy.meta.algo.clone();
     let mut rows = Vec::new();
-    let onehot = policy.onehot();
     for &id in scenarios {
-        let eps = run_episodes(id, &mut policy, true, onehot, episodes, seed, &sim);
-        rows.push(summarise(id, &label, &eps));
+        rows.push(evaluate(id, Evaluee::Policy(&mut policy), &label, episodes, seed, &sim));
         for kind in [ControllerKind::Qlb, ControllerKind::Random] {
-            let mut c = scripted(kind, &sim, seed ^ (0xA5A5_0000 + id as u64));
-            let eps = run_episodes(id, c.as_mut(), true, false, episodes, seed, &sim);
-            rows.push(summarise(id, &kind.to_string(), &eps));
+            let who = Evaluee::Scripted(kind);
+            rows.push(evaluate(id, who, &kind.to_string(), episodes, seed, &sim));
         }
     }
     Ok(rows)
