@@ -7,10 +7,10 @@
 //! the recent episodes' moving averages `rt_<s>`, `ring_<s>`, `cover_<s>`, `dist_<s>`,
 //! `return_<s>` (0 for a scenario with no finished episode yet).
 
+use super::serial::Recent;
 use crate::tfevents::EventWriter;
 use anyhow::{Context, Result};
 use bodyguard_actor::scenario::REGISTRY;
-use bodyguard_learner::serial::Recent;
 use bodyguard_shared::ipc::LearnDiag;
 use std::io::Write;
 use std::path::Path;
@@ -83,7 +83,7 @@ impl Metrics {
         let tb = match EventWriter::create(&run_dir.join("tb")) {
             Ok(w) => Some(w),
             Err(e) => {
-                eprintln!("warning: no TensorBoard event file ({e}); metrics.csv has the same");
+                tracing::warn!("no TensorBoard event file ({e}); metrics.csv has the same");
                 None
             }
         };
@@ -123,7 +123,7 @@ impl Metrics {
                 }
             }
             if let Err(e) = tb.scalars(r.env_steps, s.iter().map(|(t, v)| (t.as_str(), *v))) {
-                eprintln!("warning: TensorBoard event file no longer written: {e}");
+                tracing::warn!("TensorBoard event file no longer written: {e}");
                 self.tb = None;
             }
         }

@@ -2,12 +2,12 @@
 //! periodic checkpoints and metrics, ending in the evaluation table against QLB and random.
 
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::control::{scripted, ControllerKind};
-use bodyguard_actor::eval::{run_episodes, summarise, EvalRow};
+use bodyguard_actor::control::ControllerKind;
+use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
+use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_learner::policy::PolicyController;
-use bodyguard_learner::serial::{Algo, TrainSpec, Trainer};
-use bodyguard_shared::{Budget, TrainConfig};
+use bodyguard_shared::{Algo, Budget, TrainConfig, TrainSpec};
+use serial::Trainer;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
@@ -15,6 +15,7 @@ mod counters;
 pub mod launcher;
 pub mod metrics;
 pub mod remote;
+pub mod serial;
 
 /// The resolved inputs of one run.
 pub struct Run {
@@ -159,7 +160,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         let (p, why) = bodyguard_learner::precision::resolve(cfg.learn.precision);
         resolved.learn.precision = p;
         if !quiet {
-            eprintln!("learner precision: {why}");
+            tracing::info!("learner precision: {why}");
         }
         std::fs::write(run.dir.join("config.toml"), resolved.to_toml())?;
     }
@@ -178,7 +179,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         &run.dir.join("eval").join("learning_curve.png"),
         &title,
     ) {
-        eprintln!("no learning curve: {e:#}");
+        tracing::warn!("no learning curve: {e:#}");
     }
     Ok(Fit { interrupted, wall_s })
 }
@@ -282,14 +283,11 @@ pub fn evaluate_against_baselines(
     let sim = policy.meta.sim.clone();
     let label = policy.meta.algo.clone();
     let mut rows = Vec::new();
-    let onehot = policy.onehot();
     for &id in scenarios {
-        let eps = run_episodes(id, &mut policy, true, onehot, episodes, seed, &sim);
-        rows.push(summarise(id, &label, &eps));
+        rows.push(evaluate(id, Evaluee::Policy(&mut policy), &label, episodes, seed, &sim));
         for kind in [ControllerKind::Qlb, ControllerKind::Random] {
-            let mut c = scripted(kind, &sim, seed ^ (0xA5A5_0000 + id as u64));
-            let eps = run_episodes(id, c.as_mut(), true, false, episodes, seed, &sim);
-            rows.push(summarise(id, &kind.to_string(), &eps));
+            let who = Evaluee::Scripted(kind);
+            rows.push(evaluate(id, who, &kind.to_string(), episodes, seed, &sim));
         }
     }
     Ok(rows)
