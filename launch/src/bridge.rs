@@ -1,36 +1,63 @@
 //! `bodyguard bridge`: one host's iceoryx2 services <-> Zenoh, so actors on other hosts reach
 //! the learner. Shared memory stays the transport inside each host; only what must cross
 //! hosts goes over Zenoh, one Zenoh message per iceoryx2 sample (a transition batch stays
-//! one batch), under key expressions `bodyguard/<run-id>/<service>`.
+//! one batch).
 //!
-//! | service       | learner host          | actor host            |
-//! |---------------|-----------------------|-----------------------|
-//! | `transitions` | Zenoh -> iceoryx2     | iceoryx2 -> Zenoh     |
-//! | `episodes`    | Zenoh -> iceoryx2     | iceoryx2 -> Zenoh     |
-//! | `status`      | Zenoh -> iceoryx2     | iceoryx2 -> Zenoh (actors' only) |
-//! | `weights`     | iceoryx2 -> Zenoh     | Zenoh -> iceoryx2     |
-//! | `credit`      | iceoryx2 -> Zenoh     | Zenoh -> iceoryx2     |
-//! | `control`     | iceoryx2 -> Zenoh     | Zenoh -> iceoryx2     |
+//! | service       | key                                   | learner host      | actor host        |
+//! |---------------|---------------------------------------|-------------------|-------------------|
+//! | `transitions` | `bodyguard/<run>/host/<host>/transitions` | Zenoh -> iceoryx2 | iceoryx2 -> Zenoh |
+//! | `episodes`    | `bodyguard/<run>/host/<host>/episodes`    | Zenoh -> iceoryx2 | iceoryx2 -> Zenoh |
+//! | `status`      | `bodyguard/<run>/host/<host>/status`      | Zenoh -> iceoryx2 | iceoryx2 -> Zenoh (actors' only) |
+//! | `weights`     | `bodyguard/<run>/learner/weights`     | iceoryx2 -> Zenoh | Zenoh -> iceoryx2 |
+//! | `credit`      | `bodyguard/<run>/learner/credit`      | iceoryx2 -> Zenoh | Zenoh -> iceoryx2 |
+//! | `control`     | `bodyguard/<run>/learner/control`     | iceoryx2 -> Zenoh | Zenoh -> iceoryx2 |
 //!
-//! The learner host also answers `bodyguard/<run-id>/config` with the run's config.toml, so
-//! an actor host needs nothing but the run id and an address. Messages are the `#[repr(C)]`
-//! headers' bytes followed by the payload, so the learner's layout-hash, geometry and
-//! finiteness checks apply to remote batches exactly as to local ones. Zenoh's reliable
-//! channel and congestion control are used as they are: data (transitions, episodes, status,
-//! weights, credit) is dropped by Zenoh when the link is congested (a newer one follows),
-//! control blocks until delivered. An actor host's local services live under their own
-//! namespace (`--local-run-id`), so hosts that share /dev/shm (network namespaces on one
-//! machine) still only meet through Zenoh.
+//! The learner host also answers `bodyguard/<run>/learner/config` with the run's config.toml,
+//! so an actor host needs nothing but the run id, an address and its certificate files.
+//!
+//! Security (see the README's threat model). Links are mutual TLS by default: both sides
+//! present a certificate of the deployment's CA (`bodyguard certs`), whose common name is
+//! `<role>@<host>`. Authorisation has two layers:
+//! - Zenoh's access control on the learner host, by certificate common name: the actor host
+//!   `b` of hosts.toml (`actors@b`) may publish only under `host/b/`, may subscribe to and
+//!   query only `learner/`; every other peer (another host of the CA that hosts.toml does not
+//!   list, or a learner certificate) may do nothing, and nothing is sent to it. Its messages
+//!   are dropped inside Zenoh; the bridge sees such a peer among its links, logs it once and
+//!   counts it (`refused_peers`).
+//! - The bridge's own checks on every message from outside: the sending host (from the key)
+//!   is in hosts.toml, the message fits the size limit and the host's rate limit, its length
+//!   is exactly what its header says, and the actor ids, scenario and role it claims belong
+//!   to that host. An actor host forwards weights, credit and control only while its one link
+//!   is to a peer with a learner certificate of its CA. Every refused message is counted by
+//!   reason (`refused`) and logged once per peer and reason.
+//!
+//! Messages are the `#[repr(C)]` headers' bytes followed by the payload, so the learner's
+//! layout-hash, geometry and finiteness checks apply to remote batches exactly as to local
+//! ones. Nothing is allocated from a length a message claims: a payload is copied into an
+//! iceoryx2 sample sized by the bytes that arrived (at most the size limit, which Zenoh also
+//! enforces when it reassembles fragments). Zenoh's congestion control is used as it is: data
+//! is dropped when the link is congested (a newer one follows), control blocks until
+//! delivered. An actor host's local services live under their own namespace
+//! (`--local-run-id`), so hosts that share /dev/shm still only meet through Zenoh.
 
+use crate::certs::{check_identity, parse_common_name, Identity, Role, TlsFiles};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
     self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader, WeightsHeader,
 };
 use serde_json::json;
+use std::collections::{BTreeMap, HashSet};
+use std::ops::Range;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
+
+/// Peers whose refusals are counted apart (more are counted together).
+pub const MAX_PEERS: usize = 256;
+
+/// Largest config.toml an actor host accepts from the learner host.
+pub const MAX_CONFIG_BYTES: usize = 1 << 20;
 
 /// `bridge` command line.
 #[derive(clap::Args, Debug, Clone)]
@@ -41,10 +68,10 @@ pub struct BridgeArgs {
     /// `learner-host` or `actor-host`.
     #[arg(long)]
     pub role: String,
-    /// Zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447 (actor hosts).
+    /// Zenoh endpoint to connect to, e.g. tls/10.0.0.1:7447 (actor hosts).
     #[arg(long)]
     pub connect: Option<String>,
-    /// Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (the learner host).
+    /// Zenoh endpoint to listen on, e.g. tls/0.0.0.0:7447 (the learner host).
     #[arg(long)]
     pub listen: Option<String>,
     /// iceoryx2 namespace of this host's processes (default: the run id on the learner host,
@@ -60,27 +87,275 @@ pub struct BridgeArgs {
     /// Write the bridge's counters here as JSON every 2 s.
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// Learner host: an actor host that may publish, as NAME:FIRST:COUNT (its name in
+    /// hosts.toml and its certificate, and its actor ids FIRST..FIRST+COUNT). Repeatable.
+    #[arg(long = "remote", value_name = "NAME:FIRST:COUNT")]
+    pub remote: Vec<String>,
+    /// Actor host: the host name it publishes under (default: the host of its certificate;
+    /// the learner host accepts only that one).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[command(flatten)]
+    pub tls: TlsFiles,
+    /// Plain TCP, no authentication, no encryption (warns at every start).
+    #[arg(long)]
+    pub insecure: bool,
+    #[command(flatten)]
+    pub limits: Limits,
 }
 
-/// A Zenoh session for `connect` / `listen`, peer to peer, with multicast scouting off so
-/// traffic goes only where it is pointed.
-pub fn session(connect: Option<&str>, listen: Option<&str>) -> Result<zenoh::Session> {
+/// Per-peer limits of the learner host's bridge.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct Limits {
+    /// Largest message accepted, bytes (also Zenoh's reassembly limit).
+    #[arg(long, default_value_t = 16 << 20)]
+    pub max_msg_bytes: usize,
+    /// Messages per second one actor host may send (bursts up to one second's worth).
+    #[arg(long, default_value_t = 50_000.0)]
+    pub max_msgs_per_s: f64,
+    /// Bytes per second one actor host may send.
+    #[arg(long, default_value_t = 1e9)]
+    pub max_bytes_per_s: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { max_msg_bytes: 16 << 20, max_msgs_per_s: 50_000.0, max_bytes_per_s: 1e9 }
+    }
+}
+
+/// How a host's links are protected.
+#[derive(Debug, Clone)]
+pub enum Auth {
+    /// Mutual TLS with these files; the certificate says this.
+    Mtls(TlsFiles, Identity),
+    /// `--insecure`: plain TCP.
+    Insecure,
+}
+
+impl Auth {
+    /// Check the endpoint and the certificate files of a host of role `want`: `tls/`
+    /// endpoints with valid files, or `tcp/` only with `insecure` (which warns).
+    pub fn resolve(files: &TlsFiles, insecure: bool, endpoint: &str, want: Role) -> Result<Auth> {
+        let proto = endpoint.split('/').next().unwrap_or("");
+        if insecure {
+            if proto != "tcp" {
+                bail!("--insecure runs plain TCP: give a tcp/HOST:PORT endpoint, not `{endpoint}`");
+            }
+            if files.ca.is_some() || files.cert.is_some() || files.key.is_some() {
+                bail!("--insecure and certificate files together: choose one");
+            }
+            eprintln!(
+                "WARNING: --insecure: the link {endpoint} is plain TCP, neither authenticated nor \
+                 encrypted; anyone who reaches it can read this run's traffic, fetch its config \
+                 and weights, and publish transitions and control messages"
+            );
+            return Ok(Auth::Insecure);
+        }
+        match proto {
+            "tls" => {}
+            "tcp" => bail!(
+                "`{endpoint}` is plain TCP; links between hosts are mutual TLS: use \
+                 tls/HOST:PORT with --ca, --cert and --key (from `bodyguard certs`), or give \
+                 --insecure to run unauthenticated"
+            ),
+            _ => bail!("unsupported endpoint `{endpoint}`: expected tls/HOST:PORT"),
+        }
+        let id = check_identity(files, want)?;
+        Ok(Auth::Mtls(files.clone(), id))
+    }
+
+    /// The certificate's identity, when there is one.
+    pub fn identity(&self) -> Option<&Identity> {
+        match self {
+            Auth::Mtls(_, id) => Some(id),
+            Auth::Insecure => None,
+        }
+    }
+}
+
+/// One actor host allowed to publish: `--remote NAME:FIRST:COUNT`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AllowedHost {
+    /// Its name (hosts.toml, certificate).
+    pub name: String,
+    /// Its actor ids.
+    pub ids: Range<u32>,
+}
+
+/// Parse `NAME:FIRST:COUNT`.
+pub fn parse_remote(s: &str) -> Result<AllowedHost> {
+    let mut it = s.rsplitn(3, ':');
+    let (count, first, name) = match (it.next(), it.next(), it.next()) {
+        (Some(c), Some(f), Some(n)) => (c, f, n),
+        _ => bail!("--remote `{s}`: expected NAME:FIRST:COUNT"),
+    };
+    crate::certs::check_host(name)?;
+    let first: u32 = first.parse().with_context(|| format!("--remote `{s}`: FIRST"))?;
+    let count: u32 = count.parse().with_context(|| format!("--remote `{s}`: COUNT"))?;
+    let end = first.checked_add(count).filter(|e| *e as usize <= wire::MAX_ACTORS);
+    let Some(end) = end else { bail!("--remote `{s}`: ids past {}", wire::MAX_ACTORS) };
+    Ok(AllowedHost { name: name.to_string(), ids: first..end })
+}
+
+/// Key of a learner-host service.
+pub fn learner_key(run: &str, service: &str) -> String {
+    format!("bodyguard/{run}/learner/{service}")
+}
+
+/// Key of an actor host's service.
+pub fn host_key(run: &str, host: &str, service: &str) -> String {
+    format!("bodyguard/{run}/host/{host}/{service}")
+}
+
+/// The host of `bodyguard/<run>/host/<host>/<service>`.
+pub fn host_of_key<'a>(run: &str, key: &'a str, service: &str) -> Option<&'a str> {
+    let rest = key.strip_prefix("bodyguard/")?.strip_prefix(run)?.strip_prefix("/host/")?;
+    let (host, svc) = rest.split_once('/')?;
+    (svc == service && !host.is_empty()).then_some(host)
+}
+
+/// The learner host's Zenoh access control: each listed actor host may publish under its own
+/// `host/<name>/` and subscribe to and query `learner/`; the learner host sends only to
+/// them; everyone else may do nothing.
+pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
+    let all = json!([
+        "put",
+        "delete",
+        "declare_subscriber",
+        "query",
+        "declare_queryable",
+        "reply",
+        "liveliness_token",
+        "declare_liveliness_subscriber",
+        "liveliness_query"
+    ]);
+    let mut rules = vec![
+        json!({"id": "out", "messages": all, "flows": ["egress"], "permission": "allow",
+               "key_exprs": [format!("bodyguard/{run}/**")]}),
+        json!({"id": "fetch", "messages": ["declare_subscriber", "query"], "flows": ["ingress"],
+               "permission": "allow", "key_exprs": [format!("bodyguard/{run}/learner/*")]}),
+    ];
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for (i, h) in hosts.iter().enumerate() {
+        rules.push(json!({"id": format!("in{i}"), "messages": ["put"], "flows": ["ingress"],
+                          "permission": "allow",
+                          "key_exprs": [format!("bodyguard/{run}/host/{}/*", h.name)]}));
+        subjects.push(json!({"id": format!("host{i}"),
+                             "cert_common_names": [crate::certs::common_name(Role::Actors, &h.name)]}));
+        policies.push(json!({"id": format!("p{i}"), "rules": ["out", "fetch", format!("in{i}")],
+                             "subjects": [format!("host{i}")]}));
+    }
+    json!({"enabled": true, "default_permission": "deny", "rules": rules,
+           "subjects": subjects, "policies": policies})
+}
+
+/// A Zenoh session for `connect` / `listen`, peer to peer, with multicast and gossip
+/// scouting off so traffic goes only where it is pointed; mutual TLS unless `Insecure`.
+pub fn session(
+    connect: Option<&str>,
+    listen: Option<&str>,
+    auth: &Auth,
+    acl: Option<&serde_json::Value>,
+    max_msg_bytes: usize,
+) -> Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k} = {v}: {e}"))
     };
+    let s = |p: &std::path::Path| serde_json::Value::String(p.display().to_string()).to_string();
     set(&mut c, "mode", "\"peer\"")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
+    set(&mut c, "transport/link/rx/max_message_size", &max_msg_bytes.to_string())?;
+    if let Auth::Mtls(files, _) = auth {
+        let (ca, cert, key) = files.paths()?;
+        set(&mut c, "transport/link/tls/root_ca_certificate", &s(ca))?;
+        set(&mut c, "transport/link/tls/enable_mtls", "true")?;
+        set(&mut c, "transport/link/tls/verify_name_on_connect", "true")?;
+        set(&mut c, "transport/link/tls/close_link_on_expiration", "true")?;
+        if listen.is_some() {
+            set(&mut c, "transport/link/tls/listen_certificate", &s(cert))?;
+            set(&mut c, "transport/link/tls/listen_private_key", &s(key))?;
+        }
+        set(&mut c, "transport/link/tls/connect_certificate", &s(cert))?;
+        set(&mut c, "transport/link/tls/connect_private_key", &s(key))?;
+    }
+    if let Some(acl) = acl {
+        set(&mut c, "access_control", &acl.to_string())?;
+    }
     if let Some(ep) = connect {
-        set(&mut c, "connect/endpoints", &format!("[\"{ep}\"]"))?;
+        set(&mut c, "connect/endpoints", &serde_json::json!([ep]).to_string())?;
         // Keep trying: the other host may come up later, or come back after a drop.
         set(&mut c, "connect/timeout_ms", "-1")?;
         set(&mut c, "connect/exit_on_failure", "false")?;
     }
     if let Some(ep) = listen {
-        set(&mut c, "listen/endpoints", &format!("[\"{ep}\"]"))?;
+        set(&mut c, "listen/endpoints", &serde_json::json!([ep]).to_string())?;
     }
     zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("opening a zenoh session: {e}"))
+}
+
+/// Whether this session's peers are all learner hosts of its CA (an actor host has one link,
+/// to the learner host). `true` without TLS: there is nothing to check.
+pub fn peers_are_learners(z: &zenoh::Session, auth: &Auth) -> bool {
+    if matches!(auth, Auth::Insecure) {
+        return true;
+    }
+    let mut any = false;
+    for l in z.info().links().wait() {
+        any = true;
+        match l.auth_identifier().and_then(parse_common_name) {
+            Some((Role::Learner, _)) => {}
+            _ => return false,
+        }
+    }
+    any
+}
+
+/// Why a message from outside was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Refusal {
+    /// The sending host is not in hosts.toml.
+    UnlistedHost,
+    /// Larger than `--max-msg-bytes`.
+    TooBig,
+    /// Over the host's message or byte rate.
+    RateLimited,
+    /// Shorter than its header, or not header + whole floats, or (fixed messages) not exactly
+    /// the message's size.
+    Length,
+    /// Header and payload disagree (rows x row length != floats, no rows, weights' length).
+    Shape,
+    /// An actor id outside the sending host's ids.
+    ActorId,
+    /// A scenario id that does not exist.
+    Scenario,
+    /// A status message claiming another role than actor.
+    Role,
+    /// A control message of an unknown kind.
+    ControlKind,
+    /// Weights, credit or control while the peer is not a learner host of this CA.
+    NotLearner,
+}
+
+impl Refusal {
+    /// Its name in bridge.json.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Refusal::UnlistedHost => "unlisted_host",
+            Refusal::TooBig => "too_big",
+            Refusal::RateLimited => "rate_limited",
+            Refusal::Length => "length",
+            Refusal::Shape => "shape",
+            Refusal::ActorId => "actor_id",
+            Refusal::Scenario => "scenario",
+            Refusal::Role => "role",
+            Refusal::ControlKind => "control_kind",
+            Refusal::NotLearner => "not_learner",
+        }
+    }
 }
 
 fn bytes_of<T: Copy>(v: &T) -> &[u8] {
@@ -89,12 +364,101 @@ fn bytes_of<T: Copy>(v: &T) -> &[u8] {
     unsafe { std::slice::from_raw_parts(v as *const T as *const u8, std::mem::size_of::<T>()) }
 }
 
-fn from_bytes<T: Copy + Default>(b: &[u8]) -> Option<T> {
+fn read_header<T: Copy>(b: &[u8]) -> Option<T> {
     if b.len() < std::mem::size_of::<T>() {
         return None;
     }
-    // SAFETY: length checked; every bit pattern is a valid value of these structs.
+    // SAFETY: length checked; every bit pattern is a valid value of these structs (integers
+    // and floats only).
     Some(unsafe { std::ptr::read_unaligned(b.as_ptr() as *const T) })
+}
+
+/// A fixed-size message: exactly `size_of::<T>()` bytes.
+pub fn decode_fixed<T: Copy>(b: &[u8]) -> Result<T, Refusal> {
+    if b.len() != std::mem::size_of::<T>() {
+        return Err(Refusal::Length);
+    }
+    read_header(b).ok_or(Refusal::Length)
+}
+
+/// Header and the payload's bytes (a whole number of f32) of a slice message.
+fn split_slice<H: Copy>(b: &[u8]) -> Result<(H, &[u8]), Refusal> {
+    let h: H = read_header(b).ok_or(Refusal::Length)?;
+    let rest = &b[std::mem::size_of::<H>()..];
+    if rest.is_empty() || !rest.len().is_multiple_of(4) {
+        return Err(Refusal::Length);
+    }
+    Ok((h, rest))
+}
+
+/// A transition batch from an actor host whose actors are `ids`: the header, and its
+/// payload's bytes, exactly `rows x row_len` floats. (Layout hash and finiteness are the
+/// learner's checks.)
+pub fn decode_transitions<'a>(
+    b: &'a [u8],
+    ids: &Range<u32>,
+    scenarios: u32,
+) -> Result<(TransitionHeader, &'a [u8]), Refusal> {
+    let (h, rest) = split_slice::<TransitionHeader>(b)?;
+    let floats = (rest.len() / 4) as u64;
+    if h.rows == 0 || h.rows as u64 * h.row_len as u64 != floats {
+        return Err(Refusal::Shape);
+    }
+    if !ids.contains(&h.actor_id) {
+        return Err(Refusal::ActorId);
+    }
+    if h.scenario >= scenarios {
+        return Err(Refusal::Scenario);
+    }
+    Ok((h, rest))
+}
+
+/// A weight broadcast: the header and its payload's bytes, exactly `len` floats.
+pub fn decode_weights(b: &[u8]) -> Result<(WeightsHeader, &[u8]), Refusal> {
+    let (h, rest) = split_slice::<WeightsHeader>(b)?;
+    if h.len != (rest.len() / 4) as u64 {
+        return Err(Refusal::Shape);
+    }
+    Ok((h, rest))
+}
+
+/// An episode of one of `ids`' actors.
+pub fn check_episode(m: &EpisodeMsg, ids: &Range<u32>, scenarios: u32) -> Result<(), Refusal> {
+    if !ids.contains(&m.actor_id) {
+        return Err(Refusal::ActorId);
+    }
+    if m.scenario >= scenarios {
+        return Err(Refusal::Scenario);
+    }
+    Ok(())
+}
+
+/// An actor's status of one of `ids` (a remote host cannot speak for the learner).
+pub fn check_status(m: &StatusMsg, ids: &Range<u32>) -> Result<(), Refusal> {
+    if m.role != wire::ROLE_ACTOR {
+        return Err(Refusal::Role);
+    }
+    if !ids.contains(&m.id) {
+        return Err(Refusal::ActorId);
+    }
+    Ok(())
+}
+
+/// A control message of a known kind.
+pub fn check_control(m: &ControlMsg) -> Result<(), Refusal> {
+    match m.kind {
+        wire::CONTROL_SWAP | wire::CONTROL_PAUSE | wire::CONTROL_RESUME | wire::CONTROL_STOP => {
+            Ok(())
+        }
+        _ => Err(Refusal::ControlKind),
+    }
+}
+
+/// Little-endian f32s of `src` into `dst` (the same number of floats).
+fn copy_floats(dst: &mut [f32], src: &[u8]) {
+    for (d, c) in dst.iter_mut().zip(src.chunks_exact(4)) {
+        *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+    }
 }
 
 /// Header bytes + f32 payload bytes.
@@ -107,13 +471,32 @@ fn encode<H: Copy>(h: &H, payload: &[f32]) -> Vec<u8> {
     v
 }
 
-fn decode<H: Copy + Default>(b: &[u8]) -> Option<(H, Vec<f32>)> {
-    let h: H = from_bytes(b)?;
-    let rest = &b[std::mem::size_of::<H>()..];
-    if !rest.len().is_multiple_of(4) {
-        return None;
+/// A token bucket: `rate` per second, bursts up to one second's worth.
+#[derive(Debug, Clone, Copy)]
+pub struct Bucket {
+    rate: f64,
+    tokens: f64,
+    at: Instant,
+}
+
+impl Bucket {
+    /// Full.
+    pub fn new(rate: f64) -> Self {
+        Bucket { rate, tokens: rate, at: Instant::now() }
     }
-    Some((h, rest.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()))
+
+    /// Take `n` tokens if there are; refills first.
+    pub fn take(&mut self, n: f64, now: Instant) -> bool {
+        let dt = now.saturating_duration_since(self.at).as_secs_f64();
+        self.at = now;
+        self.tokens = (self.tokens + dt * self.rate).min(self.rate);
+        if self.tokens >= n {
+            self.tokens -= n;
+            true
+        } else {
+            false
+        }
+    }
 }
 
 /// Counters of one direction of one service.
@@ -136,6 +519,91 @@ impl Flow {
     }
 }
 
+/// One actor host as the learner host's bridge sees it.
+struct HostState {
+    ids: Range<u32>,
+    msgs: Bucket,
+    bytes: Bucket,
+    forwarded: u64,
+    refused: u64,
+    bytes_in: u64,
+}
+
+/// What the bridge refused, by reason and by peer, logged once per peer and reason.
+#[derive(Default)]
+pub struct Refusals {
+    by_reason: BTreeMap<Refusal, u64>,
+    by_peer: BTreeMap<String, u64>,
+    logged: HashSet<(String, Refusal)>,
+    /// Peers connected with a certificate that gives them no rights here (common name, or
+    /// "(none)"), with their Zenoh id, first seen at (bridge uptime, s).
+    refused_peers: BTreeMap<String, (String, f64)>,
+    /// Authorised peers seen (common name -> Zenoh id).
+    peers: BTreeMap<String, String>,
+}
+
+impl Refusals {
+    /// Count one refused message of `peer`; log the first of each reason per peer.
+    pub fn refuse(&mut self, peer: &str, why: Refusal) {
+        // Peer names come from outside (a key's host segment without TLS): keep at most
+        // MAX_PEERS of them apart, the rest together.
+        let peer = if self.by_peer.len() < MAX_PEERS || self.by_peer.contains_key(peer) {
+            peer
+        } else {
+            "(others)"
+        };
+        *self.by_reason.entry(why).or_default() += 1;
+        *self.by_peer.entry(peer.to_string()).or_default() += 1;
+        if self.logged.insert((peer.to_string(), why)) {
+            eprintln!(
+                "bridge: refused a message of {peer}: {} (further ones are only counted)",
+                why.as_str()
+            );
+        }
+    }
+
+    /// Messages refused in all.
+    pub fn total(&self) -> u64 {
+        self.by_reason.values().sum()
+    }
+
+    /// Count of one reason.
+    pub fn count(&self, why: Refusal) -> u64 {
+        self.by_reason.get(&why).copied().unwrap_or(0)
+    }
+
+    fn json(&self) -> serde_json::Value {
+        json!({
+            "refused_total": self.total(),
+            "refused": self.by_reason.iter().map(|(k, v)| (k.as_str().to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+            "refused_by_peer": self.by_peer,
+            "refused_peers": self.refused_peers.iter().map(|(cn, (zid, t))| json!({"peer": cn, "zid": zid, "first_seen_s": t})).collect::<Vec<_>>(),
+            "peers": self.peers.iter().map(|(cn, zid)| json!({"peer": cn, "zid": zid})).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// The learner host's view of its links: which peers are listed actor hosts. Logs each
+/// refused peer once.
+fn audit_links(z: &zenoh::Session, hosts: &BTreeMap<String, HostState>, r: &mut Refusals, t: f64) {
+    for l in z.info().links().wait() {
+        let zid = l.zid().to_string();
+        let cn = l.auth_identifier().unwrap_or("(no certificate)").to_string();
+        let ok = matches!(parse_common_name(&cn), Some((Role::Actors, h)) if hosts.contains_key(h));
+        if ok {
+            r.peers.insert(cn, zid);
+        } else if !r.refused_peers.contains_key(&cn) && r.refused_peers.len() < MAX_PEERS {
+            eprintln!(
+                "bridge: refused peer {cn} (zenoh id {zid}, from {}): its certificate gives it no \
+                 rights in this run (not an actor host of hosts.toml); it can neither publish \
+                 nor receive",
+                l.dst()
+            );
+            r.refused_peers.insert(cn, (zid, t));
+        }
+    }
+}
+
 /// Run the bridge until SIGINT/SIGTERM.
 pub fn run(a: BridgeArgs) -> Result<()> {
     wire::quiet_logs();
@@ -144,12 +612,34 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         "actor-host" => false,
         r => bail!("unknown --role `{r}`: expected learner-host or actor-host"),
     };
-    if a.connect.is_none() && a.listen.is_none() {
-        bail!("give --connect tcp/HOST:PORT or --listen tcp/ADDR:PORT");
-    }
+    let endpoint = match (&a.connect, &a.listen) {
+        (Some(c), None) => c.clone(),
+        (None, Some(l)) => l.clone(),
+        _ => bail!("give one of --connect tls/HOST:PORT or --listen tls/ADDR:PORT"),
+    };
+    // Files the bridge writes (its counters) are the run's: owner-only.
+    // SAFETY: umask(2) has no preconditions.
+    unsafe { libc::umask(0o077) };
+    let want = if learner_host { Role::Learner } else { Role::Actors };
+    let auth = Auth::resolve(&a.tls, a.insecure, &endpoint, want)?;
+    let scenarios = bodyguard_actor::scenario::REGISTRY.len() as u32;
     let local = a.local_run_id.clone().unwrap_or_else(|| a.run.clone());
-    let z = session(a.connect.as_deref(), a.listen.as_deref())?;
-    let key = |what: &str| format!("bodyguard/{}/{what}", a.run);
+    let allowed: Vec<AllowedHost> =
+        a.remote.iter().map(|s| parse_remote(s)).collect::<Result<_>>()?;
+    if learner_host && allowed.is_empty() {
+        eprintln!("bridge: no --remote actor hosts: no peer may publish anything here");
+    }
+    let acl = match (&auth, learner_host) {
+        (Auth::Mtls(..), true) => Some(learner_acl(&a.run, &allowed)),
+        _ => None,
+    };
+    let z = session(
+        a.connect.as_deref(),
+        a.listen.as_deref(),
+        &auth,
+        acl.as_ref(),
+        a.limits.max_msg_bytes,
+    )?;
     let node = wire::run_node(&local, "bridge").map_err(anyhow::Error::msg)?;
     let sizing = wire::Sizing { actors: a.actors };
     let tx = wire::transitions(&node, &local, sizing).map_err(anyhow::Error::msg)?;
@@ -168,16 +658,55 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     let zsub = |k: String| {
         z.declare_subscriber(k).wait().map_err(|err| anyhow::anyhow!("zenoh subscriber: {err}"))
     };
-    let mut flows: std::collections::BTreeMap<&'static str, Flow> = Default::default();
+    let mut flows: BTreeMap<&'static str, Flow> = Default::default();
+    let mut refusals = Refusals::default();
+    let mut hosts: BTreeMap<String, HostState> = allowed
+        .iter()
+        .map(|h| {
+            (
+                h.name.clone(),
+                HostState {
+                    ids: h.ids.clone(),
+                    msgs: Bucket::new(a.limits.max_msgs_per_s),
+                    bytes: Bucket::new(a.limits.max_bytes_per_s),
+                    forwarded: 0,
+                    refused: 0,
+                    bytes_in: 0,
+                },
+            )
+        })
+        .collect();
     let started = Instant::now();
     let mut last_stats = Instant::now();
-    let write_stats = |flows: &std::collections::BTreeMap<&'static str, Flow>| -> Result<()> {
+    let mut last_audit = Instant::now() - Duration::from_secs(10);
+    let write_stats = |flows: &BTreeMap<&'static str, Flow>,
+                       refusals: &Refusals,
+                       hosts: &BTreeMap<String, HostState>|
+     -> Result<()> {
         if let Some(p) = &a.stats {
             let v = json!({
                 "role": a.role,
                 "run": a.run,
                 "uptime_s": started.elapsed().as_secs_f64(),
                 "flows": flows.iter().map(|(k, f)| (k.to_string(), f.json())).collect::<serde_json::Map<_, _>>(),
+                "security": {
+                    "mode": if matches!(auth, Auth::Insecure) { "insecure" } else { "mtls" },
+                    "identity": auth.identity().map(|i| i.common_name.clone()),
+                    "ca_fingerprint": auth.identity().map(|i| i.ca_fingerprint.clone()),
+                    "cert_not_after_unix": auth.identity().map(|i| i.not_after),
+                    "limits": {
+                        "max_msg_bytes": a.limits.max_msg_bytes,
+                        "max_msgs_per_s": a.limits.max_msgs_per_s,
+                        "max_bytes_per_s": a.limits.max_bytes_per_s,
+                    },
+                    "refusals": refusals.json(),
+                },
+                "hosts": hosts.iter().map(|(k, h)| (k.clone(), json!({
+                    "ids": [h.ids.start, h.ids.end],
+                    "forwarded": h.forwarded,
+                    "refused": h.refused,
+                    "bytes": h.bytes_in,
+                }))).collect::<serde_json::Map<_, _>>(),
             });
             let tmp = p.with_extension("tmp");
             std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
@@ -187,10 +716,10 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     };
 
     if learner_host {
-        // Remote -> local.
-        let z_tx = zsub(key("transitions"))?;
-        let z_ep = zsub(key("episodes"))?;
-        let z_st = zsub(key("status"))?;
+        // Remote -> local: every host's keys, checked against hosts.toml per message.
+        let z_tx = zsub(host_key(&a.run, "*", "transitions"))?;
+        let z_ep = zsub(host_key(&a.run, "*", "episodes"))?;
+        let z_st = zsub(host_key(&a.run, "*", "status"))?;
         let p_tx = tx
             .publisher_builder()
             .initial_max_slice_len(1)
@@ -213,17 +742,17 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         let s_cr = cr.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_ctl = ctl.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_st = stp.subscriber_builder().create().map_err(|x| e(&x))?;
-        let z_w = zput(key("weights"), CongestionControl::Drop)?;
-        let z_cr = zput(key("credit"), CongestionControl::Drop)?;
-        let z_ctl = zput(key("control"), CongestionControl::Block)?;
-        let z_lst = zput(key("learner-status"), CongestionControl::Drop)?;
+        let z_w = zput(learner_key(&a.run, "weights"), CongestionControl::Drop)?;
+        let z_cr = zput(learner_key(&a.run, "credit"), CongestionControl::Drop)?;
+        let z_ctl = zput(learner_key(&a.run, "control"), CongestionControl::Block)?;
+        let z_lst = zput(learner_key(&a.run, "status"), CongestionControl::Drop)?;
         let config = match &a.config {
             Some(p) => {
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
             }
             None => String::new(),
         };
-        let cfg_key = key("config");
+        let cfg_key = learner_key(&a.run, "config");
         let _q = z
             .declare_queryable(cfg_key.clone())
             .callback(move |q| {
@@ -231,12 +760,97 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             })
             .wait()
             .map_err(|err| anyhow::anyhow!("zenoh queryable: {err}"))?;
+        let admit = |key: &str,
+                     service: &str,
+                     len: usize,
+                     hosts: &mut BTreeMap<String, HostState>,
+                     refusals: &mut Refusals|
+         -> Option<(String, Range<u32>)> {
+            let Some(host) = host_of_key(&a.run, key, service) else {
+                refusals.refuse(key, Refusal::UnlistedHost);
+                return None;
+            };
+            let Some(st) = hosts.get_mut(host) else {
+                refusals.refuse(host, Refusal::UnlistedHost);
+                return None;
+            };
+            let now = Instant::now();
+            let why = if len > a.limits.max_msg_bytes {
+                Some(Refusal::TooBig)
+            } else if !st.msgs.take(1.0, now) || !st.bytes.take(len as f64, now) {
+                Some(Refusal::RateLimited)
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                st.refused += 1;
+                refusals.refuse(host, why);
+                return None;
+            }
+            st.bytes_in += len as u64;
+            Some((host.to_string(), st.ids.clone()))
+        };
         while node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = z_tx.try_recv() {
-                slice_in::<TransitionHeader>(&s, &p_tx, flows.entry("transitions_in").or_default());
+                let t = Instant::now();
+                let b = s.payload().to_bytes();
+                let f = flows.entry("transitions_in").or_default();
+                let Some((host, ids)) =
+                    admit(s.key_expr().as_str(), "transitions", b.len(), &mut hosts, &mut refusals)
+                else {
+                    f.dropped += 1;
+                    continue;
+                };
+                match decode_transitions(&b, &ids, scenarios) {
+                    Ok((h, payload)) => match p_tx.loan_slice(payload.len() / 4) {
+                        Ok(mut smp) => {
+                            *smp.user_header_mut() = h;
+                            copy_floats(smp.payload_mut(), payload);
+                            let _ = smp.send();
+                            f.forwarded += 1;
+                            f.bytes += b.len() as u64;
+                            if let Some(st) = hosts.get_mut(&host) {
+                                st.forwarded += 1;
+                            }
+                        }
+                        Err(_) => f.dropped += 1,
+                    },
+                    Err(why) => {
+                        f.dropped += 1;
+                        if let Some(st) = hosts.get_mut(&host) {
+                            st.refused += 1;
+                        }
+                        refusals.refuse(&host, why);
+                    }
+                }
+                f.busy_s += t.elapsed().as_secs_f64();
             }
-            fixed_in::<EpisodeMsg>(&z_ep, &p_ep, flows.entry("episodes_in").or_default());
-            fixed_in::<StatusMsg>(&z_st, &p_st, flows.entry("status_in").or_default());
+            while let Ok(Some(s)) = z_ep.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = flows.entry("episodes_in").or_default();
+                let Some((host, ids)) =
+                    admit(s.key_expr().as_str(), "episodes", b.len(), &mut hosts, &mut refusals)
+                else {
+                    f.dropped += 1;
+                    continue;
+                };
+                let m = decode_fixed::<EpisodeMsg>(&b)
+                    .and_then(|m| check_episode(&m, &ids, scenarios).map(|_| m));
+                forward_fixed(m, &p_ep, f, b.len(), &host, &mut refusals);
+            }
+            while let Ok(Some(s)) = z_st.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = flows.entry("status_in").or_default();
+                let Some((host, ids)) =
+                    admit(s.key_expr().as_str(), "status", b.len(), &mut hosts, &mut refusals)
+                else {
+                    f.dropped += 1;
+                    continue;
+                };
+                let m =
+                    decode_fixed::<StatusMsg>(&b).and_then(|m| check_status(&m, &ids).map(|_| m));
+                forward_fixed(m, &p_st, f, b.len(), &host, &mut refusals);
+            }
             // The learner's own status goes out too (actor hosts may show it); actors' statuses
             // came from there and are not sent back.
             while let Ok(Some(s)) = s_st.receive() {
@@ -259,23 +873,44 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             }
             fixed_out::<CreditMsg>(&s_cr, &z_cr, flows.entry("credit_out").or_default());
             fixed_out::<ControlMsg>(&s_ctl, &z_ctl, flows.entry("control_out").or_default());
+            if matches!(auth, Auth::Mtls(..)) && last_audit.elapsed() >= Duration::from_secs(1) {
+                audit_links(&z, &hosts, &mut refusals, started.elapsed().as_secs_f64());
+                last_audit = Instant::now();
+            }
             if last_stats.elapsed() >= Duration::from_secs(2) {
-                write_stats(&flows)?;
+                write_stats(&flows, &refusals, &hosts)?;
                 last_stats = Instant::now();
             }
         }
     } else {
+        let name = match (&a.name, auth.identity()) {
+            (Some(n), Some(id)) if *n != id.host => {
+                eprintln!(
+                    "bridge: publishing as host `{n}` with a certificate for `{}`: the learner \
+                     host will refuse everything",
+                    id.host
+                );
+                n.clone()
+            }
+            (Some(n), _) => n.clone(),
+            (None, Some(id)) => id.host.clone(),
+            (None, None) => {
+                bail!("--insecure actor hosts need --name NAME (their hosts.toml name)")
+            }
+        };
+        crate::certs::check_host(&name)?;
+        let peer = "the learner host";
         // Local -> remote.
         let s_tx = tx.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_ep = ep.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_st = stp.subscriber_builder().create().map_err(|x| e(&x))?;
-        let z_tx = zput(key("transitions"), CongestionControl::Drop)?;
-        let z_ep = zput(key("episodes"), CongestionControl::Drop)?;
-        let z_st = zput(key("status"), CongestionControl::Drop)?;
+        let z_tx = zput(host_key(&a.run, &name, "transitions"), CongestionControl::Drop)?;
+        let z_ep = zput(host_key(&a.run, &name, "episodes"), CongestionControl::Drop)?;
+        let z_st = zput(host_key(&a.run, &name, "status"), CongestionControl::Drop)?;
         // Remote -> local.
-        let z_w = zsub(key("weights"))?;
-        let z_cr = zsub(key("credit"))?;
-        let z_ctl = zsub(key("control"))?;
+        let z_w = zsub(learner_key(&a.run, "weights"))?;
+        let z_cr = zsub(learner_key(&a.run, "credit"))?;
+        let z_ctl = zsub(learner_key(&a.run, "control"))?;
         let p_w = wt
             .publisher_builder()
             .initial_max_slice_len(1)
@@ -284,6 +919,21 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             .map_err(|x| e(&x))?;
         let p_cr = cr.publisher_builder().create().map_err(|x| e(&x))?;
         let p_ctl = ctl.publisher_builder().create().map_err(|x| e(&x))?;
+        let mut verified = false;
+        let mut last_check = Instant::now() - Duration::from_secs(10);
+        // Whether the peer is a learner host of this CA, re-checked every 500 ms and whenever
+        // a message arrives while it was not.
+        let mut learner_ok = |force: bool| -> bool {
+            if force || last_check.elapsed() >= Duration::from_millis(500) {
+                let now_ok = peers_are_learners(&z, &auth);
+                if now_ok != verified && !now_ok {
+                    eprintln!("bridge: the peer is not (or no longer) a learner host of this CA");
+                }
+                verified = now_ok;
+                last_check = Instant::now();
+            }
+            verified
+        };
         while node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = s_tx.receive() {
                 slice_out(
@@ -295,54 +945,89 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             }
             fixed_out::<EpisodeMsg>(&s_ep, &z_ep, flows.entry("episodes_out").or_default());
             fixed_out::<StatusMsg>(&s_st, &z_st, flows.entry("status_out").or_default());
+            let ok = learner_ok(false);
             let mut newest = None;
             while let Ok(Some(s)) = z_w.try_recv() {
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                slice_in::<WeightsHeader>(&s, &p_w, flows.entry("weights_in").or_default());
+                let b = s.payload().to_bytes();
+                let f = flows.entry("weights_in").or_default();
+                if !(ok || learner_ok(true)) {
+                    f.dropped += 1;
+                    refusals.refuse(peer, Refusal::NotLearner);
+                } else {
+                    match decode_weights(&b) {
+                        Ok((h, payload)) => match p_w.loan_slice(payload.len() / 4) {
+                            Ok(mut smp) => {
+                                *smp.user_header_mut() = h;
+                                copy_floats(smp.payload_mut(), payload);
+                                let _ = smp.send();
+                                f.forwarded += 1;
+                                f.bytes += b.len() as u64;
+                            }
+                            Err(_) => f.dropped += 1,
+                        },
+                        Err(why) => {
+                            f.dropped += 1;
+                            refusals.refuse(peer, why);
+                        }
+                    }
+                }
             }
-            fixed_in::<CreditMsg>(&z_cr, &p_cr, flows.entry("credit_in").or_default());
-            fixed_in::<ControlMsg>(&z_ctl, &p_ctl, flows.entry("control_in").or_default());
+            while let Ok(Some(s)) = z_cr.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = flows.entry("credit_in").or_default();
+                let m = if ok || learner_ok(true) {
+                    decode_fixed::<CreditMsg>(&b)
+                } else {
+                    Err(Refusal::NotLearner)
+                };
+                forward_fixed(m, &p_cr, f, b.len(), peer, &mut refusals);
+            }
+            while let Ok(Some(s)) = z_ctl.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = flows.entry("control_in").or_default();
+                let m = if ok || learner_ok(true) {
+                    decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m).map(|_| m))
+                } else {
+                    Err(Refusal::NotLearner)
+                };
+                forward_fixed(m, &p_ctl, f, b.len(), peer, &mut refusals);
+            }
             if last_stats.elapsed() >= Duration::from_secs(2) {
-                write_stats(&flows)?;
+                write_stats(&flows, &refusals, &hosts)?;
                 last_stats = Instant::now();
             }
         }
     }
-    write_stats(&flows)?;
+    write_stats(&flows, &refusals, &hosts)?;
     Ok(())
 }
 
-type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
 type IoxPub<T> = iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, T, ()>;
 type IoxSub<T> = iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>;
 
-type IoxSlicePub<H> =
-    iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, [f32], H>;
-
-/// One Zenoh message (header bytes + f32 payload) into a loaned iceoryx2 slice sample.
-fn slice_in<H: Copy + Default + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
-    s: &zenoh::sample::Sample,
-    p: &IoxSlicePub<H>,
+/// A checked fixed-size message into iceoryx2, or its refusal counted.
+fn forward_fixed<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    m: Result<T, Refusal>,
+    p: &IoxPub<T>,
     f: &mut Flow,
+    len: usize,
+    peer: &str,
+    refusals: &mut Refusals,
 ) {
-    let t = Instant::now();
-    let b = s.payload().to_bytes();
-    match decode::<H>(&b) {
-        Some((h, payload)) if !payload.is_empty() => match p.loan_slice(payload.len()) {
-            Ok(mut smp) => {
-                *smp.user_header_mut() = h;
-                smp.payload_mut().copy_from_slice(&payload);
-                let _ = smp.send();
-                f.forwarded += 1;
-                f.bytes += b.len() as u64;
-            }
-            Err(_) => f.dropped += 1,
-        },
-        _ => f.dropped += 1,
+    match m {
+        Ok(m) if p.send_copy(m).is_ok() => {
+            f.forwarded += 1;
+            f.bytes += len as u64;
+        }
+        Ok(_) => f.dropped += 1,
+        Err(why) => {
+            f.dropped += 1;
+            refusals.refuse(peer, why);
+        }
     }
-    f.busy_s += t.elapsed().as_secs_f64();
 }
 
 /// One iceoryx2 slice sample (header + payload) out as one Zenoh message.
@@ -355,23 +1040,6 @@ fn slice_out<H: Copy>(h: &H, payload: &[f32], z: &zenoh::pubsub::Publisher<'stat
         Err(_) => f.dropped += 1,
     }
     f.busy_s += t.elapsed().as_secs_f64();
-}
-
-fn fixed_in<T: Copy + Default + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
-    z: &ZSub,
-    p: &IoxPub<T>,
-    f: &mut Flow,
-) {
-    while let Ok(Some(s)) = z.try_recv() {
-        let b = s.payload().to_bytes();
-        match from_bytes::<T>(&b) {
-            Some(m) if p.send_copy(m).is_ok() => {
-                f.forwarded += 1;
-                f.bytes += b.len() as u64;
-            }
-            _ => f.dropped += 1,
-        }
-    }
 }
 
 fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
@@ -389,22 +1057,240 @@ fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
     }
 }
 
-/// Fetch the run's config.toml from the learner host, retrying until `timeout`.
-pub fn fetch_config(z: &zenoh::Session, run: &str, timeout: Duration) -> Result<String> {
+/// Fetch the run's config.toml from the learner host, retrying until `timeout`. With TLS,
+/// only from a peer with a learner certificate of this host's CA.
+pub fn fetch_config(
+    z: &zenoh::Session,
+    run: &str,
+    timeout: Duration,
+    auth: &Auth,
+) -> Result<String> {
     let start = Instant::now();
-    let k = format!("bodyguard/{run}/config");
+    let k = learner_key(run, "config");
+    let mut warned = false;
     while start.elapsed() < timeout {
+        if !peers_are_learners(z, auth) {
+            if !warned && z.info().links().wait().next().is_some() {
+                eprintln!("connected, but the peer is not a learner host of this CA; waiting");
+                warned = true;
+            }
+            std::thread::sleep(Duration::from_millis(500));
+            continue;
+        }
         if let Ok(replies) = z.get(&k).timeout(Duration::from_secs(2)).wait() {
             while let Ok(r) = replies.recv() {
                 if let Ok(s) = r.result() {
-                    let text = String::from_utf8_lossy(&s.payload().to_bytes()).into_owned();
+                    let b = s.payload().to_bytes();
+                    if b.len() > MAX_CONFIG_BYTES {
+                        bail!(
+                            "the learner host sent a config of {} bytes (limit {MAX_CONFIG_BYTES})",
+                            b.len()
+                        );
+                    }
+                    let text = std::str::from_utf8(&b)
+                        .context("the learner host sent a config that is not UTF-8")?;
                     if !text.is_empty() {
-                        return Ok(text);
+                        return Ok(text.to_string());
                     }
                 }
             }
         }
         std::thread::sleep(Duration::from_millis(500));
     }
-    bail!("no learner host answered for run `{run}` within {:.0} s", timeout.as_secs_f64())
+    bail!(
+        "no learner host answered for run `{run}` within {:.0} s (is it up, is this host in its \
+         hosts.toml, and are both certificates from the same CA?)",
+        timeout.as_secs_f64()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn header(rows: u32, row_len: u32, actor: u32, scenario: u32) -> TransitionHeader {
+        TransitionHeader {
+            layout_hash: 7,
+            seq: 1,
+            policy_version: 0,
+            actor_id: actor,
+            scenario,
+            rows,
+            row_len,
+            obs_dim: 3,
+            generation: 0,
+        }
+    }
+
+    #[test]
+    fn a_well_formed_batch_round_trips_and_each_lie_is_refused_by_name() {
+        let payload: Vec<f32> = (0..12).map(|i| i as f32 * 0.5).collect();
+        let ids = 2..4;
+        let b = encode(&header(3, 4, 2, 1), &payload);
+        let (h, rest) = decode_transitions(&b, &ids, 4).unwrap();
+        assert_eq!((h.rows, h.row_len, h.actor_id), (3, 4, 2));
+        let mut out = vec![0.0f32; rest.len() / 4];
+        copy_floats(&mut out, rest);
+        assert_eq!(out, payload);
+        let bad = |h: TransitionHeader, p: &[f32]| {
+            decode_transitions(&encode(&h, p), &ids, 4).map(|(h, _)| h)
+        };
+        assert_eq!(bad(header(4, 4, 2, 1), &payload).unwrap_err(), Refusal::Shape);
+        assert_eq!(bad(header(0, 4, 2, 1), &[]).unwrap_err(), Refusal::Length);
+        assert_eq!(bad(header(0, 4, 2, 1), &payload).unwrap_err(), Refusal::Shape);
+        assert_eq!(bad(header(3, 4, 4, 1), &payload).unwrap_err(), Refusal::ActorId);
+        assert_eq!(bad(header(3, 4, 2, 4), &payload).unwrap_err(), Refusal::Scenario);
+        // A header claiming 2^32 - 1 rows of 2^32 - 1 floats is refused from the length that
+        // arrived, before anything is allocated.
+        assert_eq!(bad(header(u32::MAX, u32::MAX, 2, 1), &payload).unwrap_err(), Refusal::Shape);
+        assert_eq!(decode_transitions(&b[..b.len() - 1], &ids, 4).unwrap_err(), Refusal::Length);
+        assert_eq!(decode_transitions(&b[..10], &ids, 4).unwrap_err(), Refusal::Length);
+    }
+
+    #[test]
+    fn fixed_messages_must_be_exactly_their_size() {
+        let m = ControlMsg { kind: wire::CONTROL_STOP, actor: 1, scenario: 0, _pad: 0 };
+        let b = bytes_of(&m).to_vec();
+        assert_eq!(decode_fixed::<ControlMsg>(&b).unwrap().kind, wire::CONTROL_STOP);
+        let mut long = b.clone();
+        long.push(0);
+        assert_eq!(decode_fixed::<ControlMsg>(&long).unwrap_err(), Refusal::Length);
+        assert_eq!(decode_fixed::<ControlMsg>(&b[..15]).unwrap_err(), Refusal::Length);
+        let bad = ControlMsg { kind: 99, ..m };
+        assert_eq!(check_control(&bad).unwrap_err(), Refusal::ControlKind);
+        let st = StatusMsg { role: wire::ROLE_LEARNER, id: 0, ..Default::default() };
+        assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::Role);
+        let st = StatusMsg { role: wire::ROLE_ACTOR, id: 5, ..Default::default() };
+        assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::ActorId);
+        let ep = EpisodeMsg { actor_id: 1, scenario: 9, ..Default::default() };
+        assert_eq!(check_episode(&ep, &(0..2), 4).unwrap_err(), Refusal::Scenario);
+    }
+
+    #[test]
+    fn weights_must_carry_exactly_their_length() {
+        let h = WeightsHeader { layout_hash: 1, version: 3, len: 5, epoch: 0 };
+        let b = encode(&h, &[1.0; 5]);
+        assert_eq!(decode_weights(&b).unwrap().1.len(), 20);
+        assert_eq!(decode_weights(&encode(&h, &[1.0; 4])).unwrap_err(), Refusal::Shape);
+        let huge = WeightsHeader { len: u64::MAX, ..h };
+        assert_eq!(decode_weights(&encode(&huge, &[1.0; 5])).unwrap_err(), Refusal::Shape);
+    }
+
+    #[test]
+    fn keys_name_their_host_and_nothing_else_passes() {
+        assert_eq!(host_of_key("r1", "bodyguard/r1/host/b/transitions", "transitions"), Some("b"));
+        assert_eq!(host_of_key("r1", "bodyguard/r1/host/b/episodes", "transitions"), None);
+        assert_eq!(host_of_key("r1", "bodyguard/r2/host/b/transitions", "transitions"), None);
+        assert_eq!(host_of_key("r1", "bodyguard/r1/host//transitions", "transitions"), None);
+        assert_eq!(host_of_key("r1", "bodyguard/r1/learner/weights", "weights"), None);
+        assert_eq!(host_of_key("r1", "bodyguard/r1/host/b/x/transitions", "transitions"), None);
+    }
+
+    #[test]
+    fn remotes_parse_and_bad_ones_are_named() {
+        assert_eq!(parse_remote("b:1:4").unwrap(), AllowedHost { name: "b".into(), ids: 1..5 });
+        assert_eq!(parse_remote("10.0.0.2:0:2").unwrap().name, "10.0.0.2");
+        for bad in ["b", "b:1", "b:x:2", ":1:2", "b:60:10", "b@c:1:1"] {
+            assert!(parse_remote(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_acl_gives_each_listed_host_its_own_prefix_only() {
+        let hosts = [parse_remote("b:0:2").unwrap(), parse_remote("c:2:2").unwrap()];
+        let acl = learner_acl("r1", &hosts);
+        assert_eq!(acl["default_permission"], "deny");
+        let rules = acl["rules"].as_array().unwrap();
+        let r = rules.iter().find(|r| r["id"] == "in1").unwrap();
+        assert_eq!(r["key_exprs"][0], "bodyguard/r1/host/c/*");
+        assert_eq!(r["flows"][0], "ingress");
+        assert_eq!(acl["subjects"][1]["cert_common_names"][0], "actors@c");
+        assert_eq!(acl["policies"][1]["rules"], json!(["out", "fetch", "in1"]));
+        // Zenoh itself accepts it.
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &acl.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_bucket_allows_its_rate_and_refuses_past_it() {
+        let t0 = Instant::now();
+        let mut b = Bucket::new(100.0);
+        let ok = (0..150).filter(|_| b.take(1.0, t0)).count();
+        assert_eq!(ok, 100);
+        assert!(b.take(50.0, t0 + Duration::from_millis(500)));
+        assert!(!b.take(1.0, t0 + Duration::from_millis(500)));
+    }
+
+    #[test]
+    fn refusals_are_counted_per_reason_and_peer() {
+        let mut r = Refusals::default();
+        for _ in 0..3 {
+            r.refuse("c", Refusal::UnlistedHost);
+        }
+        r.refuse("b", Refusal::Shape);
+        assert_eq!(r.total(), 4);
+        assert_eq!(r.count(Refusal::UnlistedHost), 3);
+        let j = r.json();
+        assert_eq!(j["refused_by_peer"]["c"], 3);
+        assert_eq!(j["refused"]["shape"], 1);
+        // Names from outside cannot grow the tables without bound.
+        for i in 0..10 * MAX_PEERS {
+            r.refuse(&format!("h{i}"), Refusal::UnlistedHost);
+        }
+        assert_eq!(r.by_peer.len(), MAX_PEERS + 1);
+        assert!(r.logged.len() <= MAX_PEERS + 2);
+        assert_eq!(r.count(Refusal::UnlistedHost), 3 + 10 * MAX_PEERS as u64);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+        /// Random bytes: every decoder answers (no panic), and what it accepts is consistent
+        /// with the bytes that arrived.
+        #[test]
+        fn random_bytes_never_panic(b in proptest::collection::vec(any::<u8>(), 0..512)) {
+            if let Ok((h, rest)) = decode_transitions(&b, &(0..64), 4) {
+                prop_assert_eq!(h.rows as u64 * h.row_len as u64, rest.len() as u64 / 4);
+                prop_assert!(h.rows > 0 && h.actor_id < 64 && h.scenario < 4);
+            }
+            if let Ok((h, rest)) = decode_weights(&b) {
+                prop_assert_eq!(h.len, rest.len() as u64 / 4);
+            }
+            let _ = decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m));
+            let _ = decode_fixed::<CreditMsg>(&b);
+            let _ = decode_fixed::<StatusMsg>(&b).and_then(|m| check_status(&m, &(0..64)));
+            let _ = decode_fixed::<EpisodeMsg>(&b).and_then(|m| check_episode(&m, &(0..64), 4));
+        }
+
+        /// A valid batch with bytes flipped, cut or appended: accepted only when it still
+        /// describes exactly the bytes that arrived; otherwise refused with a reason.
+        #[test]
+        fn mutated_batches_are_refused_or_consistent(
+            rows in 1u32..8,
+            row_len in 1u32..16,
+            flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 0..8),
+            cut in 0usize..64,
+            extra in proptest::collection::vec(any::<u8>(), 0..16),
+        ) {
+            let payload = vec![0.25f32; (rows * row_len) as usize];
+            let mut b = encode(&header(rows, row_len, 1, 2), &payload);
+            for (i, x) in flips {
+                let n = b.len();
+                b[i % n] ^= x;
+            }
+            b.truncate(b.len().saturating_sub(cut));
+            b.extend_from_slice(&extra);
+            match decode_transitions(&b, &(0..4), 4) {
+                Ok((h, rest)) => {
+                    prop_assert_eq!(h.rows as u64 * h.row_len as u64, rest.len() as u64 / 4);
+                    prop_assert_eq!(rest.len() % 4, 0);
+                }
+                Err(why) => prop_assert!(matches!(
+                    why,
+                    Refusal::Length | Refusal::Shape | Refusal::ActorId | Refusal::Scenario
+                )),
+            }
+        }
+    }
 }

@@ -35,6 +35,12 @@ enum Command {
     Bridge(crate::bridge::BridgeArgs),
     /// Run this host's share of a multi-host run's actors (and their bridge).
     Actors(crate::train::remote::ActorsArgs),
+    /// A deployment's private certificate authority and host certificates (mutual TLS
+    /// between hosts).
+    Certs {
+        #[command(subcommand)]
+        what: crate::certs::CertsCommand,
+    },
     /// The paper's experiments (confusion matrix; MAUPG vs MADDPG vs QLB) over seeds, with a
     /// report. Resumable: rerun the same command to continue.
     Experiment {
@@ -165,6 +171,9 @@ struct TrainArgs {
     /// local actors and the actor hosts (see README, Multi-host).
     #[arg(long, value_name = "FILE", conflicts_with = "serial")]
     hosts: Option<PathBuf>,
+    /// Multi-host without TLS: a `tcp/` listen endpoint, no certificates (warns).
+    #[arg(long, requires = "hosts")]
+    insecure: bool,
     /// Print the final table as JSON (as `eval --json`).
     #[arg(long)]
     json: bool,
@@ -311,6 +320,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Swap(a) => launcher::swap(&a.run, a.actor, &a.scenario),
         Command::Bridge(a) => crate::bridge::run(a),
         Command::Actors(a) => crate::train::remote::actors(a),
+        Command::Certs { what } => crate::certs::run(what),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Report { dir } => crate::report::write(&dir),
@@ -373,7 +383,7 @@ fn train(a: TrainArgs) -> Result<()> {
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));
     let hosts = match &a.hosts {
         Some(p) => {
-            let h = crate::train::Hosts::load(p)?;
+            let h = crate::train::Hosts::load(p, a.insecure)?;
             cfg.actors = h.total_actors();
             Some(h)
         }

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod bridge;
+pub mod certs;
 pub mod cli;
 pub mod experiment;
 pub mod figures;

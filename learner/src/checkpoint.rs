@@ -20,6 +20,11 @@ use tch::Tensor;
 /// Bumped whenever the file layout changes.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// Widest network (observation, action, hidden units) a checkpoint may describe.
+pub const MAX_DIM: usize = 4096;
+/// Most agents a checkpoint may describe.
+pub const MAX_AGENTS: usize = 64;
+
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -298,6 +303,28 @@ pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
     }
     if let Err(e) = Algo::parse(&meta.algo) {
         return Err(CheckpointError::Corrupt { path: path.display().to_string(), message: e });
+    }
+    // The tensor file is a file of this folder, never a path elsewhere.
+    let t = &meta.tensors;
+    if t.is_empty() || t.starts_with('.') || t.contains(['/', '\\']) || !t.ends_with(".safetensors")
+    {
+        return Err(CheckpointError::Corrupt {
+            path: path.display().to_string(),
+            message: format!("tensor file `{t}` is not a .safetensors file of this folder"),
+        });
+    }
+    // Networks are made from these sizes before a tensor is read: bound them, so a forged
+    // file cannot ask for terabytes.
+    let dims = [meta.agents, meta.obs_dim, meta.act_dim, meta.hidden];
+    if dims.iter().any(|&d| d == 0 || d > MAX_DIM) || meta.agents > MAX_AGENTS {
+        return Err(CheckpointError::Corrupt {
+            path: path.display().to_string(),
+            message: format!(
+                "networks of {} agents, observation {}, action {}, hidden {}: outside 1..={MAX_DIM} \
+                 (agents at most {MAX_AGENTS})",
+                meta.agents, meta.obs_dim, meta.act_dim, meta.hidden
+            ),
+        });
     }
     if meta.layout_hash != format!("{:016x}", meta.layout().hash()) {
         return Err(CheckpointError::Layout(format!(

@@ -114,10 +114,11 @@ fn write_pids(run: &Run, learner: &Child, actors: &[ActorProc]) -> Result<()> {
     Ok(())
 }
 
-/// The learner host's Zenoh bridge.
+/// The learner host's Zenoh bridge: listens on the hosts file's endpoint with its
+/// certificate files (or `--insecure`), and lets only the listed actor hosts publish.
 fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
     let exe = std::env::current_exe().context("locating the bodyguard executable")?;
-    let args: Vec<String> = vec![
+    let mut args: Vec<String> = vec![
         "bridge".into(),
         "--run".into(),
         run_id.into(),
@@ -132,6 +133,11 @@ fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
         "--stats".into(),
         run.dir.join("bridge.json").display().to_string(),
     ];
+    args.extend(crate::train::remote::tls_args(h.tls.as_ref(), h.insecure));
+    for (name, first, n) in h.remote_ids() {
+        args.push("--remote".into());
+        args.push(format!("{name}:{first}:{n}"));
+    }
     spawn(run, &exe, "bridge", &args)
 }
 
@@ -259,10 +265,15 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         Some(h) => {
             let b = spawn_bridge(run, &run_id, h)?;
             for (name, first, n) in h.remote_ids() {
+                let port = h.listen.rsplit(':').next().unwrap_or("7447");
+                let (proto, files) = if h.insecure {
+                    ("tcp", format!("--insecure --name {name}"))
+                } else {
+                    ("tls", format!("--ca ca.pem --cert {name}.pem --key {name}.key"))
+                };
                 eprintln!(
                     "waiting for host {name}: run `bodyguard actors --run {run_id} --connect \
-                     tcp/<this host>:{} --first-id {first} --count {n}` there",
-                    h.listen.rsplit(':').next().unwrap_or("7447")
+                     {proto}/<this host>:{port} {files} --first-id {first} --count {n}` there"
                 );
             }
             Some(b)

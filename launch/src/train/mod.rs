@@ -35,42 +35,95 @@ pub struct Run {
 pub struct Hosts {
     /// The run id every host uses (service namespace and Zenoh key prefix).
     pub run_id: String,
-    /// Zenoh endpoint of this host's bridge, e.g. `tcp/0.0.0.0:7447`.
+    /// Zenoh endpoint of this host's bridge, e.g. `tls/0.0.0.0:7447` (`tcp/` only with
+    /// `train --insecure`).
     pub listen: String,
     /// Actors on this host (ids 0..local_actors).
     #[serde(default)]
     pub local_actors: usize,
+    /// This host's certificate files (`bodyguard certs`): `ca`, `cert` (role learner), `key`;
+    /// paths relative to the hosts file's directory. Required unless `--insecure`.
+    #[serde(default)]
+    pub tls: Option<crate::certs::TlsFiles>,
     /// The other hosts, in id order.
     #[serde(default)]
     pub remote: Vec<RemoteHost>,
+    /// `train --insecure`: plain TCP between hosts (not part of the file).
+    #[serde(skip)]
+    pub insecure: bool,
 }
 
 /// One actor host of [`Hosts`].
 #[derive(Debug, Clone, serde::Deserialize, serde::Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RemoteHost {
-    /// A name, for the printed commands.
+    /// Its name: the host of its certificate (`certs issue --host NAME --role actors`); only
+    /// a peer with that certificate may publish as it.
     pub name: String,
     /// Actor processes on it.
     pub actors: usize,
 }
 
 impl Hosts {
-    /// Read and check a hosts file.
-    pub fn load(path: &Path) -> Result<Self> {
+    /// Read and check a hosts file; `insecure` allows a `tcp/` listen endpoint without
+    /// certificates.
+    pub fn load(path: &Path, insecure: bool) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading hosts file {}", path.display()))?;
-        let h: Hosts = toml::from_str(&text)
+        let mut h = Self::parse(&text, insecure)
             .with_context(|| format!("hosts file {} is not valid", path.display()))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        h.tls = h.tls.map(|t| t.relative_to(base));
+        h.auth()?;
+        Ok(h)
+    }
+
+    /// Parse and check the text of a hosts file (certificate files are checked by
+    /// [`Hosts::auth`]).
+    pub fn parse(text: &str, insecure: bool) -> Result<Self> {
+        let mut h: Hosts = toml::from_str(text)?;
+        h.insecure = insecure;
         if h.run_id.is_empty()
+            || h.run_id.len() > 64
             || !h.run_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
         {
-            bail!("hosts file: run_id `{}` must be letters, digits, - or _", h.run_id);
+            bail!("run_id `{}` must be 1 to 64 letters, digits, - or _", h.run_id);
         }
         if h.total_actors() == 0 {
-            bail!("hosts file: no actors (local_actors and every remote's actors are 0)");
+            bail!("no actors (local_actors and every remote's actors are 0)");
+        }
+        if h.total_actors() > bodyguard_shared::ipc::MAX_ACTORS {
+            bail!(
+                "{} actors in all; a run has at most {}",
+                h.total_actors(),
+                bodyguard_shared::ipc::MAX_ACTORS
+            );
+        }
+        let mut seen = std::collections::HashSet::new();
+        for r in &h.remote {
+            crate::certs::check_host(&r.name)
+                .with_context(|| format!("[[remote]] name `{}`", r.name))?;
+            if !seen.insert(r.name.as_str()) {
+                bail!("[[remote]] name `{}` appears twice", r.name);
+            }
+            if r.actors == 0 {
+                bail!("[[remote]] `{}` has no actors", r.name);
+            }
         }
         Ok(h)
+    }
+
+    /// The listen endpoint and certificate files checked: `tls/` with valid learner
+    /// certificate files, or `tcp/` with `--insecure`.
+    pub fn auth(&self) -> Result<crate::bridge::Auth> {
+        let files = self.tls.clone().unwrap_or_default();
+        crate::bridge::Auth::resolve(
+            &files,
+            self.insecure,
+            &self.listen,
+            crate::certs::Role::Learner,
+        )
+        .context("hosts file: listen / [tls]")
     }
 
     /// Actors across all hosts.
@@ -125,6 +178,10 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
     Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
+    // A run's files hold its weights (checkpoints) and configuration: owner-only, for this
+    // process and every process it spawns (they inherit the mask).
+    // SAFETY: umask(2) has no preconditions.
+    unsafe { libc::umask(0o077) };
     let scenarios = parse_scenarios(&cfg.scenarios)?;
     if run.resume {
         if serial {
@@ -293,4 +350,47 @@ pub fn evaluate_against_baselines(
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod hosts_tests {
+    use super::Hosts;
+
+    const OK: &str = "run_id = \"exp1\"\nlisten = \"tls/10.0.0.1:7447\"\nlocal_actors = 1\n\
+                      [tls]\nca = \"ca.pem\"\ncert = \"a.pem\"\nkey = \"a.key\"\n\
+                      [[remote]]\nname = \"b\"\nactors = 4\n[[remote]]\nname = \"c\"\nactors = 2\n";
+
+    fn err(text: &str, insecure: bool) -> String {
+        format!("{:#}", Hosts::parse(text, insecure).and_then(|h| h.auth().map(|_| h)).unwrap_err())
+    }
+
+    #[test]
+    fn a_hosts_file_gives_each_remote_its_ids() {
+        let h = Hosts::parse(OK, false).unwrap();
+        assert_eq!(h.total_actors(), 7);
+        assert_eq!(h.remote_ids(), [("b".into(), 1, 4), ("c".into(), 5, 2)]);
+        assert!(h.tls.as_ref().unwrap().cert.as_ref().unwrap().ends_with("a.pem"));
+    }
+
+    #[test]
+    fn malformed_or_insecure_hosts_files_are_refused_by_name() {
+        let tcp = OK.replace("tls/", "tcp/");
+        assert!(err(&tcp, false).contains("plain TCP"), "{}", err(&tcp, false));
+        let no_tls = "run_id = \"r\"\nlisten = \"tls/1.2.3.4:7447\"\nlocal_actors = 1\n";
+        assert!(
+            err(no_tls, false).contains("missing --ca, --cert, --key"),
+            "{}",
+            err(no_tls, false)
+        );
+        // --insecure with certificate files is a contradiction.
+        assert!(err(&tcp, true).contains("choose one"), "{}", err(&tcp, true));
+        let files = OK.replace("tls/10.0.0.1:7447", "tls/10.0.0.1:1");
+        assert!(err(&files, false).contains("ca.pem"), "the missing CA file is named");
+        assert!(err(&OK.replace("\"c\"", "\"b\""), false).contains("appears twice"));
+        assert!(err(&OK.replace("\"c\"", "\"c/d\""), false).contains("c/d"));
+        assert!(err(&OK.replace("actors = 2", "actors = 0"), false).contains("no actors"));
+        assert!(err(&OK.replace("actors = 4", "actors = 400"), false).contains("at most 64"));
+        assert!(err(&OK.replace("local_actors", "locale_actors"), false).contains("unknown field"));
+        assert!(err(&OK.replace("exp1", "exp 1"), false).contains("run_id"));
+    }
 }

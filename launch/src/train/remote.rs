@@ -20,7 +20,8 @@ pub struct ActorsArgs {
     /// The run id (`run_id` of the learner host's hosts file).
     #[arg(long = "run", alias = "run-id")]
     pub run: String,
-    /// The learner host's bridge, e.g. tcp/10.0.0.1:7447.
+    /// The learner host's bridge, e.g. tls/10.0.0.1:7447 (the address must be a name in the
+    /// learner host's certificate).
     #[arg(long)]
     pub connect: String,
     /// Id of this host's first actor (the hosts file's order decides).
@@ -35,6 +36,33 @@ pub struct ActorsArgs {
     /// Give up if no learner host answers within this many seconds.
     #[arg(long, default_value_t = 300.0)]
     pub wait_s: f64,
+    /// This host's certificate files (`bodyguard certs issue DIR --host NAME --role actors`).
+    #[command(flatten)]
+    pub tls: crate::certs::TlsFiles,
+    /// Plain TCP to a `tcp/` endpoint, no certificates (warns at every start).
+    #[arg(long)]
+    pub insecure: bool,
+    /// The host's name in the learner host's hosts.toml (default: the host of its
+    /// certificate; required with --insecure).
+    #[arg(long)]
+    pub name: Option<String>,
+}
+
+/// Bridge flags for certificate files, or `--insecure`.
+pub fn tls_args(files: Option<&crate::certs::TlsFiles>, insecure: bool) -> Vec<String> {
+    if insecure {
+        return vec!["--insecure".into()];
+    }
+    let mut v = Vec::new();
+    if let Some(f) = files {
+        for (flag, p) in [("--ca", &f.ca), ("--cert", &f.cert), ("--key", &f.key)] {
+            if let Some(p) = p {
+                v.push(flag.to_string());
+                v.push(p.display().to_string());
+            }
+        }
+    }
+    v
 }
 
 /// Run this host's share of the actors.
@@ -43,9 +71,23 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
     if a.count == 0 {
         bail!("--count must be at least 1");
     }
-    let z = crate::bridge::session(Some(&a.connect), None)?;
+    // Files of this host's share of the run (config, counters) are owner-only.
+    // SAFETY: umask(2) has no preconditions.
+    unsafe { libc::umask(0o077) };
+    let auth =
+        crate::bridge::Auth::resolve(&a.tls, a.insecure, &a.connect, crate::certs::Role::Actors)?;
+    if a.insecure && a.name.is_none() {
+        bail!("--insecure actor hosts need --name NAME (their name in the hosts file)");
+    }
+    let z = crate::bridge::session(
+        Some(&a.connect),
+        None,
+        &auth,
+        None,
+        crate::bridge::Limits::default().max_msg_bytes,
+    )?;
     eprintln!("asking {} for run {} ...", a.connect, a.run);
-    let text = crate::bridge::fetch_config(&z, &a.run, Duration::from_secs_f64(a.wait_s))?;
+    let text = crate::bridge::fetch_config(&z, &a.run, Duration::from_secs_f64(a.wait_s), &auth)?;
     drop(z);
     let cfg: TrainConfig =
         toml::from_str(&text).context("the learner host sent an invalid config")?;
@@ -68,7 +110,7 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
     let local = format!("{}-h{}", a.run, std::process::id());
     let exe = std::env::current_exe()?;
     let bridge_args = |stats: &PathBuf| -> Vec<String> {
-        vec![
+        let mut v: Vec<String> = vec![
             "bridge".into(),
             "--run".into(),
             a.run.clone(),
@@ -82,7 +124,13 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
             cfg.actors.to_string(),
             "--stats".into(),
             stats.display().to_string(),
-        ]
+        ];
+        v.extend(tls_args(Some(&a.tls), a.insecure));
+        if let Some(n) = &a.name {
+            v.push("--name".into());
+            v.push(n.clone());
+        }
+        v
     };
     let stats = dir.join("bridge.json");
     let node = wire::run_node(&local, "actors").map_err(anyhow::Error::msg)?;
