@@ -790,6 +790,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             st.bytes_in += len as u64;
             Some((host.to_string(), st.ids.clone()))
         };
+        let mut stop: Option<(ControlMsg, Instant)> = None;
         while node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = z_tx.try_recv() {
                 let t = Instant::now();
@@ -872,7 +873,23 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 );
             }
             fixed_out::<CreditMsg>(&s_cr, &z_cr, flows.entry("credit_out").or_default());
-            fixed_out::<ControlMsg>(&s_ctl, &z_ctl, flows.entry("control_out").or_default());
+            let f = flows.entry("control_out").or_default();
+            while let Ok(Some(m)) = s_ctl.receive() {
+                let m = *m.payload();
+                put_control(&m, &z_ctl, f);
+                if m.kind == wire::CONTROL_STOP {
+                    stop = Some((m, Instant::now()));
+                }
+            }
+            // A STOP is the end of the run: repeated every 200 ms until this bridge exits, so
+            // an actor host whose link was re-established just then still gets it (one sent
+            // once was seen lost after a link cut). Actors exit on the first.
+            if let Some((m, at)) = stop.as_mut() {
+                if at.elapsed() >= Duration::from_millis(200) {
+                    put_control(m, &z_ctl, f);
+                    *at = Instant::now();
+                }
+            }
             if matches!(auth, Auth::Mtls(..)) && last_audit.elapsed() >= Duration::from_secs(1) {
                 audit_links(&z, &hosts, &mut refusals, started.elapsed().as_secs_f64());
                 last_audit = Instant::now();
@@ -911,6 +928,8 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         let z_w = zsub(learner_key(&a.run, "weights"))?;
         let z_cr = zsub(learner_key(&a.run, "credit"))?;
         let z_ctl = zsub(learner_key(&a.run, "control"))?;
+        let z_lst = zsub(learner_key(&a.run, "status"))?;
+        let mut stopped = false;
         let p_w = wt
             .publisher_builder()
             .initial_max_slice_len(1)
@@ -926,7 +945,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         let mut learner_ok = |force: bool| -> bool {
             if force || last_check.elapsed() >= Duration::from_millis(500) {
                 let now_ok = peers_are_learners(&z, &auth);
-                if now_ok != verified && !now_ok {
+                if verified && !now_ok {
                     eprintln!("bridge: the peer is not (or no longer) a learner host of this CA");
                 }
                 verified = now_ok;
@@ -995,6 +1014,24 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 };
                 forward_fixed(m, &p_ctl, f, b.len(), peer, &mut refusals);
             }
+            // The learner's last status (sent when the run stops) also stops this host's
+            // actors: a second path beside the STOP control message.
+            while let Ok(Some(s)) = z_lst.try_recv() {
+                let b = s.payload().to_bytes();
+                let last = decode_fixed::<StatusMsg>(&b)
+                    .is_ok_and(|m| m.role == wire::ROLE_LEARNER && m.final_msg == 1);
+                if last && !stopped && (ok || learner_ok(true)) {
+                    let stop = ControlMsg {
+                        kind: wire::CONTROL_STOP,
+                        actor: wire::ALL_ACTORS,
+                        scenario: 0,
+                        _pad: 0,
+                    };
+                    let f = flows.entry("stop_from_learner_status").or_default();
+                    forward_fixed(Ok(stop), &p_ctl, f, b.len(), peer, &mut refusals);
+                    stopped = true;
+                }
+            }
             if last_stats.elapsed() >= Duration::from_secs(2) {
                 write_stats(&flows, &refusals, &hosts)?;
                 last_stats = Instant::now();
@@ -1054,6 +1091,14 @@ fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
             Ok(()) => f.forwarded += 1,
             Err(_) => f.dropped += 1,
         }
+    }
+}
+
+fn put_control(m: &ControlMsg, z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
+    f.bytes += std::mem::size_of::<ControlMsg>() as u64;
+    match z.put(bytes_of(m).to_vec()).wait() {
+        Ok(()) => f.forwarded += 1,
+        Err(_) => f.dropped += 1,
     }
 }
 

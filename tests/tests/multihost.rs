@@ -1,23 +1,40 @@
-//! Two "hosts" as two network namespaces joined by a veth pair: the learner (and its Zenoh
-//! bridge) in one, two actors (and theirs) in the other, traffic only over the pair's own
-//! addresses. Transitions must arrive, weights must come back, and after the link is cut for
-//! a few seconds the run must recover. Needs root and iproute2; skips (saying why) without.
+//! Three "hosts" as three network namespaces: the learner (and its Zenoh bridge) in A, two
+//! actors (and theirs) in B, joined by a veth pair, and an intruder's namespace C on a second
+//! pair to A. Links are mutual TLS with a CA made by `bodyguard certs`. Transitions must
+//! arrive, weights must come back, and after the link to B is cut for a few seconds the run
+//! must recover. From C: a plain-TCP peer (no certificate) and a peer with a certificate of
+//! another CA cannot connect; a peer with a valid certificate of a host that hosts.toml does
+//! not list cannot fetch the config, and the transitions it publishes (even under B's name)
+//! never reach the learner; the learner host counts it as a refused peer. Needs root and
+//! iproute2; skips (saying why) without.
 
-use bodyguard_tests::{bin, temp_dir, wait_for};
+use bodyguard_tests::{bin, run_ok, temp_dir, wait_for};
 use serde_json::Value;
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 struct Netns {
-    a: String,
-    b: String,
+    names: Vec<String>,
 }
 
 impl Drop for Netns {
     fn drop(&mut self) {
-        for n in [&self.a, &self.b] {
+        for n in &self.names {
             let _ = Command::new("ip").args(["netns", "del", n]).status();
+        }
+    }
+}
+
+/// Children killed at the end whatever happens.
+struct Killer(Vec<Child>);
+
+impl Drop for Killer {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
         }
     }
 }
@@ -35,16 +52,64 @@ fn env_steps(run: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-fn flow(stats: &Path, name: &str) -> u64 {
-    std::fs::read_to_string(stats)
+fn json(p: &Path) -> Value {
+    std::fs::read_to_string(p)
         .ok()
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| v["flows"][name]["forwarded"].as_u64())
-        .unwrap_or(0)
+        .unwrap_or(Value::Null)
+}
+
+fn flow(stats: &Path, name: &str) -> u64 {
+    json(stats)["flows"][name]["forwarded"].as_u64().unwrap_or(0)
+}
+
+fn refused_peers(stats: &Path) -> Vec<String> {
+    json(stats)["security"]["refusals"]["refused_peers"]
+        .as_array()
+        .map(|v| v.iter().filter_map(|p| p["peer"].as_str().map(String::from)).collect())
+        .unwrap_or_default()
+}
+
+fn private(p: &Path) -> bool {
+    std::fs::metadata(p).map(|m| m.permissions().mode() & 0o077 == 0).unwrap_or(false)
+}
+
+/// `bodyguard actors` in namespace `ns` (stderr captured).
+fn actors<S: AsRef<std::ffi::OsStr>>(exe: &Path, ns: &str, args: &[S], dir: &Path) -> Child {
+    Command::new("ip")
+        .args(["netns", "exec", ns])
+        .arg(exe)
+        .arg("actors")
+        .args(args)
+        .arg("--dir")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The child's output once it exited; killed (and the output kept) after `limit`.
+fn exit_within(mut c: Child, limit: Duration) -> std::process::Output {
+    let t = std::time::Instant::now();
+    while c.try_wait().unwrap().is_none() && t.elapsed() < limit {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if c.try_wait().unwrap().is_none() {
+        let _ = c.kill();
+        eprintln!("killed a process that did not exit within {limit:?}");
+    }
+    c.wait_with_output().unwrap()
+}
+
+fn failed_with(c: Child, what: &str, needle: &str) {
+    let out = exit_within(c, Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains(needle), "{what}: expected `{needle}`:\n{err}");
 }
 
 #[test]
-fn actors_in_another_network_namespace_train_through_zenoh_and_survive_a_cut() {
+fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_nothing() {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
         eprintln!("SKIPPED: creating network namespaces needs root");
@@ -55,29 +120,72 @@ fn actors_in_another_network_namespace_train_through_zenoh_and_survive_a_cut() {
         return;
     }
     let pid = std::process::id();
-    let ns = Netns { a: format!("bgA{pid}"), b: format!("bgB{pid}") };
-    let (va, vb) = (format!("bgva{pid}"), format!("bgvb{pid}"));
+    let ns = Netns { names: vec![format!("bgA{pid}"), format!("bgB{pid}"), format!("bgC{pid}")] };
+    let (na, nb, nc) = (&ns.names[0], &ns.names[1], &ns.names[2]);
     let net = pid % 250 + 1;
     let (addr_a, addr_b) = (format!("10.213.{net}.1"), format!("10.213.{net}.2"));
-    ip(&["netns", "add", &ns.a]);
-    ip(&["netns", "add", &ns.b]);
+    let (addr_ac, addr_c) = (format!("10.214.{net}.1"), format!("10.214.{net}.2"));
+    let (va, vb, wa, wc) =
+        (format!("bgva{pid}"), format!("bgvb{pid}"), format!("bgwa{pid}"), format!("bgwc{pid}"));
+    for n in &ns.names {
+        ip(&["netns", "add", n]);
+    }
     ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
-    ip(&["link", "set", &va, "netns", &ns.a]);
-    ip(&["link", "set", &vb, "netns", &ns.b]);
-    ip(&["-n", &ns.a, "addr", "add", &format!("{addr_a}/24"), "dev", &va]);
-    ip(&["-n", &ns.b, "addr", "add", &format!("{addr_b}/24"), "dev", &vb]);
-    for (n, v) in [(&ns.a, &va), (&ns.b, &vb)] {
+    ip(&["link", "add", &wa, "type", "veth", "peer", "name", &wc]);
+    for (v, n, addr) in
+        [(&va, na, &addr_a), (&vb, nb, &addr_b), (&wa, na, &addr_ac), (&wc, nc, &addr_c)]
+    {
+        ip(&["link", "set", v, "netns", n]);
+        ip(&["-n", n, "addr", "add", &format!("{addr}/24"), "dev", v]);
         ip(&["-n", n, "link", "set", v, "up"]);
+    }
+    for n in &ns.names {
         ip(&["-n", n, "link", "set", "lo", "up"]);
     }
 
     let dir = temp_dir("multihost");
+    let exe = bin("bodyguard").get_program().to_owned();
+    let exe = PathBuf::from(exe);
+    let certs = |args: &[&str]| {
+        run_ok(Command::new(&exe).arg("certs").args(args));
+    };
+    // The deployment's CA and its hosts; a second CA with its own "c".
+    let (ca, ca2) = (dir.join("ca"), dir.join("ca2"));
+    let s = |p: &Path| p.display().to_string();
+    certs(&["init", &s(&ca)]);
+    certs(&[
+        "issue",
+        &s(&ca),
+        "--host",
+        "a",
+        "--role",
+        "learner",
+        "--san",
+        &format!("{addr_a},{addr_ac}"),
+    ]);
+    certs(&["issue", &s(&ca), "--host", "b", "--role", "actors"]);
+    certs(&["issue", &s(&ca), "--host", "c", "--role", "actors"]);
+    certs(&["init", &s(&ca2), "--name", "other"]);
+    certs(&["issue", &s(&ca2), "--host", "c", "--role", "actors"]);
+    for k in ["ca.key", "a.key", "b.key", "c.key"] {
+        assert!(private(&ca.join(k)), "{k} is owner-only");
+    }
+    let shown = run_ok(Command::new(&exe).args(["certs", "show"]).arg(&ca));
+    assert!(shown.contains("role        actors") && shown.contains("host        b"), "{shown}");
+    assert!(shown.contains("fingerprint (SHA-256)"), "{shown}");
+    // C trusts both CAs, so it accepts A's certificate, but presents one of the other CA.
+    let both = dir.join("both-cas.pem");
+    let bundle = std::fs::read_to_string(ca.join("ca.pem")).unwrap()
+        + &std::fs::read_to_string(ca2.join("ca.pem")).unwrap();
+    std::fs::write(&both, bundle).unwrap();
+
     let run_id = format!("mh{pid}");
     let hosts = dir.join("hosts.toml");
     std::fs::write(
         &hosts,
         format!(
-            "run_id = \"{run_id}\"\nlisten = \"tcp/{addr_a}:7447\"\nlocal_actors = 0\n\
+            "run_id = \"{run_id}\"\nlisten = \"tls/0.0.0.0:7447\"\nlocal_actors = 0\n\
+             [tls]\nca = \"ca/ca.pem\"\ncert = \"ca/a.pem\"\nkey = \"ca/a.key\"\n\
              [[remote]]\nname = \"b\"\nactors = 2\n"
         ),
     )
@@ -90,12 +198,11 @@ fn actors_in_another_network_namespace_train_through_zenoh_and_survive_a_cut() {
          learning_starts = 512\nreplay_ratio = 1.0\nhidden = 16\n[sim]\nmax_steps = 60\n",
     )
     .unwrap();
-    let exe = bin("bodyguard").get_program().to_owned();
     let run = dir.join("run");
     let learner_host = Command::new("ip")
-        .args(["netns", "exec", &ns.a])
+        .args(["netns", "exec", na])
         .arg(&exe)
-        .args(["train", "--quiet", "--no-eval", "--budget", "40s", "--hosts"])
+        .args(["train", "--quiet", "--no-eval", "--budget", "80s", "--hosts"])
         .arg(&hosts)
         .arg("--config")
         .arg(&cfg)
@@ -106,51 +213,167 @@ fn actors_in_another_network_namespace_train_through_zenoh_and_survive_a_cut() {
         .spawn()
         .unwrap();
     let remote = dir.join("remote");
-    let actor_host = Command::new("ip")
-        .args(["netns", "exec", &ns.b])
-        .arg(&exe)
-        .args(["actors", "--run", &run_id, "--connect", &format!("tcp/{addr_a}:7447")])
-        .args(["--first-id", "0", "--count", "2", "--wait-s", "60", "--dir"])
-        .arg(&remote)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let connect_b = format!("tls/{addr_a}:7447");
+    let (ca_pem, b_pem, b_key) =
+        (s(&ca.join("ca.pem")), s(&ca.join("b.pem")), s(&ca.join("b.key")));
+    let b_args: [&str; 16] = [
+        "--run",
+        &run_id,
+        "--connect",
+        &connect_b,
+        "--ca",
+        &ca_pem,
+        "--cert",
+        &b_pem,
+        "--key",
+        &b_key,
+        "--first-id",
+        "0",
+        "--count",
+        "2",
+        "--wait-s",
+        "60",
+    ];
+    let actor_host = actors(&exe, nb, &b_args, &remote);
 
     // Transitions arrive at the learner, weights come back to the actor host.
-    wait_for("transitions at the learner", Duration::from_secs(40), || env_steps(&run) > 2000);
+    wait_for("transitions at the learner", Duration::from_secs(60), || env_steps(&run) > 2000);
     wait_for("weights at the actor host", Duration::from_secs(20), || {
         flow(&remote.join("bridge.json"), "weights_in") > 0
     });
     // Over the pair's own addresses: the learner host's bridge has a TCP connection from B.
-    let ss = Command::new("ip").args(["netns", "exec", &ns.a, "ss", "-tn"]).output().unwrap();
+    let ss = Command::new("ip").args(["netns", "exec", na, "ss", "-tn"]).output().unwrap();
     let ss = String::from_utf8_lossy(&ss.stdout);
     assert!(
         ss.lines().any(|l| l.contains("ESTAB") && l.contains(&addr_a) && l.contains(&addr_b)),
         "no connection between {addr_a} and {addr_b}:\n{ss}"
     );
+    let bridge_a = run.join("bridge.json");
+    let sec = json(&bridge_a)["security"].clone();
+    assert_eq!(sec["mode"], "mtls", "{sec}");
+    assert_eq!(sec["identity"], "learner@a", "{sec}");
+
+    // The intruders in C, all at once.
+    let connect_c = format!("tls/{addr_ac}:7447");
+    let (c_pem, c_key) = (s(&ca.join("c.pem")), s(&ca.join("c.key")));
+    let (c2_pem, c2_key) = (s(&ca2.join("c.pem")), s(&ca2.join("c.key")));
+    let both = s(&both);
+    let with = |more: &[&str]| -> Vec<String> {
+        ["--run", run_id.as_str(), "--first-id", "0", "--count", "1", "--wait-s", "10"]
+            .iter()
+            .chain(more)
+            .map(|x| x.to_string())
+            .collect()
+    };
+    let plain_tcp = format!("tcp/{addr_ac}:7447");
+    let no_cert = actors(
+        &exe,
+        nc,
+        &with(&["--connect", &plain_tcp, "--insecure", "--name", "c"]),
+        &dir.join("c-plain"),
+    );
+    let other_ca = actors(
+        &exe,
+        nc,
+        &with(&["--connect", &connect_c, "--ca", &both, "--cert", &c2_pem, "--key", &c2_key]),
+        &dir.join("c-other-ca"),
+    );
+    let unlisted = actors(
+        &exe,
+        nc,
+        &with(&["--connect", &connect_c, "--ca", &ca_pem, "--cert", &c_pem, "--key", &c_key]),
+        &dir.join("c-unlisted"),
+    );
+    // An unlisted host that does not ask for the config: its own actor (the run's layout,
+    // the id of one of B's actors) and a bridge publishing under B's name.
+    let c_local = format!("{run_id}-intruder");
+    let c_stats = dir.join("c-bridge.json");
+    let mut intruders = Killer(Vec::new());
+    intruders.0.push(
+        Command::new("ip")
+            .args(["netns", "exec", nc])
+            .arg(&exe)
+            .args(["bridge", "--run", &run_id, "--role", "actor-host", "--connect", &connect_c])
+            .args(["--ca", &ca_pem, "--cert", &c_pem, "--key", &c_key, "--name", "b"])
+            .args(["--local-run-id", &c_local, "--actors", "2", "--stats"])
+            .arg(&c_stats)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    intruders.0.push(
+        Command::new("ip")
+            .args(["netns", "exec", nc])
+            .arg(exe.with_file_name("actor"))
+            .args(["--run-id", &c_local, "--config"])
+            .arg(&cfg)
+            .args(["--actor-id", "1", "--scenarios", "street", "--generation", "0"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    failed_with(no_cert, "a plain-TCP peer", "no learner host answered");
+    failed_with(other_ca, "a peer of another CA", "no learner host answered");
+    failed_with(unlisted, "a peer not in hosts.toml", "no learner host answered");
+    wait_for("the intruder's transitions to go out", Duration::from_secs(20), || {
+        flow(&c_stats, "transitions_out") > 200
+    });
+    wait_for("the learner host to count the intruder", Duration::from_secs(10), || {
+        refused_peers(&bridge_a).iter().any(|p| p == "actors@c")
+    });
+    let intruder_sent = flow(&c_stats, "transitions_out");
+    drop(intruders);
+    // The other CA's peer never got a link: A's bridge lists only B and the valid-cert C.
+    let peers = json(&bridge_a)["security"]["refusals"]["peers"].clone();
+    assert_eq!(peers.as_array().map(|v| v.len()), Some(1), "authorised peers: {peers}");
+    assert_eq!(peers[0]["peer"], "actors@b", "{peers}");
 
     // Cut the link for 4 s, then show the run recovers.
-    ip(&["-n", &ns.b, "link", "set", &vb, "down"]);
+    ip(&["-n", nb, "link", "set", &vb, "down"]);
     std::thread::sleep(Duration::from_secs(4));
     let during = env_steps(&run);
-    ip(&["-n", &ns.b, "link", "set", &vb, "up"]);
-    wait_for("the run to recover after the cut", Duration::from_secs(25), || {
+    ip(&["-n", nb, "link", "set", &vb, "up"]);
+    wait_for("the run to recover after the cut", Duration::from_secs(30), || {
         env_steps(&run) > during + 2000
     });
 
-    let out = learner_host.wait_with_output().unwrap();
+    let out = exit_within(learner_host, Duration::from_secs(90));
     assert!(out.status.success(), "learner host: {}", String::from_utf8_lossy(&out.stderr));
-    let out = actor_host.wait_with_output().unwrap();
+    let out = exit_within(actor_host, Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
-    let s: Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let s: Value = json(&run.join("summary.json"));
     assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
     let actors = s["actors"].as_array().unwrap();
     assert_eq!(actors.len(), 2, "both remote actors reported: {s}");
     for a in actors {
         assert!(a["weights_version"].as_u64().unwrap() > 0, "weights crossed back: {a}");
     }
-    assert!(s["bridge"]["flows"]["transitions_in"]["forwarded"].as_u64().unwrap() > 0);
+    // Nothing of the intruder's reached the replay: the learner received no more batches than
+    // B's actors sent (it would have, by the intruder's hundreds).
+    let sent: u64 = actors.iter().map(|a| a["batches_sent"].as_u64().unwrap()).sum();
+    let received = s["learner"]["batches_received"].as_u64().unwrap();
+    assert!(
+        received <= sent,
+        "learner received {received} batches, B's actors sent {sent} (the intruder sent {intruder_sent})"
+    );
+    let b = &s["bridge"];
+    assert!(b["flows"]["transitions_in"]["forwarded"].as_u64().unwrap() > 0);
+    assert_eq!(b["hosts"].as_object().map(|h| h.len()), Some(1), "{b}");
+    assert!(b["hosts"]["b"]["forwarded"].as_u64().unwrap() > 0, "{b}");
+    let refused: Vec<&str> = b["security"]["refusals"]["refused_peers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["peer"].as_str())
+        .collect();
+    assert_eq!(refused, ["actors@c"], "refused peers in summary.json: {b}");
+    // The run's files that hold weights, keys or configuration are owner-only.
+    assert!(private(&run.join("config.toml")), "config.toml is owner-only");
+    for e in std::fs::read_dir(run.join("checkpoints")).unwrap().flatten() {
+        assert!(private(&e.path()), "{} is owner-only", e.path().display());
+    }
+    assert!(private(&remote.join("config.toml")), "the actor host's config.toml is owner-only");
 }
