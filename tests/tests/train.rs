@@ -192,10 +192,18 @@ fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() 
     let l = &s["learner"];
     assert_eq!(l["env_steps_received"], 6000, "{s}");
     assert_eq!(l["batches_rejected"], 0, "actors write the rows the learner expects: {s}");
-    // 6000 rows make 46 full rollouts of 128 (less what a lagging actor's rows cost).
+    // A round trains on the whole rollout gathered (at least 128 rows). Credit stops the
+    // actors once the next rollout is full, so one gathers at most 128 rows plus what each
+    // of the 2 actors may have in flight: 4 batches x 2 envs and its share of a rollout (64),
+    // 144 rows in all. 6000 rows thus make between 22 and 46 rounds, however fast the actors.
     let updates = l["updates"].as_u64().unwrap();
     let stale = l["rows_stale_dropped"].as_u64().unwrap();
-    assert!(updates >= 30 && stale < 1500, "updates {updates}, stale rows {stale}: {s}");
+    let held = l["replay_len"].as_u64().unwrap();
+    let per_round = (6000 - held) as f64 / updates.max(1) as f64;
+    assert!(
+        (128.0..=128.0 + 144.0).contains(&per_round) && stale < 1500,
+        "updates {updates}, {per_round:.0} rows per round, stale rows {stale}: {s}"
+    );
     for a in s["actors"].as_array().unwrap() {
         assert!(a["weights_version"].as_u64().unwrap() > 0, "weights never reached {a}");
     }

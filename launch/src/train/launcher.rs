@@ -114,10 +114,11 @@ fn write_pids(run: &Run, learner: &Child, actors: &[ActorProc]) -> Result<()> {
     Ok(())
 }
 
-/// The learner host's Zenoh bridge.
+/// The learner host's Zenoh bridge: listens on the hosts file's endpoint with its
+/// certificate files (or `--insecure`), and lets only the listed actor hosts publish.
 fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
     let exe = std::env::current_exe().context("locating the bodyguard executable")?;
-    let args: Vec<String> = vec![
+    let mut args: Vec<String> = vec![
         "bridge".into(),
         "--run".into(),
         run_id.into(),
@@ -132,6 +133,11 @@ fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
         "--stats".into(),
         run.dir.join("bridge.json").display().to_string(),
     ];
+    args.extend(crate::train::remote::tls_args(h.tls.as_ref(), h.insecure));
+    for (name, first, n) in h.remote_ids() {
+        args.push("--remote".into());
+        args.push(format!("{name}:{first}:{n}"));
+    }
     spawn(run, &exe, "bridge", &args)
 }
 
@@ -263,14 +269,21 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, run.resume))?;
     let mut learner_restarts = 0u32;
     let mut dead_cleaned = 0usize;
+    // The stats of bridges that died (and were restarted), oldest first.
+    let mut bridge_earlier: Vec<serde_json::Value> = Vec::new();
     let mut bridge = match &run.hosts {
         Some(h) => {
             let b = spawn_bridge(run, &run_id, h)?;
             for (name, first, n) in h.remote_ids() {
+                let port = h.listen.rsplit(':').next().unwrap_or("7447");
+                let (proto, files) = if h.insecure {
+                    ("tcp", format!("--insecure --name {name}"))
+                } else {
+                    ("tls", format!("--ca ca.pem --cert {name}.pem --key {name}.key"))
+                };
                 tracing::info!(
                     "waiting for host {name}: run `bodyguard actors --run {run_id} --connect \
-                     tcp/<this host>:{} --first-id {first} --count {n}` there",
-                    h.listen.rsplit(':').next().unwrap_or("7447")
+                     {proto}/<this host>:{port} {files} --first-id {first} --count {n}` there"
                 );
             }
             Some(b)
@@ -345,6 +358,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             if let Ok(Some(st)) = b.try_wait() {
                 tracing::warn!("the bridge {}; restarting it", describe(&st));
                 dead_cleaned += wire::clean_dead_nodes();
+                // The new bridge counts from zero: what the dead one counted (refused peers
+                // among it) is kept for summary.json.
+                if let Some(v) = read_json(&run.dir.join("bridge.json")) {
+                    bridge_earlier.push(v);
+                }
                 *b = spawn_bridge(run, &run_id, h)?;
             }
         }
@@ -456,10 +474,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             services_left.len()
         );
     }
-    let bridge_stats: Option<serde_json::Value> =
-        std::fs::read_to_string(run.dir.join("bridge.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
+    let mut bridge_stats = read_json(&run.dir.join("bridge.json"));
+    if let Some(serde_json::Value::Object(b)) = bridge_stats.as_mut() {
+        b.insert("restarts".into(), json!(bridge_earlier.len()));
+        b.insert("earlier_incarnations".into(), json!(bridge_earlier));
+    }
     let extra = json!({
         "running": false,
         "bridge": bridge_stats,
@@ -683,4 +702,9 @@ mod tests {
         assert_eq!(log_message(line), "learner error: the training diverged");
         assert_eq!(log_message("learner error: plain"), "learner error: plain");
     }
+}
+
+/// A JSON file's value, or `None` when it is missing or does not parse.
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(path).ok().and_then(|t| serde_json::from_str(&t).ok())
 }
