@@ -22,10 +22,161 @@ pub struct Mlp {
     flat: Vec<f32>,
     /// Offsets of w0, b0, w1, b1, w2, b2 in `flat` (each `[stacks, ...]`).
     offsets: [usize; 6],
-    dims: [usize; 4],
-    x: Vec<f32>,
+    /// Hidden activations of every row of the last call (grown once, then reused).
     h1: Vec<f32>,
     h2: Vec<f32>,
+}
+
+/// `C = A B + C` for row-major blocks with the given row strides (columns contiguous): `A`
+/// `[m, k]`, `B` `[k, n]`, `C` `[m, n]`. At these sizes (m a few dozen rows, k and n up to a
+/// few hundred) a plain loop that streams B once per pair of rows beats a packing GEMM; it is
+/// compiled twice, for the baseline CPU and with AVX2 + FMA, picked at run time.
+#[allow(clippy::too_many_arguments)]
+fn gemm_acc(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &[f32],
+    c: &mut [f32],
+    rsc: usize,
+) {
+    if m == 0 {
+        return;
+    }
+    assert!(a.len() > (m - 1) * rsa + k - 1, "A too short");
+    assert!(b.len() >= k * n, "B too short");
+    assert!(c.len() > (m - 1) * rsc + n - 1, "C too short");
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { gemm_avx2(m, k, n, a, rsa, b, c, rsc) };
+    }
+    gemm_body(m, k, n, a, rsa, b, c, rsc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_avx2(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &[f32],
+    c: &mut [f32],
+    rsc: usize,
+) {
+    gemm_body(m, k, n, a, rsa, b, c, rsc)
+}
+
+/// Rows of C the main micro-kernel updates at once.
+const MR: usize = 4;
+
+/// `C[i..i + MR, j..j + NR] += A[i..i + MR, :] B[:, j..j + NR]`: MR x NR accumulators stay in
+/// registers across k (NR = 16: two AVX registers per row, 8 independent FMA chains, enough
+/// to hide the FMA latency), each NR-wide piece of a B row loaded once per MR rows.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tile<const MR: usize, const NR: usize>(
+    i: usize,
+    j: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &[f32],
+    c: &mut [f32],
+    rsc: usize,
+) {
+    let mut acc = [[0.0f32; NR]; MR];
+    for (r, acc) in acc.iter_mut().enumerate() {
+        acc.copy_from_slice(&c[(i + r) * rsc + j..][..NR]);
+    }
+    let rows: [&[f32]; MR] = std::array::from_fn(|r| &a[(i + r) * rsa..][..k]);
+    for (p, brow) in b.chunks_exact(n).take(k).enumerate() {
+        let w: &[f32; NR] = brow[j..j + NR].try_into().unwrap();
+        for (acc, row) in acc.iter_mut().zip(&rows) {
+            // SAFETY: p < k, the length of every row slice.
+            let x = unsafe { *row.get_unchecked(p) };
+            for t in 0..NR {
+                acc[t] = x.mul_add(w[t], acc[t]);
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        c[(i + r) * rsc + j..][..NR].copy_from_slice(acc);
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_body(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &[f32],
+    c: &mut [f32],
+    rsc: usize,
+) {
+    let m_full = m / MR * MR;
+    // Columns: 16-wide tiles, then one 8-wide, then single columns; rows: MR at a time, then
+    // one at a time.
+    let (n16, n8) = (n / 16 * 16, n / 8 * 8);
+    for i in (0..m_full).step_by(MR) {
+        for j in (0..n16).step_by(16) {
+            tile::<MR, 16>(i, j, k, n, a, rsa, b, c, rsc);
+        }
+        if n8 > n16 {
+            tile::<MR, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+        }
+    }
+    let mut i = m_full;
+    while i + 2 <= m {
+        for j in (0..n16).step_by(16) {
+            tile::<2, 16>(i, j, k, n, a, rsa, b, c, rsc);
+        }
+        if n8 > n16 {
+            tile::<2, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+        }
+        i += 2;
+    }
+    if i < m {
+        for j in (0..n16).step_by(16) {
+            tile::<1, 16>(i, j, k, n, a, rsa, b, c, rsc);
+        }
+        if n8 > n16 {
+            tile::<1, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+        }
+    }
+    // The last columns (fewer than 8), for 8 rows at a time: 8 independent sums (one
+    // running sum would wait on its own latency every step). Plain multiply-adds: `mul_add`
+    // outside a vector kernel may be a libm call.
+    for j in n8..n {
+        for i0 in (0..m).step_by(8) {
+            let rows = (m - i0).min(8);
+            let mut acc = [0.0f32; 8];
+            for p in 0..k {
+                let w = b[p * n + j];
+                for (r, y) in acc.iter_mut().enumerate().take(rows) {
+                    *y += a[(i0 + r) * rsa + p] * w;
+                }
+            }
+            for (r, y) in acc.iter().enumerate().take(rows) {
+                c[(i0 + r) * rsc + j] += y;
+            }
+        }
+    }
+}
+
+fn relu(xs: &mut [f32]) {
+    for x in xs {
+        *x = x.max(0.0);
+    }
 }
 
 impl Mlp {
@@ -49,16 +200,7 @@ impl Mlp {
                 *w = rng.random_range(-bound..bound);
             }
         }
-        let h = layout.hidden;
-        Self {
-            layout: *layout,
-            flat,
-            offsets,
-            dims: [layout.actor_in(), h, h, layout.act_dim],
-            x: vec![0.0; layout.actor_in()],
-            h1: vec![0.0; h],
-            h2: vec![0.0; h],
-        }
+        Self { layout: *layout, flat, offsets, h1: Vec::new(), h2: Vec::new() }
     }
 
     /// Floats in the flat weight vector.
@@ -77,50 +219,82 @@ impl Mlp {
         self.flat.copy_from_slice(flat);
     }
 
-    /// `out = b + x W` for layer `l` of stack `s` (ReLU after the hidden layers).
-    fn layer(
-        flat: &[f32],
-        offsets: &[usize; 6],
-        dims: &[usize; 4],
-        l: usize,
-        s: usize,
-        x: &[f32],
-        out: &mut [f32],
-    ) {
-        let (fi, fo) = (dims[l], dims[l + 1]);
-        let w = &flat[offsets[2 * l] + s * fi * fo..][..fi * fo];
-        let b = &flat[offsets[2 * l + 1] + s * fo..][..fo];
-        out.copy_from_slice(b);
-        for (xi, row) in x.iter().zip(w.chunks_exact(fo)) {
-            for (o, wij) in out.iter_mut().zip(row) {
-                *o += xi * wij;
-            }
-        }
-        if l < 2 {
-            for o in out.iter_mut() {
-                *o = o.max(0.0);
-            }
-        }
+    /// Weight `[fan_in, fan_out]` and bias `[fan_out]` of layer `l` of stack `s`.
+    fn params(&self, l: usize, s: usize, fi: usize, fo: usize) -> (&[f32], &[f32]) {
+        let w = &self.flat[self.offsets[2 * l] + s * fi * fo..][..fi * fo];
+        let b = &self.flat[self.offsets[2 * l + 1] + s * fo..][..fo];
+        (w, b)
     }
 
     /// Logits for `n` teams: `obs` `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
+    /// Batched: one matrix product per layer and stack over all the rows it serves (a shared
+    /// actor: every row; stacked actors: each agent's rows, strided), where one row at a time
+    /// would stream the weights once per row.
     pub fn logits(&mut self, obs: &[f32], out: &mut [f32]) {
-        let (a, d, act) = (self.layout.agents, self.layout.obs_dim, self.layout.act_dim);
+        let (a, d, act, h) =
+            (self.layout.agents, self.layout.obs_dim, self.layout.act_dim, self.layout.hidden);
         assert_eq!(obs.len() % (a * d), 0, "observations must be [n][agents][obs_dim]");
-        assert_eq!(out.len() / act, obs.len() / d, "actions must be [n][agents][act_dim]");
-        for (i, (o, y)) in obs.chunks_exact(d).zip(out.chunks_exact_mut(act)).enumerate() {
-            let agent = i % a;
-            let stack = if self.layout.shared { 0 } else { agent };
-            self.x[..d].copy_from_slice(o);
-            if self.layout.shared {
-                self.x[d..].fill(0.0);
-                self.x[d + agent] = 1.0;
-            }
-            let (f, off, dims) = (&self.flat, &self.offsets, &self.dims);
-            Self::layer(f, off, dims, 0, stack, &self.x, &mut self.h1);
-            Self::layer(f, off, dims, 1, stack, &self.h1, &mut self.h2);
-            Self::layer(f, off, dims, 2, stack, &self.h2, y);
+        let rows = obs.len() / d;
+        assert_eq!(out.len(), rows * act, "actions must be [n][agents][act_dim]");
+        if self.h1.len() < rows * h {
+            self.h1.resize(rows * h, 0.0);
+            self.h2.resize(rows * h, 0.0);
         }
+        let (mut h1, mut h2) = (std::mem::take(&mut self.h1), std::mem::take(&mut self.h2));
+        let fi0 = self.layout.actor_in();
+        if self.layout.shared {
+            // The index one-hot selects a row of W0: it joins the bias, and the product runs
+            // over the observation part only.
+            let (w0, b0) = self.params(0, 0, fi0, h);
+            for (i, y) in h1[..rows * h].chunks_exact_mut(h).enumerate() {
+                let onehot_row = &w0[(d + i % a) * h..][..h];
+                for ((y, b), w) in y.iter_mut().zip(b0).zip(onehot_row) {
+                    *y = b + w;
+                }
+            }
+            gemm_acc(rows, d, h, obs, d, &w0[..d * h], &mut h1, h);
+            relu(&mut h1[..rows * h]);
+            let (w1, b1) = self.params(1, 0, h, h);
+            for y in h2[..rows * h].chunks_exact_mut(h) {
+                y.copy_from_slice(b1);
+            }
+            gemm_acc(rows, h, h, &h1, h, w1, &mut h2, h);
+            relu(&mut h2[..rows * h]);
+            let (w2, b2) = self.params(2, 0, h, act);
+            for y in out.chunks_exact_mut(act) {
+                y.copy_from_slice(b2);
+            }
+            gemm_acc(rows, h, act, &h2, h, w2, out, act);
+        } else {
+            // Agent s's rows are every a-th row from row s.
+            let n = rows / a;
+            for s in 0..a {
+                let (w0, b0) = self.params(0, s, fi0, h);
+                for y in h1[s * h..rows * h].chunks_mut(a * h) {
+                    y[..h].copy_from_slice(b0);
+                }
+                gemm_acc(n, d, h, &obs[s * d..], a * d, w0, &mut h1[s * h..], a * h);
+                let (w1, b1) = self.params(1, s, h, h);
+                for y in h2[s * h..rows * h].chunks_mut(a * h) {
+                    y[..h].copy_from_slice(b1);
+                }
+                // ReLU of agent s's first layer, then its second.
+                for y in h1[s * h..rows * h].chunks_mut(a * h) {
+                    relu(&mut y[..h]);
+                }
+                gemm_acc(n, h, h, &h1[s * h..], a * h, w1, &mut h2[s * h..], a * h);
+                for y in h2[s * h..rows * h].chunks_mut(a * h) {
+                    relu(&mut y[..h]);
+                }
+                let (w2, b2) = self.params(2, s, h, act);
+                for y in out[s * act..].chunks_mut(a * act) {
+                    y[..act].copy_from_slice(b2);
+                }
+                gemm_acc(n, h, act, &h2[s * h..], a * h, w2, &mut out[s * act..], a * act);
+            }
+        }
+        self.h1 = h1;
+        self.h2 = h2;
     }
 }
 

@@ -6,6 +6,7 @@
 
 use crate::{COMM_DIM, MOVE_DIM};
 use rand::{Rng, SeedableRng};
+use rand_distr::Exp1;
 /// The generator of every draw.
 pub use rand_pcg::Pcg64;
 
@@ -38,13 +39,36 @@ pub fn softmax_parts(actions: &mut [f32]) {
     }
 }
 
-/// In place, per action: a Gumbel-softmax sample at temperature `tau` of each part.
+/// In place, per action: a Gumbel-softmax sample at temperature `tau` of each part. The
+/// Gumbel noise is `g = -ln E` with `E ~ Exp(1)` (a ziggurat draw: no logarithm), so
+/// `exp((x + g) / tau) = exp(x / tau) E^(-1/tau)`; at `tau = 1` each weight is `exp(x) / E`,
+/// and the sample needs no logarithm at all.
 pub fn gumbel_softmax(actions: &mut [f32], tau: f32, rng: &mut Pcg64) {
-    for x in actions.iter_mut() {
-        let u: f32 = rng.random::<f32>().clamp(1e-10, 1.0 - 1e-7);
-        *x = (*x - (-u.ln()).ln()) / tau;
+    // E below this would overflow a weight; its chance is about 1e-30.
+    const E_MIN: f32 = 1e-30;
+    if tau != 1.0 {
+        for x in actions.iter_mut() {
+            let e: f32 = rng.sample::<f32, _>(Exp1).max(E_MIN);
+            *x = (*x - e.ln()) / tau;
+        }
+        softmax_parts(actions);
+        return;
     }
-    softmax_parts(actions);
+    for a in actions.chunks_exact_mut(MOVE_DIM + COMM_DIM) {
+        let (mv, msg) = a.split_at_mut(MOVE_DIM);
+        for part in [mv, msg] {
+            let m = part.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut z = 0.0;
+            for x in part.iter_mut() {
+                let e: f32 = rng.sample::<f32, _>(Exp1).max(E_MIN);
+                *x = (*x - m).exp() / e;
+                z += *x;
+            }
+            for x in part.iter_mut() {
+                *x /= z;
+            }
+        }
+    }
 }
 
 /// Index of the largest of `xs` (the first one on ties).
@@ -114,6 +138,29 @@ mod tests {
             assert!((x[..5].iter().sum::<f32>() - 1.0).abs() < 1e-5);
             assert!((x[5..].iter().sum::<f32>() - 1.0).abs() < 1e-5);
             assert!(x.iter().all(|&v| v >= 0.0));
+        }
+    }
+
+    #[test]
+    fn the_gumbel_sample_s_largest_entry_is_a_draw_from_the_softmax() {
+        // The Gumbel-max property, at temperature 1 (the no-logarithm path) and another
+        // (the general one): argmax of the sample is distributed as softmax(logits).
+        let logits = [1.0f32, -0.5, 0.3, 2.0, 0.0, 0.5, -1.0, 0.0, 1.5];
+        let mut p = logits;
+        softmax_parts(&mut p);
+        for tau in [1.0f32, 0.5] {
+            let mut rng = Pcg64::seed_from_u64(3);
+            let mut freq = [0.0f32; 9];
+            let n = 40_000;
+            for _ in 0..n {
+                let mut a = logits;
+                gumbel_softmax(&mut a, tau, &mut rng);
+                freq[argmax(&a[..5])] += 1.0 / n as f32;
+                freq[5 + argmax(&a[5..])] += 1.0 / n as f32;
+            }
+            for (i, (f, q)) in freq.iter().zip(&p).enumerate() {
+                assert!((f - q).abs() < 0.012, "tau {tau}, entry {i}: {f} vs softmax {q}");
+            }
         }
     }
 
