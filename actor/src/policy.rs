@@ -29,8 +29,9 @@ pub struct Mlp {
 
 /// `C = A B + C` for row-major blocks with the given row strides (columns contiguous): `A`
 /// `[m, k]`, `B` `[k, n]`, `C` `[m, n]`. At these sizes (m a few dozen rows, k and n up to a
-/// few hundred) a plain loop that streams B once per pair of rows beats a packing GEMM; it is
-/// compiled twice, for the baseline CPU and with AVX2 + FMA, picked at run time.
+/// few hundred) register tiles that stream B once per 4 rows, with no packing, beat a packing
+/// GEMM; they are compiled twice, for the baseline CPU (separate multiply and add) and with
+/// AVX2 + FMA (fused), picked at run time.
 #[allow(clippy::too_many_arguments)]
 fn gemm_acc(
     m: usize,
@@ -42,9 +43,10 @@ fn gemm_acc(
     c: &mut [f32],
     rsc: usize,
 ) {
-    if m == 0 {
+    if m == 0 || n == 0 {
         return;
     }
+    assert!(k > 0, "a product over no terms");
     assert!(a.len() > (m - 1) * rsa + k - 1, "A too short");
     assert!(b.len() >= k * n, "B too short");
     assert!(c.len() > (m - 1) * rsc + n - 1, "C too short");
@@ -53,7 +55,7 @@ fn gemm_acc(
         // SAFETY: the CPU has the features the function is compiled for.
         return unsafe { gemm_avx2(m, k, n, a, rsa, b, c, rsc) };
     }
-    gemm_body(m, k, n, a, rsa, b, c, rsc)
+    gemm_body::<false>(m, k, n, a, rsa, b, c, rsc)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -69,7 +71,7 @@ unsafe fn gemm_avx2(
     c: &mut [f32],
     rsc: usize,
 ) {
-    gemm_body(m, k, n, a, rsa, b, c, rsc)
+    gemm_body::<true>(m, k, n, a, rsa, b, c, rsc)
 }
 
 /// Rows of C the main micro-kernel updates at once.
@@ -80,7 +82,7 @@ const MR: usize = 4;
 /// to hide the FMA latency), each NR-wide piece of a B row loaded once per MR rows.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tile<const MR: usize, const NR: usize>(
+fn tile<const MR: usize, const NR: usize, const FMA: bool>(
     i: usize,
     j: usize,
     k: usize,
@@ -102,7 +104,8 @@ fn tile<const MR: usize, const NR: usize>(
             // SAFETY: p < k, the length of every row slice.
             let x = unsafe { *row.get_unchecked(p) };
             for t in 0..NR {
-                acc[t] = x.mul_add(w[t], acc[t]);
+                // Fused only where the CPU has FMA: elsewhere `mul_add` is a libm call.
+                acc[t] = if FMA { x.mul_add(w[t], acc[t]) } else { acc[t] + x * w[t] };
             }
         }
     }
@@ -113,7 +116,7 @@ fn tile<const MR: usize, const NR: usize>(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_body(
+fn gemm_body<const FMA: bool>(
     m: usize,
     k: usize,
     n: usize,
@@ -129,28 +132,28 @@ fn gemm_body(
     let (n16, n8) = (n / 16 * 16, n / 8 * 8);
     for i in (0..m_full).step_by(MR) {
         for j in (0..n16).step_by(16) {
-            tile::<MR, 16>(i, j, k, n, a, rsa, b, c, rsc);
+            tile::<MR, 16, FMA>(i, j, k, n, a, rsa, b, c, rsc);
         }
         if n8 > n16 {
-            tile::<MR, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+            tile::<MR, 8, FMA>(i, n16, k, n, a, rsa, b, c, rsc);
         }
     }
     let mut i = m_full;
     while i + 2 <= m {
         for j in (0..n16).step_by(16) {
-            tile::<2, 16>(i, j, k, n, a, rsa, b, c, rsc);
+            tile::<2, 16, FMA>(i, j, k, n, a, rsa, b, c, rsc);
         }
         if n8 > n16 {
-            tile::<2, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+            tile::<2, 8, FMA>(i, n16, k, n, a, rsa, b, c, rsc);
         }
         i += 2;
     }
     if i < m {
         for j in (0..n16).step_by(16) {
-            tile::<1, 16>(i, j, k, n, a, rsa, b, c, rsc);
+            tile::<1, 16, FMA>(i, j, k, n, a, rsa, b, c, rsc);
         }
         if n8 > n16 {
-            tile::<1, 8>(i, n16, k, n, a, rsa, b, c, rsc);
+            tile::<1, 8, FMA>(i, n16, k, n, a, rsa, b, c, rsc);
         }
     }
     // The last columns (fewer than 8), for 8 rows at a time: 8 independent sums (one
@@ -236,6 +239,9 @@ impl Mlp {
         assert_eq!(obs.len() % (a * d), 0, "observations must be [n][agents][obs_dim]");
         let rows = obs.len() / d;
         assert_eq!(out.len(), rows * act, "actions must be [n][agents][act_dim]");
+        if rows == 0 {
+            return;
+        }
         if self.h1.len() < rows * h {
             self.h1.resize(rows * h, 0.0);
             self.h2.resize(rows * h, 0.0);

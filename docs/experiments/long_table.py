@@ -2,10 +2,15 @@
 """One table of several seeds' runs against QLB and random, from each run's eval/table.md.
 
     python3 docs/experiments/long_table.py [--table SUBDIR] experiments/long/mappo-60m-seed{1,2,3}
+    python3 docs/experiments/long_table.py [--table SUBDIR] docs/results/mappo-60min/seeds.csv
+    python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
-that no setting was chosen on.
+that no setting was chosen on. A source ending in `.csv` holds several runs' tables, one row
+per cell (run,table,scenario,controller,episodes,mean,ci; `#` lines are comments): the
+committed record, which outlives the run directories. `--csv NAME RUN_DIR` prints RUN_DIR's
+eval and heldout tables in that form, to append to it.
 
 Each run's final table evaluates the learned policy, QLB and random on the same episodes
 (those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
@@ -51,6 +56,40 @@ def read(run, sub):
     return out
 
 
+def read_csv(path, sub):
+    """[(run name, {(scenario, controller): (episodes, mean, ci)})] of SUB's rows in PATH."""
+    import csv
+    runs = {}
+    with open(path) as f:
+        rows = csv.DictReader(line for line in f if not line.startswith('#'))
+        for r in rows:
+            if r['table'] != sub:
+                continue
+            ci = float(r['ci']) if r['ci'] else float('nan')
+            cells = runs.setdefault(r['run'], {})
+            cells[(r['scenario'], r['controller'])] = (int(r['episodes']), float(r['mean']), ci)
+    return list(runs.items())
+
+
+def sources(args, sub):
+    """[(name, table)] for every run directory or CSV file among ARGS, in order."""
+    out = []
+    for a in args:
+        if a.endswith('.csv'):
+            out.extend(read_csv(a, sub))
+        else:
+            out.append((os.path.basename(a.rstrip('/')), read(a, sub)))
+    return out
+
+
+def dump_csv(name, run):
+    for sub in ('eval', 'heldout'):
+        if not os.path.exists(os.path.join(run, sub, 'table.md')):
+            continue
+        for (s, c), (n, m, ci) in read(run, sub).items():
+            print(f"{name},{sub},{s},{c},{n},{m:.4f},{ci:.4f}")
+
+
 def over_seeds(cells):
     means = [m for _, m, _ in cells]
     k = len(means)
@@ -72,14 +111,16 @@ def pooled(cells):
     return mu, t95(n_tot - 1) * math.sqrt(var / n_tot)
 
 
-def main(runs, sub):
-    tables = [read(r, sub) for r in runs]
+def main(args, sub):
+    named = sources(args, sub)
+    runs = [n for n, _ in named]
+    tables = [t for _, t in named]
     learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
     scenarios = []
     for (s, _) in tables[0]:
         if s not in scenarios:
             scenarios.append(s)
-    print(f"{len(runs)} runs ({sub}/table.md): " + ", ".join(os.path.basename(r.rstrip('/')) for r in runs))
+    print(f"{len(runs)} runs ({sub} tables): " + ", ".join(runs))
     print()
     for algo in learned:
         print(f"| scenario | {algo} (over seeds) | QLB (over seeds) | random (over seeds) | "
@@ -103,6 +144,9 @@ def main(runs, sub):
 if __name__ == '__main__':
     args = sys.argv[1:]
     sub = 'eval'
+    if args[:1] == ['--csv'] and len(args) == 3:
+        dump_csv(args[1], args[2])
+        sys.exit(0)
     if args[:1] == ['--table']:
         sub, args = args[1], args[2:]
     if not args:

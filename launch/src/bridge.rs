@@ -361,11 +361,11 @@ impl Refusal {
 fn bytes_of<T: Copy>(v: &T) -> &[u8] {
     // SAFETY: T is one of the plain `#[repr(C)]` message structs of `bodyguard_shared::ipc`
     // (integers and floats, no padding-dependent invariants); reading its bytes is sound.
-    unsafe { std::slice::from_raw_parts(v as *const T as *const u8, std::mem::size_of::<T>()) }
+    unsafe { std::slice::from_raw_parts(v as *const T as *const u8, size_of::<T>()) }
 }
 
 fn read_header<T: Copy>(b: &[u8]) -> Option<T> {
-    if b.len() < std::mem::size_of::<T>() {
+    if b.len() < size_of::<T>() {
         return None;
     }
     // SAFETY: length checked; every bit pattern is a valid value of these structs (integers
@@ -375,7 +375,7 @@ fn read_header<T: Copy>(b: &[u8]) -> Option<T> {
 
 /// A fixed-size message: exactly `size_of::<T>()` bytes.
 pub fn decode_fixed<T: Copy>(b: &[u8]) -> Result<T, Refusal> {
-    if b.len() != std::mem::size_of::<T>() {
+    if b.len() != size_of::<T>() {
         return Err(Refusal::Length);
     }
     read_header(b).ok_or(Refusal::Length)
@@ -384,7 +384,7 @@ pub fn decode_fixed<T: Copy>(b: &[u8]) -> Result<T, Refusal> {
 /// Header and the payload's bytes (a whole number of f32) of a slice message.
 fn split_slice<H: Copy>(b: &[u8]) -> Result<(H, &[u8]), Refusal> {
     let h: H = read_header(b).ok_or(Refusal::Length)?;
-    let rest = &b[std::mem::size_of::<H>()..];
+    let rest = &b[size_of::<H>()..];
     if rest.is_empty() || !rest.len().is_multiple_of(4) {
         return Err(Refusal::Length);
     }
@@ -463,7 +463,7 @@ fn copy_floats(dst: &mut [f32], src: &[u8]) {
 
 /// Header bytes + f32 payload bytes.
 fn encode<H: Copy>(h: &H, payload: &[f32]) -> Vec<u8> {
-    let mut v = Vec::with_capacity(std::mem::size_of::<H>() + 4 * payload.len());
+    let mut v = Vec::with_capacity(size_of::<H>() + 4 * payload.len());
     v.extend_from_slice(bytes_of(h));
     for x in payload {
         v.extend_from_slice(&x.to_le_bytes());
@@ -1097,7 +1097,7 @@ fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
 }
 
 fn put_control(m: &ControlMsg, z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
-    f.bytes += std::mem::size_of::<ControlMsg>() as u64;
+    f.bytes += size_of::<ControlMsg>() as u64;
     match z.put(bytes_of(m).to_vec()).wait() {
         Ok(()) => f.forwarded += 1,
         Err(_) => f.dropped += 1,

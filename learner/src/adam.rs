@@ -129,11 +129,11 @@ mod tests {
                 g.reshape(&[a, -1]).pow_tensor_scalar(2).sum_dim_intlist(
                     &[1][..],
                     false,
-                    tch::Kind::Float,
+                    Kind::Float,
                 )
             })
             .collect();
-        let norms = Tensor::stack(&sq, 0).sum_dim_intlist(&[0][..], false, tch::Kind::Float).sqrt();
+        let norms = Tensor::stack(&sq, 0).sum_dim_intlist(&[0][..], false, Kind::Float).sqrt();
         let scale = (max_norm / (&norms + 1e-6)).clamp_max(1.0);
         for g in grads.iter_mut() {
             let mut shape = vec![-1i64];

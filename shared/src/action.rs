@@ -162,6 +162,26 @@ mod tests {
                 assert!((f - q).abs() < 0.012, "tau {tau}, entry {i}: {f} vs softmax {q}");
             }
         }
+        // Each sample is softmax((x + g) / tau) per part with g = -ln E, E the Exp(1) draws in
+        // order: the same numbers computed the long way, from a generator seeded alike.
+        for tau in [1.0f32, 0.5] {
+            let (mut rng, mut twin) = (Pcg64::seed_from_u64(9), Pcg64::seed_from_u64(9));
+            for _ in 0..50 {
+                let mut a = logits;
+                gumbel_softmax(&mut a, tau, &mut rng);
+                let mut b = logits;
+                for x in b.iter_mut() {
+                    let e: f32 = twin.sample::<f32, _>(Exp1).max(1e-30);
+                    *x = (*x - e.ln()) / tau;
+                }
+                softmax_parts(&mut b);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-5, "tau {tau}: {a:?} vs {b:?}");
+                }
+                assert!((a[..5].iter().sum::<f32>() - 1.0).abs() < 1e-5);
+                assert!((a[5..].iter().sum::<f32>() - 1.0).abs() < 1e-5);
+            }
+        }
     }
 
     #[test]

@@ -6,14 +6,20 @@
 //! another CA cannot connect; a peer with a valid certificate of a host that hosts.toml does
 //! not list cannot fetch the config, and the transitions it publishes (even under B's name)
 //! never reach the learner; the learner host counts it as a refused peer. Needs root and
-//! iproute2; skips (saying why) without.
+//! iproute2; skips (saying why) without. A second test trains universal MAPPO through the
+//! bridge over mutual TLS on loopback (no namespaces, no root).
 
 use bodyguard_tests::{bin, run_ok, temp_dir, wait_for};
 use serde_json::Value;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
 use std::time::Duration;
+
+/// The two tests of this file one at a time: each spawns a learner host and an actor host,
+/// and on 2 cores side by side they would time each other out.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 struct Netns {
     names: Vec<String>,
@@ -110,6 +116,7 @@ fn failed_with(c: Child, what: &str, needle: &str) {
 
 #[test]
 fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_nothing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
         eprintln!("SKIPPED: creating network namespaces needs root");
@@ -371,12 +378,106 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
         .flat_map(|i| i["security"]["refusals"]["refused_peers"].as_array().unwrap().iter())
         .filter_map(|p| p["peer"].as_str())
         .collect();
+    refused.sort_unstable();
     refused.dedup();
     assert_eq!(refused, ["actors@c"], "refused peers in summary.json: {b}");
+    if b["restarts"].as_u64() != Some(0) {
+        eprintln!("note: the learner host's bridge was restarted {} time(s)", b["restarts"]);
+    }
     // The run's files that hold weights, keys or configuration are owner-only.
     assert!(private(&run.join("config.toml")), "config.toml is owner-only");
     for e in std::fs::read_dir(run.join("checkpoints")).unwrap().flatten() {
         assert!(private(&e.path()), "{} is owner-only", e.path().display());
     }
     assert!(private(&remote.join("config.toml")), "the actor host's config.toml is owner-only");
+}
+
+/// Universal MAPPO across the bridge (loopback, mutual TLS): trajectory rows with their
+/// log-probabilities and policy versions cross Zenoh, the learner updates on rollouts, the
+/// weights it publishes every round reach the remote actors, and the stale-row rule holds
+/// the lag. No namespaces needed.
+#[test]
+fn mappo_trains_through_the_bridge_over_mutual_tls() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("multihost-mappo");
+    let exe = PathBuf::from(bin("bodyguard").get_program().to_owned());
+    let ca = dir.join("ca");
+    let s = |p: &Path| p.display().to_string();
+    let certs = |args: &[&str]| {
+        run_ok(Command::new(&exe).arg("certs").args(args));
+    };
+    certs(&["init", &s(&ca)]);
+    certs(&["issue", &s(&ca), "--host", "a", "--role", "learner", "--san", "127.0.0.1"]);
+    certs(&["issue", &s(&ca), "--host", "b", "--role", "actors"]);
+    let pid = std::process::id();
+    let run_id = format!("mhppo{pid}");
+    // A free port of its own (the other test listens on 7447 inside its namespace).
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let hosts = dir.join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        format!(
+            "run_id = \"{run_id}\"\nlisten = \"tls/127.0.0.1:{port}\"\nlocal_actors = 0\n\
+             [tls]\nca = \"ca/ca.pem\"\ncert = \"ca/a.pem\"\nkey = \"ca/a.key\"\n\
+             [[remote]]\nname = \"b\"\nactors = 2\n"
+        ),
+    )
+    .unwrap();
+    let cfg = dir.join("train.toml");
+    std::fs::write(
+        &cfg,
+        "algo = \"mappo\"\nenvs_per_actor = 4\ncheckpoint_every_s = 1.0\n\
+         scenarios = \"street,shopping-mall\"\n[learn]\nhidden = 16\n[sim]\nmax_steps = 60\n\
+         [ppo]\nrollout = 256\nepochs = 2\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    let learner_host = Command::new(&exe)
+        .args(["train", "--quiet", "--no-eval", "--budget", "20k", "--hosts"])
+        .arg(&hosts)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--run-dir")
+        .arg(&run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut learner_host = Killer(vec![learner_host]);
+    let connect = format!("tls/127.0.0.1:{port}");
+    let mut actor_host = Killer(vec![Command::new(&exe)
+        .args(["actors", "--run", &run_id, "--connect", &connect])
+        .args(["--ca", &s(&ca.join("ca.pem")), "--cert", &s(&ca.join("b.pem"))])
+        .args(["--key", &s(&ca.join("b.key")), "--first-id", "0", "--count", "2"])
+        .args(["--wait-s", "60", "--dir"])
+        .arg(dir.join("remote"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()]);
+    let out = exit_within(learner_host.0.pop().unwrap(), Duration::from_secs(120));
+    assert!(out.status.success(), "learner host: {}", String::from_utf8_lossy(&out.stderr));
+    let out = exit_within(actor_host.0.pop().unwrap(), Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
+    let s: Value = json(&run.join("summary.json"));
+    let l = &s["learner"];
+    assert_eq!(l["env_steps_received"], 20000, "{s}");
+    assert_eq!(l["batches_rejected"], 0, "{s}");
+    // Every round trains on at least a rollout of 256 rows.
+    let updates = l["updates"].as_u64().unwrap();
+    let stale = l["rows_stale_dropped"].as_u64().unwrap();
+    assert!((10..=20000 / 256).contains(&updates), "updates {updates}: {s}");
+    // Rows acted by a policy beyond the lag are dropped, not trained on; across the link's
+    // latency many may be, but credit keeps the actors close enough that most are not wasted.
+    assert!(stale < 4 * 20000, "stale rows {stale} beside 20000 accepted: {s}");
+    let actors = s["actors"].as_array().unwrap();
+    assert_eq!(actors.len(), 2, "both remote actors reported: {s}");
+    for a in actors {
+        assert!(a["weights_version"].as_u64().unwrap() > 0, "weights crossed back: {a}");
+    }
+    let meta = json(&run.join("checkpoints/latest.json"));
+    assert_eq!(meta["algo"], "mappo", "{meta}");
+    assert_eq!(meta["updates"].as_u64(), Some(updates), "{meta}");
+    assert!(s["bridge"]["flows"]["transitions_in"]["forwarded"].as_u64().unwrap() > 0, "{s}");
 }

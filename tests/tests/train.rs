@@ -195,14 +195,18 @@ fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() 
     // A round trains on the whole rollout gathered (at least 128 rows). Credit stops the
     // actors once the next rollout is full, so one gathers at most 128 rows plus what each
     // of the 2 actors may have in flight: 4 batches x 2 envs and its share of a rollout (64),
-    // 144 rows in all. 6000 rows thus make between 22 and 46 rounds, however fast the actors.
+    // 144 rows in all. Before the first weights arrive the actors run on their first credit
+    // grant, so the first round may take up to 1024 rows more (the start-up burst).
     let updates = l["updates"].as_u64().unwrap();
     let stale = l["rows_stale_dropped"].as_u64().unwrap();
     let held = l["replay_len"].as_u64().unwrap();
-    let per_round = (6000 - held) as f64 / updates.max(1) as f64;
+    let trained = 6000 - held;
     assert!(
-        (128.0..=128.0 + 144.0).contains(&per_round) && stale < 1500,
-        "updates {updates}, {per_round:.0} rows per round, stale rows {stale}: {s}"
+        updates > 0
+            && trained >= 128 * updates
+            && trained <= (128 + 144) * updates + 1024
+            && stale < 1500,
+        "updates {updates}, {trained} rows trained on, stale rows {stale}: {s}"
     );
     for a in s["actors"].as_array().unwrap() {
         assert!(a["weights_version"].as_u64().unwrap() > 0, "weights never reached {a}");

@@ -269,7 +269,8 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, run.resume))?;
     let mut learner_restarts = 0u32;
     let mut dead_cleaned = 0usize;
-    // The stats of bridges that died (and were restarted), oldest first.
+    // The stats of bridges that died (and were restarted), oldest first: one entry per
+    // restart, null where the dead bridge had written none.
     let mut bridge_earlier: Vec<serde_json::Value> = Vec::new();
     let mut bridge = match &run.hosts {
         Some(h) => {
@@ -360,9 +361,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                 dead_cleaned += wire::clean_dead_nodes();
                 // The new bridge counts from zero: what the dead one counted (refused peers
                 // among it) is kept for summary.json.
-                if let Some(v) = read_json(&run.dir.join("bridge.json")) {
-                    bridge_earlier.push(v);
-                }
+                // Moved aside, so a successor that dies before its first write is not
+                // mistaken for it (its slot then holds null).
+                let stats = run.dir.join("bridge.json");
+                bridge_earlier.push(read_json(&stats).unwrap_or(serde_json::Value::Null));
+                let _ = std::fs::remove_file(&stats);
                 *b = spawn_bridge(run, &run_id, h)?;
             }
         }
@@ -692,6 +695,11 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     bail!("actor {actor} did not confirm the swap within 10 s")
 }
 
+/// A JSON file's value, or `None` when it is missing or does not parse.
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(path).ok().and_then(|t| serde_json::from_str(&t).ok())
+}
+
 #[cfg(test)]
 mod tests {
     use super::log_message;
@@ -702,9 +710,4 @@ mod tests {
         assert_eq!(log_message(line), "learner error: the training diverged");
         assert_eq!(log_message("learner error: plain"), "learner error: plain");
     }
-}
-
-/// A JSON file's value, or `None` when it is missing or does not parse.
-fn read_json(path: &Path) -> Option<serde_json::Value> {
-    std::fs::read_to_string(path).ok().and_then(|t| serde_json::from_str(&t).ok())
 }

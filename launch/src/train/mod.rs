@@ -226,7 +226,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         train_serial(run, quiet)?;
         false
     } else {
-        crate::train::launcher::launch(run, &scenarios, quiet)?
+        launcher::launch(run, &scenarios, quiet)?
     };
     let wall_s = start.elapsed().as_secs_f64();
     std::fs::create_dir_all(run.dir.join("eval"))?;
