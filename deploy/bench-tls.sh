@@ -9,12 +9,22 @@
 # twice out of the same budget (a pessimistic measure for two real hosts).
 #
 #   deploy/bench-tls.sh [--budget 60s] [--actors 2] [--rounds 2] [--warmup 15] [--no-build]
+#                       [--flood listed|unlisted] [--flood-rate MSGS_PER_S]
 #
-# Prints one line per run and a final JSON object {tcp, tls, ratio} (medians over rounds).
+# With --flood, the two modes are instead tls and tls with a hostile peer (`bodyguard bench
+# flood`, host c, a certificate of the same CA) publishing bad transition batches as fast as
+# it can for the whole run: `listed` names c in hosts.toml (its batches reach the bridge's
+# rate limit and checks), `unlisted` does not (Zenoh's access control denies them at
+# ingress). The ratio is then what the authorised actors keep under the flood. --flood-rate
+# paces the flooder (default 0: as fast as it can, which on one machine also takes a core
+# from the hosts it attacks).
+#
+# Prints one line per run (with how often each host's bridge died and was restarted: a healthy
+# link has none) and a final JSON object {tcp, tls, ratio} (medians over rounds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-budget=60s actors=2 rounds=2 warmup=15 build=1
+budget=60s actors=2 rounds=2 warmup=15 build=1 flood=none flood_rate=0
 while [ $# -gt 0 ]; do
     case "$1" in
         --budget) budget=$2; shift 2 ;;
@@ -22,6 +32,8 @@ while [ $# -gt 0 ]; do
         --rounds) rounds=$2; shift 2 ;;
         --warmup) warmup=$2; shift 2 ;;
         --no-build) build=0; shift ;;
+        --flood) flood=$2; shift 2 ;;
+        --flood-rate) flood_rate=$2; shift 2 ;;
         *) echo "unknown argument $1" >&2; exit 2 ;;
     esac
 done
@@ -34,6 +46,12 @@ trap 'rm -rf "$work"' EXIT
 "$bin" certs init "$work/ca" >/dev/null
 "$bin" certs issue "$work/ca" --host a --role learner --san 127.0.0.1 >/dev/null
 "$bin" certs issue "$work/ca" --host b --role actors >/dev/null
+"$bin" certs issue "$work/ca" --host c --role actors >/dev/null
+case "$flood" in
+    none) modes="tcp tls" ;;
+    listed|unlisted) modes="tls flood" ;;
+    *) echo "--flood takes listed or unlisted, not $flood" >&2; exit 2 ;;
+esac
 cat >"$work/train.toml" <<EOF
 # Transport only: no updates, so the learner never throttles the actors.
 [learn]
@@ -51,20 +69,25 @@ rate() {
 declare -A results
 port=17447
 for r in $(seq 1 "$rounds"); do
-    for mode in tcp tls; do
+    for mode in $modes; do
         port=$((port + 1))
         run="$work/run-$mode-$r"
         hosts="$work/hosts-$mode-$r.toml"
+        proto=$mode
+        [ "$mode" = flood ] && proto=tls
         {
             echo "run_id = \"benchtls$mode$r$$\""
-            echo "listen = \"$mode/127.0.0.1:$port\""
+            echo "listen = \"$proto/127.0.0.1:$port\""
             echo "local_actors = 0"
-            if [ "$mode" = tls ]; then
+            if [ "$proto" = tls ]; then
                 printf '[tls]\nca = "ca/ca.pem"\ncert = "ca/a.pem"\nkey = "ca/a.key"\n'
             fi
             printf '[[remote]]\nname = "b"\nactors = %s\n' "$actors"
+            if [ "$flood" = listed ]; then
+                printf '[[remote]]\nname = "c"\nactors = 1\n'
+            fi
         } >"$hosts"
-        if [ "$mode" = tls ]; then
+        if [ "$proto" = tls ]; then
             learner_flags=() actor_flags=(--ca "$work/ca/ca.pem" --cert "$work/ca/b.pem" --key "$work/ca/b.key")
         else
             learner_flags=(--insecure) actor_flags=(--insecure --name b)
@@ -72,19 +95,40 @@ for r in $(seq 1 "$rounds"); do
         "$bin" train --quiet --no-eval --budget "$budget" --config "$work/train.toml" \
             --hosts "$hosts" --run-dir "$run" "${learner_flags[@]}" 2>"$work/learner-$mode-$r.log" &
         learner=$!
-        "$bin" actors --run "benchtls$mode$r$$" --connect "$mode/127.0.0.1:$port" \
+        "$bin" actors --run "benchtls$mode$r$$" --connect "$proto/127.0.0.1:$port" \
             --first-id 0 --count "$actors" --wait-s 60 --dir "$work/remote-$mode-$r" \
             "${actor_flags[@]}" 2>"$work/actors-$mode-$r.log" &
         remote=$!
+        flooder=
+        if [ "$mode" = flood ]; then
+            "$bin" bench flood --run "benchtls$mode$r$$" --connect "tls/127.0.0.1:$port" \
+                --host c --ca "$work/ca/ca.pem" --cert "$work/ca/c.pem" --key "$work/ca/c.key" \
+                --secs "${budget%s}" --rate "$flood_rate" >"$work/flood-$r.json" 2>"$work/flood-$r.log" &
+            flooder=$!
+        fi
         wait "$learner"
+        [ -n "$flooder" ] && { kill "$flooder" 2>/dev/null || true; wait "$flooder" || true; }
         wait "$remote" || true
         v=$(rate "$run")
         results[$mode]="${results[$mode]:-} $v"
-        echo "round $r $mode: $v env steps/s delivered (actors $actors, after ${warmup}s)"
+        restarts=$(python3 -c 'import json, sys
+s = json.load(open(sys.argv[1])); p = json.load(open(sys.argv[2]))
+print((s.get("bridge") or {}).get("restarts", "?"), p.get("bridge_restarts", "?"))' \
+            "$run/summary.json" "$work/remote-$mode-$r/processes.json" 2>/dev/null || echo "? ?")
+        echo "round $r $mode: $v env steps/s delivered (actors $actors, after ${warmup}s;" \
+            "bridge restarts: learner host ${restarts% *}, actor host ${restarts#* })"
+        if [ "$mode" = flood ]; then
+            python3 -c 'import json, sys
+s = json.load(open(sys.argv[1])); r = ((s.get("bridge") or {}).get("security") or {}).get("refusals") or {}
+f = open(sys.argv[2]).read().strip()
+print("  flood:", f or "(flooder printed nothing)", "| refused by the learner host:", r.get("refused_total"), r.get("refused"))' \
+                "$run/summary.json" "$work/flood-$r.json" || true
+        fi
     done
 done
 median() { tr ' ' '\n' | grep -v '^$' | sort -n | awk '{ a[NR] = $1 } END { print (NR % 2) ? a[(NR + 1) / 2] : (a[NR / 2] + a[NR / 2 + 1]) / 2 }'; }
-tcp=$(echo "${results[tcp]}" | median)
-tls=$(echo "${results[tls]}" | median)
-awk -v t="$tcp" -v s="$tls" -v a="$actors" -v r="$rounds" 'BEGIN {
-    printf "{\"actors\": %d, \"rounds\": %d, \"tcp_env_steps_per_s\": %d, \"tls_env_steps_per_s\": %d, \"tls_over_tcp\": %.3f}\n", a, r, t, s, (t > 0 ? s / t : 0) }'
+set -- $modes
+tcp=$(echo "${results[$1]}" | median)
+tls=$(echo "${results[$2]}" | median)
+awk -v t="$tcp" -v s="$tls" -v a="$actors" -v r="$rounds" -v f="$flood" -v m1="$1" -v m2="$2" 'BEGIN {
+    printf "{\"actors\": %d, \"rounds\": %d, \"flood\": \"%s\", \"%s_env_steps_per_s\": %d, \"%s_env_steps_per_s\": %d, \"%s_over_%s\": %.3f}\n", a, r, f, m1, t, m2, s, m2, m1, (t > 0 ? s / t : 0) }'

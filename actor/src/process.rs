@@ -11,9 +11,9 @@ use crate::scenario::{parse_scenarios, N_SCENARIOS};
 use crate::{VecEnv, VecEnvConfig};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
-    self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
+    self as wire, Control, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
 };
-use bodyguard_shared::{TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
+use bodyguard_shared::{Behaviour, TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
 use clap::Parser;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -52,8 +52,8 @@ pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
 }
 
 /// An iceoryx2 error string as an anyhow error, with context.
-fn ipc<T>(r: std::result::Result<T, String>, what: &str) -> Result<T> {
-    r.map_err(anyhow::Error::msg).with_context(|| what.to_string())
+fn ipc<T>(r: std::result::Result<T, wire::IpcError>, what: &str) -> Result<T> {
+    r.with_context(|| what.to_string())
 }
 
 fn make_env(
@@ -124,13 +124,10 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let mut policy = Mlp::new(&layout, seed);
     // `behaviour = "qlb" | "random"` lets a scripted controller act instead of the policy, so
     // the pipeline can be exercised (and the replay seeded) without any learning.
-    let mut scripted: Option<Box<dyn Controller>> = match cfg.behaviour.as_str() {
-        "policy" => None,
-        other => Some(scripted_controller(
-            other.parse::<ControllerKind>().map_err(anyhow::Error::msg)?,
-            &cfg.sim,
-            seed,
-        )),
+    let mut scripted: Option<Box<dyn Controller>> = match cfg.behaviour {
+        Behaviour::Policy => None,
+        Behaviour::Qlb => Some(scripted_controller(ControllerKind::Qlb, &cfg.sim, seed)),
+        Behaviour::Random => Some(scripted_controller(ControllerKind::Random, &cfg.sim, seed)),
     };
     let fault = a.fault.as_deref().unwrap_or("");
     if !["", "wrong-layout", "nan", "short"].contains(&fault) {
@@ -180,18 +177,18 @@ pub fn run(a: ActorArgs) -> Result<()> {
     'run: while node.wait(Duration::ZERO).is_ok() {
         while let Ok(Some(m)) = control.receive() {
             let m: ControlMsg = *m.payload();
-            if m.actor != wire::ALL_ACTORS && m.actor != a.actor_id {
+            if !m.is_for(a.actor_id) {
                 continue;
             }
-            match m.kind {
-                wire::CONTROL_STOP => break 'run,
-                wire::CONTROL_PAUSE => paused = true,
-                wire::CONTROL_RESUME => paused = false,
-                wire::CONTROL_SWAP if (m.scenario as usize) < N_SCENARIOS => {
-                    scenarios = vec![m.scenario as usize];
+            match m.control() {
+                Some(Control::Stop) => break 'run,
+                Some(Control::Pause) => paused = true,
+                Some(Control::Resume) => paused = false,
+                Some(Control::Swap(s)) if (s as usize) < N_SCENARIOS => {
+                    scenarios = vec![s as usize];
                     env_seed = env_seed.wrapping_add(0x9E37_79B9);
                     venvs = make_all(&scenarios, env_seed);
-                    tracing::info!("actor {}: swapped to scenario {}", a.actor_id, m.scenario);
+                    tracing::info!("actor {}: swapped to scenario {s}", a.actor_id);
                 }
                 _ => {}
             }

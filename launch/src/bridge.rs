@@ -43,7 +43,8 @@
 use crate::certs::{check_identity, parse_common_name, Identity, Role, TlsFiles};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
-    self as wire, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader, WeightsHeader,
+    self as wire, Control, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
+    WeightsHeader,
 };
 use serde_json::json;
 use std::collections::{BTreeMap, HashSet};
@@ -446,12 +447,7 @@ pub fn check_status(m: &StatusMsg, ids: &Range<u32>) -> Result<(), Refusal> {
 
 /// A control message of a known kind.
 pub fn check_control(m: &ControlMsg) -> Result<(), Refusal> {
-    match m.kind {
-        wire::CONTROL_SWAP | wire::CONTROL_PAUSE | wire::CONTROL_RESUME | wire::CONTROL_STOP => {
-            Ok(())
-        }
-        _ => Err(Refusal::ControlKind),
-    }
+    m.control().map(|_| ()).ok_or(Refusal::ControlKind)
 }
 
 /// Little-endian f32s of `src` into `dst` (the same number of floats).
@@ -877,7 +873,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             while let Ok(Some(m)) = s_ctl.receive() {
                 let m = *m.payload();
                 put_control(&m, &z_ctl, f);
-                if m.kind == wire::CONTROL_STOP {
+                if m.control() == Some(Control::Stop) {
                     stop = Some((m, Instant::now()));
                 }
             }
@@ -1023,12 +1019,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 let last = decode_fixed::<StatusMsg>(&b)
                     .is_ok_and(|m| m.role == wire::ROLE_LEARNER && m.final_msg == 1);
                 if last && !stopped && (ok || learner_ok(true)) {
-                    let stop = ControlMsg {
-                        kind: wire::CONTROL_STOP,
-                        actor: wire::ALL_ACTORS,
-                        scenario: 0,
-                        _pad: 0,
-                    };
+                    let stop = ControlMsg::new(wire::ALL_ACTORS, Control::Stop);
                     let f = flows.entry("stop_from_learner_status").or_default();
                     forward_fixed(Ok(stop), &p_ctl, f, b.len(), peer, &mut refusals);
                     stopped = true;
@@ -1197,9 +1188,9 @@ mod tests {
 
     #[test]
     fn fixed_messages_must_be_exactly_their_size() {
-        let m = ControlMsg { kind: wire::CONTROL_STOP, actor: 1, scenario: 0, _pad: 0 };
+        let m = ControlMsg::new(1, Control::Stop);
         let b = bytes_of(&m).to_vec();
-        assert_eq!(decode_fixed::<ControlMsg>(&b).unwrap().kind, wire::CONTROL_STOP);
+        assert_eq!(decode_fixed::<ControlMsg>(&b).unwrap().control(), Some(Control::Stop));
         let mut long = b.clone();
         long.push(0);
         assert_eq!(decode_fixed::<ControlMsg>(&long).unwrap_err(), Refusal::Length);

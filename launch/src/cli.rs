@@ -8,7 +8,7 @@ use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::SimConfig;
+use bodyguard_shared::{Algo, Budget, SimConfig};
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -131,8 +131,8 @@ struct TrainArgs {
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// maupg | maddpg | mappo | ippo (universal MAPPO: shared actor, centralised value; IPPO: local value)
-    #[arg(long)]
-    algo: Option<String>,
+    #[arg(long, value_parser = Algo::parse)]
+    algo: Option<Algo>,
     /// `all` or a comma-separated list of scenario names.
     #[arg(long)]
     scenarios: Option<String>,
@@ -140,8 +140,8 @@ struct TrainArgs {
     #[arg(long)]
     envs_per_actor: Option<usize>,
     /// Wall time (90s, 10m, 1h) or env steps (500k, 5M).
-    #[arg(long)]
-    budget: Option<String>,
+    #[arg(long, value_parser = Budget::parse)]
+    budget: Option<Budget>,
     /// Run seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -212,8 +212,8 @@ struct LadderCliArgs {
     #[arg(long, default_value = "pie-in-the-face")]
     scenario: String,
     /// Budget of each rung: env steps (300k) or wall time (3m).
-    #[arg(long, default_value = "300k")]
-    budget: String,
+    #[arg(long, default_value = "300k", value_parser = Budget::parse)]
+    budget: Budget,
     /// Run seed of every rung (evaluation uses seed + 1).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -273,6 +273,9 @@ enum BenchCommand {
     Learner(BenchArgs),
     /// Learner + 1, 2, 4, 8 actors as `train` runs them, and the serial mode.
     E2e(BenchArgs),
+    /// A hostile peer: floods a learner host with bad transition batches (what a flood costs
+    /// the authorised actors: `deploy/bench-tls.sh --flood`).
+    Flood(crate::bench::flood::FloodArgs),
     /// A peer process of `bench ipc` (internal).
     #[command(hide = true)]
     IpcPeer(crate::bench::ipc::PeerArgs),
@@ -325,6 +328,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
+        Command::Bench { what: BenchCommand::Flood(a) } => crate::bench::flood::run(a),
         Command::Bench { what } => bench(what),
     }
 }
@@ -633,7 +637,7 @@ fn bench(what: BenchCommand) -> Result<()> {
         BenchCommand::E2e(a) => {
             (vec![crate::bench::part("e2e", crate::bench::Opts { quick: a.quick })?], a)
         }
-        BenchCommand::IpcPeer(_) => unreachable!("handled in run"),
+        BenchCommand::IpcPeer(_) | BenchCommand::Flood(_) => unreachable!("handled in run"),
     };
     let mut obj = serde_json::Map::new();
     obj.insert("machine".into(), crate::bench::machine());

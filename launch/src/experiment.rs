@@ -18,7 +18,7 @@ use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{self, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::REGISTRY;
-use bodyguard_shared::{Budget, TrainConfig};
+use bodyguard_shared::{Algo, Budget, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -84,8 +84,8 @@ pub struct Cell {
 /// One training run of the plan.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
-    /// `maddpg`, `maupg` or `mappo`.
-    pub algo: &'static str,
+    /// MADDPG, MAUPG or universal MAPPO.
+    pub algo: Algo,
     /// Scenario id trained on (MADDPG) or None (MAUPG, MAPPO: all four).
     pub scenario: Option<usize>,
     /// Seed.
@@ -105,7 +105,7 @@ impl RunSpec {
     pub fn controller(&self) -> String {
         match self.scenario {
             Some(s) => format!("maddpg-{}", REGISTRY[s].name),
-            None => self.algo.into(),
+            None => self.algo.name().into(),
         }
     }
 }
@@ -116,10 +116,10 @@ pub fn runs(seeds: u64) -> Vec<RunSpec> {
     let mut v = Vec::new();
     for seed in 0..seeds {
         for s in 0..REGISTRY.len() {
-            v.push(RunSpec { algo: "maddpg", scenario: Some(s), seed });
+            v.push(RunSpec { algo: Algo::Maddpg, scenario: Some(s), seed });
         }
-        v.push(RunSpec { algo: "maupg", scenario: None, seed });
-        v.push(RunSpec { algo: "mappo", scenario: None, seed });
+        v.push(RunSpec { algo: Algo::Maupg, scenario: None, seed });
+        v.push(RunSpec { algo: Algo::Mappo, scenario: None, seed });
     }
     v
 }
@@ -236,14 +236,14 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             continue;
         }
         let mut cfg = a.cfg.clone();
-        cfg.algo = spec.algo.into();
+        cfg.algo = spec.algo;
         cfg.apply_algo_defaults();
         cfg.scenarios = match spec.scenario {
             Some(s) => REGISTRY[s].name.into(),
             None => "all".into(),
         };
         cfg.seed = spec.seed;
-        cfg.budget = a.budget_per_run.clone();
+        cfg.budget = Budget::parse(&a.budget_per_run)?;
         let resume = dir.join("checkpoints/latest.json").exists();
         if dir.exists() && !resume {
             // An attempt cut short before its first checkpoint: keep it aside, start again.

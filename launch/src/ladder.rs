@@ -13,7 +13,7 @@
 //! result); the rows go to `DIR/<rung>/eval.json`, the verdicts to `DIR/ladder.json`.
 
 use anyhow::{bail, Context, Result};
-use bodyguard_shared::{Budget, TrainConfig};
+use bodyguard_shared::{Algo, Budget, TrainConfig};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -27,7 +27,7 @@ pub struct LadderArgs {
     /// Scenario name.
     pub scenario: String,
     /// Env steps (or time) per rung.
-    pub budget: String,
+    pub budget: Budget,
     /// Run seed of every rung (its evaluation uses seed + 1, as `train` does).
     pub seed: u64,
     /// Evaluation episodes per controller.
@@ -52,9 +52,9 @@ struct Rung {
 
 fn rungs(a: &LadderArgs) -> Result<Vec<Rung>> {
     let mut base = a.cfg.clone();
-    base.algo = "maddpg".into();
+    base.algo = Algo::Maddpg;
     base.scenarios = a.scenario.clone();
-    base.budget = a.budget.clone();
+    base.budget = a.budget;
     base.seed = a.seed;
     base.eval_episodes = a.episodes;
     let mut ring = base.clone();
@@ -131,7 +131,6 @@ fn spawn(exe: &Path, dir: &Path) -> Result<Child> {
 /// directory already has its evaluation is not trained again (rerun a rung by deleting its
 /// directory).
 pub fn ladder(a: &LadderArgs) -> Result<Value> {
-    Budget::parse(&a.budget)?;
     if a.episodes == 0 || a.jobs == 0 {
         bail!("--episodes and --jobs must be at least 1");
     }
@@ -267,7 +266,7 @@ mod tests {
         let a = LadderArgs {
             cfg: TrainConfig::default(),
             scenario: "street".into(),
-            budget: "1k".into(),
+            budget: Budget::EnvSteps(1000),
             seed: 0,
             episodes: 1,
             layouts: 9,

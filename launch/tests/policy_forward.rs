@@ -10,7 +10,7 @@ use bodyguard_learner::checkpoint::{self, meta_for};
 use bodyguard_learner::maddpg::{with_index, Maddpg};
 use bodyguard_learner::nets::StackedMlp;
 use bodyguard_learner::ppo::{act_categorical, Mappo};
-use bodyguard_shared::{Critic, NetLayout, TrainConfig, TrainSpec};
+use bodyguard_shared::{Algo, Critic, NetLayout, TrainConfig, TrainSpec};
 use rand::Rng;
 use std::path::PathBuf;
 use tch::Tensor;
@@ -95,7 +95,7 @@ fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_ac
 
 #[test]
 fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
-    let cfg = TrainConfig { algo: "mappo".into(), seed: 4, ..TrainConfig::default() };
+    let cfg = TrainConfig { algo: Algo::Mappo, seed: 4, ..TrainConfig::default() };
     let spec = TrainSpec::from_config(&cfg).unwrap();
     let m = Mappo::new(spec.layout(), spec.ppo.clone(), 4);
     let run = temp_run("mappo");

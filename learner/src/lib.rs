@@ -8,6 +8,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+pub mod credit;
 pub mod gumbel;
 pub mod learn;
 pub mod maddpg;

@@ -5,11 +5,12 @@
 //! updates (every round for MAPPO), checkpoint every `checkpoint_every_s` and at exit.
 
 use crate::checkpoint::{self, meta_for};
+use crate::credit::{headroom_batches, Credit};
 use crate::learn::{Learner, Pushed};
 use crate::maddpg::DiagSum;
 use crate::ppo::stream_key;
 use anyhow::{bail, Context, Result};
-use bodyguard_shared::ipc::{self as wire, CreditMsg, StatusMsg, TransitionHeader, WeightsHeader};
+use bodyguard_shared::ipc::{self as wire, StatusMsg, TransitionHeader, WeightsHeader};
 use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
 use clap::Parser;
 use std::collections::HashMap;
@@ -43,8 +44,8 @@ pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
 }
 
 /// An iceoryx2 error string as an anyhow error, with context.
-fn ipc<T>(r: std::result::Result<T, String>, what: &str) -> Result<T> {
-    r.map_err(anyhow::Error::msg).with_context(|| what.to_string())
+fn ipc<T>(r: std::result::Result<T, wire::IpcError>, what: &str) -> Result<T> {
+    r.with_context(|| what.to_string())
 }
 
 /// Consecutive updates with a non-finite loss after which the learner gives up: the
@@ -191,7 +192,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             a.epoch
         );
     }
-    let budget_steps = match Budget::parse(&cfg.budget)? {
+    let budget_steps = match cfg.budget {
         Budget::EnvSteps(n) => n,
         Budget::Seconds(_) => u64::MAX,
     };
@@ -220,18 +221,10 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // two updates' worth at the replay ratio (MADDPG) or its share of a rollout (MAPPO).
     let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
     let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios + m.headroom(cfg.actors);
-    // Credit counts in each actor's own batch sequence numbers (from the headers), so the two
-    // sides can never disagree about a base: an actor may send batch `seq` while
-    // `seq < allow`. Until a batch of an actor's current generation has arrived, it is not
-    // limited (u64::MAX).
-    // Never more in flight than half the learner's receive buffer holds, so a learner busy
-    // with an update does not lose batches to a full buffer.
-    let headroom_batches =
-        headroom.div_ceil(cfg.envs_per_actor as u64).clamp(1, wire::TRANSITION_BUFFER as u64 / 2);
-    let mut grant = CreditMsg { epoch: a.epoch, ..CreditMsg::default() };
-    let mut next_seq_of = [u64::MAX; wire::MAX_ACTORS];
-    grant.allow.fill(u64::MAX);
-    let _ = credit.send_copy(grant);
+    // Credit (crate::credit): each actor's own batch numbering, `headroom` env steps ahead.
+    let mut grants =
+        Credit::new(a.epoch, cfg.actors, headroom_batches(headroom, cfg.envs_per_actor));
+    let _ = credit.send_copy(grants.initial());
     let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
     let mut lost_of: HashMap<(u32, u32), u64> = HashMap::new();
     let mut stream_lost: HashMap<u64, u64> = HashMap::new();
@@ -294,11 +287,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             st.stale += pushed.stale;
             let take = pushed.accepted as usize;
             st.env_steps += take as u64;
-            let i = h.actor_id as usize;
-            if i < wire::MAX_ACTORS {
-                grant.generation[i] = h.generation;
-                next_seq_of[i] = h.seq + 1;
-            }
+            grants.received(h.actor_id, h.generation, h.seq);
             if (h.scenario as usize) < st.per_scenario.len() {
                 st.per_scenario[h.scenario as usize] += take as u64;
             }
@@ -313,15 +302,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         // the way (a Zenoh bridge across a cut link) must not leave an actor waiting forever.
         if got > 0 || ran > 0 || last_credit.elapsed() >= Duration::from_millis(200) {
             last_credit = Instant::now();
-            let n = cfg.actors.min(wire::MAX_ACTORS);
-            for (allow, &next) in grant.allow.iter_mut().zip(&next_seq_of).take(n) {
-                *allow = match next {
-                    u64::MAX => u64::MAX,
-                    n if behind => n,
-                    n => n + headroom_batches,
-                };
-            }
-            let _ = credit.send_copy(grant);
+            let _ = credit.send_copy(grants.grant(behind));
         }
         // Also every second whatever the updates: an actor that missed the broadcasts (one
         // started after them) would otherwise act on its own weights until the next update,

@@ -4,6 +4,7 @@
 //! override any field, and an unknown key is an error (a typo must not silently fall back
 //! to a default).
 
+use crate::spec::Algo;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -557,6 +558,18 @@ impl PpoConfig {
     }
 }
 
+/// Who chooses the actors' actions (`behaviour` in a train config).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Behaviour {
+    /// The learned policy, exploring.
+    Policy,
+    /// Quadrant load balancing (scripted).
+    Qlb,
+    /// Uniformly random actions (scripted).
+    Random,
+}
+
 /// A training run's configuration file (`bodyguard train --config FILE`); command-line flags
 /// override it. The run directory gets the resolved copy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -564,7 +577,7 @@ impl PpoConfig {
 pub struct TrainConfig {
     /// `maupg` (one policy, scenario one-hot), `maddpg` (scenario-specific), `mappo`
     /// (universal MAPPO: shared actor, centralised value) or `ippo` (its local-value twin).
-    pub algo: String,
+    pub algo: Algo,
     /// `all` or a comma-separated list of scenario names.
     pub scenarios: String,
     /// Actor processes (scenarios are assigned round-robin).
@@ -575,9 +588,9 @@ pub struct TrainConfig {
     pub publish_every: u64,
     /// Who chooses the actors' actions: `policy` (the learned one, exploring), or a scripted
     /// controller, `qlb` or `random` (to test the pipeline or seed the replay).
-    pub behaviour: String,
+    pub behaviour: Behaviour,
     /// Wall time (`90s`, `10m`, `1h`) or env steps (`500k`, `5M`, `200000`).
-    pub budget: String,
+    pub budget: Budget,
     /// Run seed.
     pub seed: u64,
     /// Seconds between checkpoints (one is always written at the end).
@@ -599,13 +612,13 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
-            algo: "maupg".into(),
+            algo: Algo::Maupg,
             scenarios: "all".into(),
             actors: 2,
             envs_per_actor: 8,
             publish_every: 10,
-            behaviour: "policy".into(),
-            budget: "3m".into(),
+            behaviour: Behaviour::Policy,
+            budget: Budget::Seconds(180.0),
             seed: 0,
             checkpoint_every_s: 60.0,
             eval_episodes: 50,
@@ -617,8 +630,10 @@ impl Default for TrainConfig {
     }
 }
 
-/// How long a run trains.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How long a run trains. Written as text (`90s`, `10m`, `500k`; [`Budget::parse`]) in config
+/// files and on the command line, and back as the shortest exact form (`10m`, not `600s`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum Budget {
     /// Wall-clock seconds.
     Seconds(f64),
@@ -651,6 +666,34 @@ impl Budget {
     }
 }
 
+impl std::fmt::Display for Budget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Budget::Seconds(s) if s >= 3600.0 && s % 3600.0 == 0.0 => write!(f, "{}h", s / 3600.0),
+            Budget::Seconds(s) if s >= 60.0 && s % 60.0 == 0.0 => write!(f, "{}m", s / 60.0),
+            Budget::Seconds(s) => write!(f, "{s}s"),
+            Budget::EnvSteps(n) if n >= 1_000_000 && n % 1_000_000 == 0 => {
+                write!(f, "{}M", n / 1_000_000)
+            }
+            Budget::EnvSteps(n) if n >= 1000 && n % 1000 == 0 => write!(f, "{}k", n / 1000),
+            Budget::EnvSteps(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+impl TryFrom<String> for Budget {
+    type Error = ConfigError;
+    fn try_from(s: String) -> Result<Self, ConfigError> {
+        Budget::parse(&s)
+    }
+}
+
+impl From<Budget> for String {
+    fn from(b: Budget) -> String {
+        b.to_string()
+    }
+}
+
 impl TrainConfig {
     /// Read a TOML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -674,7 +717,7 @@ impl TrainConfig {
     /// (`credit = 1`, `soft_cover = 0.02`, the scenarios' own alpha, chosen for them by issue
     /// 12's runs). Call it once the algorithm is final (after command-line flags).
     pub fn apply_algo_defaults(&mut self) {
-        if !["mappo", "ippo"].contains(&self.algo.as_str()) {
+        if !self.algo.on_policy() {
             return;
         }
         let unset = |k: &str| !self.sim_keys_set.iter().any(|s| s == k);
@@ -694,17 +737,10 @@ impl TrainConfig {
         self.sim.validate()?;
         self.learn.validate()?;
         self.ppo.validate()?;
-        Budget::parse(&self.budget)?;
         if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
             return Err(ConfigError::Invalid {
                 key: "actors",
                 message: format!("must be in 1..={}, got {}", crate::ipc::MAX_ACTORS, self.actors),
-            });
-        }
-        if !["policy", "qlb", "random"].contains(&self.behaviour.as_str()) {
-            return Err(ConfigError::Invalid {
-                key: "behaviour",
-                message: format!("`{}`: expected policy, qlb or random", self.behaviour),
             });
         }
         if self.publish_every == 0 {
@@ -748,6 +784,36 @@ mod train_tests {
         for bad in ["", "10x", "-5m", "0", "m"] {
             assert!(Budget::parse(bad).is_err(), "{bad}");
         }
+        // Written back in the shortest exact form, which parses to the same budget.
+        for (text, shown) in [
+            ("60m", "1h"),
+            ("90s", "90s"),
+            ("1.5m", "90s"),
+            ("0.5s", "0.5s"),
+            ("600s", "10m"),
+            ("2000k", "2M"),
+            ("2.5k", "2500"),
+            ("500k", "500k"),
+        ] {
+            let b = Budget::parse(text).unwrap();
+            assert_eq!(b.to_string(), shown);
+            assert_eq!(Budget::parse(shown).unwrap(), b);
+        }
+        // In a config file: typed when read; an unknown form is an error naming the key.
+        let c: TrainConfig =
+            toml::from_str("budget = \"5M\"\nalgo = \"mappo\"\nbehaviour = \"qlb\"").unwrap();
+        assert_eq!(c.budget, Budget::EnvSteps(5_000_000));
+        assert_eq!((c.algo, c.behaviour), (Algo::Mappo, Behaviour::Qlb));
+        let text = toml::to_string(&c).unwrap();
+        assert!(text.contains("budget = \"5M\"") && text.contains("algo = \"mappo\""), "{text}");
+        for (bad, needle) in [
+            ("budget = \"soon\"", "`soon`: expected a time"),
+            ("algo = \"dqn\"", "unknown algorithm `dqn`"),
+            ("behaviour = \"lazy\"", "unknown variant `lazy`"),
+        ] {
+            let err = toml::from_str::<TrainConfig>(bad).unwrap_err().to_string();
+            assert!(err.contains(needle), "{bad}: {err}");
+        }
     }
 
     #[test]
@@ -787,7 +853,7 @@ mod committed_configs {
 
     #[test]
     fn mappo_defaults_to_spec_s_reward_unless_the_file_sets_it() {
-        let mut c = TrainConfig { algo: "mappo".into(), ..TrainConfig::default() };
+        let mut c = TrainConfig { algo: Algo::Mappo, ..TrainConfig::default() };
         c.apply_algo_defaults();
         assert_eq!((c.sim.credit, c.sim.soft_cover, c.sim.alpha), (0.0, 0.0, Some(MAPPO_ALPHA)));
         let mut m = TrainConfig::default();

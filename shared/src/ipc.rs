@@ -89,6 +89,49 @@ pub const CONTROL_STOP: u32 = 4;
 /// `ControlMsg::actor` value addressing every actor.
 pub const ALL_ACTORS: u32 = u32::MAX;
 
+/// What a control message asks, typed: build messages with [`ControlMsg::new`] and read them
+/// with [`ControlMsg::control`]; the `CONTROL_*` numbers are only the wire's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    /// Run only this scenario id from now on.
+    Swap(u32),
+    /// Stop stepping until resumed.
+    Pause,
+    /// Resume stepping.
+    Resume,
+    /// Finish the current step, publish final counters, exit.
+    Stop,
+}
+
+impl ControlMsg {
+    /// The message asking `actor` (or [`ALL_ACTORS`]) for `c`.
+    pub fn new(actor: u32, c: Control) -> Self {
+        let (kind, scenario) = match c {
+            Control::Swap(s) => (CONTROL_SWAP, s),
+            Control::Pause => (CONTROL_PAUSE, 0),
+            Control::Resume => (CONTROL_RESUME, 0),
+            Control::Stop => (CONTROL_STOP, 0),
+        };
+        ControlMsg { kind, actor, scenario, _pad: 0 }
+    }
+
+    /// What it asks, or `None` for a kind this build does not know.
+    pub fn control(&self) -> Option<Control> {
+        match self.kind {
+            CONTROL_SWAP => Some(Control::Swap(self.scenario)),
+            CONTROL_PAUSE => Some(Control::Pause),
+            CONTROL_RESUME => Some(Control::Resume),
+            CONTROL_STOP => Some(Control::Stop),
+            _ => None,
+        }
+    }
+
+    /// Whether `actor` is addressed.
+    pub fn is_for(&self, actor: u32) -> bool {
+        self.actor == ALL_ACTORS || self.actor == actor
+    }
+}
+
 /// Most actor processes one run may have (the credit message has a slot per actor).
 pub const MAX_ACTORS: usize = 64;
 
@@ -266,10 +309,50 @@ pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
     crate::layout::RowLayout { agents, obs_dim, act_dim, on_policy: false }.len()
 }
 
+/// Why an iceoryx2 node or service could not be had. iceoryx2's own error is kept as its
+/// debug text (its error types differ per builder and call).
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A run id or role that makes no valid iceoryx2 name.
+    #[error("invalid iceoryx2 {kind} name `{name}`: {detail}")]
+    Name {
+        /// `service` or `node`.
+        kind: &'static str,
+        /// The name asked for.
+        name: String,
+        /// What iceoryx2 said.
+        detail: String,
+    },
+    /// The node could not be created.
+    #[error("cannot create the iceoryx2 node `{name}`: {detail}")]
+    Node {
+        /// Its name.
+        name: String,
+        /// What iceoryx2 said.
+        detail: String,
+    },
+    /// The service could not be opened or created (e.g. another run's with other settings).
+    #[error("cannot open the iceoryx2 {service} service: {detail}")]
+    Service {
+        /// Which service.
+        service: String,
+        /// What iceoryx2 said.
+        detail: String,
+    },
+}
+
+fn service_error(service: &str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Service { service: service.into(), detail: format!("{e:?}") }
+}
+
 /// `bodyguard/<run>/<what>`.
-pub fn service_name(run_id: &str, what: &str) -> Result<ServiceName, String> {
+pub fn service_name(run_id: &str, what: &str) -> Result<ServiceName, IpcError> {
     let s = format!("{PREFIX}/{run_id}/{what}");
-    ServiceName::new(&s).map_err(|e| format!("invalid service name {s}: {e:?}"))
+    ServiceName::new(&s).map_err(|e| IpcError::Name {
+        kind: "service",
+        name: s.clone(),
+        detail: format!("{e:?}"),
+    })
 }
 
 /// Quiet iceoryx2's own logging (it warns about its missing config file otherwise).
@@ -278,18 +361,22 @@ pub fn quiet_logs() {
 }
 
 /// A node named after its role, for the process's whole life.
-pub fn node(name: &str) -> Result<Node<ipc::Service>, String> {
-    let n = NodeName::new(name).map_err(|e| format!("node name {name}: {e:?}"))?;
+pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    let n = NodeName::new(name).map_err(|e| IpcError::Name {
+        kind: "node",
+        name: name.into(),
+        detail: format!("{e:?}"),
+    })?;
     NodeBuilder::new()
         .name(&n)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| format!("cannot create iceoryx2 node: {e:?}"))
+        .map_err(|e| IpcError::Node { name: name.into(), detail: format!("{e:?}") })
 }
 
 /// The node of `role` in run `run_id`: named `<run_id>/<role>`, so what a run leaves behind
 /// can be told from other runs' (see [`leftovers`]).
-pub fn run_node(run_id: &str, role: &str) -> Result<Node<ipc::Service>, String> {
+pub fn run_node(run_id: &str, role: &str) -> Result<Node<ipc::Service>, IpcError> {
     node(&format!("{run_id}/{role}"))
 }
 
@@ -363,7 +450,7 @@ pub fn transitions(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<[f32], TransitionHeader>, String> {
+) -> Result<PubSub<[f32], TransitionHeader>, IpcError> {
     node.service_builder(&service_name(run_id, "transitions")?)
         .publish_subscribe::<[f32]>()
         .user_header::<TransitionHeader>()
@@ -374,7 +461,7 @@ pub fn transitions(
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
-        .map_err(|e| format!("transitions service: {e:?}"))
+        .map_err(|e| service_error("transitions", e))
 }
 
 /// The weights service.
@@ -382,7 +469,7 @@ pub fn weights(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<[f32], WeightsHeader>, String> {
+) -> Result<PubSub<[f32], WeightsHeader>, IpcError> {
     node.service_builder(&service_name(run_id, "weights")?)
         .publish_subscribe::<[f32]>()
         .user_header::<WeightsHeader>()
@@ -393,7 +480,7 @@ pub fn weights(
         .history_size(1)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| format!("weights service: {e:?}"))
+        .map_err(|e| service_error("weights", e))
 }
 
 fn fixed<T: std::fmt::Debug + ZeroCopySend + 'static>(
@@ -402,7 +489,7 @@ fn fixed<T: std::fmt::Debug + ZeroCopySend + 'static>(
     what: &str,
     s: Sizing,
     buffer: usize,
-) -> Result<PubSub<T, ()>, String> {
+) -> Result<PubSub<T, ()>, IpcError> {
     node.service_builder(&service_name(run_id, what)?)
         .publish_subscribe::<T>()
         .max_publishers(s.endpoints())
@@ -412,7 +499,7 @@ fn fixed<T: std::fmt::Debug + ZeroCopySend + 'static>(
         .history_size(0)
         .enable_safe_overflow(false)
         .open_or_create()
-        .map_err(|e| format!("{what} service: {e:?}"))
+        .map_err(|e| service_error(what, e))
 }
 
 /// The control service.
@@ -420,7 +507,7 @@ pub fn control(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<ControlMsg, ()>, String> {
+) -> Result<PubSub<ControlMsg, ()>, IpcError> {
     fixed(node, run_id, "control", s, 64)
 }
 
@@ -429,7 +516,7 @@ pub fn episodes(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<EpisodeMsg, ()>, String> {
+) -> Result<PubSub<EpisodeMsg, ()>, IpcError> {
     fixed(node, run_id, "episodes", s, 1024)
 }
 
@@ -438,7 +525,7 @@ pub fn credit(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<CreditMsg, ()>, String> {
+) -> Result<PubSub<CreditMsg, ()>, IpcError> {
     node.service_builder(&service_name(run_id, "credit")?)
         .publish_subscribe::<CreditMsg>()
         .max_publishers(4)
@@ -448,7 +535,7 @@ pub fn credit(
         .history_size(1)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| format!("credit service: {e:?}"))
+        .map_err(|e| service_error("credit", e))
 }
 
 /// The status service.
@@ -456,10 +543,39 @@ pub fn status(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<StatusMsg, ()>, String> {
+) -> Result<PubSub<StatusMsg, ()>, IpcError> {
     fixed(node, run_id, "status", s, 256)
 }
 
 /// Publishers never block: a full subscriber buffer refuses the sample (and the sender
 /// counts it), so a slow learner slows nobody down.
 pub const BACKPRESSURE: BackpressureStrategy = BackpressureStrategy::DiscardData;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_messages_round_trip_and_unknown_kinds_are_none() {
+        for c in [Control::Swap(3), Control::Pause, Control::Resume, Control::Stop] {
+            let m = ControlMsg::new(2, c);
+            assert_eq!(m.control(), Some(c));
+            assert!(m.is_for(2) && !m.is_for(1));
+        }
+        assert!(ControlMsg::new(ALL_ACTORS, Control::Stop).is_for(7));
+        let m = ControlMsg { kind: 99, ..ControlMsg::new(0, Control::Stop) };
+        assert_eq!(m.control(), None);
+        // The wire numbers are fixed: older and newer builds must agree on them.
+        assert_eq!(ControlMsg::new(0, Control::Swap(1)).kind, CONTROL_SWAP);
+        assert_eq!(ControlMsg::new(0, Control::Stop).kind, 4);
+    }
+
+    #[test]
+    fn ipc_errors_name_what_failed() {
+        let long = "r".repeat(ServiceName::max_len() + 1);
+        let e = service_name(&long, "transitions").map(|_| ()).unwrap_err();
+        assert!(e.to_string().contains("invalid iceoryx2 service name"), "{e}");
+        let e = service_error("credit", "PermissionDenied");
+        assert_eq!(e.to_string(), "cannot open the iceoryx2 credit service: \"PermissionDenied\"");
+    }
+}

@@ -17,8 +17,8 @@ pub mod scenario;
 pub mod spec;
 
 pub use config::{
-    Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision, RingShaping,
-    SimConfig, StreetConfig, TrainConfig,
+    Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision,
+    RingShaping, SimConfig, StreetConfig, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
 pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};

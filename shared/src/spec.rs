@@ -8,8 +8,10 @@ use crate::{
     N_GUARDS, OBS_DIM,
 };
 
-/// Which algorithm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which algorithm. In config files and on the command line by its name ([`Algo::NAMES`]);
+/// parsed once, when the file or flag is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum Algo {
     /// Scenario-specific MADDPG: observations without the one-hot.
     Maddpg,
@@ -90,7 +92,7 @@ impl TrainSpec {
     /// The spec a run configuration describes.
     pub fn from_config(cfg: &TrainConfig) -> Result<Self, String> {
         Ok(Self {
-            algo: Algo::parse(&cfg.algo)?,
+            algo: cfg.algo,
             scenarios: parse_scenarios(&cfg.scenarios).map_err(|e| e.to_string())?,
             envs_per_actor: cfg.envs_per_actor,
             seed: cfg.seed,
@@ -120,6 +122,25 @@ impl TrainSpec {
     }
 }
 
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl TryFrom<String> for Algo {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        Algo::parse(&s)
+    }
+}
+
+impl From<Algo> for String {
+    fn from(a: Algo) -> String {
+        a.name().into()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,7 +150,7 @@ mod tests {
         for name in Algo::NAMES {
             let algo = Algo::parse(name).unwrap();
             assert_eq!(algo.name(), name);
-            let cfg = TrainConfig { algo: name.into(), ..TrainConfig::default() };
+            let cfg = TrainConfig { algo, ..TrainConfig::default() };
             let spec = TrainSpec::from_config(&cfg).unwrap();
             let l = spec.layout();
             assert_eq!(l.obs_dim, if name == "maddpg" { OBS_DIM } else { OBS_DIM + N_SCENARIOS });

@@ -6,8 +6,9 @@
 //! another CA cannot connect; a peer with a valid certificate of a host that hosts.toml does
 //! not list cannot fetch the config, and the transitions it publishes (even under B's name)
 //! never reach the learner; the learner host counts it as a refused peer. Needs root and
-//! iproute2; skips (saying why) without. A second test trains universal MAPPO through the
-//! bridge over mutual TLS on loopback (no namespaces, no root).
+//! iproute2; skips (saying why) without. Two more tests run on loopback (no namespaces, no
+//! root): universal MAPPO trains through the bridge over mutual TLS, and a fully loaded TLS
+//! link keeps both bridges up.
 
 use bodyguard_tests::{bin, run_ok, temp_dir, wait_for};
 use serde_json::Value;
@@ -392,14 +393,12 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
     assert!(private(&remote.join("config.toml")), "the actor host's config.toml is owner-only");
 }
 
-/// Universal MAPPO across the bridge (loopback, mutual TLS): trajectory rows with their
-/// log-probabilities and policy versions cross Zenoh, the learner updates on rollouts, the
-/// weights it publishes every round reach the remote actors, and the stale-row rule holds
-/// the lag. No namespaces needed.
-#[test]
-fn mappo_trains_through_the_bridge_over_mutual_tls() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = temp_dir("multihost-mappo");
+/// A learner host and an actor host with 2 actors on loopback over mutual TLS (no namespaces,
+/// no root): `train --hosts` with `cfg` and `budget`, `bodyguard actors` beside it. Both must
+/// exit cleanly; returns the learner host's summary.json, its run directory and the actor
+/// host's directory.
+fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, PathBuf) {
+    let dir = temp_dir(&format!("multihost-{tag}"));
     let exe = PathBuf::from(bin("bodyguard").get_program().to_owned());
     let ca = dir.join("ca");
     let s = |p: &Path| p.display().to_string();
@@ -409,9 +408,8 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
     certs(&["init", &s(&ca)]);
     certs(&["issue", &s(&ca), "--host", "a", "--role", "learner", "--san", "127.0.0.1"]);
     certs(&["issue", &s(&ca), "--host", "b", "--role", "actors"]);
-    let pid = std::process::id();
-    let run_id = format!("mhppo{pid}");
-    // A free port of its own (the other test listens on 7447 inside its namespace).
+    let run_id = format!("mh{tag}{}", std::process::id());
+    // A free port of its own (the namespace test listens on 7447 inside its namespace).
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let hosts = dir.join("hosts.toml");
     std::fs::write(
@@ -423,20 +421,15 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
         ),
     )
     .unwrap();
-    let cfg = dir.join("train.toml");
-    std::fs::write(
-        &cfg,
-        "algo = \"mappo\"\nenvs_per_actor = 4\ncheckpoint_every_s = 1.0\n\
-         scenarios = \"street,shopping-mall\"\n[learn]\nhidden = 16\n[sim]\nmax_steps = 60\n\
-         [ppo]\nrollout = 256\nepochs = 2\n",
-    )
-    .unwrap();
+    let cfg_path = dir.join("train.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
     let run = dir.join("run");
+    let remote = dir.join("remote");
     let learner_host = Command::new(&exe)
-        .args(["train", "--quiet", "--no-eval", "--budget", "20k", "--hosts"])
+        .args(["train", "--quiet", "--no-eval", "--budget", budget, "--hosts"])
         .arg(&hosts)
         .arg("--config")
-        .arg(&cfg)
+        .arg(&cfg_path)
         .arg("--run-dir")
         .arg(&run)
         .stdout(Stdio::null())
@@ -450,7 +443,7 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
         .args(["--ca", &s(&ca.join("ca.pem")), "--cert", &s(&ca.join("b.pem"))])
         .args(["--key", &s(&ca.join("b.key")), "--first-id", "0", "--count", "2"])
         .args(["--wait-s", "60", "--dir"])
-        .arg(dir.join("remote"))
+        .arg(&remote)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -460,7 +453,23 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
     let out = exit_within(actor_host.0.pop().unwrap(), Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
-    let s: Value = json(&run.join("summary.json"));
+    (json(&run.join("summary.json")), run, remote)
+}
+
+/// Universal MAPPO across the bridge (loopback, mutual TLS): trajectory rows with their
+/// log-probabilities and policy versions cross Zenoh, the learner updates on rollouts, the
+/// weights it publishes every round reach the remote actors, and the stale-row rule holds
+/// the lag.
+#[test]
+fn mappo_trains_through_the_bridge_over_mutual_tls() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (s, run, _) = loopback_tls_run(
+        "ppo",
+        "algo = \"mappo\"\nenvs_per_actor = 4\ncheckpoint_every_s = 1.0\n\
+         scenarios = \"street,shopping-mall\"\n[learn]\nhidden = 16\n[sim]\nmax_steps = 60\n\
+         [ppo]\nrollout = 256\nepochs = 2\n",
+        "20k",
+    );
     let l = &s["learner"];
     assert_eq!(l["env_steps_received"], 20000, "{s}");
     assert_eq!(l["batches_rejected"], 0, "{s}");
@@ -480,4 +489,26 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
     assert_eq!(meta["algo"], "mappo", "{meta}");
     assert_eq!(meta["updates"].as_u64(), Some(updates), "{meta}");
     assert!(s["bridge"]["flows"]["transitions_in"]["forwarded"].as_u64().unwrap() > 0, "{s}");
+}
+
+/// Mutual TLS under full load in both directions (transition batches in, credit and weights
+/// out, the learner not training so nothing throttles the actors): neither bridge may die.
+/// zenoh-link-tls 1.10.2 read and wrote one rustls connection from two tasks at once
+/// (eclipse-zenoh/zenoh#2557); under this load the actor host's bridge aborted several times
+/// a minute ("memory allocation of <pointer-sized number> bytes failed", SIGILL) and was
+/// restarted, which cost 84% of TLS's throughput. The patched copy in third_party/ splits
+/// the stream; this test fails if the race (or any other crash of a bridge) comes back.
+#[test]
+fn a_fully_loaded_mutual_tls_link_keeps_both_bridges_up() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (s, _, remote) = loopback_tls_run(
+        "load",
+        "envs_per_actor = 8\n[learn]\nlearning_starts = 1000000000\n",
+        "20s",
+    );
+    let received = s["learner"]["env_steps_received"].as_u64().unwrap();
+    assert!(received > 20_000, "env steps delivered over TLS in 20 s: {received}: {s}");
+    assert_eq!(s["bridge"]["restarts"], 0, "the learner host's bridge died: {s}");
+    let procs = json(&remote.join("processes.json"));
+    assert_eq!(procs["bridge_restarts"], 0, "the actor host's bridge died: {procs}");
 }

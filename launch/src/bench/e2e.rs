@@ -9,7 +9,7 @@ use super::{rss_mb, Opts, Part};
 use crate::figures::{self, Curve, Panel};
 use crate::table;
 use anyhow::{bail, Context, Result};
-use bodyguard_shared::TrainConfig;
+use bodyguard_shared::{Algo, Budget, TrainConfig};
 use serde_json::{json, Value};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -44,14 +44,14 @@ fn metrics_window(path: &Path, from_s: f64) -> Result<(f64, f64, f64)> {
 fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) -> Result<Value> {
     let name = format!(
         "{}{}",
-        if cfg.algo == "maupg" { String::new() } else { format!("{}-", cfg.algo) },
+        if cfg.algo == Algo::Maupg { String::new() } else { format!("{}-", cfg.algo) },
         actors.map(|n| format!("actors-{n}")).unwrap_or_else(|| "serial".into())
     );
     let run = dir.join(&name);
     let cfg_path = dir.join(format!("{name}.toml"));
     let mut c = cfg.clone();
     c.actors = actors.unwrap_or(1);
-    c.budget = format!("{budget_s}s");
+    c.budget = Budget::Seconds(budget_s);
     std::fs::write(&cfg_path, c.to_toml())?;
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
@@ -155,7 +155,7 @@ pub fn run(o: Opts) -> Result<Part> {
     let serial = measure(&dir, &cfg, None, budget)?;
     // Universal MAPPO at its defaults (the MAPPO paper's MPE values), the default process
     // layout (2 actors), beside MAUPG's row of the same layout above.
-    let mut mappo_cfg = TrainConfig { algo: "mappo".into(), ..cfg.clone() };
+    let mut mappo_cfg = TrainConfig { algo: Algo::Mappo, ..cfg.clone() };
     mappo_cfg.apply_algo_defaults();
     let mappo = measure(&dir, &mappo_cfg, Some(TrainConfig::default().actors), budget)?;
     let _ = std::fs::remove_dir_all(&dir);

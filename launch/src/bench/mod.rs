@@ -10,9 +10,12 @@
 //!   latency of a transition batch and of a weight broadcast);
 //! - [`learner`]: the stacked update against a per-agent loop, batch 1024, 4 agents;
 //! - [`e2e`]: learner + 1, 2, 4, 8 actors as `bodyguard train` runs them, and the serial mode.
+//!
+//! Not a part of `bench all`: [`flood`], a hostile peer for `deploy/bench-tls.sh --flood`.
 
 pub mod actor;
 pub mod e2e;
+pub mod flood;
 pub mod ipc;
 pub mod learner;
 pub mod sim;

@@ -5,7 +5,7 @@
 use super::serial::Recent;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
-use bodyguard_shared::ipc::{self as wire, ControlMsg, StatusMsg};
+use bodyguard_shared::ipc::{self as wire, Control, ControlMsg, StatusMsg};
 use bodyguard_shared::Budget;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -229,11 +229,19 @@ pub(crate) fn reap(child: &mut Child, t: Duration) -> bool {
 /// Learner crashes survived per run before the launcher gives up.
 const MAX_LEARNER_RESTARTS: u32 = 5;
 
+/// Whether to restart a learner that exited (`signal`: the signal that killed it, if one did)
+/// after `restarts` restarts so far. An exit it chose (an error it reported: a bad
+/// checkpoint, diverged training) ends the run; a crash (a signal) restarts it from its
+/// newest checkpoint, at most [`MAX_LEARNER_RESTARTS`] times.
+fn restart_learner(signal: Option<i32>, restarts: u32) -> bool {
+    signal.is_some() && restarts < MAX_LEARNER_RESTARTS
+}
+
 /// Run the learner and actors until the budget is spent or Ctrl-C. Returns whether it was
 /// interrupted.
 pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let cfg = &run.cfg;
-    let budget = Budget::parse(&cfg.budget)?;
+    let budget = cfg.budget;
     wire::quiet_logs();
     let cleaned = wire::clean_dead_nodes();
     if cleaned > 0 && !quiet {
@@ -328,9 +336,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         if let Ok(Some(st)) = learner.try_wait() {
             use std::os::unix::process::ExitStatusExt;
             let log = run.dir.join("logs/learner.log");
-            // An error the learner reported (bad checkpoint, diverged training) ends the run;
-            // a crash (a signal) restarts it from its newest checkpoint.
-            if st.signal().is_none() || learner_restarts >= MAX_LEARNER_RESTARTS {
+            if !restart_learner(st.signal(), learner_restarts) {
                 let said = std::fs::read_to_string(&log)
                     .ok()
                     .and_then(|t| t.lines().rev().find(|l| l.contains("error")).map(log_message))
@@ -436,12 +442,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 
     // Stop the actors first (so every batch they sent can still be received), then the
     // learner, which writes the final checkpoint.
-    let _ = control.send_copy(ControlMsg {
-        kind: wire::CONTROL_STOP,
-        actor: wire::ALL_ACTORS,
-        scenario: 0,
-        _pad: 0,
-    });
+    let _ = control.send_copy(ControlMsg::new(wire::ALL_ACTORS, Control::Stop));
     let stop = Instant::now();
     for a in actors.iter_mut() {
         // One deadline for all of them (they stop in parallel): 2 s.
@@ -673,7 +674,7 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     let stp = wire::status(&node, run_id.trim(), sizing).map_err(anyhow::Error::msg)?;
     let status = stp.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let n = p
-        .send_copy(ControlMsg { kind: wire::CONTROL_SWAP, actor, scenario: id as u32, _pad: 0 })
+        .send_copy(ControlMsg::new(actor, Control::Swap(id as u32)))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     if n == 0 {
         bail!("no actor is listening on run {}: is it still running?", run_id.trim());
@@ -702,7 +703,15 @@ fn read_json(path: &Path) -> Option<serde_json::Value> {
 
 #[cfg(test)]
 mod tests {
-    use super::log_message;
+    use super::{log_message, restart_learner, MAX_LEARNER_RESTARTS};
+
+    #[test]
+    fn a_crashed_learner_is_restarted_a_few_times_an_erring_one_never() {
+        assert!(restart_learner(Some(9), 0), "SIGKILL: restart from the checkpoint");
+        assert!(restart_learner(Some(11), MAX_LEARNER_RESTARTS - 1));
+        assert!(!restart_learner(Some(9), MAX_LEARNER_RESTARTS), "a crash loop ends the run");
+        assert!(!restart_learner(None, 0), "an error it reported ends the run");
+    }
 
     #[test]
     fn a_logged_error_is_quoted_without_its_time_and_level() {

@@ -6,7 +6,7 @@ use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::{Algo, Budget, TrainConfig, TrainSpec};
+use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
 use serial::Trainer;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -178,7 +178,6 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
 pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
-    Algo::parse(&cfg.algo).map_err(anyhow::Error::msg)?;
     // A run's files hold its weights (checkpoints) and configuration: owner-only, for this
     // process and every process it spawns (they inherit the mask).
     // SAFETY: umask(2) has no preconditions.
@@ -264,7 +263,7 @@ fn metrics_row(
 /// Serial mode: simulation and learning in this process.
 fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let cfg = &run.cfg;
-    let budget = Budget::parse(&cfg.budget)?;
+    let budget = cfg.budget;
     bodyguard_learner::init_torch_threads();
 
     let spec = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;

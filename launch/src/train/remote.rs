@@ -141,15 +141,18 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         let sc = assign(&scenarios, i, cfg.actors);
         procs.push((i, spawn_actor(&run, &actor_exe, &local, i, &sc, 0)?, 0, true));
     }
-    let write_pids = |procs: &[(usize, Child, u32, bool)], bridge: &Child| -> Result<()> {
+    // How often the bridge died and was restarted (in processes.json beside its pid).
+    let mut bridge_restarts = 0u32;
+    let write_pids = |procs: &[(usize, Child, u32, bool)], bridge: &Child, restarts: u32| {
         let v = json!({
             "bridge": bridge.id(),
+            "bridge_restarts": restarts,
             "actors": procs.iter().map(|p| json!({"id": p.0, "pid": p.1.id(), "generation": p.2})).collect::<Vec<_>>(),
         });
         std::fs::write(dir.join("processes.json"), serde_json::to_string_pretty(&v)?)?;
-        Ok(())
+        anyhow::Ok(())
     };
-    write_pids(&procs, &bridge)?;
+    write_pids(&procs, &bridge, bridge_restarts)?;
     tracing::info!(
         "running actors {}..{} of run {}; logs in {}",
         a.first_id,
@@ -167,7 +170,8 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
             tracing::warn!("the bridge {}; restarting it", describe(&st));
             wire::clean_dead_nodes();
             bridge = spawn(&run, &exe, "bridge", &bridge_args(&stats))?;
-            write_pids(&procs, &bridge)?;
+            bridge_restarts += 1;
+            write_pids(&procs, &bridge, bridge_restarts)?;
         }
         let mut changed = false;
         for (i, child, generation, running) in procs.iter_mut() {
@@ -189,7 +193,7 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
             }
         }
         if changed {
-            write_pids(&procs, &bridge)?;
+            write_pids(&procs, &bridge, bridge_restarts)?;
         }
         if procs.iter().all(|p| !p.3) {
             tracing::info!("the learner host stopped the run");
