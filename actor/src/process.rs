@@ -56,6 +56,11 @@ fn ipc<T>(r: std::result::Result<T, wire::IpcError>, what: &str) -> Result<T> {
     r.with_context(|| what.to_string())
 }
 
+/// Batches an actor may send before any grant of the learner reached it.
+fn initial_allowance(actors: usize) -> u64 {
+    (wire::TRANSITION_BUFFER / 2 / actors.max(1)).max(1) as u64
+}
+
 fn make_env(
     scenario: usize,
     k: usize,
@@ -148,8 +153,10 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let mut venvs = make_all(&scenarios, env_seed);
     let mask = |ids: &[usize]| ids.iter().fold(0u32, |m, &i| m | (1 << i));
     // Flow control: the learner grants batch sequence numbers; this actor sends batch `seq`
-    // only while `seq < allowed`.
-    let mut allowed = u64::MAX;
+    // only while `seq < allowed`. Until a grant for this generation arrives, an initial
+    // allowance: its share of half the learner's receive buffer (a learner still starting, or
+    // across a link not up yet, would otherwise get a flood it can only drop).
+    let mut allowed = initial_allowance(cfg.actors);
     let mut blocked_since: Option<Instant> = None;
     // Learner incarnation the weights come from: a restarted learner may start from an older
     // checkpoint, so its weights are taken whatever their version.

@@ -325,8 +325,10 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
     failed_with(no_cert, "a plain-TCP peer", "no learner host answered");
     failed_with(other_ca, "a peer of another CA", "no learner host answered");
     failed_with(unlisted, "a peer not in hosts.toml", "no learner host answered");
+    // No learner grants it credit, so the intruder's actor sends its initial allowance (64
+    // batches in a run of 2 actors) and then a probe every 500 ms.
     wait_for("the intruder's transitions to go out", Duration::from_secs(20), || {
-        flow(&c_stats, "transitions_out") > 200
+        flow(&c_stats, "transitions_out") > 48
     });
     wait_for("the learner host to count the intruder", Duration::from_secs(10), || {
         refused_peers(&bridge_a).iter().any(|p| p == "actors@c")
@@ -360,7 +362,7 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
         assert!(a["weights_version"].as_u64().unwrap() > 0, "weights crossed back: {a}");
     }
     // Nothing of the intruder's reached the replay: the learner received no more batches than
-    // B's actors sent (it would have, by the intruder's hundreds).
+    // B's actors sent (it would have, by the intruder's tens).
     let sent: u64 = actors.iter().map(|a| a["batches_sent"].as_u64().unwrap()).sum();
     let received = s["learner"]["batches_received"].as_u64().unwrap();
     assert!(
