@@ -127,8 +127,9 @@ print("  flood:", f or "(flooder printed nothing)", "| refused by the learner ho
     done
 done
 median() { tr ' ' '\n' | grep -v '^$' | sort -n | awk '{ a[NR] = $1 } END { print (NR % 2) ? a[(NR + 1) / 2] : (a[NR / 2] + a[NR / 2 + 1]) / 2 }'; }
+# The two modes compared: tcp and tls, or tls and flood; the second over the first.
 set -- $modes
-tcp=$(echo "${results[$1]}" | median)
-tls=$(echo "${results[$2]}" | median)
-awk -v t="$tcp" -v s="$tls" -v a="$actors" -v r="$rounds" -v f="$flood" -v m1="$1" -v m2="$2" 'BEGIN {
+base=$(echo "${results[$1]}" | median)
+other=$(echo "${results[$2]}" | median)
+awk -v t="$base" -v s="$other" -v a="$actors" -v r="$rounds" -v f="$flood" -v m1="$1" -v m2="$2" 'BEGIN {
     printf "{\"actors\": %d, \"rounds\": %d, \"flood\": \"%s\", \"%s_env_steps_per_s\": %d, \"%s_env_steps_per_s\": %d, \"%s_over_%s\": %.3f}\n", a, r, f, m1, t, m2, s, m2, m1, (t > 0 ? s / t : 0) }'
