@@ -11,7 +11,7 @@ use crate::scenario::{parse_scenarios, N_SCENARIOS};
 use crate::{VecEnv, VecEnvConfig};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
-    self as wire, Control, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
+    self as wire, ActorStatus, Control, ControlMsg, CreditMsg, EpisodeMsg, TransitionHeader,
 };
 use bodyguard_shared::{Behaviour, TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
 use clap::Parser;
@@ -117,7 +117,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("credit subscriber: {e:?}"))?;
-    let s = ipc(wire::status(&node, &a.run_id, sizing), "open status")?;
+    let s = ipc(wire::actor_status(&node, &a.run_id, sizing), "open actor status")?;
     let status = s
         .publisher_builder()
         .backpressure_strategy(wire::BACKPRESSURE)
@@ -171,12 +171,8 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let mut logits = vec![0.0f32; k * N_GUARDS * ACT_DIM];
     let mut rng = acting_rng(seed);
 
-    let mut st = StatusMsg {
-        role: wire::ROLE_ACTOR,
-        id: a.actor_id,
-        epoch: a.generation as u64,
-        ..StatusMsg::default()
-    };
+    let mut st =
+        ActorStatus { id: a.actor_id, generation: a.generation as u64, ..ActorStatus::default() };
     let started = Instant::now();
     let mut last_status = Instant::now();
     let mut paused = false;
@@ -211,7 +207,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 || p.len() != layout.actor_len()
                 || p.iter().any(|x| !x.is_finite())
             {
-                st.rejected += 1;
+                st.weights_rejected += 1;
                 tracing::warn!(
                     "actor {}: rejected weights v{} (layout {:016x} vs {hash:016x}, len {})",
                     a.actor_id,
@@ -219,9 +215,9 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     h.layout_hash,
                     p.len()
                 );
-            } else if h.version >= st.version || h.epoch != weights_epoch {
+            } else if h.version >= st.weights_version || h.epoch != weights_epoch {
                 policy.load_flat(p);
-                st.version = h.version;
+                st.weights_version = h.version;
                 weights_epoch = h.epoch;
             }
         }
@@ -274,7 +270,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
             *sample.user_header_mut() = TransitionHeader {
                 layout_hash: hash,
                 seq,
-                policy_version: st.version,
+                policy_version: st.weights_version,
                 actor_id: a.actor_id,
                 scenario: scenario as u32,
                 rows: k as u32,
@@ -290,16 +286,16 @@ pub fn run(a: ActorArgs) -> Result<()> {
             let receivers =
                 sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;
             seq += 1;
-            st.batches += 1;
+            st.batches_sent += 1;
             if receivers == 0 {
-                st.dropped += 1;
+                st.batches_dropped += 1;
             }
             st.publish_s += publish.elapsed().as_secs_f64();
             st.env_steps += k as u64;
             for ep in out.finished {
-                st.replay_len += 1;
+                st.episodes += 1;
                 let m = EpisodeMsg {
-                    policy_version: st.version,
+                    policy_version: st.weights_version,
                     actor_id: a.actor_id,
                     scenario: ep.scenario as u32,
                     len: ep.len,
@@ -317,13 +313,13 @@ pub fn run(a: ActorArgs) -> Result<()> {
         }
         st.busy_s += busy.elapsed().as_secs_f64();
         if last_status.elapsed() >= Duration::from_millis(500) {
-            st.scenario = mask(&scenarios);
+            st.scenarios = mask(&scenarios);
             st.uptime_s = started.elapsed().as_secs_f64();
             let _ = status.send_copy(st);
             last_status = Instant::now();
         }
     }
-    st.scenario = mask(&scenarios);
+    st.scenarios = mask(&scenarios);
     st.final_msg = 1;
     st.uptime_s = started.elapsed().as_secs_f64();
     let _ = status.send_copy(st);

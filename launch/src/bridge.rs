@@ -43,8 +43,8 @@
 use crate::certs::{check_identity, parse_common_name, Identity, Role, TlsFiles};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
-    self as wire, Control, ControlMsg, CreditMsg, EpisodeMsg, StatusMsg, TransitionHeader,
-    WeightsHeader,
+    self as wire, ActorStatus, Control, ControlMsg, CreditMsg, EpisodeMsg, LearnerStatus,
+    TransitionHeader, WeightsHeader,
 };
 use serde_json::json;
 use std::collections::{BTreeMap, HashSet};
@@ -333,8 +333,6 @@ pub enum Refusal {
     ActorId,
     /// A scenario id that does not exist.
     Scenario,
-    /// A status message claiming another role than actor.
-    Role,
     /// A control message of an unknown kind.
     ControlKind,
     /// Weights, credit or control while the peer is not a learner host of this CA.
@@ -352,7 +350,6 @@ impl Refusal {
             Refusal::Shape => "shape",
             Refusal::ActorId => "actor_id",
             Refusal::Scenario => "scenario",
-            Refusal::Role => "role",
             Refusal::ControlKind => "control_kind",
             Refusal::NotLearner => "not_learner",
         }
@@ -434,11 +431,9 @@ pub fn check_episode(m: &EpisodeMsg, ids: &Range<u32>, scenarios: u32) -> Result
     Ok(())
 }
 
-/// An actor's status of one of `ids` (a remote host cannot speak for the learner).
-pub fn check_status(m: &StatusMsg, ids: &Range<u32>) -> Result<(), Refusal> {
-    if m.role != wire::ROLE_ACTOR {
-        return Err(Refusal::Role);
-    }
+/// An actor's status of one of `ids` (a remote host's key carries only actors' statuses, so
+/// it cannot speak for the learner).
+pub fn check_status(m: &ActorStatus, ids: &Range<u32>) -> Result<(), Refusal> {
     if !ids.contains(&m.id) {
         return Err(Refusal::ActorId);
     }
@@ -641,7 +636,8 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     let tx = wire::transitions(&node, &local, sizing).map_err(anyhow::Error::msg)?;
     let wt = wire::weights(&node, &local, sizing).map_err(anyhow::Error::msg)?;
     let ep = wire::episodes(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let stp = wire::status(&node, &local, sizing).map_err(anyhow::Error::msg)?;
+    let ast = wire::actor_status(&node, &local, sizing).map_err(anyhow::Error::msg)?;
+    let lst = wire::learner_status(&node, &local, sizing).map_err(anyhow::Error::msg)?;
     let ctl = wire::control(&node, &local, sizing).map_err(anyhow::Error::msg)?;
     let cr = wire::credit(&node, &local, sizing).map_err(anyhow::Error::msg)?;
     let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
@@ -728,7 +724,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             .backpressure_strategy(wire::BACKPRESSURE)
             .create()
             .map_err(|x| e(&x))?;
-        let p_st = stp
+        let p_st = ast
             .publisher_builder()
             .backpressure_strategy(wire::BACKPRESSURE)
             .create()
@@ -737,7 +733,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         let s_w = wt.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_cr = cr.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_ctl = ctl.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_st = stp.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_lst = lst.subscriber_builder().create().map_err(|x| e(&x))?;
         let z_w = zput(learner_key(&a.run, "weights"), CongestionControl::Drop)?;
         let z_cr = zput(learner_key(&a.run, "credit"), CongestionControl::Drop)?;
         let z_ctl = zput(learner_key(&a.run, "control"), CongestionControl::Block)?;
@@ -845,16 +841,12 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                     continue;
                 };
                 let m =
-                    decode_fixed::<StatusMsg>(&b).and_then(|m| check_status(&m, &ids).map(|_| m));
+                    decode_fixed::<ActorStatus>(&b).and_then(|m| check_status(&m, &ids).map(|_| m));
                 forward_fixed(m, &p_st, f, b.len(), &host, &mut refusals);
             }
-            // The learner's own status goes out too (actor hosts may show it); actors' statuses
-            // came from there and are not sent back.
-            while let Ok(Some(s)) = s_st.receive() {
-                let m = *s.payload();
-                if m.role == wire::ROLE_LEARNER {
-                    let _ = z_lst.put(bytes_of(&m).to_vec()).wait();
-                }
+            // The learner's own status goes out too (its last one stops the actor hosts).
+            while let Ok(Some(s)) = s_lst.receive() {
+                let _ = z_lst.put(bytes_of(s.payload()).to_vec()).wait();
             }
             let mut newest = None;
             while let Ok(Some(s)) = s_w.receive() {
@@ -916,7 +908,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         // Local -> remote.
         let s_tx = tx.subscriber_builder().create().map_err(|x| e(&x))?;
         let s_ep = ep.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_st = stp.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_st = ast.subscriber_builder().create().map_err(|x| e(&x))?;
         let z_tx = zput(host_key(&a.run, &name, "transitions"), CongestionControl::Drop)?;
         let z_ep = zput(host_key(&a.run, &name, "episodes"), CongestionControl::Drop)?;
         let z_st = zput(host_key(&a.run, &name, "status"), CongestionControl::Drop)?;
@@ -961,7 +953,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
                 );
             }
             fixed_out::<EpisodeMsg>(&s_ep, &z_ep, flows.entry("episodes_out").or_default());
-            fixed_out::<StatusMsg>(&s_st, &z_st, flows.entry("status_out").or_default());
+            fixed_out::<ActorStatus>(&s_st, &z_st, flows.entry("status_out").or_default());
             let ok = learner_ok(false);
             let mut newest = None;
             while let Ok(Some(s)) = z_w.try_recv() {
@@ -1016,8 +1008,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
             // actors: a second path beside the STOP control message.
             while let Ok(Some(s)) = z_lst.try_recv() {
                 let b = s.payload().to_bytes();
-                let last = decode_fixed::<StatusMsg>(&b)
-                    .is_ok_and(|m| m.role == wire::ROLE_LEARNER && m.final_msg == 1);
+                let last = decode_fixed::<LearnerStatus>(&b).is_ok_and(|m| m.final_msg == 1);
                 if last && !stopped && (ok || learner_ok(true)) {
                     let stop = ControlMsg::new(wire::ALL_ACTORS, Control::Stop);
                     let f = flows.entry("stop_from_learner_status").or_default();
@@ -1197,9 +1188,9 @@ mod tests {
         assert_eq!(decode_fixed::<ControlMsg>(&b[..15]).unwrap_err(), Refusal::Length);
         let bad = ControlMsg { kind: 99, ..m };
         assert_eq!(check_control(&bad).unwrap_err(), Refusal::ControlKind);
-        let st = StatusMsg { role: wire::ROLE_LEARNER, id: 0, ..Default::default() };
-        assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::Role);
-        let st = StatusMsg { role: wire::ROLE_ACTOR, id: 5, ..Default::default() };
+        let st = ActorStatus { id: 1, ..Default::default() };
+        assert!(check_status(&st, &(0..2)).is_ok());
+        let st = ActorStatus { id: 5, ..Default::default() };
         assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::ActorId);
         let ep = EpisodeMsg { actor_id: 1, scenario: 9, ..Default::default() };
         assert_eq!(check_episode(&ep, &(0..2), 4).unwrap_err(), Refusal::Scenario);
@@ -1297,7 +1288,7 @@ mod tests {
             }
             let _ = decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m));
             let _ = decode_fixed::<CreditMsg>(&b);
-            let _ = decode_fixed::<StatusMsg>(&b).and_then(|m| check_status(&m, &(0..64)));
+            let _ = decode_fixed::<ActorStatus>(&b).and_then(|m| check_status(&m, &(0..64)));
             let _ = decode_fixed::<EpisodeMsg>(&b).and_then(|m| check_episode(&m, &(0..64), 4));
         }
 

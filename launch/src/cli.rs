@@ -595,7 +595,7 @@ fn render(a: RenderArgs) -> Result<()> {
 
 fn bench(what: BenchCommand) -> Result<()> {
     // The learner processes get OpenBLAS's right kernel from the launcher; so does this one.
-    if let Some(core) = launcher::openblas_coretype() {
+    if let Some(core) = crate::train::supervisor::openblas_coretype() {
         let status = std::process::Command::new(std::env::current_exe()?)
             .args(std::env::args_os().skip(1))
             .env("OPENBLAS_CORETYPE", core)

@@ -115,7 +115,9 @@ fn verdict(rung: &str, rows: &Value) -> Result<(bool, String)> {
 fn spawn(exe: &Path, dir: &Path) -> Result<Child> {
     let eval = std::fs::File::create(dir.join("eval.json"))?;
     let log = std::fs::File::create(dir.join("train.log"))?;
-    Command::new(exe)
+    let mut cmd = Command::new(exe);
+    // A ladder that is killed takes its rungs' runs with it.
+    crate::train::supervisor::tie_to_parent(&mut cmd)
         .args(["train", "--serial", "--quiet", "--json", "--config"])
         .arg(dir.join("config.toml"))
         .arg("--run-dir")

@@ -10,7 +10,7 @@ use crate::learn::{Learner, Pushed};
 use crate::maddpg::DiagSum;
 use crate::ppo::stream_key;
 use anyhow::{bail, Context, Result};
-use bodyguard_shared::ipc::{self as wire, StatusMsg, TransitionHeader, WeightsHeader};
+use bodyguard_shared::ipc::{self as wire, LearnerStatus, TransitionHeader, WeightsHeader};
 use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
 use clap::Parser;
 use std::collections::HashMap;
@@ -101,7 +101,12 @@ fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64
 
 /// One step of work (an update on a sampled batch, or one minibatch step of a MAPPO round);
 /// a non-finite loss skips the update (counted), and a streak of [`MAX_NONFINITE_STREAK`] ends the learner with an error.
-fn update(m: &mut Learner, st: &mut StatusMsg, streak: &mut u64, diag: &mut DiagSum) -> Result<()> {
+fn update(
+    m: &mut Learner,
+    st: &mut LearnerStatus,
+    streak: &mut u64,
+    diag: &mut DiagSum,
+) -> Result<()> {
     let t0 = Instant::now();
     let u = m.step();
     st.busy_s += t0.elapsed().as_secs_f64();
@@ -129,7 +134,13 @@ fn update(m: &mut Learner, st: &mut StatusMsg, streak: &mut u64, diag: &mut Diag
 }
 
 /// Checkpoint with the learner's counters.
-fn save(a: &LearnerArgs, spec: &TrainSpec, m: &Learner, st: &StatusMsg, wall_s: f64) -> Result<()> {
+fn save(
+    a: &LearnerArgs,
+    spec: &TrainSpec,
+    m: &Learner,
+    st: &LearnerStatus,
+    wall_s: f64,
+) -> Result<()> {
     let mut meta = meta_for(spec, m.nets(), st.env_steps, wall_s);
     meta.batches_received = st.batches;
     meta.env_steps_by_scenario = st.per_scenario.to_vec();
@@ -163,7 +174,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     let cr = ipc(wire::credit(&node, &a.run_id, sizing), "open credit")?;
     let credit =
         cr.publisher_builder().create().map_err(|e| anyhow::anyhow!("credit publisher: {e:?}"))?;
-    let s = ipc(wire::status(&node, &a.run_id, sizing), "open status")?;
+    let s = ipc(wire::learner_status(&node, &a.run_id, sizing), "open learner status")?;
     let status = s
         .publisher_builder()
         .backpressure_strategy(wire::BACKPRESSURE)
@@ -173,7 +184,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // The replay buffer is not checkpointed: it refills, and updates wait for
     // `learning_starts` transitions again. Its sampling stream differs per incarnation.
     let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));
-    let mut st = StatusMsg { role: wire::ROLE_LEARNER, epoch: a.epoch, ..StatusMsg::default() };
+    let mut st = LearnerStatus { epoch: a.epoch, ..LearnerStatus::default() };
     let mut diag = DiagSum::default();
     // Time trained by earlier incarnations (resume, restart).
     let mut wall_before = 0.0;
@@ -247,7 +258,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
             let h = *sample.user_header();
             let p = sample.payload();
             let gap = seq_gap(&mut next_seq, &h);
-            st.dropped += gap;
+            st.lost += gap;
             // Lost batches of an actor so far; a stream's batch continues its previous one
             // when none was lost since (an actor steps its scenarios in turn, so one stream's
             // batches are not consecutive in the actor's sequence).
@@ -317,7 +328,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
         if last_status.elapsed() >= Duration::from_millis(500) {
             // A window without updates repeats the last diagnostics it had.
             st.diag = diag.latest();
-            st.version = m.version();
+            st.updates = m.version();
             st.skipped = m.skipped();
             st.replay_len = m.held() as u64;
             st.uptime_s = started.elapsed().as_secs_f64();
@@ -335,7 +346,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     // Whatever arrived after the stop request counts as received, not trained on.
     while let Ok(Some(sample)) = transitions.receive() {
         st.batches += 1;
-        st.dropped += seq_gap(&mut next_seq, sample.user_header());
+        st.lost += seq_gap(&mut next_seq, sample.user_header());
         st.over_budget += sample.user_header().rows as u64;
     }
     // The updates the env steps received are owed (a bounded few: credit keeps actors within
@@ -346,7 +357,7 @@ pub fn run(a: LearnerArgs) -> Result<()> {
     }
     save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
     st.diag = diag.latest();
-    st.version = m.version();
+    st.updates = m.version();
     st.skipped = m.skipped();
     st.replay_len = m.held() as u64;
     st.final_msg = 1;

@@ -10,7 +10,8 @@
 //! | `weights`      | learner -> actors  | `[f32]` + [`WeightsHeader`]      | history 1, newest wins      |
 //! | `control`      | launcher -> actors | [`ControlMsg`]                   | buffer 64, no overwrite     |
 //! | `episodes`     | actors -> launcher | [`EpisodeMsg`]                   | buffer 1024, drops when full |
-//! | `status`       | all -> launcher    | [`StatusMsg`]                    | buffer 256, drops when full |
+//! | `actor-status` | actors -> launcher | [`ActorStatus`]                  | buffer 256, drops when full |
+//! | `learner-status` | learner -> launcher | [`LearnerStatus`]              | buffer 256, drops when full |
 //! | `credit`       | learner -> actors  | [`CreditMsg`]                    | history 1, newest wins      |
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
@@ -249,58 +250,81 @@ impl LearnDiag {
     }
 }
 
-/// Who sent a [`StatusMsg`].
-pub const ROLE_ACTOR: u32 = 1;
-/// The learner.
-pub const ROLE_LEARNER: u32 = 2;
-
-/// Periodic counters of an actor or the learner (the last one is sent at exit).
+/// Periodic counters of one actor process incarnation, cumulative since it started (the last
+/// one is sent at exit).
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("bodyguard::StatusMsg")]
-pub struct StatusMsg {
-    /// [`ROLE_ACTOR`] or [`ROLE_LEARNER`].
-    pub role: u32,
-    /// Actor index (0 for the learner).
+#[type_name("bodyguard::ActorStatus")]
+pub struct ActorStatus {
+    /// Actor index.
     pub id: u32,
-    /// Actor: bit mask of the scenario ids it runs now. Learner: unused.
-    pub scenario: u32,
+    /// Bit mask of the scenario ids it runs now.
+    pub scenarios: u32,
     /// 1 in the last message before exit.
     pub final_msg: u32,
-    /// Actor: env steps taken. Learner: env steps received (rows accepted).
+    /// Zero (keeps the layout free of padding).
+    pub reserved: u32,
+    /// Its restart generation (0 for the first incarnation).
+    pub generation: u64,
+    /// Env steps taken.
     pub env_steps: u64,
-    /// Actor: batches sent. Learner: batches received.
+    /// Batches sent.
+    pub batches_sent: u64,
+    /// Batches sent that no learner took (its buffer was full, or it was not there).
+    pub batches_dropped: u64,
+    /// Weights version in use.
+    pub weights_version: u64,
+    /// Weight vectors rejected (wrong layout or length, non-finite values).
+    pub weights_rejected: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Seconds since the process started.
+    pub uptime_s: f64,
+    /// Seconds spent stepping (policy, simulation, publishing).
+    pub busy_s: f64,
+    /// Seconds of `busy_s` spent loaning, filling and sending transition samples.
+    pub publish_s: f64,
+}
+
+/// Periodic counters of one learner incarnation (continued from its checkpoint when it was
+/// restarted; the last one is sent at exit).
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("bodyguard::LearnerStatus")]
+pub struct LearnerStatus {
+    /// 1 in the last message before exit.
+    pub final_msg: u32,
+    /// Zero (keeps the layout free of padding).
+    pub reserved: u32,
+    /// Its incarnation (0 for the first; the launcher counts restarts).
+    pub epoch: u64,
+    /// Env steps received (rows accepted).
+    pub env_steps: u64,
+    /// Batches received.
     pub batches: u64,
-    /// Actor: batches the learner's full buffer refused. Learner: batches lost in transit
-    /// (sequence gaps).
-    pub dropped: u64,
-    /// Actor: weights version in use. Learner: updates applied.
-    pub version: u64,
-    /// Learner: batches rejected (wrong layout, non-finite values). Actor: weight vectors
-    /// rejected.
+    /// Batches lost in transit (sequence gaps).
+    pub lost: u64,
+    /// Batches rejected (wrong layout, non-finite values).
     pub rejected: u64,
-    /// Learner: transitions in the replay buffer. Actor: episodes finished.
+    /// Updates applied (the weights version).
+    pub updates: u64,
+    /// Updates skipped because a loss was not finite.
+    pub skipped: u64,
+    /// Transitions in the replay buffer (on-policy: in the rollout being gathered).
     pub replay_len: u64,
-    /// Learner: rows received per scenario id (up to 8 scenarios).
+    /// Rows received per scenario id (up to 8 scenarios).
     pub per_scenario: [u64; 8],
     /// Seconds since the process started.
     pub uptime_s: f64,
-    /// Learner: updates skipped because a loss was not finite.
-    pub skipped: u64,
-    /// Actor: seconds spent stepping (policy, simulation, publishing). Learner: in updates.
+    /// Seconds spent in updates.
     pub busy_s: f64,
-    /// Actor: seconds of `busy_s` spent loaning, filling and sending transition samples.
-    pub publish_s: f64,
-    /// Learner: its incarnation. Actor: its restart generation.
-    pub epoch: u64,
-    /// Learner: batches and rows that arrived after the env-step budget was reached (not
-    /// trained on). Actor: unused.
+    /// Batches' rows that arrived after the env-step budget was reached (not trained on).
     pub over_budget: u64,
-    /// Learner: diagnostics of the updates since its previous message. Actor: unused.
-    pub diag: LearnDiag,
-    /// Learner (on-policy): rows dropped because the policy that acted was more than
-    /// `ppo.max_policy_lag` versions old. Actor: unused.
+    /// On-policy: rows dropped because the policy that acted was more than
+    /// `ppo.max_policy_lag` versions old.
     pub stale: u64,
+    /// Diagnostics of the updates since its previous message.
+    pub diag: LearnDiag,
 }
 
 /// Floats in one off-policy transition row: obs, action, reward, next obs, terminal flag
@@ -538,13 +562,22 @@ pub fn credit(
         .map_err(|e| service_error("credit", e))
 }
 
-/// The status service.
-pub fn status(
+/// The actors' status service.
+pub fn actor_status(
     node: &Node<ipc::Service>,
     run_id: &str,
     s: Sizing,
-) -> Result<PubSub<StatusMsg, ()>, IpcError> {
-    fixed(node, run_id, "status", s, 256)
+) -> Result<PubSub<ActorStatus, ()>, IpcError> {
+    fixed(node, run_id, "actor-status", s, 256)
+}
+
+/// The learner's status service.
+pub fn learner_status(
+    node: &Node<ipc::Service>,
+    run_id: &str,
+    s: Sizing,
+) -> Result<PubSub<LearnerStatus, ()>, IpcError> {
+    fixed(node, run_id, "learner-status", s, 256)
 }
 
 /// Publishers never block: a full subscriber buffer refuses the sample (and the sender
@@ -568,6 +601,14 @@ mod tests {
         // The wire numbers are fixed: older and newer builds must agree on them.
         assert_eq!(ControlMsg::new(0, Control::Swap(1)).kind, CONTROL_SWAP);
         assert_eq!(ControlMsg::new(0, Control::Stop).kind, 4);
+    }
+
+    #[test]
+    fn status_messages_have_no_padding() {
+        // The bridge sends them as their raw bytes: no byte may be padding.
+        assert_eq!(size_of::<ActorStatus>(), 4 * 4 + 10 * 8);
+        let diag = size_of::<LearnDiag>();
+        assert_eq!(size_of::<LearnerStatus>(), 2 * 4 + 8 * 8 + 8 * 8 + 4 * 8 + diag);
     }
 
     #[test]

@@ -30,12 +30,58 @@ pub fn bin(name: &str) -> Command {
     Command::new(bin_path(name))
 }
 
-/// A fresh, empty directory for one test.
-pub fn temp_dir(tag: &str) -> PathBuf {
+/// A test's own directory: fresh and empty at the start, removed when the test passes, kept
+/// (and named on stderr) when it fails, so its logs and run files can be read.
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// The directory's path.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TempDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TempDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept {} for inspection (the test failed)", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh, empty directory for one test (see [`TempDir`]).
+pub fn temp_dir(tag: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("bodyguard-test-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    TempDir(d)
+}
+
+/// Whether process `pid` exists (a zombie counts until its parent reaps it).
+pub fn alive(pid: i64) -> bool {
+    // SAFETY: kill(2) with signal 0 only checks that the pid exists.
+    unsafe { libc::kill(pid as i32, 0) == 0 }
 }
 
 /// Run `cmd`, assert it exits 0, return its stdout.

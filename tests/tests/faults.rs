@@ -3,7 +3,7 @@
 //! The tests here run one at a time (they kill processes and count what iceoryx2 lists).
 
 use bodyguard_shared::ipc as wire;
-use bodyguard_tests::{bin, json, kill, live_actor, run_ok, temp_dir, wait_for};
+use bodyguard_tests::{alive, bin, json, kill, live_actor, run_ok, temp_dir, wait_for};
 use serde_json::Value;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -48,11 +48,6 @@ fn spawn_train(cfg: &Path, run: &Path, args: &[&str]) -> Child {
 
 fn pids(run: &Path) -> Value {
     json(&run.join("processes.json"))
-}
-
-fn alive(pid: i64) -> bool {
-    // SAFETY: signal 0 only checks that the process exists.
-    unsafe { libc::kill(pid as i32, 0) == 0 }
 }
 
 /// Updates in the run's newest checkpoint (0 before the first).
@@ -437,4 +432,33 @@ fn a_crashed_run_does_not_stop_the_next() {
     let err = finish(spawn_train(&cfg, &next, &["--budget", "3s"]));
     assert!(!err.contains("error"), "{err}");
     assert_eq!(wire::leftovers(run_id.trim()), (vec![], vec![]), "the next run cleaned it up");
+}
+
+#[test]
+fn a_sigkilled_launcher_takes_its_children_down_cleanly() {
+    let _g = serial();
+    let dir = temp_dir("fault-orphans");
+    let cfg = config(&dir, "");
+    let run = dir.join("run");
+    let mut child = spawn_train(&cfg, &run, &["--budget", "60s"]);
+    wait_for("the first checkpoint", Duration::from_secs(30), || ckpt_updates(&run) > 0);
+    let p = pids(&run);
+    let learner = p["learner"].as_i64().unwrap();
+    let actors: Vec<i64> =
+        p["actors"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
+    assert_eq!(actors.len(), 2);
+    // Only the launcher: its children are not in the signal's way.
+    kill(child.id() as i64, libc::SIGKILL);
+    let _ = child.wait();
+    let gone = |pid: i64| !alive(pid) || is_zombie(pid);
+    let t = wait_for("the learner and actors to exit", Duration::from_secs(15), || {
+        gone(learner) && actors.iter().all(|&a| gone(a))
+    });
+    eprintln!(
+        "measured: children gone {:.0} ms after the launcher's SIGKILL",
+        t.as_secs_f64() * 1e3
+    );
+    // They were told (SIGTERM), not killed: the learner wrote its final checkpoint.
+    let log = std::fs::read_to_string(run.join("logs/learner.log")).unwrap();
+    assert!(log.contains("checkpoint written"), "the learner stopped cleanly: {log}");
 }

@@ -10,7 +10,7 @@
 //! root): universal MAPPO trains through the bridge over mutual TLS, and a fully loaded TLS
 //! link keeps both bridges up.
 
-use bodyguard_tests::{bin, run_ok, temp_dir, wait_for};
+use bodyguard_tests::{bin, run_ok, temp_dir, wait_for, TempDir};
 use serde_json::Value;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -397,9 +397,9 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
 
 /// A learner host and an actor host with 2 actors on loopback over mutual TLS (no namespaces,
 /// no root): `train --hosts` with `cfg` and `budget`, `bodyguard actors` beside it. Both must
-/// exit cleanly; returns the learner host's summary.json, its run directory and the actor
-/// host's directory.
-fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, PathBuf) {
+/// exit cleanly; returns the learner host's summary.json, its run directory, the actor host's
+/// directory, and the test directory that holds both (removed when dropped).
+fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, PathBuf, TempDir) {
     let dir = temp_dir(&format!("multihost-{tag}"));
     let exe = PathBuf::from(bin("bodyguard").get_program().to_owned());
     let ca = dir.join("ca");
@@ -455,7 +455,7 @@ fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, Path
     let out = exit_within(actor_host.0.pop().unwrap(), Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
-    (json(&run.join("summary.json")), run, remote)
+    (json(&run.join("summary.json")), run, remote, dir)
 }
 
 /// Universal MAPPO across the bridge (loopback, mutual TLS): trajectory rows with their
@@ -465,7 +465,7 @@ fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, Path
 #[test]
 fn mappo_trains_through_the_bridge_over_mutual_tls() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let (s, run, _) = loopback_tls_run(
+    let (s, run, _, _dir) = loopback_tls_run(
         "ppo",
         "algo = \"mappo\"\nenvs_per_actor = 4\ncheckpoint_every_s = 1.0\n\
          scenarios = \"street,shopping-mall\"\n[learn]\nhidden = 16\n[sim]\nmax_steps = 60\n\
@@ -503,7 +503,7 @@ fn mappo_trains_through_the_bridge_over_mutual_tls() {
 #[test]
 fn a_fully_loaded_mutual_tls_link_keeps_both_bridges_up() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let (s, _, remote) = loopback_tls_run(
+    let (s, _, remote, _dir) = loopback_tls_run(
         "load",
         "envs_per_actor = 8\n[learn]\nlearning_starts = 1000000000\n",
         "20s",

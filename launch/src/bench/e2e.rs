@@ -63,7 +63,7 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         cmd.arg("--serial");
         // The launcher gives its children the better OpenBLAS kernel; the serial mode runs
         // in this process tree, so it gets the same.
-        if let Some(core) = crate::train::launcher::openblas_coretype() {
+        if let Some(core) = crate::train::supervisor::openblas_coretype() {
             cmd.env("OPENBLAS_CORETYPE", core);
         }
         cmd.env("OPENBLAS_NUM_THREADS", "1");

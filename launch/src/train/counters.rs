@@ -1,7 +1,7 @@
 //! What the launcher knows of every process's counters, from their status messages.
 //!
-//! A status message carries cumulative counters of one process incarnation: the learner's
-//! epoch, or an actor's (id, generation). Each message only ever replaces the entry of its
+//! A status message ([`LearnerStatus`], [`ActorStatus`]) carries cumulative counters of one
+//! process incarnation: the learner's epoch, or an actor's (id, generation). Each message only ever replaces the entry of its
 //! own incarnation, and only with a newer report of it (by the sender's uptime), so the order
 //! in which the launcher drains them cannot lose or double-count anything: a late message of
 //! a dead generation, drained after its replacement's first one, updates the dead
@@ -10,13 +10,13 @@
 //! What a killed process did after its last status message is not in here (it is known only
 //! to the learner, which counts what it received).
 
-use bodyguard_shared::ipc::{self as wire, StatusMsg};
+use bodyguard_shared::ipc::{ActorStatus, LearnerStatus};
 use std::collections::BTreeMap;
 
 /// Newest report of one process incarnation, and how many reports it sent.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Report {
-    pub last: StatusMsg,
+    pub last: ActorStatus,
     pub reports: u64,
 }
 
@@ -31,12 +31,12 @@ pub(crate) struct Sum {
 }
 
 impl Sum {
-    fn add(&mut self, s: &StatusMsg) {
+    fn add(&mut self, s: &ActorStatus) {
         self.generations += 1;
-        self.batches += s.batches;
-        self.dropped += s.dropped;
+        self.batches += s.batches_sent;
+        self.dropped += s.batches_dropped;
         self.env_steps += s.env_steps;
-        self.episodes += s.replay_len;
+        self.episodes += s.episodes;
     }
 }
 
@@ -44,34 +44,30 @@ impl Sum {
 #[derive(Debug, Default)]
 pub(crate) struct Counters {
     /// The newest learner incarnation's newest report.
-    pub learner: StatusMsg,
+    pub learner: LearnerStatus,
     /// (actor id, generation) -> its newest report.
     actors: BTreeMap<(u32, u64), Report>,
 }
 
-/// Whether `new` is a later report of the same incarnation than `old` (counters only grow
-/// within one, and so does the sender's uptime).
-fn newer(new: &StatusMsg, old: &StatusMsg) -> bool {
-    new.uptime_s >= old.uptime_s
-}
-
 impl Counters {
-    /// Take one status message, whatever the order it arrives in.
-    pub fn absorb(&mut self, s: StatusMsg) {
-        if s.role == wire::ROLE_LEARNER {
-            // A restarted learner reports counters continued from its checkpoint; a late
-            // message of its dead predecessor must not overwrite them.
-            let l = &self.learner;
-            if s.epoch > l.epoch || (s.epoch == l.epoch && newer(&s, l)) {
-                self.learner = s;
-            }
-            return;
+    /// Take one learner status message, whatever the order it arrives in.
+    pub fn absorb_learner(&mut self, s: LearnerStatus) {
+        // A restarted learner reports counters continued from its checkpoint; a late message
+        // of its dead predecessor must not overwrite them. Within one incarnation counters
+        // only grow, and so does the sender's uptime.
+        let l = &self.learner;
+        if s.epoch > l.epoch || (s.epoch == l.epoch && s.uptime_s >= l.uptime_s) {
+            self.learner = s;
         }
+    }
+
+    /// Take one actor status message, whatever the order it arrives in.
+    pub fn absorb_actor(&mut self, s: ActorStatus) {
         self.actors
-            .entry((s.id, s.epoch))
+            .entry((s.id, s.generation))
             .and_modify(|r| {
                 r.reports += 1;
-                if newer(&s, &r.last) {
+                if s.uptime_s >= r.last.uptime_s {
                     r.last = s;
                 }
             })
@@ -108,7 +104,8 @@ impl Counters {
 
     /// Batches sent and dropped by every generation of every actor, as last reported.
     pub fn actor_totals(&self) -> (u64, u64) {
-        self.actors.values().fold((0, 0), |(b, d), r| (b + r.last.batches, d + r.last.dropped))
+        let sum = |(b, d), r: &Report| (b + r.last.batches_sent, d + r.last.batches_dropped);
+        self.actors.values().fold((0, 0), sum)
     }
 }
 
@@ -118,17 +115,16 @@ mod tests {
 
     /// Report number `n` of actor `id`, generation `generation`: every counter is a function
     /// of (generation, n), so a lost or doubled report shows in the totals.
-    fn report(id: u32, generation: u64, n: u64) -> StatusMsg {
-        StatusMsg {
-            role: wire::ROLE_ACTOR,
+    fn report(id: u32, generation: u64, n: u64) -> ActorStatus {
+        ActorStatus {
             id,
-            epoch: generation,
-            batches: 100 * (generation + 1) * n,
-            dropped: generation + n,
+            generation,
+            batches_sent: 100 * (generation + 1) * n,
+            batches_dropped: generation + n,
             env_steps: 400 * (generation + 1) * n,
-            replay_len: n,
+            episodes: n,
             uptime_s: 0.5 * n as f64,
-            ..StatusMsg::default()
+            ..ActorStatus::default()
         }
     }
 
@@ -136,15 +132,15 @@ mod tests {
     fn fed(order: &[(u64, u64)]) -> Counters {
         let mut c = Counters::default();
         for &(generation, n) in order {
-            c.absorb(report(0, generation, n));
+            c.absorb_actor(report(0, generation, n));
         }
         c
     }
 
     /// Actor 0's generation 0 reported 1..=3, then died; generation 1 reported 1..=2.
     fn expected(c: &Counters) {
-        assert_eq!(c.current(0).unwrap().last.epoch, 1);
-        assert_eq!(c.current(0).unwrap().last.batches, 400);
+        assert_eq!(c.current(0).unwrap().last.generation, 1);
+        assert_eq!(c.current(0).unwrap().last.batches_sent, 400);
         let e = c.earlier(0).unwrap();
         assert_eq!(
             e,
@@ -171,7 +167,7 @@ mod tests {
         // Killed right after its first report, which was still queued when the launcher
         // noticed the death: the case that lost a whole generation before.
         let c = fed(&[(1, 1), (0, 1), (1, 2)]);
-        assert_eq!(c.current(0).unwrap().last.epoch, 1);
+        assert_eq!(c.current(0).unwrap().last.generation, 1);
         let e = c.earlier(0).unwrap();
         assert_eq!((e.generations, e.batches, e.env_steps), (1, 100, 400));
         assert_eq!(c.actor_totals().0, 100 + 400);
@@ -186,8 +182,8 @@ mod tests {
     fn every_order_of_two_generations_and_other_actors_gives_the_same_totals() {
         // All interleavings that keep each generation's own reports in order, plus another
         // actor in between: the totals never change.
-        let a: Vec<StatusMsg> = (1..=3).map(|n| report(0, 0, n)).collect();
-        let b: Vec<StatusMsg> = (1..=2).map(|n| report(0, 1, n)).collect();
+        let a: Vec<ActorStatus> = (1..=3).map(|n| report(0, 0, n)).collect();
+        let b: Vec<ActorStatus> = (1..=2).map(|n| report(0, 1, n)).collect();
         let other = report(1, 0, 5);
         let total = a.len() + b.len();
         for mask in 0u32..(1 << total) {
@@ -198,13 +194,13 @@ mod tests {
             let mut c = Counters::default();
             for bit in 0..total {
                 if bit == 2 {
-                    c.absorb(other);
+                    c.absorb_actor(other);
                 }
                 if mask & (1 << bit) != 0 {
-                    c.absorb(a[i]);
+                    c.absorb_actor(a[i]);
                     i += 1;
                 } else {
-                    c.absorb(b[j]);
+                    c.absorb_actor(b[j]);
                     j += 1;
                 }
             }
@@ -216,7 +212,7 @@ mod tests {
     }
 
     fn expected_without_other(c: &Counters) {
-        assert_eq!(c.current(0).unwrap().last.batches, 400);
+        assert_eq!(c.current(0).unwrap().last.batches_sent, 400);
         assert_eq!(c.earlier(0).unwrap().batches, 300);
         assert!(c.earlier(1).is_none());
     }
@@ -224,18 +220,17 @@ mod tests {
     #[test]
     fn a_late_message_of_a_dead_learner_is_ignored() {
         let mut c = Counters::default();
-        let l = |epoch, updates, up| StatusMsg {
-            role: wire::ROLE_LEARNER,
+        let l = |epoch, updates, up| LearnerStatus {
             epoch,
-            version: updates,
+            updates,
             uptime_s: up,
-            ..StatusMsg::default()
+            ..LearnerStatus::default()
         };
-        c.absorb(l(0, 50, 3.0));
-        c.absorb(l(1, 40, 0.5));
-        c.absorb(l(0, 55, 3.5));
-        assert_eq!((c.learner.epoch, c.learner.version), (1, 40));
-        c.absorb(l(1, 45, 1.0));
-        assert_eq!(c.learner.version, 45);
+        c.absorb_learner(l(0, 50, 3.0));
+        c.absorb_learner(l(1, 40, 0.5));
+        c.absorb_learner(l(0, 55, 3.5));
+        assert_eq!((c.learner.epoch, c.learner.updates), (1, 40));
+        c.absorb_learner(l(1, 45, 1.0));
+        assert_eq!(c.learner.updates, 45);
     }
 }

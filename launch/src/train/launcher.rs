@@ -5,14 +5,14 @@
 use super::serial::Recent;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
-use bodyguard_shared::ipc::{self as wire, Control, ControlMsg, StatusMsg};
+use bodyguard_shared::ipc::{self as wire, ActorStatus, Control, ControlMsg, LearnerStatus};
 use bodyguard_shared::Budget;
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use super::counters::Counters;
+use super::supervisor::{describe, Restart, Supervisor};
 use super::Run;
 
 /// The run id (service namespace) of a run directory: its name, made safe, plus a suffix
@@ -47,45 +47,6 @@ pub(crate) fn sibling(name: &str) -> Result<PathBuf> {
     Ok(p)
 }
 
-fn log_file(run: &Run, name: &str) -> Result<(Stdio, Stdio)> {
-    let path = run.dir.join("logs").join(format!("{name}.log"));
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    Ok((Stdio::from(f.try_clone()?), Stdio::from(f)))
-}
-
-/// Debian 12's OpenBLAS 0.3.21 does not recognise some newer CPUs and falls back to its
-/// slowest kernel; on AVX-512 machines `SkylakeX` is correct and about 3x faster. An explicit
-/// setting in the environment is always kept.
-pub fn openblas_coretype() -> Option<&'static str> {
-    if std::env::var_os("OPENBLAS_CORETYPE").is_some() {
-        return None;
-    }
-    let cpu = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    cpu.lines()
-        .find(|l| l.starts_with("flags"))
-        .filter(|l| l.split_whitespace().any(|f| f == "avx512f"))
-        .map(|_| "SkylakeX")
-}
-
-pub(crate) fn spawn(run: &Run, exe: &Path, name: &str, args: &[String]) -> Result<Child> {
-    let (out, err) = log_file(run, name)?;
-    let mut cmd = Command::new(exe);
-    if let Some(core) = openblas_coretype() {
-        cmd.env("OPENBLAS_CORETYPE", core);
-    }
-    cmd.args(args)
-        .env("OPENBLAS_NUM_THREADS", "1")
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err)
-        .spawn()
-        .with_context(|| format!("spawning {}", exe.display()))
-}
-
 fn learner_args(run: &Run, run_id: &str, epoch: u64, resume: bool) -> Vec<String> {
     let mut v = vec![
         "--run-id".into(),
@@ -101,23 +62,9 @@ fn learner_args(run: &Run, run_id: &str, epoch: u64, resume: bool) -> Vec<String
     v
 }
 
-/// `RUN_DIR/processes.json`: the pids of the run's processes now (for users and tests).
-fn write_pids(run: &Run, learner: &Child, actors: &[ActorProc]) -> Result<()> {
-    let v = json!({
-        "launcher": std::process::id(),
-        "learner": learner.id(),
-        "actors": actors.iter().map(|a| a.child.id()).collect::<Vec<_>>(),
-    });
-    let tmp = run.dir.join("processes.json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
-    std::fs::rename(&tmp, run.dir.join("processes.json"))?;
-    Ok(())
-}
-
 /// The learner host's Zenoh bridge: listens on the hosts file's endpoint with its
 /// certificate files (or `--insecure`), and lets only the listed actor hosts publish.
-fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
-    let exe = std::env::current_exe().context("locating the bodyguard executable")?;
+fn bridge_args(run: &Run, run_id: &str, h: &super::Hosts) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "bridge".into(),
         "--run".into(),
@@ -138,7 +85,7 @@ fn spawn_bridge(run: &Run, run_id: &str, h: &super::Hosts) -> Result<Child> {
         args.push("--remote".into());
         args.push(format!("{name}:{first}:{n}"));
     }
-    spawn(run, &exe, "bridge", &args)
+    args
 }
 
 /// The message of a log line (without the time and level `tracing` writes before it).
@@ -149,19 +96,16 @@ fn log_message(line: &str) -> String {
     }
 }
 
-pub(crate) fn describe(st: &std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match st.signal() {
-        Some(sig) => format!("killed by signal {sig}"),
-        None => st.to_string(),
-    }
-}
-
-struct ActorProc {
-    child: Child,
-    scenarios: Vec<usize>,
-    generation: u32,
-    restarts: u32,
+/// What each of the learner host's workers is.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Role {
+    Learner,
+    Bridge,
+    /// Actor `id`, stepping `scenarios` (which `bodyguard swap` changes while it runs).
+    Actor {
+        id: usize,
+        scenarios: Vec<usize>,
+    },
 }
 
 /// Scenarios of actor `i` of `n`: round-robin, so every scenario has an actor and, with fewer
@@ -182,107 +126,70 @@ fn from_mask(mask: u32) -> Vec<usize> {
     (0..REGISTRY.len()).filter(|&i| mask & (1 << i) != 0).collect()
 }
 
-pub(crate) fn spawn_actor(
-    run: &Run,
-    exe: &Path,
+/// The command line of actor `id` (generation `generation`) of run `run_id`.
+pub(crate) fn actor_args(
+    config: &Path,
     run_id: &str,
     id: usize,
     scenarios: &[usize],
     generation: u32,
-) -> Result<Child> {
-    let args = vec![
+) -> Vec<String> {
+    vec![
         "--run-id".into(),
         run_id.into(),
         "--config".into(),
-        run.dir.join("config.toml").display().to_string(),
+        config.display().to_string(),
         "--actor-id".into(),
         id.to_string(),
         "--scenarios".into(),
         names(scenarios),
         "--generation".into(),
         generation.to_string(),
-    ];
-    spawn(run, exe, &format!("actor-{id}"), &args)
-}
-
-pub(crate) fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill(2) on a pid we spawned and have not reaped.
-    unsafe {
-        libc::kill(child.id() as i32, sig);
-    }
-}
-
-/// Wait up to `t` for `child` to exit; SIGKILL it after that.
-pub(crate) fn reap(child: &mut Child, t: Duration) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < t {
-        if let Ok(Some(_)) = child.try_wait() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    false
+    ]
 }
 
 /// Learner crashes survived per run before the launcher gives up.
 const MAX_LEARNER_RESTARTS: u32 = 5;
 
-/// Whether to restart a learner that exited (`signal`: the signal that killed it, if one did)
-/// after `restarts` restarts so far. An exit it chose (an error it reported: a bad
-/// checkpoint, diverged training) ends the run; a crash (a signal) restarts it from its
-/// newest checkpoint, at most [`MAX_LEARNER_RESTARTS`] times.
-fn restart_learner(signal: Option<i32>, restarts: u32) -> bool {
-    signal.is_some() && restarts < MAX_LEARNER_RESTARTS
+/// The learner's policy: an exit it chose (an error it reported: a bad checkpoint, diverged
+/// training) ends the run; a crash (a signal) restarts it from its newest checkpoint, at most
+/// [`MAX_LEARNER_RESTARTS`] times. Actors and the bridge are always restarted.
+const LEARNER_RESTART: Restart = Restart::OnSignal { max: MAX_LEARNER_RESTARTS };
+
+/// One launch of a run on this host: its supervisor and workers, and what the launcher has
+/// counted so far. The launcher's own iceoryx2 ports stay with [`launch`], which drops them
+/// in order.
+struct Launch<'r> {
+    run: &'r Run,
+    run_id: String,
+    config: PathBuf,
+    sup: Supervisor<Role>,
+    /// The learner's worker index.
+    learner: usize,
+    /// The learner's incarnation (continued from the checkpoint on resume).
+    epoch: u64,
+    counters: Counters,
+    recent: Vec<Recent>,
+    dead_cleaned: usize,
+    /// The stats of bridges that died (and were restarted), oldest first: one entry per
+    /// restart, null where the dead bridge had written none.
+    bridge_earlier: Vec<serde_json::Value>,
 }
 
-/// Run the learner and actors until the budget is spent or Ctrl-C. Returns whether it was
-/// interrupted.
-pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
-    let cfg = &run.cfg;
-    let budget = cfg.budget;
-    wire::quiet_logs();
-    let cleaned = wire::clean_dead_nodes();
-    if cleaned > 0 && !quiet {
-        tracing::info!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
-    }
-    let run_id = match &run.hosts {
-        Some(h) => h.run_id.clone(),
-        None => new_run_id(&run.dir),
-    };
-    std::fs::write(run.dir.join("run_id"), &run_id)?;
-    // With --hosts, this host runs actors 0..local_actors; the others run on their hosts.
-    let local_actors = run.hosts.as_ref().map(|h| h.local_actors).unwrap_or(cfg.actors);
-    // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
-    // budget and the learner's incarnation count.
-    let (wall_before, mut epoch) = if run.resume {
-        let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
-        (meta.wall_s, meta.epoch + 1)
-    } else {
-        (0.0, 0)
-    };
-    let sizing = wire::Sizing { actors: cfg.actors };
-    let node = wire::run_node(&run_id, "launcher").map_err(anyhow::Error::msg)?;
-    let ep = wire::episodes(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let episodes = ep.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let stp = wire::status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let status = stp.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let ctl = wire::control(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let control = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-
-    let learner_exe = sibling("learner")?;
-    let actor_exe = sibling("actor")?;
-    let mut learner =
-        spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, run.resume))?;
-    let mut learner_restarts = 0u32;
-    let mut dead_cleaned = 0usize;
-    // The stats of bridges that died (and were restarted), oldest first: one entry per
-    // restart, null where the dead bridge had written none.
-    let mut bridge_earlier: Vec<serde_json::Value> = Vec::new();
-    let mut bridge = match &run.hosts {
-        Some(h) => {
-            let b = spawn_bridge(run, &run_id, h)?;
+impl<'r> Launch<'r> {
+    /// Start the learner, the bridge (with `--hosts`) and this host's actors.
+    fn start(run: &'r Run, run_id: String, scenarios: &[usize], epoch: u64) -> Result<Self> {
+        let cfg = &run.cfg;
+        let learner_exe = sibling("learner")?;
+        let actor_exe = sibling("actor")?;
+        let config = run.dir.join("config.toml");
+        let mut sup = Supervisor::new(run.dir.join("logs"))?;
+        let args = learner_args(run, &run_id, epoch, run.resume);
+        let learner = sup.start(Role::Learner, "learner", &learner_exe, &args, LEARNER_RESTART)?;
+        if let Some(h) = &run.hosts {
+            let exe = std::env::current_exe().context("locating the bodyguard executable")?;
+            let args = bridge_args(run, &run_id, h);
+            sup.start(Role::Bridge, "bridge", &exe, &args, Restart::Always)?;
             for (name, first, n) in h.remote_ids() {
                 let port = h.listen.rsplit(':').next().unwrap_or("7447");
                 let (proto, files) = if h.insecure {
@@ -295,32 +202,237 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
                      {proto}/<this host>:{port} {files} --first-id {first} --count {n}` there"
                 );
             }
-            Some(b)
         }
-        None => None,
-    };
-    let mut actors: Vec<ActorProc> = Vec::new();
-    for i in 0..local_actors {
-        let sc = assign(scenarios, i, cfg.actors);
-        actors.push(ActorProc {
-            child: spawn_actor(run, &actor_exe, &run_id, i, &sc, 0)?,
-            scenarios: sc,
-            generation: 0,
-            restarts: 0,
-        });
+        // With --hosts, this host runs actors 0..local_actors; the others run on their hosts.
+        let local_actors = run.hosts.as_ref().map(|h| h.local_actors).unwrap_or(cfg.actors);
+        for id in 0..local_actors {
+            let sc = assign(scenarios, id, cfg.actors);
+            let args = actor_args(&config, &run_id, id, &sc, 0);
+            let role = Role::Actor { id, scenarios: sc };
+            sup.start(role, &format!("actor-{id}"), &actor_exe, &args, Restart::Always)?;
+        }
+        let l = Launch {
+            run,
+            run_id,
+            config,
+            sup,
+            learner,
+            epoch,
+            counters: Counters::default(),
+            recent: vec![Recent::default(); REGISTRY.len()],
+            dead_cleaned: 0,
+            bridge_earlier: Vec::new(),
+        };
+        l.write_pids()?;
+        Ok(l)
     }
 
-    write_pids(run, &learner, &actors)?;
+    /// `RUN_DIR/processes.json`: the pids of the run's processes now (for users and tests).
+    fn write_pids(&self) -> Result<()> {
+        let pid = |pick: &dyn Fn(&Role) -> bool| {
+            let ws = self.sup.workers().iter().filter(|w| pick(&w.kind));
+            ws.map(|w| w.pid()).collect::<Vec<_>>()
+        };
+        let v = json!({
+            "launcher": std::process::id(),
+            "learner": pid(&|k| matches!(k, Role::Learner)).first(),
+            "actors": pid(&|k| matches!(k, Role::Actor { .. })),
+        });
+        let tmp = self.run.dir.join("processes.json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
+        std::fs::rename(&tmp, self.run.dir.join("processes.json"))?;
+        Ok(())
+    }
 
+    /// React to every worker that exited since the last look: restart it the way its role
+    /// needs, or (a learner that reported an error, or crashed too often) return why the run
+    /// must end.
+    fn handle_exits(&mut self, status: &Status) -> Result<Option<String>> {
+        let exits = self.sup.poll();
+        for ex in &exits {
+            match self.sup.worker(ex.index).kind.clone() {
+                Role::Learner if !ex.restart => {
+                    let log = self.run.dir.join("logs/learner.log");
+                    let said = std::fs::read_to_string(&log)
+                        .ok()
+                        .and_then(|t| {
+                            t.lines().rev().find(|l| l.contains("error")).map(log_message)
+                        })
+                        .unwrap_or_default();
+                    return Ok(Some(format!(
+                        "the learner exited ({}): {said}; see {}",
+                        describe(&ex.status),
+                        log.display()
+                    )));
+                }
+                Role::Learner => {
+                    self.dead_cleaned += wire::clean_dead_nodes();
+                    self.epoch += 1;
+                    let resume = bodyguard_learner::checkpoint::load_meta(&self.run.dir).is_ok();
+                    tracing::warn!(
+                        "the learner {}; restarting it {}",
+                        describe(&ex.status),
+                        if resume {
+                            "from its newest checkpoint"
+                        } else {
+                            "afresh (no checkpoint yet)"
+                        }
+                    );
+                    let (run, run_id, epoch) = (self.run, &self.run_id, self.epoch);
+                    self.sup.respawn(ex.index, |_| learner_args(run, run_id, epoch, resume))?;
+                }
+                Role::Bridge => {
+                    let Some(h) = &self.run.hosts else { continue };
+                    tracing::warn!("the bridge {}; restarting it", describe(&ex.status));
+                    self.dead_cleaned += wire::clean_dead_nodes();
+                    // The new bridge counts from zero: what the dead one counted (refused
+                    // peers among it) is kept for summary.json. Moved aside, so a successor
+                    // that dies before its first write is not mistaken for it (its slot then
+                    // holds null).
+                    let stats = self.run.dir.join("bridge.json");
+                    self.bridge_earlier.push(read_json(&stats).unwrap_or(serde_json::Value::Null));
+                    let _ = std::fs::remove_file(&stats);
+                    let (run, run_id) = (self.run, &self.run_id);
+                    self.sup.respawn(ex.index, |_| bridge_args(run, run_id, h))?;
+                }
+                Role::Actor { id, scenarios } => {
+                    // Whatever the dead actor reported is still queued in its publisher's
+                    // segment: take it before cleaning up after its node removes that.
+                    status.drain(&mut self.counters, None);
+                    self.dead_cleaned += wire::clean_dead_nodes();
+                    tracing::warn!(
+                        "actor {id} {}; restarting it on {}",
+                        describe(&ex.status),
+                        names(&scenarios)
+                    );
+                    let (config, run_id) = (&self.config, &self.run_id);
+                    self.sup.respawn(ex.index, |w| {
+                        actor_args(config, run_id, id, &scenarios, w.generation)
+                    })?;
+                }
+            }
+        }
+        if !exits.is_empty() {
+            self.write_pids()?;
+        }
+        Ok(None)
+    }
+
+    /// The progress line: env steps and updates with their rates since the last line, dropped
+    /// batches, recent RT of every trained scenario.
+    fn progress(&self, wall: f64, scenarios: &[usize], rate: (f64, f64)) -> String {
+        let shown: Vec<String> = scenarios
+            .iter()
+            .map(|&i| format!("{} {:.4}", REGISTRY[i].name, self.recent[i].avg_rt))
+            .collect();
+        let l = &self.counters.learner;
+        format!(
+            "[{wall:5.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  dropped {}  RT: {}",
+            l.env_steps,
+            rate.0,
+            l.updates,
+            rate.1,
+            self.counters.actor_totals().1,
+            shown.join(", ")
+        )
+    }
+
+    /// What `summary.json` adds to the processes' counters about the launch itself.
+    fn launch_json(&self, running: bool, training_wall_s: f64) -> serde_json::Value {
+        json!({
+            "running": running,
+            "learner_restarts": self.sup.worker(self.learner).restarts,
+            "learner_epoch": self.epoch,
+            "dead_nodes_cleaned": self.dead_cleaned,
+            "resumed": self.run.resume,
+            "training_wall_s": training_wall_s,
+        })
+    }
+
+    /// Stop the actors first (so every batch they sent can still be received), then the
+    /// learner, which writes the final checkpoint, then the bridge. Whether the learner
+    /// stopped in time.
+    fn stop(&mut self, control: &Publisher<ControlMsg>, status: &Status) -> bool {
+        let _ = control.send_copy(ControlMsg::new(wire::ALL_ACTORS, Control::Stop));
+        let is_actor = |k: &Role| matches!(k, Role::Actor { .. });
+        // One deadline for all of them (they stop in parallel): 2 s.
+        let killed = self.sup.reap(is_actor, Duration::from_secs(2));
+        if killed > 0 {
+            tracing::warn!("{killed} actor(s) did not stop in time and were killed");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        // The learner runs the updates still owed (at most 2 s) and writes the final
+        // checkpoint.
+        let is_learner = |k: &Role| *k == Role::Learner;
+        self.sup.signal(is_learner, libc::SIGTERM);
+        let learner_clean = self.sup.reap(is_learner, Duration::from_secs(4)) == 0;
+        let deadline = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < deadline {
+            status.drain(&mut self.counters, None);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if self.run.hosts.is_some() {
+            // STOP went out through the bridge (control blocks until delivered); then it goes.
+            std::thread::sleep(Duration::from_millis(300));
+            self.sup.signal(|k| *k == Role::Bridge, libc::SIGTERM);
+            self.sup.reap(|k| *k == Role::Bridge, Duration::from_secs(2));
+        }
+        learner_clean
+    }
+
+    /// The bridge's stats (`bridge.json`) with the earlier incarnations' beside them.
+    fn bridge_json(&self) -> Option<serde_json::Value> {
+        let mut stats = read_json(&self.run.dir.join("bridge.json"));
+        if let Some(serde_json::Value::Object(b)) = stats.as_mut() {
+            b.insert("restarts".into(), json!(self.bridge_earlier.len()));
+            b.insert("earlier_incarnations".into(), json!(self.bridge_earlier));
+        }
+        stats
+    }
+}
+
+/// Run the learner and actors until the budget is spent or Ctrl-C. Returns whether it was
+/// interrupted.
+pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
+    let cfg = &run.cfg;
+    wire::quiet_logs();
+    let cleaned = wire::clean_dead_nodes();
+    if cleaned > 0 && !quiet {
+        tracing::info!("cleaned up after {cleaned} dead iceoryx2 node(s) of earlier runs");
+    }
+    let run_id = match &run.hosts {
+        Some(h) => h.run_id.clone(),
+        None => new_run_id(&run.dir),
+    };
+    std::fs::write(run.dir.join("run_id"), &run_id)?;
+    // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
+    // budget and the learner's incarnation count.
+    let (wall_before, epoch) = if run.resume {
+        let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
+        (meta.wall_s, meta.epoch + 1)
+    } else {
+        (0.0, 0)
+    };
+    let sizing = wire::Sizing { actors: cfg.actors };
+    let node = wire::run_node(&run_id, "launcher").map_err(anyhow::Error::msg)?;
+    let ep = wire::episodes(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let episodes = ep.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ast = wire::actor_status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let lst = wire::learner_status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let status = Status {
+        actors: ast.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        learner: lst.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?,
+    };
+    let ctl = wire::control(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
+    let control = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+
+    let mut l = Launch::start(run, run_id.clone(), scenarios, epoch)?;
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
-    let mut recent = vec![Recent::default(); REGISTRY.len()];
     // Training wall time when the loop last looked (the final metrics row's time).
     let mut end_wall = wall_before;
-    let mut counters = Counters::default();
     let start = Instant::now();
     let mut last_report = Instant::now();
-    let mut last_steps = 0u64;
-    let mut last_updates = 0u64;
+    let (mut last_steps, mut last_updates) = (0u64, 0u64);
     let mut interrupted = false;
     let mut failure: Option<String> = None;
     loop {
@@ -330,109 +442,36 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
         while let Ok(Some(e)) = episodes.receive() {
             let e = *e.payload();
-            recent[e.scenario as usize % REGISTRY.len()].push((&e).into());
+            l.recent[e.scenario as usize % REGISTRY.len()].push((&e).into());
         }
-        drain_status(&status, &mut counters, &mut actors);
-        if let Ok(Some(st)) = learner.try_wait() {
-            use std::os::unix::process::ExitStatusExt;
-            let log = run.dir.join("logs/learner.log");
-            if !restart_learner(st.signal(), learner_restarts) {
-                let said = std::fs::read_to_string(&log)
-                    .ok()
-                    .and_then(|t| t.lines().rev().find(|l| l.contains("error")).map(log_message))
-                    .unwrap_or_default();
-                failure = Some(format!(
-                    "the learner exited ({}): {said}; see {}",
-                    describe(&st),
-                    log.display()
-                ));
-                break;
-            }
-            dead_cleaned += wire::clean_dead_nodes();
-            epoch += 1;
-            learner_restarts += 1;
-            let resume = bodyguard_learner::checkpoint::load_meta(&run.dir).is_ok();
-            tracing::warn!(
-                "the learner {}; restarting it {}",
-                describe(&st),
-                if resume { "from its newest checkpoint" } else { "afresh (no checkpoint yet)" }
-            );
-            learner =
-                spawn(run, &learner_exe, "learner", &learner_args(run, &run_id, epoch, resume))?;
-            write_pids(run, &learner, &actors)?;
-        }
-        if let (Some(b), Some(h)) = (bridge.as_mut(), &run.hosts) {
-            if let Ok(Some(st)) = b.try_wait() {
-                tracing::warn!("the bridge {}; restarting it", describe(&st));
-                dead_cleaned += wire::clean_dead_nodes();
-                // The new bridge counts from zero: what the dead one counted (refused peers
-                // among it) is kept for summary.json.
-                // Moved aside, so a successor that dies before its first write is not
-                // mistaken for it (its slot then holds null).
-                let stats = run.dir.join("bridge.json");
-                bridge_earlier.push(read_json(&stats).unwrap_or(serde_json::Value::Null));
-                let _ = std::fs::remove_file(&stats);
-                *b = spawn_bridge(run, &run_id, h)?;
-            }
-        }
-        let mut respawned = false;
-        for (i, a) in actors.iter_mut().enumerate() {
-            if let Ok(Some(st)) = a.child.try_wait() {
-                // Whatever the dead actor reported is still queued in its publisher's
-                // segment: take it before cleaning up after its node removes that.
-                drain_status(&status, &mut counters, &mut []);
-                dead_cleaned += wire::clean_dead_nodes();
-                a.generation += 1;
-                a.restarts += 1;
-                tracing::warn!(
-                    "actor {i} {}; restarting it on {}",
-                    describe(&st),
-                    names(&a.scenarios)
-                );
-                a.child = spawn_actor(run, &actor_exe, &run_id, i, &a.scenarios, a.generation)?;
-                respawned = true;
-            }
-        }
-        if respawned {
-            write_pids(run, &learner, &actors)?;
+        status.drain(&mut l.counters, Some(&mut l.sup));
+        if let Some(f) = l.handle_exits(&status)? {
+            failure = Some(f);
+            break;
         }
         let wall = wall_before + start.elapsed().as_secs_f64();
         end_wall = wall;
-        let done = match budget {
+        let done = match cfg.budget {
             Budget::Seconds(s) => wall >= s,
-            Budget::EnvSteps(n) => counters.learner.env_steps >= n,
+            Budget::EnvSteps(n) => l.counters.learner.env_steps >= n,
         };
         if last_report.elapsed() >= Duration::from_secs(2) || done {
             let dt = last_report.elapsed().as_secs_f64();
             // A live summary (what the processes reported so far), so a running run can be
             // inspected; the final one below replaces it.
-            let live = json!({
-                "running": true,
-                "learner_restarts": learner_restarts,
-                "learner_epoch": epoch,
-                "dead_nodes_cleaned": dead_cleaned,
-                "resumed": run.resume,
-                "training_wall_s": wall,
-            });
-            write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), live)?;
-            metrics_row(&mut metrics, wall, &counters, &recent)?;
+            let live = l.launch_json(true, wall);
+            let elapsed = start.elapsed().as_secs_f64();
+            write_summary(run, &run_id, &l.counters, &l.sup, elapsed, live)?;
+            metrics_row(&mut metrics, wall, &l.counters, &l.recent)?;
+            let (steps, updates) = (l.counters.learner.env_steps, l.counters.learner.updates);
             if !quiet {
-                let shown: Vec<String> = scenarios
-                    .iter()
-                    .map(|&i| format!("{} {:.4}", REGISTRY[i].name, recent[i].avg_rt))
-                    .collect();
-                eprintln!(
-                    "[{wall:5.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  dropped {}  RT: {}",
-                    counters.learner.env_steps,
-                    (counters.learner.env_steps.saturating_sub(last_steps)) as f64 / dt,
-                    counters.learner.version,
-                    (counters.learner.version.saturating_sub(last_updates)) as f64 / dt,
-                    counters.actor_totals().1,
-                    shown.join(", ")
+                let rate = (
+                    steps.saturating_sub(last_steps) as f64 / dt,
+                    updates.saturating_sub(last_updates) as f64 / dt,
                 );
+                eprintln!("{}", l.progress(wall, scenarios, rate));
             }
-            last_steps = counters.learner.env_steps;
-            last_updates = counters.learner.version;
+            (last_steps, last_updates) = (steps, updates);
             last_report = Instant::now();
         }
         if done {
@@ -440,36 +479,12 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
     }
 
-    // Stop the actors first (so every batch they sent can still be received), then the
-    // learner, which writes the final checkpoint.
-    let _ = control.send_copy(ControlMsg::new(wire::ALL_ACTORS, Control::Stop));
     let stop = Instant::now();
-    for a in actors.iter_mut() {
-        // One deadline for all of them (they stop in parallel): 2 s.
-        let left = Duration::from_secs(2).saturating_sub(stop.elapsed());
-        if !reap(&mut a.child, left.max(Duration::from_millis(50))) {
-            tracing::warn!("an actor did not stop in time and was killed");
-        }
-    }
-    std::thread::sleep(Duration::from_millis(100));
-    signal(&learner, libc::SIGTERM);
-    // The learner runs the updates still owed (at most 2 s) and writes the final checkpoint.
-    let learner_clean = reap(&mut learner, Duration::from_secs(4));
-    let deadline = Instant::now() + Duration::from_millis(500);
-    while Instant::now() < deadline {
-        drain_status(&status, &mut counters, &mut []);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    if let Some(mut b) = bridge.take() {
-        // STOP went out through the bridge (control blocks until delivered); then it goes.
-        std::thread::sleep(Duration::from_millis(300));
-        signal(&b, libc::SIGTERM);
-        reap(&mut b, Duration::from_secs(2));
-    }
+    let learner_clean = l.stop(&control, &status);
     drop((episodes, status, control));
-    drop((ep, stp, ctl));
+    drop((ep, ast, lst, ctl));
     drop(node);
-    dead_cleaned += wire::clean_dead_nodes();
+    l.dead_cleaned += wire::clean_dead_nodes();
     let (nodes_left, services_left) = wire::leftovers(&run_id);
     if !nodes_left.is_empty() || !services_left.is_empty() {
         tracing::warn!(
@@ -478,27 +493,18 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             services_left.len()
         );
     }
-    let mut bridge_stats = read_json(&run.dir.join("bridge.json"));
-    if let Some(serde_json::Value::Object(b)) = bridge_stats.as_mut() {
-        b.insert("restarts".into(), json!(bridge_earlier.len()));
-        b.insert("earlier_incarnations".into(), json!(bridge_earlier));
+    let mut extra = l.launch_json(false, wall_before + start.elapsed().as_secs_f64());
+    if let serde_json::Value::Object(o) = &mut extra {
+        o.insert("bridge".into(), json!(l.bridge_json()));
+        o.insert("stop_s".into(), json!(stop.elapsed().as_secs_f64()));
+        let leftovers = json!({ "nodes": nodes_left, "services": services_left });
+        o.insert("iceoryx2_leftovers".into(), leftovers);
     }
-    let extra = json!({
-        "running": false,
-        "bridge": bridge_stats,
-        "learner_restarts": learner_restarts,
-        "learner_epoch": epoch,
-        "dead_nodes_cleaned": dead_cleaned,
-        "resumed": run.resume,
-        "training_wall_s": wall_before + start.elapsed().as_secs_f64(),
-        "stop_s": stop.elapsed().as_secs_f64(),
-        "iceoryx2_leftovers": { "nodes": nodes_left, "services": services_left },
-    });
-    write_summary(run, &run_id, &counters, &actors, start.elapsed().as_secs_f64(), extra)?;
+    write_summary(run, &run_id, &l.counters, &l.sup, start.elapsed().as_secs_f64(), extra)?;
     // The learner's last message (sent after the stop, with its final counters and the
     // diagnostics of its last updates) as the final metrics row: the loop's rows are 2 s
     // apart and its last one may predate the end of a short run.
-    metrics_row(&mut metrics, end_wall, &counters, &recent)?;
+    metrics_row(&mut metrics, end_wall, &l.counters, &l.recent)?;
     if let Some(f) = failure {
         bail!(f);
     }
@@ -515,25 +521,36 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     Ok(interrupted)
 }
 
-/// Take every queued status message into `counters`, and each actor's current scenarios
-/// into `actors` (when given).
-fn drain_status(
-    status: &iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, StatusMsg, ()>,
-    counters: &mut Counters,
-    actors: &mut [ActorProc],
-) {
-    while let Ok(Some(s)) = status.receive() {
-        let s = *s.payload();
-        counters.absorb(s);
-        if s.role != wire::ROLE_ACTOR {
-            continue;
+type Sub<T> = iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>;
+type Publisher<T> = iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, T, ()>;
+
+/// The launcher's two status subscriptions.
+struct Status {
+    actors: Sub<ActorStatus>,
+    learner: Sub<LearnerStatus>,
+}
+
+impl Status {
+    /// Take every queued status message into `counters`, and each actor's current scenarios
+    /// into the supervisor's actor workers (when given).
+    fn drain(&self, counters: &mut Counters, mut sup: Option<&mut Supervisor<Role>>) {
+        while let Ok(Some(s)) = self.learner.receive() {
+            counters.absorb_learner(*s.payload());
         }
-        let a = actors.get_mut(s.id as usize);
-        // Only the running generation's report says what it runs now.
-        if let Some(a) = a.filter(|a| u64::from(a.generation) == s.epoch) {
-            let sc = from_mask(s.scenario);
-            if !sc.is_empty() {
-                a.scenarios = sc;
+        while let Ok(Some(s)) = self.actors.receive() {
+            let s = *s.payload();
+            counters.absorb_actor(s);
+            let Some(sup) = sup.as_deref_mut() else { continue };
+            // Only the running generation's report says what it runs now.
+            let current = sup.workers_mut().iter_mut().find(|w| {
+                matches!(w.kind, Role::Actor { id, .. } if id == s.id as usize)
+                    && u64::from(w.generation) == s.generation
+            });
+            if let Some(Role::Actor { scenarios, .. }) = current.map(|w| &mut w.kind) {
+                let sc = from_mask(s.scenarios);
+                if !sc.is_empty() {
+                    *scenarios = sc;
+                }
             }
         }
     }
@@ -549,7 +566,7 @@ fn metrics_row(
     metrics.row(&super::metrics::Row {
         wall_s: wall,
         env_steps: counters.learner.env_steps,
-        updates: counters.learner.version,
+        updates: counters.learner.updates,
         replay_len: counters.learner.replay_len,
         dropped: counters.actor_totals().1,
         diag: &counters.learner.diag,
@@ -561,7 +578,7 @@ fn write_summary(
     run: &Run,
     run_id: &str,
     counters: &Counters,
-    procs: &[ActorProc],
+    sup: &Supervisor<Role>,
     wall: f64,
     extra: serde_json::Value,
 ) -> Result<()> {
@@ -574,14 +591,14 @@ fn write_summary(
             let s = &r.last;
             let earlier: Vec<serde_json::Value> = counters
                 .generations(id)
-                .filter(|(g, _)| *g < s.epoch)
+                .filter(|(g, _)| *g < s.generation)
                 .map(|(g, r)| {
                     json!({
                         "generation": g,
-                        "batches_sent": r.last.batches,
-                        "batches_dropped": r.last.dropped,
+                        "batches_sent": r.last.batches_sent,
+                        "batches_dropped": r.last.batches_dropped,
                         "env_steps": r.last.env_steps,
-                        "episodes": r.last.replay_len,
+                        "episodes": r.last.episodes,
                         "reports": r.reports,
                         "last_report_uptime_s": r.last.uptime_s,
                         "final": r.last.final_msg == 1,
@@ -590,17 +607,17 @@ fn write_summary(
                 .collect();
             json!({
                 "id": id,
-                "scenarios": from_mask(s.scenario).iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>(),
-                "batches_sent": s.batches,
-                "batches_dropped": s.dropped,
+                "scenarios": from_mask(s.scenarios).iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>(),
+                "batches_sent": s.batches_sent,
+                "batches_dropped": s.batches_dropped,
                 "env_steps": s.env_steps,
-                "weights_version": s.version,
-                "weights_rejected": s.rejected,
-                "episodes": s.replay_len,
+                "weights_version": s.weights_version,
+                "weights_rejected": s.weights_rejected,
+                "episodes": s.episodes,
                 "final": s.final_msg == 1,
-                "generation": s.epoch,
+                "generation": s.generation,
                 "reports": r.reports,
-                "restarts": procs.get(id as usize).map(|p| p.restarts).unwrap_or(0),
+                "restarts": actor_restarts(sup, id as usize),
                 "earlier_generations": counters.earlier(id).map(|e| json!({
                     "generations": earlier,
                     "batches_sent": e.batches,
@@ -625,10 +642,10 @@ fn write_summary(
         "wall_s": wall,
         "learner": {
             "batches_received": l.batches,
-            "batches_lost_in_transit": l.dropped,
+            "batches_lost_in_transit": l.lost,
             "batches_rejected": l.rejected,
             "env_steps_received": l.env_steps,
-            "updates": l.version,
+            "updates": l.updates,
             "updates_skipped": l.skipped,
             "update_busy_s": l.busy_s,
             "replay_len": l.replay_len,
@@ -655,6 +672,12 @@ fn write_summary(
     Ok(())
 }
 
+/// How often actor `id` was restarted (0 for one on another host).
+fn actor_restarts(sup: &Supervisor<Role>, id: usize) -> u32 {
+    let w = sup.workers().iter().find(|w| matches!(w.kind, Role::Actor { id: i, .. } if i == id));
+    w.map(|w| w.restarts).unwrap_or(0)
+}
+
 /// `bodyguard swap`: tell actor `actor` of the run in `run_dir` to switch scenario.
 pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     let id = scenario_id(scenario)?;
@@ -671,8 +694,8 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
         .map_err(anyhow::Error::msg)?;
     let p = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let sizing = wire::Sizing { actors: cfg.actors };
-    let stp = wire::status(&node, run_id.trim(), sizing).map_err(anyhow::Error::msg)?;
-    let status = stp.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ast = wire::actor_status(&node, run_id.trim(), sizing).map_err(anyhow::Error::msg)?;
+    let status = ast.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let n = p
         .send_copy(ControlMsg::new(actor, Control::Swap(id as u32)))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -687,7 +710,7 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
         }
         while let Ok(Some(s)) = status.receive() {
             let s = *s.payload();
-            if s.role == wire::ROLE_ACTOR && s.id == actor && s.scenario == 1 << id {
+            if s.id == actor && s.scenarios == 1 << id {
                 println!("actor {actor} of {} now runs {scenario}", run_id.trim());
                 return Ok(());
             }
@@ -703,14 +726,21 @@ fn read_json(path: &Path) -> Option<serde_json::Value> {
 
 #[cfg(test)]
 mod tests {
-    use super::{log_message, restart_learner, MAX_LEARNER_RESTARTS};
+    use super::{log_message, LEARNER_RESTART, MAX_LEARNER_RESTARTS};
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::ExitStatus;
 
     #[test]
     fn a_crashed_learner_is_restarted_a_few_times_an_erring_one_never() {
-        assert!(restart_learner(Some(9), 0), "SIGKILL: restart from the checkpoint");
-        assert!(restart_learner(Some(11), MAX_LEARNER_RESTARTS - 1));
-        assert!(!restart_learner(Some(9), MAX_LEARNER_RESTARTS), "a crash loop ends the run");
-        assert!(!restart_learner(None, 0), "an error it reported ends the run");
+        let (sigkill, sigsegv) = (ExitStatus::from_raw(9), ExitStatus::from_raw(11));
+        let erred = ExitStatus::from_raw(1 << 8);
+        assert!(LEARNER_RESTART.wants(&sigkill, 0), "SIGKILL: restart from the checkpoint");
+        assert!(LEARNER_RESTART.wants(&sigsegv, MAX_LEARNER_RESTARTS - 1));
+        assert!(
+            !LEARNER_RESTART.wants(&sigkill, MAX_LEARNER_RESTARTS),
+            "a crash loop ends the run"
+        );
+        assert!(!LEARNER_RESTART.wants(&erred, 0), "an error it reported ends the run");
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod launcher;
 pub mod metrics;
 pub mod remote;
 pub mod serial;
+pub mod supervisor;
 
 /// The resolved inputs of one run.
 pub struct Run {

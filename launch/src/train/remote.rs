@@ -3,16 +3,22 @@
 //! scenarios the learner host would have given them), restarts any that die, and stops when
 //! the learner host says STOP (all actors exit) or on Ctrl-C / SIGTERM.
 
-use super::launcher::{assign, describe, reap, sibling, signal, spawn, spawn_actor};
-use super::Run;
+use super::launcher::{actor_args, assign, sibling};
+use super::supervisor::{describe, Restart, Supervisor};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::parse_scenarios;
 use bodyguard_shared::ipc as wire;
 use bodyguard_shared::TrainConfig;
 use serde_json::json;
 use std::path::PathBuf;
-use std::process::Child;
 use std::time::Duration;
+
+/// What each of an actor host's workers is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Role {
+    Bridge,
+    Actor(usize),
+}
 
 /// `actors` command line.
 #[derive(clap::Args, Debug)]
@@ -104,12 +110,12 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         a.dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("remote-{}", a.run)));
     std::fs::create_dir_all(dir.join("logs"))?;
     std::fs::write(dir.join("config.toml"), &text)?;
-    let run = Run { cfg: cfg.clone(), dir: dir.clone(), resume: false, hosts: None };
     let scenarios = parse_scenarios(&cfg.scenarios)?;
     // This host's own iceoryx2 namespace: only the bridge connects it to the run.
     let local = format!("{}-h{}", a.run, std::process::id());
     let exe = std::env::current_exe()?;
-    let bridge_args = |stats: &PathBuf| -> Vec<String> {
+    let stats = dir.join("bridge.json");
+    let bridge_args = || -> Vec<String> {
         let mut v: Vec<String> = vec![
             "bridge".into(),
             "--run".into(),
@@ -132,27 +138,42 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         }
         v
     };
-    let stats = dir.join("bridge.json");
     let node = wire::run_node(&local, "actors").map_err(anyhow::Error::msg)?;
-    let mut bridge = spawn(&run, &exe, "bridge", &bridge_args(&stats))?;
+    let mut sup = Supervisor::new(dir.join("logs"))?;
+    let bridge = sup.start(Role::Bridge, "bridge", &exe, &bridge_args(), Restart::Always)?;
     let actor_exe = sibling("actor")?;
-    let mut procs: Vec<(usize, Child, u32, bool)> = Vec::new();
-    for i in a.first_id..a.first_id + a.count {
-        let sc = assign(&scenarios, i, cfg.actors);
-        procs.push((i, spawn_actor(&run, &actor_exe, &local, i, &sc, 0)?, 0, true));
+    let config = dir.join("config.toml");
+    let actor = |id: usize, generation: u32| {
+        actor_args(&config, &local, id, &assign(&scenarios, id, cfg.actors), generation)
+    };
+    for id in a.first_id..a.first_id + a.count {
+        // Told to stop by the learner host, an actor exits 0: that one is not restarted.
+        sup.start(
+            Role::Actor(id),
+            &format!("actor-{id}"),
+            &actor_exe,
+            &actor(id, 0),
+            Restart::OnFailure,
+        )?;
     }
-    // How often the bridge died and was restarted (in processes.json beside its pid).
-    let mut bridge_restarts = 0u32;
-    let write_pids = |procs: &[(usize, Child, u32, bool)], bridge: &Child, restarts: u32| {
-        let v = json!({
-            "bridge": bridge.id(),
-            "bridge_restarts": restarts,
-            "actors": procs.iter().map(|p| json!({"id": p.0, "pid": p.1.id(), "generation": p.2})).collect::<Vec<_>>(),
-        });
+    // processes.json: the bridge's pid and how often it died and was restarted, each actor's.
+    let write_pids = |sup: &Supervisor<Role>| {
+        let actors: Vec<serde_json::Value> = sup
+            .workers()
+            .iter()
+            .filter_map(|w| match w.kind {
+                Role::Actor(id) => {
+                    Some(json!({"id": id, "pid": w.pid(), "generation": w.generation}))
+                }
+                Role::Bridge => None,
+            })
+            .collect();
+        let b = sup.worker(bridge);
+        let v = json!({ "bridge": b.pid(), "bridge_restarts": b.restarts, "actors": actors });
         std::fs::write(dir.join("processes.json"), serde_json::to_string_pretty(&v)?)?;
         anyhow::Ok(())
     };
-    write_pids(&procs, &bridge, bridge_restarts)?;
+    write_pids(&sup)?;
     tracing::info!(
         "running actors {}..{} of run {}; logs in {}",
         a.first_id,
@@ -160,54 +181,39 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         a.run,
         dir.display()
     );
+    let is_actor = |k: &Role| matches!(k, Role::Actor(_));
     let mut interrupted = false;
     loop {
         if node.wait(Duration::from_millis(100)).is_err() {
             interrupted = true;
             break;
         }
-        if let Ok(Some(st)) = bridge.try_wait() {
-            tracing::warn!("the bridge {}; restarting it", describe(&st));
+        let exits = sup.poll();
+        for ex in exits.iter().filter(|ex| ex.restart) {
             wire::clean_dead_nodes();
-            bridge = spawn(&run, &exe, "bridge", &bridge_args(&stats))?;
-            bridge_restarts += 1;
-            write_pids(&procs, &bridge, bridge_restarts)?;
-        }
-        let mut changed = false;
-        for (i, child, generation, running) in procs.iter_mut() {
-            if !*running {
-                continue;
-            }
-            if let Ok(Some(st)) = child.try_wait() {
-                if st.success() {
-                    // Told to stop by the learner host.
-                    *running = false;
-                    continue;
+            match sup.worker(ex.index).kind {
+                Role::Bridge => {
+                    tracing::warn!("the bridge {}; restarting it", describe(&ex.status));
+                    sup.respawn(ex.index, |_| bridge_args())?;
                 }
-                wire::clean_dead_nodes();
-                *generation += 1;
-                tracing::warn!("actor {i} {}; restarting it", describe(&st));
-                let sc = assign(&scenarios, *i, cfg.actors);
-                *child = spawn_actor(&run, &actor_exe, &local, *i, &sc, *generation)?;
-                changed = true;
+                Role::Actor(id) => {
+                    tracing::warn!("actor {id} {}; restarting it", describe(&ex.status));
+                    sup.respawn(ex.index, |w| actor(id, w.generation))?;
+                }
             }
         }
-        if changed {
-            write_pids(&procs, &bridge, bridge_restarts)?;
+        if !exits.is_empty() {
+            write_pids(&sup)?;
         }
-        if procs.iter().all(|p| !p.3) {
+        if !sup.workers().iter().any(|w| w.running && is_actor(&w.kind)) {
             tracing::info!("the learner host stopped the run");
             break;
         }
     }
-    for (_, child, _, running) in procs.iter_mut() {
-        if *running {
-            signal(child, libc::SIGTERM);
-            reap(child, Duration::from_secs(3));
-        }
-    }
-    signal(&bridge, libc::SIGTERM);
-    reap(&mut bridge, Duration::from_secs(3));
+    sup.signal(is_actor, libc::SIGTERM);
+    sup.reap(is_actor, Duration::from_secs(3));
+    sup.signal(|k| *k == Role::Bridge, libc::SIGTERM);
+    sup.reap(|k| *k == Role::Bridge, Duration::from_secs(3));
     if interrupted {
         tracing::info!("interrupted: this host's actors and bridge stopped");
     }
