@@ -1,62 +1,80 @@
-//! The experiment report's figures as PNG, drawn on the simulator's indexed canvas (no plotting
-//! dependency): a heat map, grouped bars with confidence intervals, and panels of curves.
+//! The figures of runs, reports and benchmarks as PNG, drawn with `plotters` on an RGB bitmap:
+//! a heat map, grouped bars with confidence intervals, and panels of curves (a run's learning
+//! curves are such panels, read from its `metrics.csv`). Text uses DejaVu Sans, bundled in
+//! `launch/assets/` and drawn through `ab_glyph`, so no system font is looked up. Scene frames
+//! (the simulator's indexed canvases) are tiled here too.
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use bodyguard_actor::render::Canvas;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::FontStyle;
 use std::path::Path;
 
-const BG: u8 = 0;
-const INK: u8 = 1;
-const GRID: u8 = 2;
-/// First of the categorical colours (tab10 order).
-const CAT: u8 = 3;
-const N_CAT: u8 = 8;
-/// First of the sequential ramp (low = light, high = dark red).
-const RAMP: u8 = 32;
-const RAMP_LEN: u8 = 64;
+/// The family name the bundled font is registered under.
+const FONT: &str = "dejavu-sans";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-/// The palette every chart PNG uses (indices 0..=10 fixed colours, then the ramp).
-pub fn palette() -> Vec<u8> {
-    let mut p = vec![0u8; 256 * 3];
-    let fixed: [[u8; 3]; 11] = [
-        [255, 255, 255],
-        [30, 30, 30],
-        [225, 225, 225],
-        [31, 119, 180],
-        [255, 127, 14],
-        [44, 160, 44],
-        [214, 39, 40],
-        [148, 103, 189],
-        [140, 86, 75],
-        [127, 127, 127],
-        [188, 189, 34],
-    ];
-    for (i, c) in fixed.iter().enumerate() {
-        p[i * 3..i * 3 + 3].copy_from_slice(c);
-    }
-    for k in 0..RAMP_LEN {
-        let t = k as f32 / (RAMP_LEN - 1) as f32;
-        let c = [(255.0 - 75.0 * t) as u8, (245.0 - 215.0 * t) as u8, (235.0 - 205.0 * t) as u8];
-        let i = (RAMP + k) as usize;
-        p[i * 3..i * 3 + 3].copy_from_slice(&c);
-    }
-    p
+/// Categorical colours (matplotlib's tab10, in order): methods, series.
+const TAB10: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+const INK: RGBColor = RGBColor(30, 30, 30);
+const GRID: RGBColor = RGBColor(225, 225, 225);
+
+/// Colour of category `k` (methods, series); wraps after ten.
+pub fn category(k: usize) -> RGBColor {
+    TAB10[k % TAB10.len()]
 }
 
-/// Colour of category `k` (methods, series).
-pub fn category(k: usize) -> u8 {
-    CAT + (k as u8 % N_CAT)
+/// The sequential ramp of the heat map: `t = 0` light, `t = 1` dark red.
+pub fn ramp(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    RGBColor((255.0 - 75.0 * t) as u8, (245.0 - 215.0 * t) as u8, (235.0 - 205.0 * t) as u8)
 }
 
-/// Write `c` as an indexed PNG with [`palette`].
-pub fn save(c: &Canvas, out: &Path) -> Result<()> {
-    let f = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), c.w as u32, c.h as u32);
-    enc.set_color(png::ColorType::Indexed);
+fn font(size: u32) -> TextStyle<'static> {
+    static REGISTER: std::sync::Once = std::sync::Once::new();
+    REGISTER.call_once(|| {
+        // The bytes are a font file compiled into the binary; a failure here is a build defect.
+        if plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_err() {
+            panic!("the bundled font launch/assets/DejaVuSans.ttf is not a valid font");
+        }
+    });
+    (FONT, size as f64).into_font().color(&INK)
+}
+
+fn drawing<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("drawing the figure: {e}")
+}
+
+/// Draw with `f` on a white `w x h` RGB canvas and write it to `out` as a PNG.
+fn render(
+    out: &Path,
+    (w, h): (u32, u32),
+    f: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
+) -> Result<()> {
+    let mut buf = vec![255u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        f(&root)?;
+        root.present().map_err(drawing)?;
+    }
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    enc.set_palette(palette());
-    let mut w = enc.write_header()?;
-    w.write_image_data(&c.px)?;
+    enc.write_header()?.write_image_data(&buf)?;
     Ok(())
 }
 
@@ -86,17 +104,29 @@ pub fn tile_frames(out: &Path, rows: &[Vec<Canvas>]) -> Result<()> {
     Ok(())
 }
 
-/// An axis label: fewer decimals for larger values, so labels fit the margin.
-fn tick(v: f64) -> String {
-    match v.abs() {
-        a if a >= 100.0 => format!("{v:.0}"),
-        a if a >= 1.0 => format!("{v:.2}"),
-        _ => format!("{v:.3}"),
-    }
+/// Where a heat map's cells lie: the left and top margins, a cell's size, the canvas size.
+struct HeatLayout {
+    left: i32,
+    top: i32,
+    cell: (i32, i32),
+    size: (u32, u32),
 }
 
-fn text_w(s: &str, scale: i32) -> i32 {
-    s.chars().count() as i32 * 4 * scale
+impl HeatLayout {
+    fn new(rows: &[String], cols: usize) -> Self {
+        // DejaVu Sans at 18 px averages under 11 px a character.
+        let left = rows.iter().map(|r| r.chars().count() as i32 * 11).max().unwrap_or(0) + 30;
+        let (top, cell) = (90, (150, 60));
+        let w = left + cell.0 * cols as i32 + 30;
+        let h = top + cell.1 * rows.len() as i32 + 50;
+        Self { left, top, cell, size: (w as u32, h as u32) }
+    }
+
+    /// The pixel rectangle of cell (`i`, `j`).
+    fn cell(&self, i: usize, j: usize) -> [(i32, i32); 2] {
+        let (x, y) = (self.left + self.cell.0 * j as i32, self.top + self.cell.1 * i as i32);
+        [(x + 1, y + 1), (x + self.cell.0 - 1, y + self.cell.1 - 1)]
+    }
 }
 
 /// A heat map of `values[row][col]` with each cell's number written in it; lower is lighter.
@@ -107,97 +137,144 @@ pub fn heatmap(
     cols: &[String],
     values: &[Vec<f64>],
 ) -> Result<()> {
-    let (cell_w, cell_h) = (150i32, 60i32);
-    let left = rows.iter().map(|r| text_w(r, 2)).max().unwrap_or(0) + 30;
-    let top = 80i32;
-    let w = left + cell_w * cols.len() as i32 + 30;
-    let h = top + cell_h * rows.len() as i32 + 60;
-    let mut c = Canvas::new(w as usize, h as usize);
+    let l = HeatLayout::new(rows, cols.len());
     let finite = values.iter().flatten().filter(|v| v.is_finite());
     let (lo, hi) =
         finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    c.text(20, 12, title, 2, INK);
-    for (j, name) in cols.iter().enumerate() {
-        let x = left + cell_w * j as i32 + (cell_w - text_w(name, 2)) / 2;
-        c.text(x, top - 22, name, 2, INK);
+    fn centred(s: TextStyle<'_>) -> TextStyle<'_> {
+        s.pos(Pos::new(HPos::Center, VPos::Center))
     }
-    c.text(left, top - 46, "EVALUATED ON", 2, INK);
-    for (i, name) in rows.iter().enumerate() {
-        let y = top + cell_h * i as i32;
-        c.text(12, y + cell_h / 2 - 5, name, 2, INK);
-        for (j, &v) in values[i].iter().enumerate().take(cols.len()) {
-            let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.0 };
-            let col = RAMP + (t * (RAMP_LEN - 1) as f64).round() as u8;
-            let x = left + cell_w * j as i32;
-            c.rect(x + 1, y + 1, x + cell_w - 1, y + cell_h - 1, col);
-            let label = format!("{v:.4}");
-            let ink = if t > 0.6 { BG } else { INK };
-            c.text(x + (cell_w - text_w(&label, 3)) / 2, y + cell_h / 2 - 7, &label, 3, ink);
+    render(out, l.size, |root| {
+        root.draw_text(title, &font(20), (20, 14)).map_err(drawing)?;
+        root.draw_text("evaluated on", &font(16), (l.left, l.top - 56)).map_err(drawing)?;
+        for (j, name) in cols.iter().enumerate() {
+            let x = l.left + l.cell.0 * j as i32 + l.cell.0 / 2;
+            root.draw(&Text::new(name.as_str(), (x, l.top - 18), centred(font(16))))
+                .map_err(drawing)?;
         }
+        for (i, name) in rows.iter().enumerate() {
+            let y = l.top + l.cell.1 * i as i32 + l.cell.1 / 2;
+            let style = font(16).pos(Pos::new(HPos::Left, VPos::Center));
+            root.draw(&Text::new(name.as_str(), (12, y), style)).map_err(drawing)?;
+            for (j, &v) in values[i].iter().enumerate().take(cols.len()) {
+                let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.0 };
+                let rect = l.cell(i, j);
+                root.draw(&Rectangle::new(rect, ramp(t).filled())).map_err(drawing)?;
+                let ink = if t > 0.6 { WHITE } else { INK };
+                let centre = ((rect[0].0 + rect[1].0) / 2, (rect[0].1 + rect[1].1) / 2);
+                let label = if v.is_finite() { format!("{v:.4}") } else { "-".into() };
+                root.draw(&Text::new(label, centre, centred(font(22).color(&ink))))
+                    .map_err(drawing)?;
+            }
+        }
+        let foot = "rows: trained on; darker = higher residual threat (worse)";
+        root.draw_text(foot, &font(15), (12, l.size.1 as i32 - 32)).map_err(drawing)?;
+        Ok(())
+    })
+}
+
+/// Env-step counts as axis labels: 0, 500K, 1.5M.
+pub fn fmt_steps(v: f64) -> String {
+    match v.abs() {
+        a if a >= 1e6 => format!("{:.1}M", v / 1e6),
+        a if a >= 1e3 => format!("{:.0}K", v / 1e3),
+        _ => format!("{v:.0}"),
     }
-    c.text(12, h - 30, "ROWS: TRAINED ON. DARKER = HIGHER RESIDUAL THREAT (WORSE)", 2, INK);
-    save(&c, out)
+}
+
+/// The y range of a set of values: from 0 (or below, when values are negative) to 10% above
+/// the largest, never empty.
+fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((0.0f64, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let hi = if hi.is_finite() { hi.max(0.0) } else { 1.0 };
+    let span = (hi - lo).max(1e-3);
+    (if lo < 0.0 { lo - 0.1 * span } else { 0.0 }, hi + 0.1 * span)
 }
 
 /// Grouped bars: for each group (scenario) one bar per method, with a 95% CI whisker.
-/// `values[method][group] = (mean, half-width)`.
+/// `values[method][group] = (mean, half-width)`; NaN means are not drawn, infinite CIs have no
+/// whisker.
 pub fn grouped_bars(
     out: &Path,
     title: &str,
+    y_label: &str,
     groups: &[String],
     methods: &[String],
     values: &[Vec<(f64, f64)>],
 ) -> Result<()> {
-    let (w, h) = (1000i32, 520i32);
-    let (left, right, top, bottom) = (80i32, 200i32, 50i32, 60i32);
-    let (pw, ph) = (w - left - right, h - top - bottom);
-    let mut c = Canvas::new(w as usize, h as usize);
-    let ymax = values
-        .iter()
-        .flatten()
-        .map(|&(m, ci)| if ci.is_finite() { m + ci } else { m })
-        .filter(|v| v.is_finite())
-        .fold(1e-3, f64::max)
-        * 1.1;
-    let y_of = |v: f64| top + ph - (ph as f64 * (v / ymax).clamp(0.0, 1.0)) as i32;
-    for k in 0..=5 {
-        let v = ymax * k as f64 / 5.0;
-        let y = y_of(v);
-        c.line((left as f32, y as f32), ((left + pw) as f32, y as f32), 1, GRID);
-        c.text(8, y - 5, &tick(v), 2, INK);
-    }
-    let gw = pw / groups.len().max(1) as i32;
-    let bw = (gw - 30) / methods.len().max(1) as i32;
-    for (g, name) in groups.iter().enumerate() {
-        let gx = left + gw * g as i32 + 15;
-        for (m, row) in values.iter().enumerate() {
-            let (mean, ci) = row[g];
-            if !mean.is_finite() {
-                continue;
+    let tops = values.iter().flatten().map(|&(m, ci)| if ci.is_finite() { m + ci } else { m });
+    let (_, ymax) = y_range(tops);
+    let n = groups.len().max(1) as f64;
+    let bw = 0.8 / methods.len().max(1) as f64;
+    render(out, (1000, 540), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, font(20))
+            .margin(12)
+            .margin_right(20)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..n, 0.0..ymax)
+            .map_err(drawing)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_desc(y_label)
+            .max_light_lines(1)
+            .light_line_style(GRID)
+            .label_style(font(15))
+            .axis_desc_style(font(16))
+            .draw()
+            .map_err(drawing)?;
+        for (m, (name, row)) in methods.iter().zip(values).enumerate() {
+            if !row.iter().any(|(mean, _)| mean.is_finite()) {
+                continue; // nothing measured: no legend entry for it either
             }
-            let x = gx + bw * m as i32;
-            c.rect(x + 2, y_of(mean), x + bw - 2, top + ph, category(m));
-            if ci.is_finite() {
-                let xm = (x + bw / 2) as f32;
-                let (y0, y1) = (y_of(mean - ci) as f32, y_of(mean + ci) as f32);
-                c.line((xm, y0), (xm, y1), 2, INK);
-                c.line((xm - 5.0, y0), (xm + 5.0, y0), 2, INK);
-                c.line((xm - 5.0, y1), (xm + 5.0, y1), 2, INK);
-            }
+            let colour = category(m);
+            let bars = row.iter().enumerate().filter(|(_, (mean, _))| mean.is_finite()).map(
+                |(g, &(mean, _))| {
+                    let x = g as f64 + 0.1 + bw * m as f64;
+                    Rectangle::new([(x + 0.01, mean), (x + bw - 0.01, 0.0)], colour.filled())
+                },
+            );
+            chart.draw_series(bars).map_err(drawing)?.label(name.as_str()).legend(move |(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 16, y + 6)], colour.filled())
+            });
+            // A whisker: the CI as a vertical line with caps a quarter of the bar wide.
+            let cap = bw / 4.0;
+            let whiskers = row
+                .iter()
+                .enumerate()
+                .filter(|(_, (mean, ci))| mean.is_finite() && ci.is_finite())
+                .flat_map(|(g, &(mean, ci))| {
+                    let x = g as f64 + 0.1 + bw * (m as f64 + 0.5);
+                    let (lo, hi) = ((mean - ci).max(0.0), mean + ci);
+                    [
+                        vec![(x, lo), (x, hi)],
+                        vec![(x - cap, lo), (x + cap, lo)],
+                        vec![(x - cap, hi), (x + cap, hi)],
+                    ]
+                })
+                .map(|points| PathElement::new(points, INK.stroke_width(2)));
+            chart.draw_series(whiskers).map_err(drawing)?;
         }
-        c.text(gx + (gw - 30 - text_w(name, 2)) / 2, top + ph + 12, name, 2, INK);
-    }
-    c.line((left as f32, top as f32), (left as f32, (top + ph) as f32), 2, INK);
-    c.line((left as f32, (top + ph) as f32), ((left + pw) as f32, (top + ph) as f32), 2, INK);
-    c.text(left, 16, title, 2, INK);
-    for (m, name) in methods.iter().enumerate() {
-        let y = top + 10 + 22 * m as i32;
-        c.rect(left + pw + 14, y, left + pw + 30, y + 10, category(m));
-        c.text(left + pw + 36, y, name, 2, INK);
-    }
-    c.text(left + pw + 14, top + 22 * methods.len() as i32 + 20, "BARS: MEAN", 2, INK);
-    c.text(left + pw + 14, top + 22 * methods.len() as i32 + 40, "WHISKERS: 95% CI", 2, INK);
-    save(&c, out)
+        for (g, name) in groups.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(g as f64 + 0.5, 0.0));
+            let style = font(15).pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw(&Text::new(name.as_str(), (x, y + 10), style)).map_err(drawing)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(GRID)
+            .label_font(font(15))
+            .draw()
+            .map_err(drawing)?;
+        Ok(())
+    })
 }
 
 /// One curve of a panel.
@@ -216,156 +293,341 @@ pub struct Curve {
 pub struct Panel {
     /// Title above the panel.
     pub title: String,
+    /// The y axis's title.
+    pub y_label: String,
     /// The curves.
     pub curves: Vec<Curve>,
     /// Dashed reference levels.
     pub levels: Vec<(String, usize, f64)>,
 }
 
-fn fmt_x(v: f64) -> String {
-    if v >= 1e6 {
-        format!("{:.1}M", v / 1e6)
-    } else if v >= 1e3 {
-        format!("{:.0}K", v / 1e3)
-    } else {
-        format!("{v:.0}")
+/// Every (colour, label) of `ps`'s curves and levels, first label of each colour, in order.
+fn legend(ps: &[Panel]) -> Vec<(usize, String)> {
+    let mut legend: Vec<(usize, String)> = Vec::new();
+    let entries = ps.iter().flat_map(|p| {
+        let curves = p.curves.iter().map(|c| (c.colour, &c.label));
+        curves.chain(p.levels.iter().map(|(l, c, _)| (*c, l)))
+    });
+    for (colour, label) in entries {
+        if !legend.iter().any(|(c, _)| *c == colour) {
+            legend.push((colour, label.clone()));
+        }
     }
+    legend
 }
 
-/// Panels in a grid of `cols` columns, one shared legend (labels by colour) below.
+/// Panels in a grid of `cols` columns under a title, one shared legend (labels by colour)
+/// below. The x axis counts env steps when `x_label` says so (labels 500K, 1.5M).
 pub fn panels(out: &Path, title: &str, x_label: &str, ps: &[Panel], cols: usize) -> Result<()> {
-    let (pw, ph) = (420i32, 260i32);
-    let (pad_l, pad_t, pad_r, pad_b) = (70i32, 40i32, 20i32, 50i32);
     let cols = cols.max(1);
-    let rows = ps.len().div_ceil(cols) as i32;
-    let mut legend: Vec<(usize, String)> = Vec::new();
-    for p in ps {
-        for cv in &p.curves {
-            if !legend.iter().any(|(c, _)| *c == cv.colour) {
-                legend.push((cv.colour, cv.label.clone()));
-            }
+    let rows = ps.len().div_ceil(cols).max(1);
+    let legend = legend(ps);
+    let (cell_w, cell_h) = (520u32, 330u32);
+    let legend_h = 16 + 24 * legend.len().div_ceil(3) as u32;
+    let (w, h) = (cell_w * cols as u32, 44 + cell_h * rows as u32 + legend_h);
+    let steps = x_label.to_lowercase().contains("env steps");
+    render(out, (w, h), |root| {
+        root.draw_text(title, &font(20), (20, 12)).map_err(drawing)?;
+        let (upper, foot) = root.split_vertically(44 + cell_h * rows as u32);
+        let grid = upper.margin(44, 0, 0, 0);
+        for (p, area) in ps.iter().zip(grid.split_evenly((rows, cols))) {
+            draw_panel(&area, p, x_label, steps)?;
         }
-        for (l, colour, _) in &p.levels {
-            if !legend.iter().any(|(c, _)| c == colour) {
-                legend.push((*colour, l.clone()));
-            }
+        for (k, (colour, label)) in legend.iter().enumerate() {
+            let x = 20 + (w as i32 / 3) * (k % 3) as i32;
+            let y = 8 + 24 * (k / 3) as i32;
+            let c = category(*colour);
+            foot.draw(&Rectangle::new([(x, y), (x + 18, y + 12)], c.filled())).map_err(drawing)?;
+            foot.draw_text(label, &font(15), (x + 26, y - 2)).map_err(drawing)?;
+        }
+        Ok(())
+    })
+}
+
+fn draw_panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    p: &Panel,
+    x_label: &str,
+    steps: bool,
+) -> Result<()> {
+    let xs = p.curves.iter().flat_map(|c| c.x.iter().copied()).filter(|v| v.is_finite());
+    let xmax = xs.fold(0.0f64, f64::max).max(1.0);
+    let ys = p.curves.iter().flat_map(|c| c.y.iter().copied());
+    let (ymin, ymax) = y_range(ys.chain(p.levels.iter().map(|l| l.2)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(p.title.as_str(), font(17))
+        .margin(10)
+        .margin_right(24)
+        .x_label_area_size(44)
+        .y_label_area_size(76)
+        .build_cartesian_2d(0.0..xmax, ymin..ymax)
+        .map_err(drawing)?;
+    let fmt = |v: &f64| fmt_steps(*v);
+    let mut mesh = chart.configure_mesh();
+    mesh.x_labels(6)
+        .y_labels(6)
+        .x_desc(x_label)
+        .y_desc(p.y_label.as_str())
+        .max_light_lines(1)
+        .light_line_style(GRID)
+        .label_style(font(14))
+        .axis_desc_style(font(15));
+    if steps {
+        mesh.x_label_formatter(&fmt);
+    }
+    mesh.draw().map_err(drawing)?;
+    for (_, colour, y) in &p.levels {
+        let style = category(*colour).stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new([(0.0, *y), (xmax, *y)], 8, 6, style))
+            .map_err(drawing)?;
+    }
+    for c in &p.curves {
+        let points = c.x.iter().copied().zip(c.y.iter().copied());
+        let finite: Vec<(f64, f64)> =
+            points.filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+        chart
+            .draw_series(LineSeries::new(
+                thin(&finite, MAX_POINTS),
+                category(c.colour).stroke_width(2),
+            ))
+            .map_err(drawing)?;
+    }
+    Ok(())
+}
+
+/// Points a curve is drawn with: about two per pixel of a panel's width. A 60-minute run's
+/// metrics have ~1800 rows; drawn as they are, their 2 px segments are shorter than a pixel
+/// and the line breaks up into dots.
+const MAX_POINTS: usize = 400;
+
+/// `points` averaged in consecutive groups (x and y alike) down to at most `max` points.
+fn thin(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
+    if points.len() <= max {
+        return points.to_vec();
+    }
+    let group = points.len().div_ceil(max);
+    points
+        .chunks(group)
+        .map(|c| {
+            let n = c.len() as f64;
+            let (sx, sy) = c.iter().fold((0.0, 0.0), |(a, b), &(x, y)| (a + x, b + y));
+            (sx / n, sy / n)
+        })
+        .collect()
+}
+
+/// One named column of a metrics file.
+pub type Series = (String, Vec<f64>);
+
+/// Columns of a metrics file: the x values (env steps) and each `rt_*` series with its name
+/// (scenarios with no finished episode, all zeros, left out).
+pub fn read_metrics(path: &Path) -> Result<(Vec<f64>, Vec<Series>)> {
+    let (x, series) = read_columns(path, |h| h.strip_prefix("rt_").map(String::from))?;
+    Ok((x, series.into_iter().filter(|(_, y)| y.iter().any(|&v| v > 0.0)).collect()))
+}
+
+/// The x values (env steps) and every column `pick` names (its series name), in file order.
+/// Rows with a different number of cells than the header (a torn last line) are skipped.
+pub fn read_columns(
+    path: &Path,
+    pick: impl Fn(&str) -> Option<String>,
+) -> Result<(Vec<f64>, Vec<Series>)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty metrics file")?.split(',').collect();
+    let xi = header.iter().position(|&h| h == "env_steps").context("no env_steps column")?;
+    let series: Vec<(usize, String)> =
+        header.iter().enumerate().filter_map(|(i, h)| pick(h).map(|n| (i, n))).collect();
+    let mut x = Vec::new();
+    let mut ys: Vec<Vec<f64>> = vec![Vec::new(); series.len()];
+    for l in lines {
+        let cells: Vec<&str> = l.split(',').collect();
+        if cells.len() != header.len() {
+            continue;
+        }
+        x.push(cells[xi].parse().unwrap_or(0.0));
+        for (k, (i, _)) in series.iter().enumerate() {
+            ys[k].push(cells[*i].parse().unwrap_or(0.0));
         }
     }
-    let cell_w = pad_l + pw + pad_r;
-    let cell_h = pad_t + ph + pad_b;
-    let w = cell_w * cols as i32;
-    let h = 40 + cell_h * rows + 30 + 22 * legend.len().div_ceil(3) as i32;
-    let mut c = Canvas::new(w as usize, h as usize);
-    c.text(20, 12, title, 2, INK);
-    for (n, p) in ps.iter().enumerate() {
-        let ox = cell_w * (n % cols) as i32 + pad_l;
-        let oy = 40 + cell_h * (n / cols) as i32 + pad_t;
-        let xmax = p.curves.iter().flat_map(|cv| cv.x.iter().cloned()).fold(1.0, f64::max);
-        let ymax = p
-            .curves
-            .iter()
-            .flat_map(|cv| cv.y.iter().cloned())
-            .chain(p.levels.iter().map(|l| l.2))
-            .filter(|v| v.is_finite())
-            .fold(1e-3, f64::max)
-            * 1.1;
-        let to = |x: f64, y: f64| -> (f32, f32) {
-            (
-                ox as f32 + pw as f32 * (x / xmax) as f32,
-                oy as f32 + ph as f32 * (1.0 - (y / ymax).clamp(0.0, 1.0) as f32),
-            )
-        };
-        for k in 0..=4 {
-            let yv = ymax * k as f64 / 4.0;
-            let (_, py) = to(0.0, yv);
-            c.line((ox as f32, py), ((ox + pw) as f32, py), 1, GRID);
-            c.text(ox - 62, py as i32 - 5, &tick(yv), 2, INK);
-            let xv = xmax * k as f64 / 4.0;
-            let (px, _) = to(xv, 0.0);
-            c.text(px as i32 - 12, oy + ph + 8, &fmt_x(xv), 2, INK);
-        }
-        c.line((ox as f32, oy as f32), (ox as f32, (oy + ph) as f32), 2, INK);
-        c.line((ox as f32, (oy + ph) as f32), ((ox + pw) as f32, (oy + ph) as f32), 2, INK);
-        c.text(ox, oy - 22, &p.title, 2, INK);
-        c.text(ox + pw / 2 - text_w(x_label, 2) / 2, oy + ph + 28, x_label, 2, INK);
-        for (_, colour, y) in &p.levels {
-            let (_, py) = to(0.0, *y);
-            let mut x = ox;
-            while x < ox + pw {
-                c.line((x as f32, py), ((x + 8).min(ox + pw) as f32, py), 2, category(*colour));
-                x += 14;
-            }
-        }
-        for cv in &p.curves {
-            for i in 1..cv.x.len().min(cv.y.len()) {
-                c.line(to(cv.x[i - 1], cv.y[i - 1]), to(cv.x[i], cv.y[i]), 2, category(cv.colour));
-            }
-        }
+    Ok((x, series.into_iter().zip(ys).map(|((_, n), y)| (n, y)).collect()))
+}
+
+/// Draw a run's training curves from `metrics` into a PNG at `out`: recent RT, ring
+/// occupancy and cover per scenario, and the learner's critic loss, mean Q and policy
+/// entropies, one panel each (two columns, three rows). Scenarios keep one colour across
+/// panels; the learner's quantities have colours of their own.
+pub fn learning_curve(metrics: &Path, out: &Path, title: &str) -> Result<()> {
+    let (x, rt) = read_metrics(metrics)?;
+    if x.len() < 2 || rt.is_empty() {
+        bail!("not enough data in {} for a learning curve", metrics.display());
     }
-    let ly = 40 + cell_h * rows + 10;
-    for (k, (colour, label)) in legend.iter().enumerate() {
-        let x = 20 + (w / 3) * (k % 3) as i32;
-        let y = ly + 22 * (k / 3) as i32;
-        c.rect(x, y, x + 16, y + 10, category(*colour));
-        c.text(x + 22, y, label, 2, INK);
-    }
-    save(&c, out)
+    let trained: Vec<String> = rt.iter().map(|(n, _)| n.clone()).collect();
+    let curves = |series: Vec<Series>, colour: &dyn Fn(&str) -> usize| -> Vec<Curve> {
+        series
+            .into_iter()
+            .map(|(label, y)| Curve { colour: colour(&label), label, x: x.clone(), y })
+            .collect()
+    };
+    let scenario = |n: &str| trained.iter().position(|t| t == n).unwrap_or(0);
+    let per_scenario = |prefix: &str| -> Result<Vec<Curve>> {
+        let p = format!("{prefix}_");
+        let (_, s) = read_columns(metrics, |h| {
+            h.strip_prefix(p.as_str()).filter(|n| trained.iter().any(|t| t == n)).map(String::from)
+        })?;
+        Ok(curves(s, &scenario))
+    };
+    const LEARNER: [&str; 4] = ["critic_loss", "q_mean", "entropy_move", "entropy_msg"];
+    let learner = |cols: &[&str]| -> Result<Vec<Curve>> {
+        let (_, s) = read_columns(metrics, |h| cols.contains(&h).then(|| h.replace('_', " ")))?;
+        let colour =
+            |n: &str| 4 + LEARNER.iter().position(|c| c.replace('_', " ") == n).unwrap_or(0);
+        Ok(curves(s, &colour))
+    };
+    let panel = |title: &str, y_label: &str, curves: Vec<Curve>| Panel {
+        title: title.into(),
+        y_label: y_label.into(),
+        curves,
+        levels: Vec::new(),
+    };
+    let ps = [
+        panel("Recent residual threat", "avg RT", curves(rt.clone(), &scenario)),
+        panel("Ring occupancy", "share of guard-steps", per_scenario("ring")?),
+        panel("Cover (1 - RT/TT)", "cover", per_scenario("cover")?),
+        panel("Critic loss", "loss", learner(&["critic_loss"])?),
+        panel("Mean Q", "Q", learner(&["q_mean"])?),
+        panel("Policy entropy", "nats", learner(&["entropy_move", "entropy_msg"])?),
+    ];
+    panels(out, title, "env steps", &ps, 2)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// A temporary directory removed when dropped.
+    struct Dir(std::path::PathBuf);
+    impl Dir {
+        fn new(tag: &str) -> Self {
+            let d = std::env::temp_dir().join(format!("bg-{tag}-{}", std::process::id()));
+            std::fs::create_dir_all(&d).unwrap();
+            Self(d)
+        }
+    }
+    impl Drop for Dir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    /// Width, height and RGB pixels of a PNG.
     fn decode(path: &Path) -> (u32, u32, Vec<u8>) {
         let d = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
         let mut r = d.read_info().unwrap();
         let mut buf = vec![0; r.output_buffer_size()];
         let info = r.next_frame(&mut buf).unwrap();
+        assert_eq!(info.color_type, png::ColorType::Rgb);
         buf.truncate(info.buffer_size());
         (info.width, info.height, buf)
     }
 
-    #[test]
-    fn heatmap_darkens_the_worst_cell() {
-        let dir = std::env::temp_dir().join(format!("bg-fig-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let out = dir.join("h.png");
-        let names: Vec<String> = vec!["A".into(), "B".into()];
-        heatmap(&out, "T", &names, &names, &[vec![0.01, 0.5], vec![0.2, 0.02]]).unwrap();
-        let (w, _, px) = decode(&out);
-        // Indexed PNG: one byte per pixel is the palette index; the darkest ramp entry is used
-        // by the 0.5 cell (row 0, col 1) and the lightest by the 0.01 cell.
-        let left = 2 * 4 * 2 + 30;
-        let at = |x: i32, y: i32| px[(y * w as i32 + x) as usize];
-        assert_eq!(at(left + 150 + 5, 80 + 5), RAMP + RAMP_LEN - 1);
-        assert_eq!(at(left + 5, 80 + 5), RAMP);
-        std::fs::remove_dir_all(&dir).unwrap();
+    fn has(px: &[u8], c: RGBColor) -> bool {
+        px.chunks_exact(3).any(|p| p == [c.0, c.1, c.2])
     }
 
     #[test]
-    fn bars_and_panels_write_pngs() {
-        let dir = std::env::temp_dir().join(format!("bg-fig2-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+    fn heatmap_darkens_the_worst_cell_and_writes_text() {
+        let dir = Dir::new("fig-heat");
+        let out = dir.0.join("h.png");
+        let names: Vec<String> = vec!["A".into(), "B".into()];
+        heatmap(&out, "Title", &names, &names, &[vec![0.01, 0.5], vec![0.2, 0.02]]).unwrap();
+        let (w, h, px) = decode(&out);
+        let l = HeatLayout::new(&names, 2);
+        assert_eq!((w, h), l.size);
+        let at = |(x, y): (i32, i32)| {
+            let i = (y as usize * w as usize + x as usize) * 3;
+            [px[i], px[i + 1], px[i + 2]]
+        };
+        let corner = |i, j| {
+            let [(x, y), _] = l.cell(i, j);
+            (x + 3, y + 3)
+        };
+        // The 0.5 cell (row 0, col 1) is the ramp's darkest, the 0.01 cell its lightest.
+        let (dark, light) = (ramp(1.0), ramp(0.0));
+        assert_eq!(at(corner(0, 1)), [dark.0, dark.1, dark.2]);
+        assert_eq!(at(corner(0, 0)), [light.0, light.1, light.2]);
+        // The title is drawn: dark, antialiased pixels in its band.
+        let band = &px[(14 * w as usize * 3)..(34 * w as usize * 3)];
+        assert!(band.chunks_exact(3).any(|p| p[0] < 100 && p[1] < 100 && p[2] < 100));
+    }
+
+    #[test]
+    fn bars_and_panels_draw_every_series() {
+        let dir = Dir::new("fig-bars");
         let g: Vec<String> = vec!["S1".into(), "S2".into()];
         let m: Vec<String> = vec!["M1".into(), "M2".into(), "M3".into()];
         let v = vec![vec![(0.1, 0.01), (0.2, f64::INFINITY)]; 3];
-        grouped_bars(&dir.join("b.png"), "T", &g, &m, &v).unwrap();
+        grouped_bars(&dir.0.join("b.png"), "T", "avg RT", &g, &m, &v).unwrap();
+        let (w, h, px) = decode(&dir.0.join("b.png"));
+        assert_eq!((w, h), (1000, 540));
+        assert!((0..3).all(|k| has(&px, category(k))), "every method's colour is drawn");
         let p = Panel {
             title: "P".into(),
+            y_label: "Q".into(),
             curves: vec![Curve {
                 label: "C".into(),
                 colour: 0,
-                x: vec![0.0, 1.0, 2.0],
-                y: vec![0.3, 0.2, 0.1],
+                x: vec![0.0, 1e5, 2e5],
+                y: vec![-3.0, -2.0, -1.0],
             }],
             levels: vec![("QLB".into(), 1, 0.05)],
         };
-        panels(&dir.join("p.png"), "T", "X", &[p], 2).unwrap();
-        let (w, h, px) = decode(&dir.join("b.png"));
-        assert_eq!((w, h), (1000, 520));
-        assert!(px.contains(&category(2)), "every method's colour is drawn");
-        let (_, _, px) = decode(&dir.join("p.png"));
-        assert!(px.contains(&category(0)) && px.contains(&category(1)));
-        std::fs::remove_dir_all(&dir).unwrap();
+        panels(&dir.0.join("p.png"), "T", "env steps", &[p], 2).unwrap();
+        let (_, _, px) = decode(&dir.0.join("p.png"));
+        assert!(has(&px, category(0)) && has(&px, category(1)), "negative curve and level");
+    }
+
+    #[test]
+    fn long_curves_are_thinned_by_averaging_short_ones_kept() {
+        let pts: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, (i % 2) as f64)).collect();
+        assert_eq!(thin(&pts, 10), pts);
+        assert_eq!(thin(&pts, 5), vec![(0.5, 0.5), (2.5, 0.5), (4.5, 0.5), (6.5, 0.5), (8.5, 0.5)]);
+        assert_eq!(thin(&pts, 4).len(), 4, "groups of 3: 3 + 3 + 3 + 1");
+    }
+
+    #[test]
+    fn ranges_and_step_labels() {
+        assert_eq!(y_range([0.1, 0.2].into_iter()), (0.0, 0.2 + 0.1 * 0.2));
+        let (lo, hi) = y_range([-2.0, -1.0].into_iter());
+        assert!(lo < -2.0 && hi > 0.0 - 1e-12, "negative values fit: {lo}..{hi}");
+        assert_eq!(y_range(std::iter::empty()), (0.0, 1.1));
+        assert_eq!(fmt_steps(0.0), "0");
+        assert_eq!(fmt_steps(500_000.0), "500K");
+        assert_eq!(fmt_steps(1_500_000.0), "1.5M");
+    }
+
+    #[test]
+    fn columns_are_picked_by_name_and_torn_rows_skipped() {
+        let dir = Dir::new("plot-unit");
+        let m = dir.0.join("metrics.csv");
+        std::fs::write(
+            &m,
+            "wall_s,env_steps,q_mean,rt_street,rt_shopping-mall,ring_street\n\
+             1,100,-1.5,0.2,0,0.5\n2,200,-2.5,0.1,0,0.7\n3,300,-3\n",
+        )
+        .unwrap();
+        let (x, s) = read_columns(&m, |h| (h == "q_mean").then(|| h.to_string())).unwrap();
+        assert_eq!(x, vec![100.0, 200.0]);
+        assert_eq!(s, vec![("q_mean".to_string(), vec![-1.5, -2.5])]);
+        // Scenarios without episodes (all zero) are not curves.
+        let (_, rt) = read_metrics(&m).unwrap();
+        assert_eq!(rt, vec![("street".to_string(), vec![0.2, 0.1])]);
+        let png = dir.0.join("curve.png");
+        learning_curve(&m, &png, "Test").unwrap();
+        let (_, _, px) = decode(&png);
+        assert!(has(&px, category(0)), "the street curve");
+        assert!(has(&px, category(5)), "the mean-Q curve");
     }
 }

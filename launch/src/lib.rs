@@ -10,7 +10,6 @@ pub mod cli;
 pub mod experiment;
 pub mod figures;
 pub mod ladder;
-pub mod plot;
 pub mod report;
 pub mod table;
 pub mod tfevents;

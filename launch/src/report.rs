@@ -157,7 +157,7 @@ pub fn write(dir: &Path) -> Result<()> {
         );
     }
     let names: Vec<String> = REGISTRY.iter().map(|e| e.name.to_string()).collect();
-    let short: Vec<String> = names.iter().map(|n| n.to_uppercase()).collect();
+    let short: Vec<String> = names.clone();
 
     // Figures.
     let nan = Stat { mean: f64::NAN, ci: f64::NAN, n: 0 };
@@ -170,7 +170,7 @@ pub fn write(dir: &Path) -> Result<()> {
     let rows: Vec<String> = short.iter().map(|s| format!("MADDPG {s}")).collect();
     figures::heatmap(
         &dir.join("confusion.png"),
-        "MADDPG TRAINED ON ROW, EVALUATED ON COLUMN: AVERAGE RESIDUAL THREAT",
+        "MADDPG trained on the row's scenario, evaluated on the column's: average residual threat",
         &rows,
         &short,
         &matrix.iter().map(|row| row.iter().map(|s| s.mean).collect()).collect::<Vec<_>>(),
@@ -187,7 +187,8 @@ pub fn write(dir: &Path) -> Result<()> {
     let method_labels: Vec<String> = METHODS.iter().map(|m| m.to_uppercase()).collect();
     figures::grouped_bars(
         &dir.join("comparison.png"),
-        "AVERAGE RESIDUAL THREAT PER SCENARIO (LOWER IS BETTER)",
+        "Average residual threat per scenario (lower is better; whiskers: 95% CI)",
+        "avg RT",
         &short,
         &method_labels,
         &bars,
@@ -198,11 +199,11 @@ pub fn write(dir: &Path) -> Result<()> {
         for seed in 0..r.plan.seeds {
             for (colour, run, label) in [
                 (0usize, format!("maupg-all-seed{seed}"), "MAUPG"),
-                (1, format!("maddpg-{name}-seed{seed}"), "MADDPG (OWN)"),
+                (1, format!("maddpg-{name}-seed{seed}"), "MADDPG (own scenario)"),
                 (4, format!("mappo-all-seed{seed}"), "MAPPO"),
             ] {
                 let m = dir.join("runs").join(&run).join("metrics.csv");
-                if let Ok((x, series)) = crate::plot::read_metrics(&m) {
+                if let Ok((x, series)) = figures::read_metrics(&m) {
                     if let Some((_, y)) = series.into_iter().find(|(n, _)| n == name) {
                         // Before a scenario's first episode its recent RT reads 0: skip those.
                         let (x, y): (Vec<f64>, Vec<f64>) = x
@@ -223,12 +224,17 @@ pub fn write(dir: &Path) -> Result<()> {
             }
         }
         let _ = si;
-        ps.push(Panel { title: short[si].clone(), curves, levels });
+        ps.push(Panel {
+            title: short[si].clone(),
+            y_label: "recent avg RT".into(),
+            curves,
+            levels,
+        });
     }
     figures::panels(
         &dir.join("learning_curves.png"),
-        "RECENT RESIDUAL THREAT DURING TRAINING (ALL SEEDS, DASHED: EVALUATED BASELINES)",
-        "ENV STEPS OF THE RUN",
+        "Recent residual threat during training (all seeds; dashed: evaluated baselines)",
+        "env steps of the run",
         &ps,
         2,
     )?;

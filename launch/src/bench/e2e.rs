@@ -239,25 +239,29 @@ pub fn run(o: Opts) -> Result<Part> {
 pub fn scaling_png(e2e: &Value, out: &Path) -> Result<()> {
     let runs = e2e["runs"].as_array().cloned().unwrap_or_default();
     let x: Vec<f64> = runs.iter().filter_map(|r| r["actors"].as_f64()).collect();
-    let panel = |key: &str, title: &str| Panel {
+    let panel = |key: &str, title: &str, y_label: &str| Panel {
         title: title.into(),
+        y_label: y_label.into(),
         curves: vec![Curve {
-            label: "LEARNER + N ACTOR PROCESSES".into(),
+            label: "learner + N actor processes".into(),
             colour: 0,
             x: x.clone(),
             y: runs.iter().filter_map(|r| r[key].as_f64()).collect(),
         }],
         levels: vec![(
-            "SERIAL (ONE PROCESS)".into(),
+            "serial (one process)".into(),
             1,
             e2e["serial"][key].as_f64().unwrap_or(0.0),
         )],
     };
     figures::panels(
         out,
-        "END TO END ON THIS BOX: SCALING WITH ACTOR PROCESSES",
-        "ACTOR PROCESSES",
-        &[panel("env_steps_per_s", "ENV STEPS/S DELIVERED"), panel("updates_per_s", "UPDATES/S")],
+        "End to end on this box: scaling with actor processes",
+        "actor processes",
+        &[
+            panel("env_steps_per_s", "Env steps delivered", "env steps/s"),
+            panel("updates_per_s", "Learner updates", "updates/s"),
+        ],
         2,
     )
 }

@@ -230,8 +230,8 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     };
     let wall_s = start.elapsed().as_secs_f64();
     std::fs::create_dir_all(run.dir.join("eval"))?;
-    let title = format!("{} RECENT RESIDUAL THREAT", cfg.algo);
-    if let Err(e) = crate::plot::learning_curve(
+    let title = format!("{}: training curves", cfg.algo);
+    if let Err(e) = crate::figures::learning_curve(
         &run.dir.join("metrics.csv"),
         &run.dir.join("eval").join("learning_curve.png"),
         &title,
