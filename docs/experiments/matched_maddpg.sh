@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Scenario-specific MADDPG beside a finished universal (MAUPG) run, one run per scenario:
+#   docs/experiments/matched_maddpg.sh MAUPG_RUN_DIR [SCENARIOS] [extra train flags...]
+# The budget rule (issue 12): each MADDPG gets as many env steps of its scenario as the MAUPG
+# run received of it (its summary.json, learner.env_steps_by_scenario), with the MAUPG run's
+# config.toml otherwise (same seed, reward and learner settings; algo maddpg, one scenario).
+# Its final table is on the same episodes as the MAUPG run's row of that scenario (episode
+# seed = run seed + 1, scenes independent of the other scenarios evaluated). Runs go to
+# experiments/long/maddpg-matched-<scenario>-seed<S>/, one log each; a finished one
+# (eval/table.md exists) is skipped. One run at a time: each owns both cores.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+src=$1
+scenarios=${2:-"random-landmark shopping-mall street pie-in-the-face"}
+shift $(($# >= 2 ? 2 : 1))
+seed=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$src/config.toml")
+out=experiments/long
+mkdir -p "$out"
+export OPENBLAS_NUM_THREADS=1
+for sc in $scenarios; do
+    steps=$(python3 -c 'import json, sys
+print(json.load(open(sys.argv[1]))["learner"]["env_steps_by_scenario"][sys.argv[2]])' \
+        "$src/summary.json" "$sc")
+    run="$out/maddpg-matched-$sc-seed$seed"
+    if [ -f "$run/eval/table.md" ]; then
+        echo "skip $run (finished)"
+        continue
+    fi
+    rm -rf "$run"
+    echo "$(date -u +%FT%TZ) start $run ($steps env steps)"
+    ./target/release/bodyguard train --config "$src/config.toml" --algo maddpg \
+        --scenarios "$sc" --budget "$steps" --seed "$seed" --eval-episodes 100 \
+        --run-dir "$run" "$@" >"$run.log" 2>&1
+    echo "$(date -u +%FT%TZ) end $run"
+done
