@@ -506,21 +506,7 @@ pub fn learning_curve(metrics: &Path, out: &Path, title: &str) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A temporary directory removed when dropped.
-    struct Dir(std::path::PathBuf);
-    impl Dir {
-        fn new(tag: &str) -> Self {
-            let d = std::env::temp_dir().join(format!("bg-{tag}-{}", std::process::id()));
-            std::fs::create_dir_all(&d).unwrap();
-            Self(d)
-        }
-    }
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
+    use crate::test_dir::TestDir;
 
     /// Width, height and RGB pixels of a PNG.
     fn decode(path: &Path) -> (u32, u32, Vec<u8>) {
@@ -539,8 +525,8 @@ mod tests {
 
     #[test]
     fn heatmap_darkens_the_worst_cell_and_writes_text() {
-        let dir = Dir::new("fig-heat");
-        let out = dir.0.join("h.png");
+        let dir = TestDir::new("fig-heat");
+        let out = dir.join("h.png");
         let names: Vec<String> = vec!["A".into(), "B".into()];
         heatmap(&out, "Title", &names, &names, &[vec![0.01, 0.5], vec![0.2, 0.02]]).unwrap();
         let (w, h, px) = decode(&out);
@@ -565,12 +551,12 @@ mod tests {
 
     #[test]
     fn bars_and_panels_draw_every_series() {
-        let dir = Dir::new("fig-bars");
+        let dir = TestDir::new("fig-bars");
         let g: Vec<String> = vec!["S1".into(), "S2".into()];
         let m: Vec<String> = vec!["M1".into(), "M2".into(), "M3".into()];
         let v = vec![vec![(0.1, 0.01), (0.2, f64::INFINITY)]; 3];
-        grouped_bars(&dir.0.join("b.png"), "T", "avg RT", &g, &m, &v).unwrap();
-        let (w, h, px) = decode(&dir.0.join("b.png"));
+        grouped_bars(&dir.join("b.png"), "T", "avg RT", &g, &m, &v).unwrap();
+        let (w, h, px) = decode(&dir.join("b.png"));
         assert_eq!((w, h), (1000, 540));
         assert!((0..3).all(|k| has(&px, category(k))), "every method's colour is drawn");
         let p = Panel {
@@ -584,8 +570,8 @@ mod tests {
             }],
             levels: vec![("QLB".into(), 1, 0.05)],
         };
-        panels(&dir.0.join("p.png"), "T", "env steps", &[p], 2).unwrap();
-        let (_, _, px) = decode(&dir.0.join("p.png"));
+        panels(&dir.join("p.png"), "T", "env steps", &[p], 2).unwrap();
+        let (_, _, px) = decode(&dir.join("p.png"));
         assert!(has(&px, category(0)) && has(&px, category(1)), "negative curve and level");
     }
 
@@ -610,8 +596,8 @@ mod tests {
 
     #[test]
     fn columns_are_picked_by_name_and_torn_rows_skipped() {
-        let dir = Dir::new("plot-unit");
-        let m = dir.0.join("metrics.csv");
+        let dir = TestDir::new("plot-unit");
+        let m = dir.join("metrics.csv");
         std::fs::write(
             &m,
             "wall_s,env_steps,q_mean,rt_street,rt_shopping-mall,ring_street\n\
@@ -624,7 +610,7 @@ mod tests {
         // Scenarios without episodes (all zero) are not curves.
         let (_, rt) = read_metrics(&m).unwrap();
         assert_eq!(rt, vec![("street".to_string(), vec![0.2, 0.1])]);
-        let png = dir.0.join("curve.png");
+        let png = dir.join("curve.png");
         learning_curve(&m, &png, "Test").unwrap();
         let (_, _, px) = decode(&png);
         assert!(has(&px, category(0)), "the street curve");

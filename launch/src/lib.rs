@@ -12,5 +12,7 @@ pub mod figures;
 pub mod ladder;
 pub mod report;
 pub mod table;
+#[cfg(test)]
+mod test_dir;
 pub mod tfevents;
 pub mod train;

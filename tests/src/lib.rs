@@ -34,13 +34,6 @@ pub fn bin(name: &str) -> Command {
 /// (and named on stderr) when it fails, so its logs and run files can be read.
 pub struct TempDir(PathBuf);
 
-impl TempDir {
-    /// The directory's path.
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
 impl std::ops::Deref for TempDir {
     type Target = Path;
     fn deref(&self) -> &Path {

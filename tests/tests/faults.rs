@@ -225,7 +225,7 @@ fn interrupt_stops_everything_in_5s_and_resume_matches_an_unbroken_run() {
         kill(p["launcher"].as_i64().unwrap(), sig);
         let t = Instant::now();
         wait_for("every process to stop", Duration::from_secs(10), || {
-            all.iter().all(|&pid| !alive(pid) || is_zombie(pid))
+            all.iter().all(|&pid| gone(pid))
         });
         let took = t.elapsed();
         eprintln!("measured: every process gone {:.2} s after {name}", took.as_secs_f64());
@@ -254,10 +254,15 @@ fn interrupt_stops_everything_in_5s_and_resume_matches_an_unbroken_run() {
     }
 }
 
-fn is_zombie(pid: i64) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .map(|s| s.rsplit(')').next().is_some_and(|r| r.trim_start().starts_with('Z')))
-        .unwrap_or(true)
+/// Whether process `pid` has exited: no such process, or a zombie (exited, not yet reaped by
+/// whoever it was reparented to).
+fn gone(pid: i64) -> bool {
+    let zombie = || {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map(|s| s.rsplit(')').next().is_some_and(|r| r.trim_start().starts_with('Z')))
+            .unwrap_or(true)
+    };
+    !alive(pid) || zombie()
 }
 
 #[test]
@@ -424,7 +429,7 @@ fn a_crashed_run_does_not_stop_the_next() {
     let _ = child.wait();
     let p = pids(&crashed);
     wait_for("the children to die", Duration::from_secs(5), || {
-        !alive(p["learner"].as_i64().unwrap()) || is_zombie(p["learner"].as_i64().unwrap())
+        gone(p["learner"].as_i64().unwrap())
     });
     let (nodes, _) = wire::leftovers(run_id.trim());
     assert!(!nodes.is_empty(), "a crash leaves iceoryx2 state behind");
@@ -450,7 +455,6 @@ fn a_sigkilled_launcher_takes_its_children_down_cleanly() {
     // Only the launcher: its children are not in the signal's way.
     kill(child.id() as i64, libc::SIGKILL);
     let _ = child.wait();
-    let gone = |pid: i64| !alive(pid) || is_zombie(pid);
     let t = wait_for("the learner and actors to exit", Duration::from_secs(15), || {
         gone(learner) && actors.iter().all(|&a| gone(a))
     });

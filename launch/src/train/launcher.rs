@@ -341,7 +341,7 @@ impl<'r> Launch<'r> {
     fn launch_json(&self, running: bool, training_wall_s: f64) -> serde_json::Value {
         json!({
             "running": running,
-            "learner_restarts": self.sup.worker(self.learner).restarts,
+            "learner_restarts": self.sup.worker(self.learner).generation,
             "learner_epoch": self.epoch,
             "dead_nodes_cleaned": self.dead_cleaned,
             "resumed": self.run.resume,
@@ -675,7 +675,7 @@ fn write_summary(
 /// How often actor `id` was restarted (0 for one on another host).
 fn actor_restarts(sup: &Supervisor<Role>, id: usize) -> u32 {
     let w = sup.workers().iter().find(|w| matches!(w.kind, Role::Actor { id: i, .. } if i == id));
-    w.map(|w| w.restarts).unwrap_or(0)
+    w.map(|w| w.generation).unwrap_or(0)
 }
 
 /// `bodyguard swap`: tell actor `actor` of the run in `run_dir` to switch scenario.

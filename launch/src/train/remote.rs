@@ -169,7 +169,7 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
             })
             .collect();
         let b = sup.worker(bridge);
-        let v = json!({ "bridge": b.pid(), "bridge_restarts": b.restarts, "actors": actors });
+        let v = json!({ "bridge": b.pid(), "bridge_restarts": b.generation, "actors": actors });
         std::fs::write(dir.join("processes.json"), serde_json::to_string_pretty(&v)?)?;
         anyhow::Ok(())
     };

@@ -114,10 +114,8 @@ pub struct Worker<K> {
     pub log: String,
     exe: PathBuf,
     child: Child,
-    /// Incarnations before this one.
+    /// Incarnations before this one: how often it was restarted.
     pub generation: u32,
-    /// Restarts so far (equals `generation` unless the caller starts it anew).
-    pub restarts: u32,
     policy: Restart,
     /// Still being supervised: false once it exited and was not restarted.
     pub running: bool,
@@ -191,7 +189,6 @@ impl<K> Supervisor<K> {
             exe: exe.into(),
             child,
             generation: 0,
-            restarts: 0,
             policy,
             running: true,
         });
@@ -207,7 +204,7 @@ impl<K> Supervisor<K> {
                 continue;
             }
             if let Ok(Some(status)) = w.child.try_wait() {
-                let restart = w.policy.wants(&status, w.restarts);
+                let restart = w.policy.wants(&status, w.generation);
                 w.running = restart;
                 out.push(Exited { index, status, restart });
             }
@@ -224,7 +221,6 @@ impl<K> Supervisor<K> {
     ) -> Result<()> {
         let w = &mut self.workers[index];
         w.generation += 1;
-        w.restarts += 1;
         let args = args(w);
         let (exe, log) = (w.exe.clone(), w.log.clone());
         let child = self.spawn(&exe, &log, &args)?;
@@ -307,13 +303,6 @@ mod tests {
         assert!(!learner.wants(&killed(libc::SIGSEGV), 5), "at most five restarts");
     }
 
-    struct Dir(PathBuf);
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-
     fn wait_exits(s: &mut Supervisor<&'static str>) -> Vec<Exited> {
         let t = Instant::now();
         loop {
@@ -327,8 +316,8 @@ mod tests {
 
     #[test]
     fn exits_are_reported_restarted_by_policy_and_logged() {
-        let dir = Dir(std::env::temp_dir().join(format!("bg-sup-{}", std::process::id())));
-        let mut s = Supervisor::new(dir.0.join("logs")).unwrap();
+        let dir = crate::test_dir::TestDir::new("sup");
+        let mut s = Supervisor::new(dir.join("logs")).unwrap();
         let sh = Path::new("/bin/sh");
         let script = |g: u32| vec!["-c".into(), format!("echo generation {g}; kill -9 $$")];
         let crash =
@@ -337,11 +326,11 @@ mod tests {
         assert_eq!((e.len(), e[0].index, e[0].restart), (1, crash, true));
         assert_eq!(e[0].status.signal(), Some(libc::SIGKILL));
         s.respawn(crash, |w| script(w.generation)).unwrap();
-        assert_eq!((s.worker(crash).generation, s.worker(crash).restarts), (1, 1));
+        assert_eq!(s.worker(crash).generation, 1);
         let e = wait_exits(&mut s);
         assert!(!e[0].restart, "the second crash is past max = 1");
         assert!(!s.worker(crash).running);
-        let log = std::fs::read_to_string(dir.0.join("logs/crash.log")).unwrap();
+        let log = std::fs::read_to_string(dir.join("logs/crash.log")).unwrap();
         assert_eq!(log, "generation 0\ngeneration 1\n", "one log, appended across restarts");
 
         let done = s.start("done", "done", sh, &["-c".into(), "exit 0".into()], Restart::OnFailure);
