@@ -596,7 +596,9 @@ fn render(a: RenderArgs) -> Result<()> {
 fn bench(what: BenchCommand) -> Result<()> {
     // The learner processes get OpenBLAS's right kernel from the launcher; so does this one.
     if let Some(core) = crate::train::supervisor::openblas_coretype() {
-        let status = std::process::Command::new(std::env::current_exe()?)
+        let mut cmd = std::process::Command::new(std::env::current_exe()?);
+        // Killing this waiting parent stops the benchmark too.
+        let status = crate::train::supervisor::tie_to_parent(&mut cmd)
             .args(std::env::args_os().skip(1))
             .env("OPENBLAS_CORETYPE", core)
             .env("OPENBLAS_NUM_THREADS", "1")

@@ -68,6 +68,8 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         }
         cmd.env("OPENBLAS_NUM_THREADS", "1");
     }
+    // A benchmark that is killed takes its run with it.
+    crate::train::supervisor::tie_to_parent(&mut cmd);
     let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?;
     // Resident memory: the largest seen, sampled every 50 ms from the moment the processes
     // are listed (a single sample at a fixed time misses them on a loaded machine).
