@@ -12,6 +12,7 @@ pub mod control;
 pub mod env;
 pub mod eval;
 pub mod geom;
+pub mod nstep;
 pub mod policy;
 pub mod process;
 pub mod qlb;

@@ -8,7 +8,8 @@
 use crate::control::Controller;
 use crate::VecEnv;
 pub use bodyguard_shared::action::{
-    acting_rng, argmax, gumbel_softmax, sample_from_logits, softmax_parts, Pcg64,
+    acting_rng, argmax, gumbel_softmax, gumbel_softmax_scaled, sample_from_logits, softmax_parts,
+    Pcg64,
 };
 use bodyguard_shared::checkpoint::{read_actor, CheckpointError, CheckpointMeta};
 use bodyguard_shared::{Algo, NetLayout};

@@ -6,7 +6,8 @@
 
 use crate::control::{scripted as scripted_controller, Controller, ControllerKind};
 use crate::env::write_rows;
-use crate::policy::{acting_rng, gumbel_softmax, sample_from_logits, Mlp};
+use crate::nstep::NStep;
+use crate::policy::{acting_rng, gumbel_softmax_scaled, sample_from_logits, Mlp};
 use crate::scenario::{parse_scenarios, N_SCENARIOS};
 use crate::{VecEnv, VecEnvConfig};
 use anyhow::{bail, Context, Result};
@@ -92,7 +93,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
     let publisher = tx
         .publisher_builder()
-        .initial_max_slice_len(k * rl.len())
+        .initial_max_slice_len(k * cfg.learn.n_step * rl.len())
         .backpressure_strategy(wire::BACKPRESSURE)
         .create()
         .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
@@ -140,6 +141,17 @@ pub fn run(a: ActorArgs) -> Result<()> {
     }
     let hash = layout.hash() ^ if fault == "wrong-layout" { 1 } else { 0 };
     let short = if fault == "short" { 1 } else { 0 };
+    // n-step windows (`[learn] n_step` > 1, off-policy): a step writes 0 to n rows per env.
+    // One set of windows per VecEnv (an actor steps one per scenario, in turn).
+    let windows = cfg.learn.n_step > 1 && !rl.on_policy;
+    let make_windows = |n: usize| -> Vec<Option<NStep>> {
+        (0..n)
+            .map(|_| windows.then(|| NStep::new(rl, cfg.learn.n_step, cfg.learn.gamma as f32, k)))
+            .collect()
+    };
+    if windows && short > 0 {
+        bail!("--fault short needs [learn] n_step = 1");
+    }
     let onehot = spec.algo.onehot();
     let mut env_seed = seed;
     let make_all = |ids: &[usize], seed: u64| -> Vec<(usize, VecEnv)> {
@@ -151,6 +163,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
             .collect()
     };
     let mut venvs = make_all(&scenarios, env_seed);
+    let mut nsteps = make_windows(venvs.len());
     let mask = |ids: &[usize]| ids.iter().fold(0u32, |m, &i| m | (1 << i));
     // Flow control: the learner grants batch sequence numbers; this actor sends batch `seq`
     // only while `seq < allowed`. Until a grant for this generation arrives, an initial
@@ -191,6 +204,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
                     scenarios = vec![s as usize];
                     env_seed = env_seed.wrapping_add(0x9E37_79B9);
                     venvs = make_all(&scenarios, env_seed);
+                    nsteps = make_windows(venvs.len());
                     tracing::info!("actor {}: swapped to scenario {s}", a.actor_id);
                 }
                 _ => {}
@@ -246,7 +260,7 @@ pub fn run(a: ActorArgs) -> Result<()> {
         }
         blocked_since = None;
         let busy = Instant::now();
-        for (scenario, venv) in venvs.iter_mut() {
+        for ((scenario, venv), nstep) in venvs.iter_mut().zip(nsteps.iter_mut()) {
             let scenario = *scenario;
 
             prev.copy_from_slice(venv.obs());
@@ -258,12 +272,27 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 }
                 None => {
                     policy.logits(&prev, &mut actions);
-                    gumbel_softmax(&mut actions, cfg.learn.gumbel_temperature as f32, &mut rng);
+                    // The schedule's clock: the team's env steps, as this actor's share of them.
+                    let noise = cfg.learn.explore_noise(st.env_steps * cfg.actors as u64);
+                    let tau = cfg.learn.gumbel_temperature as f32;
+                    gumbel_softmax_scaled(&mut actions, tau, noise as f32, &mut rng);
                 }
             }
             let out = venv.step(&actions);
             let publish = Instant::now();
-            let mut sample = match publisher.loan_slice(k * row - short) {
+            st.env_steps += k as u64;
+            let rows = nstep.as_ref().map_or(k, |ns| ns.rows_for(&out));
+            if rows == 0 {
+                // Every window still open (the first n - 1 steps of the run): nothing to send.
+                if let Some(ns) = nstep.as_mut() {
+                    ns.push(&prev, &actions, &out, &mut []);
+                }
+                report_episodes(&mut st, a.actor_id, out.finished, |m| {
+                    let _ = episodes.send_copy(m);
+                });
+                continue;
+            }
+            let mut sample = match publisher.loan_slice(rows * row - short) {
                 Ok(s) => s,
                 Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
             };
@@ -273,13 +302,18 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 policy_version: st.weights_version,
                 actor_id: a.actor_id,
                 scenario: scenario as u32,
-                rows: k as u32,
+                rows: rows as u32,
                 row_len: row as u32,
                 obs_dim: d as u32,
                 generation: a.generation,
             };
             let buf = sample.payload_mut();
-            write_rows(&rl, &mut buf[..], &prev, &actions, &logp, &out);
+            match nstep.as_mut() {
+                Some(ns) => {
+                    ns.push(&prev, &actions, &out, buf);
+                }
+                None => write_rows(&rl, &mut buf[..], &prev, &actions, &logp, &out),
+            }
             if fault == "nan" {
                 buf[0] = f32::NAN;
             }
@@ -291,25 +325,9 @@ pub fn run(a: ActorArgs) -> Result<()> {
                 st.batches_dropped += 1;
             }
             st.publish_s += publish.elapsed().as_secs_f64();
-            st.env_steps += k as u64;
-            for ep in out.finished {
-                st.episodes += 1;
-                let m = EpisodeMsg {
-                    policy_version: st.weights_version,
-                    actor_id: a.actor_id,
-                    scenario: ep.scenario as u32,
-                    len: ep.len,
-                    goal_reached: ep.goal_reached as u32,
-                    avg_rt: ep.avg_rt,
-                    avg_tt: ep.avg_tt,
-                    team_return: ep.team_return,
-                    ring_frac: ep.ring_frac(),
-                    cover_frac: ep.cover_frac(),
-                    mean_guard_dist: ep.mean_guard_dist(),
-                    _pad: 0,
-                };
+            report_episodes(&mut st, a.actor_id, out.finished, |m| {
                 let _ = episodes.send_copy(m);
-            }
+            });
         }
         st.busy_s += busy.elapsed().as_secs_f64();
         if last_status.elapsed() >= Duration::from_millis(500) {
@@ -324,4 +342,31 @@ pub fn run(a: ActorArgs) -> Result<()> {
     st.uptime_s = started.elapsed().as_secs_f64();
     let _ = status.send_copy(st);
     Ok(())
+}
+
+/// Count the episodes that ended at a step and hand each, as the learner's message, to `send`.
+fn report_episodes(
+    st: &mut ActorStatus,
+    actor_id: u32,
+    finished: &[crate::EpisodeStats],
+    mut send: impl FnMut(EpisodeMsg),
+) {
+    for ep in finished {
+        st.episodes += 1;
+        let m = EpisodeMsg {
+            policy_version: st.weights_version,
+            actor_id,
+            scenario: ep.scenario as u32,
+            len: ep.len,
+            goal_reached: ep.goal_reached as u32,
+            avg_rt: ep.avg_rt,
+            avg_tt: ep.avg_tt,
+            team_return: ep.team_return,
+            ring_frac: ep.ring_frac(),
+            cover_frac: ep.cover_frac(),
+            mean_guard_dist: ep.mean_guard_dist(),
+            _pad: 0,
+        };
+        send(m);
+    }
 }

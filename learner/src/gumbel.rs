@@ -8,9 +8,14 @@ const PARTS: [i64; 2] = [MOVE_DIM as i64, COMM_DIM as i64];
 /// A Gumbel-softmax sample at temperature `tau` of `logits` (last dimension: 5 + 4), each part
 /// normalised separately. Differentiable in `logits`.
 pub fn gumbel_softmax(logits: &Tensor, tau: f64) -> Tensor {
+    gumbel_softmax_scaled(logits, tau, 1.0)
+}
+
+/// [`gumbel_softmax`] with the noise scaled by `noise`: `softmax((logits + noise g) / tau)`.
+pub fn gumbel_softmax_scaled(logits: &Tensor, tau: f64, noise: f64) -> Tensor {
     let u = logits.rand_like().clamp(1e-10, 1.0 - 1e-7);
     let g = -(-u.log()).log();
-    softmax_parts(&((logits + g) / tau))
+    softmax_parts(&((logits + g * noise) / tau))
 }
 
 /// Softmax of each part, no noise: the deterministic action used for evaluation.

@@ -4,7 +4,7 @@
 //! an update is due, so the two modes share every step between a row and an update.
 
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, Checkpointed};
-use crate::maddpg::{Maddpg, UpdateStats};
+use crate::maddpg::{act_with, Maddpg, UpdateStats};
 use crate::nets::StackedMlp;
 use crate::ppo::{act_categorical, Mappo};
 use crate::replay::{Replay, Transition};
@@ -95,11 +95,21 @@ impl Learner {
     }
 
     /// Exploring actions for `obs` (`[n][agents][obs_dim]`) as actors choose them:
-    /// Gumbel-softmax samples (MADDPG), or categorical draws with their log-probabilities
-    /// into `logp` (`[n][agents]`; MAPPO).
-    pub fn act(&self, obs: &[f32], rng: &mut Pcg64, actions: &mut [f32], logp: &mut [f32]) {
+    /// Gumbel-softmax samples with the noise scaled by `noise` (MADDPG; 1: the plain sample),
+    /// or categorical draws with their log-probabilities into `logp` (`[n][agents]`; MAPPO,
+    /// which takes no noise scale).
+    pub fn act(
+        &self,
+        obs: &[f32],
+        noise: f64,
+        rng: &mut Pcg64,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) {
         match self {
-            Learner::OffPolicy { m, .. } => m.act(obs, true, actions),
+            Learner::OffPolicy { m, .. } => {
+                act_with(&m.actor, &m.layout, m.cfg.gumbel_temperature, obs, Some(noise), actions)
+            }
             Learner::OnPolicy(p) => {
                 act_categorical(&p.actor, &p.layout, obs, true, rng, actions, logp)
             }

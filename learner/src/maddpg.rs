@@ -7,7 +7,7 @@
 //! layer of each network is one batched matmul for the whole team.
 
 use crate::adam::{clip_flat_per_agent, flatten, Adam};
-use crate::gumbel::{gumbel_softmax, softmax_parts};
+use crate::gumbel::{gumbel_softmax, gumbel_softmax_scaled, softmax_parts};
 use crate::nets::StackedMlp;
 use crate::replay::Batch;
 use bodyguard_shared::ipc::LearnDiag;
@@ -214,7 +214,8 @@ impl Maddpg {
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
     /// Exploring samples the Gumbel-softmax; otherwise the plain softmax (deterministic).
     pub fn act(&self, obs: &[f32], explore: bool, out: &mut [f32]) {
-        act_with(&self.actor, &self.layout, self.cfg.gumbel_temperature, obs, explore, out)
+        let noise = explore.then_some(1.0);
+        act_with(&self.actor, &self.layout, self.cfg.gumbel_temperature, obs, noise, out)
     }
 
     /// The observation half of every critic's first layer, `[agents, B, H]`: the critics'
@@ -269,7 +270,8 @@ impl Maddpg {
         self.critic_rest(net, &self.critic_obs_part(net, obs), acts)
     }
 
-    /// The TD target y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o')), `[agents, B]`, with
+    /// The TD target y_i = r_i + gamma^n (1 - done) Q'_i(o', mu'(o')), `[agents, B]` (a row's r_i sums
+    /// n = `n_step` discounted rewards, o' is n steps on), with
     /// target actions drawn by Gumbel-softmax from the target actors (with twin critics,
     /// Q' is the smaller of the two target critics' values on the same target actions).
     pub fn td_target(&self, batch: &Batch) -> Tensor {
@@ -287,7 +289,8 @@ impl Maddpg {
                 q_next = q_next.minimum(&self.q_of(&t.target, &batch.next_obs, &next_act));
             }
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
-            batch.rew.transpose(0, 1) * self.cfg.reward_scale + q_next * not_done * self.cfg.gamma
+            batch.rew.transpose(0, 1) * self.cfg.reward_scale
+                + q_next * not_done * self.cfg.bootstrap_discount()
         })
     }
 
@@ -432,13 +435,15 @@ pub fn with_index(x: &Tensor, layout: &NetLayout) -> Tensor {
     Tensor::cat(&[x.shallow_clone(), eye], 2)
 }
 
-/// Batched policy forward shared by the learner and the evaluation controller.
+/// Batched policy forward shared by the learner and the evaluation controller: exploring
+/// (`noise = Some(s)`) samples the Gumbel-softmax with its noise scaled by s, else the plain
+/// softmax.
 pub fn act_with(
     actor: &StackedMlp,
     layout: &NetLayout,
     temperature: f64,
     obs: &[f32],
-    explore: bool,
+    noise: Option<f64>,
     out: &mut [f32],
 ) {
     let (a, d) = (layout.agents, layout.obs_dim);
@@ -448,7 +453,10 @@ pub fn act_with(
     tch::no_grad(|| {
         let x = Tensor::of_slice(obs).reshape(&[n as i64, a as i64, d as i64]).permute(&[1, 0, 2]);
         let logits = actor.forward(&with_index(&x, layout));
-        let y = if explore { gumbel_softmax(&logits, temperature) } else { softmax_parts(&logits) };
+        let y = match noise {
+            Some(s) => gumbel_softmax_scaled(&logits, temperature, s),
+            None => softmax_parts(&logits),
+        };
         let y = y.permute(&[1, 0, 2]).contiguous();
         y.copy_data(out, out.len());
     });
@@ -506,6 +514,22 @@ mod tests {
         // The bootstrap term is gamma * Q' (non-zero for random weights).
         let boot = (y - r) / gamma;
         assert!(boot.abs().min().double_value(&[]) > 1e-6);
+    }
+
+    #[test]
+    fn n_step_rows_bootstrap_with_gamma_to_the_n() {
+        let (layout, cfg) = tiny();
+        let gamma = cfg.gamma;
+        let r = Tensor::of_slice(&[1.0f32, 2.0, 3.0, 4.0]).reshape(&[4, 1]);
+        // One set of networks, and a temperature so high that the target actions are uniform
+        // whatever the Gumbel draws (other tests draw from the same generator meanwhile).
+        let mut m = Maddpg::new(layout, LearnConfig { gumbel_temperature: 1e7, ..cfg }, 0);
+        let one = m.td_target(&batch_with_done(0.0)) - &r;
+        m.cfg.n_step = 3;
+        let three = m.td_target(&batch_with_done(0.0)) - &r;
+        assert!(one.abs().min().double_value(&[]) > 1e-6);
+        let err = (three - one * (gamma * gamma)).abs().max().double_value(&[]);
+        assert!(err < 1e-5, "{err}");
     }
 
     /// 300 updates on a replay of 256 terminal transitions with reward -1 everywhere (random

@@ -132,7 +132,7 @@ impl PerAgentMaddpg {
                 let x =
                     Tensor::cat(&[batch.next_obs.reshape(&[b, -1]), next_act.reshape(&[b, -1])], 1);
                 let q_next = self.target_critics[i].forward(&x).squeeze_dim(1);
-                batch.rew.select(1, i as i64) + q_next * &not_done * self.cfg.gamma
+                batch.rew.select(1, i as i64) + q_next * &not_done * self.cfg.bootstrap_discount()
             });
             let q = self.q(i, &batch.obs, &batch.act);
             let critic_loss = (&q - &y).pow_tensor_scalar(2).mean(Kind::Float);

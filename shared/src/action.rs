@@ -44,17 +44,24 @@ pub fn softmax_parts(actions: &mut [f32]) {
 /// `exp((x + g) / tau) = exp(x / tau) E^(-1/tau)`; at `tau = 1` each weight is `exp(x) / E`,
 /// and the sample needs no logarithm at all.
 pub fn gumbel_softmax(actions: &mut [f32], tau: f32, rng: &mut Pcg64) {
+    gumbel_softmax_scaled(actions, tau, 1.0, rng)
+}
+
+/// [`gumbel_softmax`] with the noise scaled by `noise`: `softmax((x + noise g) / tau)` per
+/// part (the exploration schedule's behaviour; `noise = 0` is the plain softmax).
+pub fn gumbel_softmax_scaled(actions: &mut [f32], tau: f32, noise: f32, rng: &mut Pcg64) {
     // E below this would overflow a weight; its chance is about 1e-30.
     const E_MIN: f32 = 1e-30;
-    if tau != 1.0 {
+    const D: usize = MOVE_DIM + COMM_DIM;
+    if tau != 1.0 || noise != 1.0 {
         for x in actions.iter_mut() {
             let e: f32 = rng.sample::<f32, _>(Exp1).max(E_MIN);
-            *x = (*x - e.ln()) / tau;
+            *x = (*x - noise * e.ln()) / tau;
         }
         softmax_parts(actions);
         return;
     }
-    for a in actions.chunks_exact_mut(MOVE_DIM + COMM_DIM) {
+    for a in actions.chunks_exact_mut(D) {
         let (mv, msg) = a.split_at_mut(MOVE_DIM);
         for part in [mv, msg] {
             let m = part.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -128,6 +135,37 @@ pub fn sample_from_logits(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scaled_noise_moves_the_sample_from_the_softmax_to_the_gumbel_sample() {
+        let logits: Vec<f32> = (0..18).map(|i| (i as f32 * 0.9).cos() * 2.0).collect();
+        let mut plain = logits.clone();
+        softmax_parts(&mut plain);
+        let mut none = logits.clone();
+        gumbel_softmax_scaled(&mut none, 1.0, 0.0, &mut Pcg64::seed_from_u64(1));
+        for (x, y) in none.iter().zip(&plain) {
+            assert!((x - y).abs() < 1e-6, "noise 0 is the softmax: {none:?} vs {plain:?}");
+        }
+        // Scale 1 through the slow path is the same sample as the fast path's.
+        let (mut full, mut fast) = (logits.clone(), logits.clone());
+        gumbel_softmax_scaled(&mut full, 1.0 + f32::EPSILON, 1.0, &mut Pcg64::seed_from_u64(2));
+        gumbel_softmax(&mut fast, 1.0, &mut Pcg64::seed_from_u64(2));
+        for (x, y) in full.iter().zip(&fast) {
+            assert!((x - y).abs() < 1e-5);
+        }
+        // Half the noise: samples closer to the softmax on average than full noise.
+        let dist = |noise: f32| {
+            let mut rng = Pcg64::seed_from_u64(3);
+            let mut d = 0.0;
+            for _ in 0..2000 {
+                let mut a = logits.clone();
+                gumbel_softmax_scaled(&mut a, 1.0, noise, &mut rng);
+                d += a.iter().zip(&plain).map(|(x, y)| (x - y).abs()).sum::<f32>();
+            }
+            d
+        };
+        assert!(dist(0.5) < 0.8 * dist(1.0), "{} vs {}", dist(0.5), dist(1.0));
+    }
 
     #[test]
     fn gumbel_and_softmax_parts_are_distributions() {

@@ -344,6 +344,19 @@ pub struct LearnConfig {
     /// The actors and every target network are updated once per this many critic updates
     /// (TD3's delayed policy updates; 1: every update, the reference MADDPG).
     pub policy_delay: u32,
+    /// n-step returns: actors write rows `o_t | a_t | sum_{m<n} gamma^m r_{t+m} | o_{t+n}`
+    /// and the critics bootstrap with `gamma^n` (1: SPEC's one-step target). MADDPG and
+    /// MAUPG only; MAPPO's advantages are GAE's (`[ppo] gae_lambda`).
+    pub n_step: usize,
+    /// Exploration schedule: actors explore with `softmax((x + s g) / tau)` per part (x the
+    /// logits, g Gumbel noise, tau `gumbel_temperature`), the noise scale s going linearly
+    /// from 1 to `explore_noise_end` over the run's first `explore_anneal_steps` env steps,
+    /// then staying there (0: no schedule, s = 1, the reference). At s = 0 the behaviour is
+    /// the evaluated policy (the softmax of the logits). The learner's target actions and
+    /// actor loss keep s = 1.
+    pub explore_anneal_steps: u64,
+    /// Where the exploration schedule's noise scale ends (see `explore_anneal_steps`).
+    pub explore_noise_end: f64,
 }
 
 impl Default for LearnConfig {
@@ -375,7 +388,26 @@ impl LearnConfig {
             shared_networks: false,
             twin_critics: false,
             policy_delay: 1,
+            n_step: 1,
+            explore_anneal_steps: 0,
+            explore_noise_end: 1.0,
         }
+    }
+
+    /// The scale of the Gumbel noise actors explore with after `env_steps` env steps of the
+    /// run.
+    pub fn explore_noise(&self, env_steps: u64) -> f64 {
+        if self.explore_anneal_steps == 0 {
+            return 1.0;
+        }
+        let f = (env_steps as f64 / self.explore_anneal_steps as f64).min(1.0);
+        1.0 + f * (self.explore_noise_end - 1.0)
+    }
+
+    /// The discount of the bootstrap term: `gamma^n_step` (a row's reward sums `n_step`
+    /// discounted steps).
+    pub fn bootstrap_discount(&self) -> f64 {
+        self.gamma.powi(self.n_step as i32)
     }
 
     /// Is another update due, after `sampled` sampled transitions, `received` env steps
@@ -405,6 +437,12 @@ impl LearnConfig {
                 return Err(bad(k, v));
             }
         }
+        if !(self.explore_noise_end.is_finite() && self.explore_noise_end >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "learn.explore_noise_end",
+                message: format!("must be >= 0, got {}", self.explore_noise_end),
+            });
+        }
         if !(self.entropy_coef.is_finite() && self.entropy_coef >= 0.0) {
             return Err(ConfigError::Invalid {
                 key: "learn.entropy_coef",
@@ -422,14 +460,24 @@ impl LearnConfig {
             ("learn.replay_capacity", self.replay_capacity),
             ("learn.hidden", self.hidden),
             ("learn.policy_delay", self.policy_delay as usize),
+            ("learn.n_step", self.n_step),
         ] {
             if v == 0 {
                 return Err(bad(k, 0.0));
             }
         }
+        if self.n_step > MAX_N_STEP {
+            return Err(ConfigError::Invalid {
+                key: "learn.n_step",
+                message: format!("must be at most {MAX_N_STEP}, got {}", self.n_step),
+            });
+        }
         Ok(())
     }
 }
+
+/// The longest n-step window `[learn] n_step` takes (an actor keeps n steps per env).
+pub const MAX_N_STEP: usize = 64;
 
 /// The team term's weight MAPPO and IPPO train with unless the config sets `[sim] alpha`.
 pub const MAPPO_ALPHA: f32 = 20.0;
@@ -737,6 +785,16 @@ impl TrainConfig {
         self.sim.validate()?;
         self.learn.validate()?;
         self.ppo.validate()?;
+        if self.algo.on_policy() && self.learn.n_step != 1 {
+            return Err(ConfigError::Invalid {
+                key: "learn.n_step",
+                message: format!(
+                    "n-step rows are for MADDPG and MAUPG, got {} with algo {}; MAPPO and IPPO \
+                     use GAE ([ppo] gae_lambda)",
+                    self.learn.n_step, self.algo
+                ),
+            });
+        }
         if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
             return Err(ConfigError::Invalid {
                 key: "actors",
@@ -838,6 +896,41 @@ mod train_tests {
         assert_eq!(back, c);
         assert!(toml::from_str::<TrainConfig>("[learn]\nlr_rate = 1.0\n").is_err());
     }
+
+    #[test]
+    fn n_step_discounts_and_is_for_off_policy_learners_only() {
+        let l = LearnConfig { gamma: 0.9, n_step: 3, ..LearnConfig::default() };
+        assert!((l.bootstrap_discount() - 0.729).abs() < 1e-12);
+        assert_eq!(LearnConfig::default().bootstrap_discount(), 0.95);
+        for bad in [0, MAX_N_STEP + 1] {
+            let err = LearnConfig { n_step: bad, ..l.clone() }.validate().unwrap_err();
+            assert!(err.to_string().contains("learn.n_step"), "{err}");
+        }
+        let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
+        maupg.validate().unwrap();
+        let mappo = TrainConfig { algo: Algo::Mappo, learn: l, ..TrainConfig::default() };
+        let err = mappo.validate().unwrap_err().to_string();
+        assert!(err.contains("learn.n_step") && err.contains("gae_lambda"), "{err}");
+    }
+
+    #[test]
+    fn the_exploration_noise_anneals_linearly_then_holds() {
+        let l = LearnConfig::default();
+        assert_eq!(l.explore_noise(0), 1.0);
+        assert_eq!(l.explore_noise(u64::MAX), 1.0, "no schedule by default");
+        let l = LearnConfig {
+            explore_anneal_steps: 1000,
+            explore_noise_end: 0.2,
+            ..LearnConfig::default()
+        };
+        assert_eq!(l.explore_noise(0), 1.0);
+        assert!((l.explore_noise(500) - 0.6).abs() < 1e-12);
+        assert!((l.explore_noise(1000) - 0.2).abs() < 1e-12);
+        assert!((l.explore_noise(5000) - 0.2).abs() < 1e-12);
+        LearnConfig { explore_noise_end: 0.0, ..l.clone() }.validate().unwrap();
+        let bad = LearnConfig { explore_noise_end: -0.1, ..l };
+        assert!(bad.validate().unwrap_err().to_string().contains("explore_noise_end"));
+    }
 }
 
 #[cfg(test)]
@@ -899,6 +992,9 @@ mod committed_configs {
             shared_networks: false,
             twin_critics: false,
             policy_delay: 1,
+            n_step: 1,
+            explore_anneal_steps: 0,
+            explore_noise_end: 1.0,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);

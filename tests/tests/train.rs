@@ -160,6 +160,64 @@ fn shared_networks_train_through_the_pipeline_and_evaluate() {
 }
 
 #[test]
+fn n_step_rows_train_through_the_pipeline_to_an_exact_budget() {
+    // Three-step windows with the exploration schedule, distributed and serial: the learner
+    // takes every actor's variable-length batches (0 to 3 rows per env and step, time limits
+    // every 60 steps) and stops at exactly the env-step budget it counts in rows.
+    let dir = temp_dir("e2e-nstep");
+    let cfg = tiny_config(&dir, "policy");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "[learn]\n",
+        "[learn]\nn_step = 3\nexplore_anneal_steps = 2000\nexplore_noise_end = 0.2\n",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    for serial in [false, true] {
+        let run = dir.join(if serial { "serial" } else { "distributed" });
+        let mut cmd = bin("bodyguard");
+        cmd.args(["train", "--config"]).arg(&cfg).args([
+            "--actors",
+            "2",
+            "--scenarios",
+            "street",
+            "--budget",
+            "4000",
+            "--quiet",
+            "--run-dir",
+        ]);
+        cmd.arg(&run);
+        if serial {
+            cmd.arg("--serial");
+        }
+        run_ok(&mut cmd);
+        let meta: Value = serde_json::from_str(
+            &std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap(),
+        )
+        .unwrap();
+        assert!(meta["updates"].as_u64().unwrap() > 0, "{meta}");
+        assert_eq!(meta["env_steps"], 4000, "{meta}");
+        assert_eq!(meta["learn"]["n_step"], 3, "{meta}");
+        if !serial {
+            let s = summary(&run);
+            assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
+            assert_eq!(s["learner"]["env_steps_by_scenario"]["street"], 4000, "{s}");
+        }
+        let written = std::fs::read_to_string(run.join("config.toml")).unwrap();
+        assert!(written.contains("n_step = 3"), "{written}");
+    }
+    // MAPPO has no n-step rows: refused before anything starts, naming the key.
+    let out = bin("bodyguard")
+        .args(["train", "--algo", "mappo", "--config"])
+        .arg(&cfg)
+        .args(["--budget", "1000", "--run-dir"])
+        .arg(dir.join("mappo"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("learn.n_step"), "{err}");
+}
+
+#[test]
 fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() {
     let dir = temp_dir("e2e-mappo");
     let cfg = tiny_config(&dir, "policy");

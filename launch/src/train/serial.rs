@@ -5,6 +5,7 @@
 //! would publish; updates run whenever they are due (the replay ratio, or a full rollout).
 
 use bodyguard_actor::env::write_rows;
+use bodyguard_actor::nstep::NStep;
 use bodyguard_actor::scenario::N_SCENARIOS;
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::checkpoint::{self, meta_for, CheckpointError, CheckpointMeta};
@@ -105,6 +106,8 @@ pub struct Trainer {
     actions: Vec<f32>,
     logp: Vec<f32>,
     rows: Vec<f32>,
+    /// Per VecEnv, its n-step windows (`[learn] n_step` > 1, off-policy).
+    nsteps: Vec<Option<NStep>>,
     rng: Pcg64,
     /// Env steps taken (one per env per step).
     pub env_steps: u64,
@@ -136,11 +139,19 @@ impl Trainer {
             })
             .collect();
         let k = spec.envs_per_actor;
+        let rl = spec.rows();
+        let n = spec.learn.n_step;
+        let nsteps = (0..spec.scenarios.len())
+            .map(|_| {
+                (n > 1 && !rl.on_policy).then(|| NStep::new(rl, n, spec.learn.gamma as f32, k))
+            })
+            .collect();
         Self {
             prev_obs: vec![0.0; k * N_GUARDS * layout.obs_dim],
             actions: vec![0.0; k * N_GUARDS * ACT_DIM],
             logp: vec![0.0; k * N_GUARDS],
-            rows: vec![0.0; k * spec.rows().len()],
+            rows: vec![0.0; k * spec.learn.n_step * rl.len()],
+            nsteps,
             rng: acting_rng(spec.seed),
             spec,
             learner,
@@ -155,15 +166,30 @@ impl Trainer {
     /// would, then run the updates that are due. Returns the number of updates run.
     pub fn step(&mut self) -> u64 {
         let rl = self.spec.rows();
-        for v in &mut self.envs {
+        let noise = self.spec.learn.explore_noise(self.env_steps);
+        for (v, nstep) in self.envs.iter_mut().zip(&mut self.nsteps) {
             self.prev_obs.copy_from_slice(v.obs());
-            self.learner.act(&self.prev_obs, &mut self.rng, &mut self.actions, &mut self.logp);
+            let (obs, rng) = (&self.prev_obs, &mut self.rng);
+            self.learner.act(obs, noise, rng, &mut self.actions, &mut self.logp);
             let scenario = v.envs()[0].scenario_id();
             let out = v.step(&self.actions);
-            write_rows(&rl, &mut self.rows, &self.prev_obs, &self.actions, &self.logp, &out);
+            let rows = match nstep {
+                Some(ns) => {
+                    let rows = &mut self.rows[..ns.rows_for(&out) * rl.len()];
+                    ns.push(&self.prev_obs, &self.actions, &out, rows);
+                    rows
+                }
+                None => {
+                    let rows = &mut self.rows[..out.dones.len() * rl.len()];
+                    write_rows(&rl, rows, &self.prev_obs, &self.actions, &self.logp, &out);
+                    rows
+                }
+            };
             let version = self.learner.version();
             let stream = stream_key(0, 0, scenario as u32);
-            self.learner.push_batch(&rl, stream, true, version, scenario as u8, &self.rows);
+            if !rows.is_empty() {
+                self.learner.push_batch(&rl, stream, true, version, scenario as u8, rows);
+            }
             for e in out.finished {
                 self.recent[e.scenario].push(e.into());
             }
