@@ -17,6 +17,7 @@
 //! With n = 1 the rows are exactly [`crate::env::write_rows`]'s.
 
 use crate::env::{Ending, StepOut};
+use bodyguard_shared::config::LearnConfig;
 use bodyguard_shared::{Row, RowLayout};
 
 /// The open windows of K envs.
@@ -57,9 +58,22 @@ impl NStep {
         }
     }
 
+    /// The windows a run's config asks for, for K envs writing rows of `rl`: `Some` only when
+    /// `[learn] n_step` > 1 and the rows are off-policy (on-policy learners refuse n > 1 in
+    /// config validation; with n = 1 rows go straight through [`crate::env::write_rows`]).
+    pub fn for_run(rl: RowLayout, learn: &LearnConfig, k: usize) -> Option<Self> {
+        (learn.n_step > 1 && !rl.on_policy)
+            .then(|| Self::new(rl, learn.n_step, learn.gamma as f32, k))
+    }
+
     /// The most rows one step can complete (every env's goal with n steps open).
     pub fn max_rows(&self) -> usize {
         self.k * self.n
+    }
+
+    /// The most rows one step of K envs writes, with these windows or without (one per env).
+    pub fn step_capacity(windows: Option<&Self>, k: usize) -> usize {
+        windows.map_or(k, Self::max_rows)
     }
 
     /// Rows of one env that a step with this ending completes, with `open` steps open before it.

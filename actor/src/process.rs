@@ -88,12 +88,14 @@ pub fn run(a: ActorArgs) -> Result<()> {
     let rl = spec.rows();
     let mut scenarios = parse_scenarios(&a.scenarios)?;
     let k = cfg.envs_per_actor;
+    // n-step windows (`[learn] n_step` > 1, off-policy): a step writes 0 to n rows per env.
+    let windows = NStep::for_run(rl, &cfg.learn, k);
     let sizing = wire::Sizing { actors: cfg.actors };
     let node = ipc(wire::run_node(&a.run_id, &format!("actor-{}", a.actor_id)), "actor node")?;
     let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
     let publisher = tx
         .publisher_builder()
-        .initial_max_slice_len(k * cfg.learn.n_step * rl.len())
+        .initial_max_slice_len(NStep::step_capacity(windows.as_ref(), k) * rl.len())
         .backpressure_strategy(wire::BACKPRESSURE)
         .create()
         .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
@@ -141,15 +143,11 @@ pub fn run(a: ActorArgs) -> Result<()> {
     }
     let hash = layout.hash() ^ if fault == "wrong-layout" { 1 } else { 0 };
     let short = if fault == "short" { 1 } else { 0 };
-    // n-step windows (`[learn] n_step` > 1, off-policy): a step writes 0 to n rows per env.
     // One set of windows per VecEnv (an actor steps one per scenario, in turn).
-    let windows = cfg.learn.n_step > 1 && !rl.on_policy;
     let make_windows = |n: usize| -> Vec<Option<NStep>> {
-        (0..n)
-            .map(|_| windows.then(|| NStep::new(rl, cfg.learn.n_step, cfg.learn.gamma as f32, k)))
-            .collect()
+        (0..n).map(|_| NStep::for_run(rl, &cfg.learn, k)).collect()
     };
-    if windows && short > 0 {
+    if windows.is_some() && short > 0 {
         bail!("--fault short needs [learn] n_step = 1");
     }
     let onehot = spec.algo.onehot();

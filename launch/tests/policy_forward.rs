@@ -84,7 +84,7 @@ fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_ac
             let mut ours = vec![0.0f32; 3 * 4 * 9];
             let mut theirs = ours.clone();
             policy.act(&v, &mut ours);
-            m.act(v.obs(), false, &mut theirs);
+            m.act(v.obs(), None, &mut theirs);
             let err = max_diff(&ours, &theirs);
             assert!(err < 1e-5, "scenario {scenario}: {err}");
             v.step(&ours);

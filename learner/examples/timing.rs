@@ -30,7 +30,7 @@ fn main() {
     let mut out = vec![0.0f32; 8 * 36];
     let t = Instant::now();
     for _ in 0..1000 {
-        m.act(&obs, true, &mut out);
+        m.act(&obs, Some(1.0), &mut out);
     }
     println!("act K=8: {:.1} us", t.elapsed().as_secs_f64() * 1e3);
     let t = Instant::now();

@@ -4,7 +4,7 @@
 //! an update is due, so the two modes share every step between a row and an update.
 
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, Checkpointed};
-use crate::maddpg::{act_with, Maddpg, UpdateStats};
+use crate::maddpg::{Maddpg, UpdateStats};
 use crate::nets::StackedMlp;
 use crate::ppo::{act_categorical, Mappo};
 use crate::replay::{Replay, Transition};
@@ -107,9 +107,7 @@ impl Learner {
         logp: &mut [f32],
     ) {
         match self {
-            Learner::OffPolicy { m, .. } => {
-                act_with(&m.actor, &m.layout, m.cfg.gumbel_temperature, obs, Some(noise), actions)
-            }
+            Learner::OffPolicy { m, .. } => m.act(obs, Some(noise), actions),
             Learner::OnPolicy(p) => {
                 act_categorical(&p.actor, &p.layout, obs, true, rng, actions, logp)
             }

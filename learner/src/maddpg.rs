@@ -212,9 +212,9 @@ impl Maddpg {
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
-    /// Exploring samples the Gumbel-softmax; otherwise the plain softmax (deterministic).
-    pub fn act(&self, obs: &[f32], explore: bool, out: &mut [f32]) {
-        let noise = explore.then_some(1.0);
+    /// `Some(s)` samples the Gumbel-softmax with the noise scaled by `s` (1: the plain sample);
+    /// `None` is the plain softmax (deterministic, as evaluated).
+    pub fn act(&self, obs: &[f32], noise: Option<f64>, out: &mut [f32]) {
         act_with(&self.actor, &self.layout, self.cfg.gumbel_temperature, obs, noise, out)
     }
 
@@ -757,7 +757,7 @@ mod tests {
         assert_eq!(m.actor.numel(), layout.actor_len());
         let obs = vec![0.5f32; 4 * 6];
         let mut out = vec![0.0f32; 4 * 9];
-        m.act(&obs, false, &mut out);
+        m.act(&obs, None, &mut out);
         assert_ne!(out[..9], out[9..18], "same observation, other index, other action");
         // And it learns: the constant-reward fit works through the shared networks.
         let (_, last) = fit_constant_reward(layout, cfg);
@@ -855,8 +855,8 @@ mod tests {
         let m = Maddpg::new(layout, cfg, 2);
         let obs = vec![0.5f32; 3 * 4 * 6];
         let mut out = vec![0.0f32; 3 * 4 * 9];
-        for explore in [false, true] {
-            m.act(&obs, explore, &mut out);
+        for noise in [None, Some(1.0), Some(0.5), Some(0.0)] {
+            m.act(&obs, noise, &mut out);
             for row in out.chunks_exact(9) {
                 assert!((row[..5].iter().sum::<f32>() - 1.0).abs() < 1e-5);
                 assert!((row[5..].iter().sum::<f32>() - 1.0).abs() < 1e-5);

@@ -4,7 +4,7 @@
 //! log-probabilities (MAPPO). The draws are part of the contract: on-policy rows carry the
 //! log-probability the actor computed, and the learner's ratio compares its own against it.
 
-use crate::{COMM_DIM, MOVE_DIM};
+use crate::{ACT_DIM, MOVE_DIM};
 use rand::{Rng, SeedableRng};
 use rand_distr::Exp1;
 /// The generator of every draw.
@@ -31,8 +31,8 @@ fn softmax(logits: &[f32], out: &mut [f32]) {
 /// In place, per action (`[.., 9]`): the softmax of the movement part and of the message
 /// part (MADDPG's deterministic action).
 pub fn softmax_parts(actions: &mut [f32]) {
-    let mut tmp = [0.0f32; MOVE_DIM + COMM_DIM];
-    for a in actions.chunks_exact_mut(MOVE_DIM + COMM_DIM) {
+    let mut tmp = [0.0f32; ACT_DIM];
+    for a in actions.chunks_exact_mut(ACT_DIM) {
         softmax(&a[..MOVE_DIM], &mut tmp[..MOVE_DIM]);
         softmax(&a[MOVE_DIM..], &mut tmp[MOVE_DIM..]);
         a.copy_from_slice(&tmp);
@@ -52,7 +52,12 @@ pub fn gumbel_softmax(actions: &mut [f32], tau: f32, rng: &mut Pcg64) {
 pub fn gumbel_softmax_scaled(actions: &mut [f32], tau: f32, noise: f32, rng: &mut Pcg64) {
     // E below this would overflow a weight; its chance is about 1e-30.
     const E_MIN: f32 = 1e-30;
-    const D: usize = MOVE_DIM + COMM_DIM;
+    if noise == 0.0 {
+        // No noise: nothing to draw.
+        actions.iter_mut().for_each(|x| *x /= tau);
+        softmax_parts(actions);
+        return;
+    }
     if tau != 1.0 || noise != 1.0 {
         for x in actions.iter_mut() {
             let e: f32 = rng.sample::<f32, _>(Exp1).max(E_MIN);
@@ -61,7 +66,7 @@ pub fn gumbel_softmax_scaled(actions: &mut [f32], tau: f32, noise: f32, rng: &mu
         softmax_parts(actions);
         return;
     }
-    for a in actions.chunks_exact_mut(D) {
+    for a in actions.chunks_exact_mut(ACT_DIM) {
         let (mv, msg) = a.split_at_mut(MOVE_DIM);
         for part in [mv, msg] {
             let m = part.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -124,7 +129,7 @@ pub fn sample_from_logits(
     actions: &mut [f32],
     logp: &mut [f32],
 ) {
-    let d = MOVE_DIM + COMM_DIM;
+    let d = ACT_DIM;
     for ((l, a), p) in logits.chunks_exact(d).zip(actions.chunks_exact_mut(d)).zip(logp) {
         let (lm, lc) = l.split_at(MOVE_DIM);
         let (am, ac) = a.split_at_mut(MOVE_DIM);
@@ -142,7 +147,13 @@ mod tests {
         let mut plain = logits.clone();
         softmax_parts(&mut plain);
         let mut none = logits.clone();
-        gumbel_softmax_scaled(&mut none, 1.0, 0.0, &mut Pcg64::seed_from_u64(1));
+        let mut rng = Pcg64::seed_from_u64(1);
+        gumbel_softmax_scaled(&mut none, 1.0, 0.0, &mut rng);
+        assert_eq!(
+            rng.random::<u64>(),
+            Pcg64::seed_from_u64(1).random::<u64>(),
+            "noise 0 draws nothing"
+        );
         for (x, y) in none.iter().zip(&plain) {
             assert!((x - y).abs() < 1e-6, "noise 0 is the softmax: {none:?} vs {plain:?}");
         }

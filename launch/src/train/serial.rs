@@ -140,17 +140,14 @@ impl Trainer {
             .collect();
         let k = spec.envs_per_actor;
         let rl = spec.rows();
-        let n = spec.learn.n_step;
-        let nsteps = (0..spec.scenarios.len())
-            .map(|_| {
-                (n > 1 && !rl.on_policy).then(|| NStep::new(rl, n, spec.learn.gamma as f32, k))
-            })
-            .collect();
+        let nsteps: Vec<_> =
+            (0..spec.scenarios.len()).map(|_| NStep::for_run(rl, &spec.learn, k)).collect();
+        let capacity = NStep::step_capacity(nsteps.first().and_then(Option::as_ref), k);
         Self {
             prev_obs: vec![0.0; k * N_GUARDS * layout.obs_dim],
             actions: vec![0.0; k * N_GUARDS * ACT_DIM],
             logp: vec![0.0; k * N_GUARDS],
-            rows: vec![0.0; k * spec.learn.n_step * rl.len()],
+            rows: vec![0.0; capacity * rl.len()],
             nsteps,
             rng: acting_rng(spec.seed),
             spec,
