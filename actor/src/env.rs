@@ -112,6 +112,8 @@ pub struct Env {
     threat_steps: u32,
     out_of_arena: Vec<usize>,
     last_threat: Threat,
+    /// Each guard's individual reward at the last evaluation (`-beta pen_g`, the ring term).
+    individual: [f32; 32],
 }
 
 impl Env {
@@ -136,6 +138,7 @@ impl Env {
             threat_steps: 0,
             out_of_arena: Vec::with_capacity(n),
             last_threat: Threat::default(),
+            individual: [0.0; 32],
         }
     }
 
@@ -157,6 +160,12 @@ impl Env {
     /// RT and TT at the current state.
     pub fn threat(&self) -> Threat {
         self.last_threat
+    }
+
+    /// Each guard's individual reward at the last [`Env::evaluate`]: the ring term `-beta
+    /// pen_g` of its reward (the rest is the team term), for decomposed critics.
+    pub fn individual_rewards(&self) -> &[f32] {
+        &self.individual[..self.scene.n_guards]
     }
 
     /// Start episode `episode`, seeded with `seed`.
@@ -268,7 +277,8 @@ impl Env {
             self.sum_guard_dist += d as f64;
             let pen = ring_penalty(d, self.cfg.ring_shaping);
             let team_term = shaped_rt - w * without[g];
-            *r = -alpha * team_term - beta * pen;
+            self.individual[g] = -beta * pen;
+            *r = -alpha * team_term + self.individual[g];
             team += *r;
         }
         self.sum_rt += t.residual as f64;
@@ -420,6 +430,7 @@ pub struct VecEnv {
     obs: Vec<f32>,
     final_obs: Vec<f32>,
     rewards: Vec<f32>,
+    individual: Vec<f32>,
     dones: Vec<bool>,
     endings: Vec<Ending>,
     rt: Vec<f32>,
@@ -438,6 +449,9 @@ pub struct StepOut<'a> {
     pub obs: &'a [f32],
     /// Rewards `[K][G]`.
     pub rewards: &'a [f32],
+    /// The individual part of each reward `[K][G]` (the ring term; the rest is the team
+    /// term).
+    pub individual: &'a [f32],
     /// Episode ended at this step `[K]` (goal or time limit).
     pub dones: &'a [bool],
     /// Terminal observations `[K][G][obs_dim]`, valid where `dones` is set.
@@ -465,6 +479,7 @@ impl VecEnv {
             obs: vec![0.0; k * g * obs_dim],
             final_obs: vec![0.0; k * g * obs_dim],
             rewards: vec![0.0; k * g],
+            individual: vec![0.0; k * g],
             dones: vec![false; k],
             endings: vec![Ending::Running; k],
             rt: vec![0.0; k],
@@ -584,6 +599,7 @@ impl VecEnv {
             }
             let env = &mut self.envs[k];
             let ending = env.evaluate(&mut self.rewards[k * g..(k + 1) * g]);
+            self.individual[k * g..(k + 1) * g].copy_from_slice(env.individual_rewards());
             let t = env.threat();
             self.rt[k] = t.residual;
             self.tt[k] = t.total;
@@ -607,6 +623,7 @@ impl VecEnv {
         StepOut {
             obs: &self.obs,
             rewards: &self.rewards,
+            individual: &self.individual,
             dones: &self.dones,
             final_obs: &self.final_obs,
             endings: &self.endings,
@@ -636,6 +653,7 @@ pub fn write_rows(
             obs: &prev[e * o..(e + 1) * o],
             act: &actions[e * ar..(e + 1) * ar],
             rew: &out.rewards[e * a..(e + 1) * a],
+            ind: if rl.individual { &out.individual[e * a..(e + 1) * a] } else { &[] },
             next_obs: &next[e * o..(e + 1) * o],
             terminal: out.endings[e] == Ending::GoalReached,
             logp: if rl.on_policy { &logp[e * a..(e + 1) * a] } else { &[] },
@@ -672,6 +690,53 @@ mod tests {
         assert_eq!(a, first_obs(2, 99));
         assert_eq!(a[..per_env], a[2 * per_env..]);
         assert_ne!(a[..per_env], a[per_env..2 * per_env]);
+    }
+
+    #[test]
+    fn individual_rewards_are_the_ring_term_and_off_policy_rows_carry_them() {
+        use crate::{VecEnv, VecEnvConfig};
+        use bodyguard_shared::{Critic, NetLayout, SimConfig, ACT_DIM, N_GUARDS};
+        let run = |alpha: Option<f32>, beta: Option<f32>| {
+            let mut v = VecEnv::new(&VecEnvConfig {
+                scenario: 3,
+                num_envs: 2,
+                with_guards: true,
+                onehot: false,
+                sim: SimConfig { alpha, beta, ..Default::default() },
+            });
+            v.reset(7, None);
+            let layout = NetLayout {
+                agents: N_GUARDS,
+                obs_dim: v.obs_dim(),
+                act_dim: ACT_DIM,
+                hidden: 8,
+                shared: false,
+                critic: Critic::Q,
+            };
+            let rl = super::RowLayout::new(&layout, false).with_individual(true);
+            let actions: Vec<f32> = (0..2 * N_GUARDS * ACT_DIM).map(|i| (i % 5) as f32).collect();
+            let mut buf = vec![0.0f32; 2 * rl.len()];
+            let (mut rew, mut ind) = (Vec::new(), Vec::new());
+            for _ in 0..40 {
+                let prev = v.obs().to_vec();
+                let out = v.step(&actions);
+                super::write_rows(&rl, &mut buf, &prev, &actions, &[], &out);
+                for (e, r) in buf.chunks_exact(rl.len()).enumerate() {
+                    let r = rl.split(r);
+                    assert_eq!(r.ind, &out.individual[e * N_GUARDS..(e + 1) * N_GUARDS]);
+                    rew.extend_from_slice(r.rew);
+                    ind.extend_from_slice(r.ind);
+                }
+            }
+            (rew, ind)
+        };
+        // Without the team term the whole reward is the individual one, and it is not zero
+        // (the guards start outside the ring); without the ring term the individual one is 0.
+        let (rew, ind) = run(Some(0.0), None);
+        assert_eq!(rew, ind);
+        assert!(ind.iter().any(|&x| x < 0.0));
+        let (_, ind) = run(None, Some(0.0));
+        assert!(ind.iter().all(|&x| x == 0.0));
     }
 
     #[test]

@@ -43,6 +43,7 @@ impl NStep {
     pub fn new(rl: RowLayout, n: usize, gamma: f32, k: usize) -> Self {
         assert!(n >= 1, "an n-step window holds at least one step");
         assert!(!rl.on_policy, "n-step rows are for off-policy learners");
+        assert!(!rl.individual, "n-step rows carry no individual rewards");
         let (o, a) = (rl.agents * rl.obs_dim, rl.agents * rl.act_dim);
         Self {
             rl,
@@ -132,6 +133,7 @@ impl NStep {
                     obs: &self.obs[first * o..(first + 1) * o],
                     act: &self.act[first * a..(first + 1) * a],
                     rew: &self.ret,
+                    ind: &[],
                     next_obs: next,
                     terminal,
                     logp: &[],
@@ -160,7 +162,7 @@ mod tests {
 
     /// One agent, one-float observations and actions: rows are 5 floats.
     fn tiny() -> RowLayout {
-        RowLayout { agents: 1, obs_dim: 1, act_dim: 1, on_policy: false }
+        RowLayout { agents: 1, obs_dim: 1, act_dim: 1, on_policy: false, individual: false }
     }
 
     /// A step of one env: observation acted on `t`, reward `r`, next observation `t + 1`.
@@ -170,6 +172,7 @@ mod tests {
         let out = StepOut {
             obs: &obs,
             rewards: &[r],
+            individual: &[0.0],
             dones: &[done],
             final_obs: &fin,
             endings: &[ending],
@@ -255,6 +258,7 @@ mod tests {
             let out = StepOut {
                 obs: &[t + 1.0, t + 1.0],
                 rewards: &[1.0, 2.0],
+                individual: &[0.0; 2],
                 dones: &dones,
                 final_obs: &[-1.0, -2.0],
                 endings: &endings,

@@ -28,6 +28,7 @@ fn main() {
                 obs: &obs,
                 act: &act,
                 rew: &[-0.1; 4],
+                ind: &[],
                 next_obs: &obs,
                 terminal: false,
                 logp: &[-3.0; 4],

@@ -21,6 +21,7 @@ fn main() {
             obs: &[0.1; 164],
             act: &[0.1; 36],
             rew: &[0.0; 4],
+            ind: &[],
             next_obs: &[0.1; 164],
             terminal: false,
             scenario: 0,

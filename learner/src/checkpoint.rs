@@ -63,6 +63,13 @@ impl Checkpointed for Maddpg {
             add_named(&mut out, "adam.m.twin.", &t.critic.names, &t.opt.m);
             add_named(&mut out, "adam.v.twin.", &t.critic.names, &t.opt.v);
         }
+        if let Some(l) = &self.local {
+            // Named `local.*` by the layout.
+            add_named(&mut out, "", &l.critic.names, &l.critic.params);
+            add_named(&mut out, "target.", &l.target.names, &l.target.params);
+            add_named(&mut out, "adam.m.", &l.critic.names, &l.opt.m);
+            add_named(&mut out, "adam.v.", &l.critic.names, &l.opt.v);
+        }
         out
     }
 
@@ -76,6 +83,10 @@ impl Checkpointed for Maddpg {
         if let Some(t) = self.twin.as_mut() {
             // The twin critics step with the first ones.
             t.opt.t = adam[1];
+        }
+        if let Some(l) = self.local.as_mut() {
+            // So do the local critics.
+            l.opt.t = adam[1];
         }
     }
 }
@@ -262,5 +273,41 @@ pub fn meta_for(
         batches_received: 0,
         env_steps_by_scenario: Vec::new(),
         epoch: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bodyguard_shared::{LearnConfig, TrainConfig};
+
+    #[test]
+    fn local_critics_are_saved_and_resumed_and_a_checkpoint_without_them_is_refused() {
+        let dir = std::env::temp_dir().join(format!("bg-ckpt-local-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = TrainConfig {
+            learn: LearnConfig { decomposed_critics: true, ..LearnConfig::default() },
+            ..TrainConfig::default()
+        };
+        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let m = Maddpg::new(spec.layout(), spec.learn.clone(), 1);
+        save(&dir, &m, &meta_for(&spec, &m, 10, 0.0)).unwrap();
+        let mut back = Maddpg::new(spec.layout(), spec.learn.clone(), 2);
+        let differs = |a: &Maddpg, b: &Maddpg| {
+            let (x, y) =
+                (&a.local.as_ref().unwrap().critic.flat, &b.local.as_ref().unwrap().critic.flat);
+            (x - y).abs().max().double_value(&[]) > 0.0
+        };
+        assert!(differs(&m, &back), "two seeds, two sets of local critics");
+        resume(&dir, &mut back).unwrap();
+        assert!(!differs(&m, &back), "resumed local critics are the saved ones");
+        // A plain run's checkpoint lacks them: a decomposed resume names what is missing.
+        let plain = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let p = Maddpg::new(plain.layout(), plain.learn.clone(), 3);
+        save(&dir, &p, &meta_for(&plain, &p, 20, 0.0)).unwrap();
+        let err = resume(&dir, &mut back).unwrap_err().to_string();
+        assert!(err.contains("local.w0"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -51,6 +51,8 @@ impl Learner {
                 ACT_DIM,
                 replay_seed,
             );
+            let replay =
+                if spec.learn.decomposed_critics { replay.with_individual() } else { replay };
             Learner::OffPolicy { m: Box::new(m), replay: Box::new(replay), sampled: 0 }
         }
     }
@@ -135,6 +137,7 @@ impl Learner {
                         obs: r.obs,
                         act: r.act,
                         rew: r.rew,
+                        ind: r.ind,
                         next_obs: r.next_obs,
                         terminal: r.terminal,
                         scenario,

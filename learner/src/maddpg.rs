@@ -149,6 +149,17 @@ pub struct Twin {
     pub opt: Adam,
 }
 
+/// DE-MADDPG's local critics (`learn.decomposed_critics`, Sheikh & Boloni 2020): per agent
+/// `Q_i(o_i, a_i)`, trained on the agent's individual reward, their targets and optimiser.
+pub struct Local {
+    /// Local critics, stacked like the actors.
+    pub critic: StackedMlp,
+    /// Their targets.
+    pub target: StackedMlp,
+    /// Adam over them (its step counter follows the centralised critics').
+    pub opt: Adam,
+}
+
 /// The learner's networks and optimiser state.
 pub struct Maddpg {
     /// Network shapes.
@@ -169,6 +180,9 @@ pub struct Maddpg {
     pub critic_opt: Adam,
     /// Twin critics (TD3 style), when configured.
     pub twin: Option<Twin>,
+    /// Local critics (DE-MADDPG), when configured: the centralised critics then learn the
+    /// team part of the reward and these the individual part.
+    pub local: Option<Local>,
     /// Updates applied.
     pub updates: u64,
     /// Updates skipped because a loss was not finite.
@@ -194,6 +208,12 @@ impl Maddpg {
             let opt = Adam::new(&critic.params, cfg.lr);
             Twin { critic, target, opt }
         });
+        let local = cfg.decomposed_critics.then(|| {
+            let critic = StackedMlp::new(&layout.local_critic_tensors());
+            let target = critic.deep_clone();
+            let opt = Adam::new(&critic.params, cfg.lr);
+            Local { critic, target, opt }
+        });
         let kind = crate::precision::kind(cfg.precision);
         Self {
             layout,
@@ -205,6 +225,7 @@ impl Maddpg {
             actor_opt,
             critic_opt,
             twin,
+            local,
             updates: 0,
             skipped: 0,
             kind,
@@ -270,28 +291,54 @@ impl Maddpg {
         self.critic_rest(net, &self.critic_obs_part(net, obs), acts)
     }
 
-    /// The TD target y_i = r_i + gamma^n (1 - done) Q'_i(o', mu'(o')), `[agents, B]` (a row's r_i sums
-    /// n = `n_step` discounted rewards, o' is n steps on), with
-    /// target actions drawn by Gumbel-softmax from the target actors (with twin critics,
-    /// Q' is the smaller of the two target critics' values on the same target actions).
+    /// The centralised critics' TD target ([`Maddpg::td_targets`]'s first).
     pub fn td_target(&self, batch: &Batch) -> Tensor {
+        self.td_targets(batch).0
+    }
+
+    /// The TD targets, `[agents, B]`: y_i = r_i + gamma^n (1 - done) Q'_i(o', mu'(o')) for
+    /// the centralised critics (a row's r_i sums n = `n_step` discounted rewards, o' is n steps
+    /// on), with target actions drawn by Gumbel-softmax from the target actors (with twin
+    /// critics, Q' is the smaller of the two target critics' values on the same target
+    /// actions). With local critics (DE-MADDPG) the centralised ones learn the team part
+    /// r_i - ind_i and the second target is the local critics': ind_i + gamma (1 - done)
+    /// Q'loc_i(o'_i, mu'_i(o'_i)), on the same target actions.
+    pub fn td_targets(&self, batch: &Batch) -> (Tensor, Option<Tensor>) {
         tch::no_grad(|| {
             let a = self.layout.agents as i64;
             let b = batch.obs.size()[0];
             let next_obs = batch.next_obs.permute(&[1, 0, 2]);
             let next_logits = self.target_actor.forward_as(&self.actor_input(&next_obs), self.kind);
-            let next_act = gumbel_softmax(&next_logits, self.cfg.gumbel_temperature)
-                .permute(&[1, 0, 2])
-                .reshape(&[1, b, a, -1])
-                .expand(&[a, b, a, -1], false);
+            let own_next = gumbel_softmax(&next_logits, self.cfg.gumbel_temperature);
+            let next_act =
+                own_next.permute(&[1, 0, 2]).reshape(&[1, b, a, -1]).expand(&[a, b, a, -1], false);
             let mut q_next = self.q_of(&self.target_critic, &batch.next_obs, &next_act);
             if let Some(t) = &self.twin {
                 q_next = q_next.minimum(&self.q_of(&t.target, &batch.next_obs, &next_act));
             }
             let not_done = (-&batch.done + 1.0).reshape(&[1, b]);
-            batch.rew.transpose(0, 1) * self.cfg.reward_scale
-                + q_next * not_done * self.cfg.bootstrap_discount()
+            let (scale, discount) = (self.cfg.reward_scale, self.cfg.bootstrap_discount());
+            let rew = batch.rew.transpose(0, 1);
+            match (&self.local, &batch.ind) {
+                (None, _) => (rew * scale + q_next * not_done * discount, None),
+                (Some(l), Some(ind)) => {
+                    let ind = ind.transpose(0, 1);
+                    let team = (rew - &ind) * scale + q_next * &not_done * discount;
+                    let q_loc = self.local_q(&l.target, &next_obs, &own_next);
+                    (team, Some(ind * scale + q_loc * not_done * discount))
+                }
+                (Some(_), None) => {
+                    panic!("decomposed critics train on batches with individual rewards")
+                }
+            }
         })
+    }
+
+    /// The local critics `net`'s `Q_i(o_i, a_i)`, `[agents, B]`, of observations `obs` and
+    /// actions `acts` (`[agents, B, ..]`).
+    fn local_q(&self, net: &StackedMlp, obs: &Tensor, acts: &Tensor) -> Tensor {
+        let x = Tensor::cat(&[obs.shallow_clone(), acts.to_kind(obs.kind())], 2);
+        net.forward_as(&with_index(&x, &self.layout), self.kind).squeeze_dim(2).to_kind(Kind::Float)
     }
 
     /// One MADDPG update of every agent on `batch`.
@@ -299,8 +346,8 @@ impl Maddpg {
         let a = self.layout.agents as i64;
         let b = batch.obs.size()[0];
 
-        // Critics: regress Q_i(o, a) on the TD target.
-        let y = self.td_target(batch);
+        // Critics: regress Q_i(o, a) on the TD target (and the local critics on theirs).
+        let (y, y_local) = self.td_targets(batch);
         let team_act = batch.act.reshape(&[1, b, a, -1]).expand(&[a, b, a, -1], false);
         let obs_part = self.critic_obs_part(&self.critic, &batch.obs);
         let q = self.critic_rest(&self.critic, &obs_part, &team_act);
@@ -310,6 +357,15 @@ impl Maddpg {
         let critic_loss = mse(&q);
         let twin_loss =
             self.twin.as_ref().map(|t| mse(&self.q_of(&t.critic, &batch.obs, &team_act)));
+        let own_obs = batch.obs.permute(&[1, 0, 2]);
+        let local = self.local.as_ref().zip(y_local.as_ref()).map(|(l, y)| {
+            let q = self.local_q(&l.critic, &own_obs, &batch.act.permute(&[1, 0, 2]));
+            let loss = (&q - y)
+                .pow_tensor_scalar(2)
+                .mean_dim(&[1][..], false, Kind::Float)
+                .sum(Kind::Float);
+            (q, loss)
+        });
         // TD3's delayed policy updates: the actors (and the targets) move once per
         // `policy_delay` critic updates.
         let actor_step = (self.updates + 1).is_multiple_of(self.cfg.policy_delay.max(1) as u64);
@@ -317,12 +373,16 @@ impl Maddpg {
         // Actors: agent i's own action is re-drawn from mu_i, the others come from the batch.
         // The actor loss only needs gradients with respect to the actions, so the shared
         // observation part enters it as a constant.
-        let logits =
-            self.actor.forward_as(&self.actor_input(&batch.obs.permute(&[1, 0, 2])), self.kind);
+        let logits = self.actor.forward_as(&self.actor_input(&own_obs), self.kind);
         let own = gumbel_softmax(&logits, self.cfg.gumbel_temperature); // [A, B, 9]
         let mask = Tensor::eye(a, (Kind::Float, tch::Device::Cpu)).reshape(&[a, 1, a, 1]);
         let mixed = &team_act * (-&mask + 1.0) + own.unsqueeze(2) * &mask;
         let q_pi = self.critic_rest(&self.critic, &obs_part.detach(), &mixed);
+        // DE-MADDPG: the actor ascends the team critic's value plus its local critic's.
+        let q_pi = match &self.local {
+            Some(l) => q_pi + self.local_q(&l.critic, &own_obs, &own),
+            None => q_pi,
+        };
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
         let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg;
         let actor_loss = if self.cfg.entropy_coef > 0.0 {
@@ -335,10 +395,13 @@ impl Maddpg {
         let (entropy_move, entropy_msg) = part_entropies(&logits);
         // The twins' loss is in `critic_loss`, so a non-finite one skips the update below.
         let twin_value = twin_loss.as_ref().map_or(0.0, |l| l.double_value(&[]));
+        let local_value = local.as_ref().map_or(0.0, |(_, l)| l.double_value(&[]));
+        // With local critics an agent's value is the sum of its two critics'.
+        let q_local = local.as_ref().map_or(0.0, |(q, _)| q.mean(Kind::Float).double_value(&[]));
         let stats = UpdateStats {
-            critic_loss: critic_loss.double_value(&[]) + twin_value,
+            critic_loss: critic_loss.double_value(&[]) + twin_value + local_value,
             actor_loss: actor_loss.double_value(&[]),
-            q_mean: q.mean(Kind::Float).double_value(&[]),
+            q_mean: q.mean(Kind::Float).double_value(&[]) + q_local,
             entropy_move,
             entropy_msg,
             ..UpdateStats::default()
@@ -357,6 +420,12 @@ impl Maddpg {
             }
             _ => None,
         };
+        let g_local = match (&self.local, &local) {
+            (Some(l), Some((_, loss))) => {
+                Some(flatten(&Tensor::run_backward(&[loss], &l.critic.params, false, false)))
+            }
+            _ => None,
+        };
         let g_actor = actor_step.then(|| {
             flatten(&Tensor::run_backward(&[&actor_loss], &self.actor.params, false, false))
         });
@@ -369,6 +438,10 @@ impl Maddpg {
             let _ = clip_flat_per_agent(&mut g, &t.critic.agent_of, sc, clip);
             t.opt.step_flat(&mut t.critic.flat, &g);
         }
+        if let (Some(l), Some(mut g)) = (self.local.as_mut(), g_local) {
+            let _ = clip_flat_per_agent(&mut g, &l.critic.agent_of, l.critic.stacks(), clip);
+            l.opt.step_flat(&mut l.critic.flat, &g);
+        }
         let mut grad_norm_actor = f64::NAN;
         if let Some(mut g_actor) = g_actor {
             let sa = self.actor.stacks();
@@ -379,6 +452,9 @@ impl Maddpg {
             self.target_actor.soft_update(&self.actor, self.cfg.tau);
             if let Some(t) = self.twin.as_mut() {
                 t.target.soft_update(&t.critic, self.cfg.tau);
+            }
+            if let Some(l) = self.local.as_mut() {
+                l.target.soft_update(&l.critic, self.cfg.tau);
             }
         }
         self.updates += 1;
@@ -488,6 +564,7 @@ mod tests {
             obs: &obs,
             act: &act,
             rew: &[1.0, 2.0, 3.0, 4.0],
+            ind: &[],
             next_obs: &obs,
             terminal: done == 1.0,
             scenario: 0,
@@ -544,6 +621,7 @@ mod tests {
                 obs: &obs,
                 act: &[0.2; 36],
                 rew: &[-1.0; 4],
+                ind: &[],
                 next_obs: &obs,
                 terminal: true,
                 scenario: 0,
@@ -564,6 +642,70 @@ mod tests {
         let (m, last) = fit_constant_reward(layout, cfg);
         assert!((last.q_mean + 1.0).abs() < 0.1, "Q = {}", last.q_mean);
         assert_eq!(m.updates, 300);
+    }
+
+    fn decomposed() -> Maddpg {
+        let (layout, cfg) = tiny();
+        Maddpg::new(layout, LearnConfig { decomposed_critics: true, ..cfg }, 4)
+    }
+
+    #[test]
+    fn decomposed_critics_split_the_target_into_the_team_part_and_the_individual_part() {
+        let mut r = Replay::new(16, 4, 6, 9, 0).with_individual();
+        let obs = [0.3f32; 24];
+        r.push(&Transition {
+            obs: &obs,
+            act: &[0.1; 36],
+            rew: &[1.0, 2.0, 3.0, 4.0],
+            ind: &[0.25, 0.5, 0.75, 1.0],
+            next_obs: &obs,
+            terminal: true,
+            scenario: 0,
+        });
+        let (team, local) = decomposed().td_targets(&r.sample(8));
+        let col = |v: [f32; 4]| Tensor::of_slice(&v).reshape(&[4, 1]);
+        let err = |y: Tensor, want: Tensor| (y - want).abs().max().double_value(&[]);
+        assert!(err(team, col([0.75, 1.5, 2.25, 3.0])) < 1e-6, "team: the rest of the reward");
+        let local = local.expect("local critics have a target");
+        assert!(err(local, col([0.25, 0.5, 0.75, 1.0])) < 1e-6, "local: the individual part");
+        // Without local critics the same batch trains one critic on the whole reward.
+        let (layout, cfg) = tiny();
+        let (whole, none) = Maddpg::new(layout, cfg, 4).td_targets(&r.sample(8));
+        assert!(none.is_none());
+        assert!(err(whole, col([1.0, 2.0, 3.0, 4.0])) < 1e-6);
+    }
+
+    #[test]
+    fn decomposed_critics_each_fit_their_part_of_a_constant_reward() {
+        // Reward -1 of which -0.25 individual, every transition terminal: the team critics
+        // must converge to -0.75 and the local ones to -0.25 (q_mean reports their sum).
+        let mut m = decomposed();
+        let mut r = Replay::new(256, 4, 6, 9, 1).with_individual();
+        tch::manual_seed(9);
+        for _ in 0..256 {
+            let obs: Vec<f32> = Vec::from(&Tensor::rand(&[24], (Kind::Float, tch::Device::Cpu)));
+            r.push(&Transition {
+                obs: &obs,
+                act: &[0.2; 36],
+                rew: &[-1.0; 4],
+                ind: &[-0.25; 4],
+                next_obs: &obs,
+                terminal: true,
+                scenario: 0,
+            });
+        }
+        let mut last = UpdateStats::default();
+        for _ in 0..300 {
+            last = m.update(&r.sample(32));
+            assert!(last.applied);
+        }
+        assert!((last.q_mean + 1.0).abs() < 0.1, "Q_team + Q_local = {}", last.q_mean);
+        let b = r.sample(64);
+        let own_obs = b.obs.permute(&[1, 0, 2]);
+        let l = m.local.as_ref().unwrap();
+        let q_loc = m.local_q(&l.critic, &own_obs, &b.act.permute(&[1, 0, 2]));
+        let q_loc = q_loc.mean(Kind::Float).double_value(&[]);
+        assert!((q_loc + 0.25).abs() < 0.05, "Q_local = {q_loc}");
     }
 
     fn twin(policy_delay: u32) -> Maddpg {
@@ -619,6 +761,7 @@ mod tests {
                 obs: &obs,
                 act: &[0.1; 36],
                 rew: &[-0.5; 4],
+                ind: &[],
                 next_obs: &obs,
                 terminal: k % 7 == 0,
                 scenario: 0,
@@ -834,6 +977,7 @@ mod tests {
                     obs: &obs,
                     act: &act,
                     rew: &rew,
+                    ind: &[],
                     next_obs: &obs,
                     terminal: true,
                     scenario: 0,

@@ -187,6 +187,7 @@ mod tests {
                 obs: &obs,
                 act: &act,
                 rew: &[0.0; 4],
+                ind: &[],
                 next_obs: &obs,
                 terminal: false,
                 scenario: 0,

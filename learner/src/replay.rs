@@ -17,6 +17,9 @@ pub struct Transition<'a> {
     pub act: &'a [f32],
     /// `[agents]`.
     pub rew: &'a [f32],
+    /// `[agents]`: the individual part of `rew`, in a replay [`Replay::with_individual`]
+    /// (empty otherwise).
+    pub ind: &'a [f32],
     /// `[agents][obs_dim]`.
     pub next_obs: &'a [f32],
     /// The episode ended in a terminal state (not by the time limit).
@@ -33,6 +36,8 @@ pub struct Batch {
     pub act: Tensor,
     /// `[B, A]`.
     pub rew: Tensor,
+    /// `[B, A]`: the individual part of `rew`, from a replay that keeps it.
+    pub ind: Option<Tensor>,
     /// `[B, A, D]`.
     pub next_obs: Tensor,
     /// `[B]`: 1.0 where the next state is terminal.
@@ -50,6 +55,9 @@ pub struct Replay {
     obs: Vec<f32>,
     act: Vec<f32>,
     rew: Vec<f32>,
+    /// Individual rewards `[len][agents]`, when kept (`individual`).
+    ind: Vec<f32>,
+    individual: bool,
     next_obs: Vec<f32>,
     done: Vec<f32>,
     scenario: Vec<u8>,
@@ -62,6 +70,7 @@ struct Scratch {
     obs: Vec<f32>,
     act: Vec<f32>,
     rew: Vec<f32>,
+    ind: Vec<f32>,
     next_obs: Vec<f32>,
     done: Vec<f32>,
     idx: Vec<usize>,
@@ -81,12 +90,20 @@ impl Replay {
             obs: Vec::new(),
             act: Vec::new(),
             rew: Vec::new(),
+            ind: Vec::new(),
+            individual: false,
             next_obs: Vec::new(),
             done: Vec::new(),
             scenario: Vec::new(),
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed),
             scratch: Scratch::default(),
         }
+    }
+
+    /// This buffer keeping each transition's individual rewards too (decomposed critics):
+    /// every pushed transition then carries them, and every batch has them.
+    pub fn with_individual(self) -> Self {
+        Self { individual: true, ..self }
     }
 
     /// Transitions held.
@@ -111,11 +128,14 @@ impl Replay {
         assert_eq!(t.next_obs.len(), o, "next observation row of the wrong size");
         assert_eq!(t.act.len(), a, "action row of the wrong size");
         assert_eq!(t.rew.len(), r, "reward row of the wrong size");
+        let ir = if self.individual { r } else { 0 };
+        assert_eq!(t.ind.len(), ir, "individual reward row of the wrong size");
         let d = if t.terminal { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             self.obs.extend_from_slice(t.obs);
             self.act.extend_from_slice(t.act);
             self.rew.extend_from_slice(t.rew);
+            self.ind.extend_from_slice(t.ind);
             self.next_obs.extend_from_slice(t.next_obs);
             self.done.push(d);
             self.scenario.push(t.scenario);
@@ -125,6 +145,7 @@ impl Replay {
             self.obs[i * o..(i + 1) * o].copy_from_slice(t.obs);
             self.act[i * a..(i + 1) * a].copy_from_slice(t.act);
             self.rew[i * r..(i + 1) * r].copy_from_slice(t.rew);
+            self.ind[i * ir..(i + 1) * ir].copy_from_slice(t.ind);
             self.next_obs[i * o..(i + 1) * o].copy_from_slice(t.next_obs);
             self.done[i] = d;
             self.scenario[i] = t.scenario;
@@ -148,13 +169,15 @@ impl Replay {
         self.sample_indices(n);
         let (o, a, r) = (self.agents * self.obs_dim, self.agents * self.act_dim, self.agents);
         let s = &mut self.scratch;
-        for buf in [&mut s.obs, &mut s.act, &mut s.rew, &mut s.next_obs, &mut s.done] {
+        let ir = if self.individual { r } else { 0 };
+        for buf in [&mut s.obs, &mut s.act, &mut s.rew, &mut s.ind, &mut s.next_obs, &mut s.done] {
             buf.clear();
         }
         for &i in &s.idx {
             s.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
             s.act.extend_from_slice(&self.act[i * a..(i + 1) * a]);
             s.rew.extend_from_slice(&self.rew[i * r..(i + 1) * r]);
+            s.ind.extend_from_slice(&self.ind[i * ir..(i + 1) * ir]);
             s.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             s.done.push(self.done[i]);
         }
@@ -163,6 +186,7 @@ impl Replay {
             obs: Tensor::of_slice(&s.obs).reshape(&[b, ag, self.obs_dim as i64]),
             act: Tensor::of_slice(&s.act).reshape(&[b, ag, self.act_dim as i64]),
             rew: Tensor::of_slice(&s.rew).reshape(&[b, ag]),
+            ind: self.individual.then(|| Tensor::of_slice(&s.ind).reshape(&[b, ag])),
             next_obs: Tensor::of_slice(&s.next_obs).reshape(&[b, ag, self.obs_dim as i64]),
             done: Tensor::of_slice(&s.done),
         }
@@ -181,11 +205,42 @@ mod tests {
                 obs: &obs,
                 act: &[v; 2 * 9],
                 rew: &[v; 2],
+                ind: &[],
                 next_obs: &obs,
                 terminal: k % 2 == 0,
                 scenario: (k % 4) as u8,
             });
         }
+    }
+
+    #[test]
+    fn individual_rewards_stay_with_their_transition() {
+        let mut r = Replay::new(3, 2, 3, 9, 4).with_individual();
+        for k in 0..5 {
+            let v = k as f32;
+            let obs = [v; 6];
+            r.push(&Transition {
+                obs: &obs,
+                act: &[v; 18],
+                rew: &[v; 2],
+                ind: &[-v, -2.0 * v],
+                next_obs: &obs,
+                terminal: false,
+                scenario: 0,
+            });
+        }
+        let b = r.sample(100);
+        let rew: Vec<f32> = Vec::from(&b.rew.select(1, 0));
+        let ind = b.ind.expect("a replay with individual rewards samples them");
+        let (i0, i1): (Vec<f32>, Vec<f32>) =
+            (Vec::from(&ind.select(1, 0)), Vec::from(&ind.select(1, 1)));
+        for ((v, a), c) in rew.iter().zip(&i0).zip(&i1) {
+            assert!((2.0..=4.0).contains(v), "the oldest two were overwritten: {v}");
+            assert_eq!((*a, *c), (-v, -2.0 * v));
+        }
+        let mut plain = Replay::new(3, 2, 3, 9, 4);
+        push_n(&mut plain, 2, 0.0);
+        assert!(plain.sample(4).ind.is_none(), "a plain replay keeps none");
     }
 
     #[test]

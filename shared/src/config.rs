@@ -357,6 +357,12 @@ pub struct LearnConfig {
     pub explore_anneal_steps: u64,
     /// Where the exploration schedule's noise scale ends (see `explore_anneal_steps`).
     pub explore_noise_end: f64,
+    /// DE-MADDPG's decomposed critics (Sheikh & Boloni 2020): beside each agent's centralised
+    /// critic, now trained on the team part of the reward only (`-alpha` times the threat
+    /// term), a local critic `Q_i(o_i, a_i)` trained on the agent's individual part (`-beta
+    /// pen_i`, the ring term); the actor ascends the sum of both. Rows then carry the
+    /// individual reward beside the whole one. MADDPG and MAUPG, with `n_step = 1`.
+    pub decomposed_critics: bool,
 }
 
 impl Default for LearnConfig {
@@ -391,6 +397,7 @@ impl LearnConfig {
             n_step: 1,
             explore_anneal_steps: 0,
             explore_noise_end: 1.0,
+            decomposed_critics: false,
         }
     }
 
@@ -795,6 +802,16 @@ impl TrainConfig {
                 ),
             });
         }
+        if self.learn.decomposed_critics && (self.algo.on_policy() || self.learn.n_step != 1) {
+            return Err(ConfigError::Invalid {
+                key: "learn.decomposed_critics",
+                message: format!(
+                    "decomposed critics are for MADDPG and MAUPG with n_step = 1, got algo {} \
+                     and n_step {}",
+                    self.algo, self.learn.n_step
+                ),
+            });
+        }
         if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
             return Err(ConfigError::Invalid {
                 key: "actors",
@@ -914,6 +931,23 @@ mod train_tests {
     }
 
     #[test]
+    fn decomposed_critics_are_for_one_step_off_policy_learners() {
+        let l = LearnConfig { decomposed_critics: true, ..LearnConfig::default() };
+        let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
+        maupg.validate().unwrap();
+        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).unwrap().rows();
+        assert!(rows(&maupg).individual, "its rows carry the individual reward");
+        assert!(!rows(&TrainConfig::default()).individual);
+        for bad in [
+            TrainConfig { algo: Algo::Mappo, learn: l.clone(), ..TrainConfig::default() },
+            TrainConfig { learn: LearnConfig { n_step: 3, ..l }, ..TrainConfig::default() },
+        ] {
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains("learn.decomposed_critics"), "{err}");
+        }
+    }
+
+    #[test]
     fn the_exploration_noise_anneals_linearly_then_holds() {
         let l = LearnConfig::default();
         assert_eq!(l.explore_noise(0), 1.0);
@@ -995,6 +1029,7 @@ mod committed_configs {
             n_step: 1,
             explore_anneal_steps: 0,
             explore_noise_end: 1.0,
+            decomposed_critics: false,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);

@@ -80,6 +80,12 @@ impl NetLayout {
         self.mlp(prefix, self.critic_in(), 1)
     }
 
+    /// DE-MADDPG's local critics `Q_i(o_i, a_i)` (`[learn] decomposed_critics`): the agent's
+    /// own observation and action (and the agent index), stacked like the others.
+    pub fn local_critic_tensors(&self) -> Vec<(String, Vec<usize>)> {
+        self.mlp("local", self.obs_dim + self.act_dim + self.index_dim(), 1)
+    }
+
     fn mlp(&self, prefix: &str, input: usize, output: usize) -> Vec<(String, Vec<usize>)> {
         let dims = [input, self.hidden, self.hidden, output];
         let mut v = Vec::new();
@@ -130,6 +136,9 @@ pub struct RowLayout {
     pub act_dim: usize,
     /// With the behaviour policy's log-probability of each agent's action and a done flag.
     pub on_policy: bool,
+    /// With each agent's individual reward (the ring term) beside its total reward, for
+    /// decomposed critics (`[learn] decomposed_critics`); off-policy rows only.
+    pub individual: bool,
 }
 
 /// One row, split into its fields (views into the row).
@@ -139,8 +148,11 @@ pub struct Row<'a> {
     pub obs: &'a [f32],
     /// `[agents][act_dim]`: what the env was given.
     pub act: &'a [f32],
-    /// `[agents]`.
+    /// `[agents]`: each agent's whole reward.
     pub rew: &'a [f32],
+    /// `[agents]`: the individual part of `rew` (`-beta pen_i`, the ring term; the rest is the
+    /// team term), in rows with [`RowLayout::individual`] (empty otherwise).
+    pub ind: &'a [f32],
     /// `[agents][obs_dim]`: the next observation, or the final one where the episode ended.
     pub next_obs: &'a [f32],
     /// The VIP reached the goal.
@@ -154,18 +166,31 @@ pub struct Row<'a> {
 impl RowLayout {
     /// The rows of `layout`'s team; `on_policy` for MAPPO and IPPO.
     pub fn new(layout: &NetLayout, on_policy: bool) -> Self {
-        Self { agents: layout.agents, obs_dim: layout.obs_dim, act_dim: layout.act_dim, on_policy }
+        Self {
+            agents: layout.agents,
+            obs_dim: layout.obs_dim,
+            act_dim: layout.act_dim,
+            on_policy,
+            individual: false,
+        }
     }
 
-    fn offsets(&self) -> [usize; 6] {
+    /// These rows with (or without) each agent's individual reward.
+    pub fn with_individual(self, individual: bool) -> Self {
+        assert!(!(individual && self.on_policy), "individual rewards are for off-policy rows");
+        Self { individual, ..self }
+    }
+
+    fn offsets(&self) -> [usize; 7] {
         let (o, a) = (self.agents * self.obs_dim, self.agents * self.act_dim);
         let act = o;
         let rew = act + a;
-        let next = rew + self.agents;
+        let ind = rew + self.agents;
+        let next = ind + if self.individual { self.agents } else { 0 };
         let terminal = next + o;
         let logp = terminal + 1;
         let done = logp + if self.on_policy { self.agents } else { 0 };
-        [act, rew, next, terminal, logp, done]
+        [act, rew, ind, next, terminal, logp, done]
     }
 
     /// Floats per row.
@@ -182,11 +207,12 @@ impl RowLayout {
     /// The fields of row `r` (exactly [`RowLayout::len`] floats).
     pub fn split<'a>(&self, r: &'a [f32]) -> Row<'a> {
         assert_eq!(r.len(), self.len(), "a transition row of the wrong length");
-        let [act, rew, next, terminal, logp, done] = self.offsets();
+        let [act, rew, ind, next, terminal, logp, done] = self.offsets();
         Row {
             obs: &r[..act],
             act: &r[act..rew],
-            rew: &r[rew..next],
+            rew: &r[rew..ind],
+            ind: &r[ind..next],
             next_obs: &r[next..terminal],
             terminal: r[terminal] > 0.5,
             logp: &r[logp..done],
@@ -198,10 +224,11 @@ impl RowLayout {
     /// leave out `logp` and `done`.
     pub fn write(&self, out: &mut [f32], row: &Row<'_>) {
         assert_eq!(out.len(), self.len(), "a transition row of the wrong length");
-        let [act, rew, next, terminal, logp, done] = self.offsets();
+        let [act, rew, ind, next, terminal, logp, done] = self.offsets();
         out[..act].copy_from_slice(row.obs);
         out[act..rew].copy_from_slice(row.act);
-        out[rew..next].copy_from_slice(row.rew);
+        out[rew..ind].copy_from_slice(row.rew);
+        out[ind..next].copy_from_slice(row.ind);
         out[next..terminal].copy_from_slice(row.next_obs);
         out[terminal] = f32::from(u8::from(row.terminal));
         if self.on_policy {
@@ -264,17 +291,20 @@ mod tests {
     #[test]
     fn rows_round_trip_through_write_and_split() {
         let l = base();
-        for on_policy in [false, true] {
-            let rl = RowLayout::new(&l, on_policy);
-            assert_eq!(rl.len(), 4 * (2 * 41 + 9 + 1) + 1 + if on_policy { 5 } else { 0 });
+        for (on_policy, individual) in [(false, false), (true, false), (false, true)] {
+            let rl = RowLayout::new(&l, on_policy).with_individual(individual);
+            let extra = if on_policy { 5 } else { 0 } + if individual { 4 } else { 0 };
+            assert_eq!(rl.len(), 4 * (2 * 41 + 9 + 1) + 1 + extra);
             let obs: Vec<f32> = (0..164).map(|i| i as f32).collect();
             let next: Vec<f32> = (0..164).map(|i| -(i as f32)).collect();
             let act = [0.5f32; 36];
             let (rew, logp) = ([1.0f32, 2.0, 3.0, 4.0], [-0.1f32, -0.2, -0.3, -0.4]);
+            let ind = [-0.5f32, -0.6, -0.7, -0.8];
             let row = Row {
                 obs: &obs,
                 act: &act,
                 rew: &rew,
+                ind: if individual { &ind } else { &[] },
                 next_obs: &next,
                 terminal: false,
                 logp: if on_policy { &logp } else { &[] },
@@ -289,6 +319,7 @@ mod tests {
             assert!(!back.terminal);
             assert_eq!(back.done, on_policy, "off-policy rows know only terminal endings");
             assert_eq!(back.logp, row.logp);
+            assert_eq!(back.ind, row.ind);
         }
     }
 }

@@ -119,6 +119,7 @@ impl TrainSpec {
     /// The transition rows its actors write.
     pub fn rows(&self) -> RowLayout {
         RowLayout::new(&self.layout(), self.algo.on_policy())
+            .with_individual(self.learn.decomposed_critics && !self.algo.on_policy())
     }
 }
 

@@ -218,6 +218,55 @@ fn n_step_rows_train_through_the_pipeline_to_an_exact_budget() {
 }
 
 #[test]
+fn decomposed_critics_train_through_the_pipeline_and_resume() {
+    // DE-MADDPG's rows carry the individual reward beside the whole one: actors and learner
+    // must agree on the longer row (no batch rejected), distributed and serial, and a resume
+    // (distributed runs resume) must find the local critics in the checkpoint.
+    let dir = temp_dir("e2e-decomposed");
+    let cfg = tiny_config(&dir, "policy");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[learn]\n", "[learn]\ndecomposed_critics = true\n");
+    std::fs::write(&cfg, text).unwrap();
+    for serial in [false, true] {
+        let run = dir.join(if serial { "serial" } else { "distributed" });
+        let train = |budget: &str, resume: bool| {
+            let mut cmd = bin("bodyguard");
+            cmd.arg("train");
+            if resume {
+                cmd.arg("--resume").arg(&run);
+            } else {
+                cmd.arg("--config").arg(&cfg).args(["--actors", "2", "--scenarios", "street"]);
+                cmd.arg("--run-dir").arg(&run);
+            }
+            if serial {
+                cmd.arg("--serial");
+            }
+            run_ok(cmd.args(["--budget", budget, "--quiet", "--no-eval"]));
+            let meta: Value = serde_json::from_str(
+                &std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap(),
+            )
+            .unwrap();
+            meta
+        };
+        let meta = train("3000", false);
+        assert!(meta["updates"].as_u64().unwrap() > 0, "{meta}");
+        assert_eq!(meta["learn"]["decomposed_critics"], true, "{meta}");
+        if !serial {
+            let s = summary(&run);
+            assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
+            assert_eq!(s["learner"]["env_steps_by_scenario"]["street"], 3000, "{s}");
+        }
+        if !serial {
+            let first = meta["updates"].as_u64().unwrap();
+            let meta = train("5000", true);
+            assert!(meta["updates"].as_u64().unwrap() > first, "resumed and trained on: {meta}");
+            assert_eq!(meta["env_steps"], 5000, "{meta}");
+        }
+    }
+}
+
+#[test]
 fn mappo_trains_through_the_pipeline_resumes_with_its_optimiser_and_evaluates() {
     let dir = temp_dir("e2e-mappo");
     let cfg = tiny_config(&dir, "policy");

@@ -60,6 +60,7 @@ fn filled_replay(layout: NetLayout, n: usize) -> Replay {
             obs: &obs,
             act: &[0.1; N_GUARDS * ACT_DIM],
             rew: &[-0.1; N_GUARDS],
+            ind: &[],
             next_obs: &obs,
             terminal: false,
             scenario: 0,
