@@ -13,9 +13,13 @@ use crate::{VecEnv, VecEnvConfig};
 use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
     self as wire, ActorStatus, Control, ControlMsg, CreditMsg, EpisodeMsg, TransitionHeader,
+    WeightsHeader,
 };
-use bodyguard_shared::{Behaviour, TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
+use bodyguard_shared::{
+    Behaviour, LearnConfig, RowLayout, SimConfig, TrainConfig, TrainSpec, ACT_DIM, N_GUARDS,
+};
 use clap::Parser;
+use rand_pcg::Pcg64;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -62,13 +66,7 @@ fn initial_allowance(actors: usize) -> u64 {
     (wire::TRANSITION_BUFFER / 2 / actors.max(1)).max(1) as u64
 }
 
-fn make_env(
-    scenario: usize,
-    k: usize,
-    onehot: bool,
-    sim: &bodyguard_shared::SimConfig,
-    seed: u64,
-) -> VecEnv {
+fn make_env(scenario: usize, k: usize, onehot: bool, sim: &SimConfig, seed: u64) -> VecEnv {
     let mut v = VecEnv::new(&VecEnvConfig {
         scenario,
         num_envs: k,
@@ -80,266 +78,498 @@ fn make_env(
     v
 }
 
-/// Run until stopped (control message or SIGINT/SIGTERM).
-pub fn run(a: ActorArgs) -> Result<()> {
-    wire::quiet_logs();
-    let (cfg, spec) = load_run_config(&a.config)?;
-    let layout = spec.layout();
-    let rl = spec.rows();
-    let mut scenarios = parse_scenarios(&a.scenarios)?;
-    let k = cfg.envs_per_actor;
-    // n-step windows (`[learn] n_step` > 1, off-policy): a step writes 0 to n rows per env.
-    let windows = NStep::for_run(rl, &cfg.learn, k);
-    let sizing = wire::Sizing { actors: cfg.actors };
-    let node = ipc(wire::run_node(&a.run_id, &format!("actor-{}", a.actor_id)), "actor node")?;
-    let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
-    let publisher = tx
-        .publisher_builder()
-        .initial_max_slice_len(NStep::step_capacity(windows.as_ref(), k) * rl.len())
-        .backpressure_strategy(wire::BACKPRESSURE)
-        .create()
-        .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
-    let w = ipc(wire::weights(&node, &a.run_id, sizing), "open weights")?;
-    let weights = w
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("weights subscriber: {e:?}"))?;
-    let c = ipc(wire::control(&node, &a.run_id, sizing), "open control")?;
-    let control = c
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("control subscriber: {e:?}"))?;
-    let e = ipc(wire::episodes(&node, &a.run_id, sizing), "open episodes")?;
-    let episodes = e
-        .publisher_builder()
-        .backpressure_strategy(wire::BACKPRESSURE)
-        .create()
-        .map_err(|e| anyhow::anyhow!("episodes publisher: {e:?}"))?;
-    let cr = ipc(wire::credit(&node, &a.run_id, sizing), "open credit")?;
-    let credit = cr
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("credit subscriber: {e:?}"))?;
-    let s = ipc(wire::actor_status(&node, &a.run_id, sizing), "open actor status")?;
-    let status = s
-        .publisher_builder()
-        .backpressure_strategy(wire::BACKPRESSURE)
-        .create()
-        .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
+/// The actor's iceoryx2 ports: rows and episodes and status out; weights, control and
+/// credit in. Publishers discard rather than block ([`wire::BACKPRESSURE`]).
+struct Ports {
+    node: wire::IpcNode,
+    transitions: wire::Pub<[f32], TransitionHeader>,
+    weights: wire::Sub<[f32], WeightsHeader>,
+    control: wire::Sub<ControlMsg>,
+    episodes: wire::Pub<EpisodeMsg>,
+    credit: wire::Sub<CreditMsg>,
+    status: wire::Pub<ActorStatus>,
+}
 
-    // Until the first broadcast arrives the actor explores with its own random weights.
-    let seed = cfg.seed ^ (0x00AC_7000 + ((a.actor_id as u64) << 8) + a.generation as u64);
-    let mut policy = Mlp::new(&layout, seed);
-    // `behaviour = "qlb" | "random"` lets a scripted controller act instead of the policy, so
-    // the pipeline can be exercised (and the replay seeded) without any learning.
-    let mut scripted: Option<Box<dyn Controller>> = match cfg.behaviour {
-        Behaviour::Policy => None,
-        Behaviour::Qlb => Some(scripted_controller(ControllerKind::Qlb, &cfg.sim, seed)),
-        Behaviour::Random => Some(scripted_controller(ControllerKind::Random, &cfg.sim, seed)),
-    };
-    let fault = a.fault.as_deref().unwrap_or("");
-    if !["", "wrong-layout", "nan", "short"].contains(&fault) {
-        bail!("unknown --fault `{fault}`: expected wrong-layout, nan or short");
+impl Ports {
+    /// Open (or create) the run's services and this actor's ports; a transitions sample holds
+    /// up to `max_floats`.
+    fn open(a: &ActorArgs, actors: usize, max_floats: usize) -> Result<Self> {
+        let sizing = wire::Sizing { actors };
+        let id = &a.run_id;
+        let node = ipc(wire::run_node(id, &format!("actor-{}", a.actor_id)), "actor node")?;
+        let transitions = ipc(wire::transitions(&node, id, sizing), "open transitions")?
+            .publisher_builder()
+            .initial_max_slice_len(max_floats)
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
+        let weights = ipc(wire::weights(&node, id, sizing), "open weights")?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("weights subscriber: {e:?}"))?;
+        let control = ipc(wire::control(&node, id, sizing), "open control")?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("control subscriber: {e:?}"))?;
+        let episodes = ipc(wire::episodes(&node, id, sizing), "open episodes")?
+            .publisher_builder()
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|e| anyhow::anyhow!("episodes publisher: {e:?}"))?;
+        let credit = ipc(wire::credit(&node, id, sizing), "open credit")?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("credit subscriber: {e:?}"))?;
+        let status = ipc(wire::actor_status(&node, id, sizing), "open actor status")?
+            .publisher_builder()
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
+        Ok(Self { node, transitions, weights, control, episodes, credit, status })
     }
-    let hash = layout.hash() ^ if fault == "wrong-layout" { 1 } else { 0 };
-    let short = if fault == "short" { 1 } else { 0 };
-    // One set of windows per VecEnv (an actor steps one per scenario, in turn).
-    let make_windows = |n: usize| -> Vec<Option<NStep>> {
-        (0..n).map(|_| NStep::for_run(rl, &cfg.learn, k)).collect()
-    };
-    if windows.is_some() && short > 0 {
-        bail!("--fault short needs [learn] n_step = 1");
+}
+
+/// The fault an actor injects for the fault tests (`--fault`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fault {
+    None,
+    /// Batches and weights checked against another layout hash.
+    WrongLayout,
+    /// A NaN in every batch.
+    Nan,
+    /// Every batch one float short of its header's rows.
+    Short,
+}
+
+impl Fault {
+    fn parse(s: Option<&str>) -> Result<Self> {
+        Ok(match s.unwrap_or("") {
+            "" => Fault::None,
+            "wrong-layout" => Fault::WrongLayout,
+            "nan" => Fault::Nan,
+            "short" => Fault::Short,
+            other => bail!("unknown --fault `{other}`: expected wrong-layout, nan or short"),
+        })
     }
-    let onehot = spec.algo.onehot();
-    let mut env_seed = seed;
-    let make_all = |ids: &[usize], seed: u64| -> Vec<(usize, VecEnv)> {
-        ids.iter()
-            .enumerate()
+}
+
+/// Flow control, the actor's half: the learner grants batch sequence numbers, and batch
+/// `seq` goes out only while `seq < allowed`. Until a grant for this generation arrives, an
+/// initial allowance (its share of half the learner's receive buffer: a learner still
+/// starting, or across a link not up yet, would otherwise get a flood it can only drop).
+#[derive(Debug)]
+struct Credit {
+    id: usize,
+    generation: u32,
+    allowed: u64,
+    /// The next batch's sequence number.
+    seq: u64,
+    blocked_since: Option<Instant>,
+}
+
+/// Ahead of the credit this long, one batch goes out anyway: the batches the learner would
+/// have answered may have been lost (a full buffer, a cut link).
+const PROBE_AFTER: Duration = Duration::from_millis(500);
+
+impl Credit {
+    fn new(id: u32, generation: u32, actors: usize) -> Self {
+        let allowed = initial_allowance(actors);
+        Self { id: id as usize, generation, allowed, seq: 0, blocked_since: None }
+    }
+
+    /// Take a grant: the entry for this actor, if it is for this generation.
+    fn grant(&mut self, c: &CreditMsg) {
+        if self.id < wire::MAX_ACTORS && c.generation[self.id] == self.generation {
+            self.allowed = c.allow[self.id];
+        }
+    }
+
+    /// May the next batch go out at `now`? No while ahead of the credit, except a probe
+    /// once ahead for [`PROBE_AFTER`].
+    fn may_send(&mut self, now: Instant) -> bool {
+        if self.seq < self.allowed {
+            self.blocked_since = None;
+            return true;
+        }
+        let since = *self.blocked_since.get_or_insert(now);
+        if now.duration_since(since) > PROBE_AFTER {
+            self.blocked_since = None;
+            return true;
+        }
+        false
+    }
+
+    /// The sequence number of the batch being sent (and count it).
+    fn next_seq(&mut self) -> u64 {
+        self.seq += 1;
+        self.seq - 1
+    }
+}
+
+/// What an actor steps: K envs of each of its scenarios, stepped in turn, each with its
+/// n-step windows (`[learn] n_step` > 1).
+struct Envs {
+    scenarios: Vec<usize>,
+    venvs: Vec<(usize, VecEnv)>,
+    nsteps: Vec<Option<NStep>>,
+    seed: u64,
+    k: usize,
+    onehot: bool,
+    rl: RowLayout,
+    sim: SimConfig,
+    learn: LearnConfig,
+}
+
+impl Envs {
+    fn new(scenarios: Vec<usize>, cfg: &TrainConfig, spec: &TrainSpec, seed: u64) -> Self {
+        let mut e = Self {
+            scenarios,
+            venvs: Vec::new(),
+            nsteps: Vec::new(),
+            seed,
+            k: cfg.envs_per_actor,
+            onehot: spec.algo.onehot(),
+            rl: spec.rows(),
+            sim: cfg.sim.clone(),
+            learn: cfg.learn.clone(),
+        };
+        e.rebuild();
+        e
+    }
+
+    fn rebuild(&mut self) {
+        let (k, seed) = (self.k, self.seed);
+        self.venvs = (self.scenarios.iter().enumerate())
             .map(|(j, &id)| {
-                (id, make_env(id, k, onehot, &cfg.sim, seed.wrapping_add(j as u64 * 7919)))
+                (id, make_env(id, k, self.onehot, &self.sim, seed.wrapping_add(j as u64 * 7919)))
             })
-            .collect()
-    };
-    let mut venvs = make_all(&scenarios, env_seed);
-    let mut nsteps = make_windows(venvs.len());
-    let mask = |ids: &[usize]| ids.iter().fold(0u32, |m, &i| m | (1 << i));
-    // Flow control: the learner grants batch sequence numbers; this actor sends batch `seq`
-    // only while `seq < allowed`. Until a grant for this generation arrives, an initial
-    // allowance: its share of half the learner's receive buffer (a learner still starting, or
-    // across a link not up yet, would otherwise get a flood it can only drop).
-    let mut allowed = initial_allowance(cfg.actors);
-    let mut blocked_since: Option<Instant> = None;
-    // Learner incarnation the weights come from: a restarted learner may start from an older
-    // checkpoint, so its weights are taken whatever their version.
-    let mut weights_epoch = u64::MAX;
-    let d = layout.obs_dim;
-    let row = rl.len();
-    let mut prev = vec![0.0f32; k * N_GUARDS * d];
-    let mut actions = vec![0.0f32; k * N_GUARDS * ACT_DIM];
-    // On-policy: the log-probability of each guard's draw (a scripted behaviour's actions are
-    // one-hot-free floats; their rows carry log 1 = 0 and are only for exercising the pipe).
-    let mut logp = vec![0.0f32; k * N_GUARDS];
-    let mut logits = vec![0.0f32; k * N_GUARDS * ACT_DIM];
-    let mut rng = acting_rng(seed);
+            .collect();
+        self.nsteps =
+            (0..self.venvs.len()).map(|_| NStep::for_run(self.rl, &self.learn, k)).collect();
+    }
 
-    let mut st =
-        ActorStatus { id: a.actor_id, generation: a.generation as u64, ..ActorStatus::default() };
-    let started = Instant::now();
-    let mut last_status = Instant::now();
-    let mut paused = false;
-    let mut seq = 0u64;
-    'run: while node.wait(Duration::ZERO).is_ok() {
-        while let Ok(Some(m)) = control.receive() {
+    /// Run scenario `s` only, from fresh episodes (new seeds, empty windows).
+    fn swap(&mut self, s: usize) {
+        self.scenarios = vec![s];
+        self.seed = self.seed.wrapping_add(0x9E37_79B9);
+        self.rebuild();
+    }
+
+    /// The scenarios as a bit mask (the status message's field).
+    fn mask(&self) -> u32 {
+        self.scenarios.iter().fold(0u32, |m, &i| m | (1 << i))
+    }
+}
+
+/// How the actor chooses actions: a scripted controller (`behaviour = "qlb" | "random"`, to
+/// exercise the pipeline without learning), or the policy being trained, exploring.
+struct Acting {
+    policy: Mlp,
+    scripted: Option<Box<dyn Controller>>,
+    rng: Pcg64,
+    on_policy: bool,
+    /// The observations acted on, `[K][G][obs_dim]`.
+    prev: Vec<f32>,
+    actions: Vec<f32>,
+    logits: Vec<f32>,
+    /// On-policy: the log-probability of each guard's draw (a scripted behaviour's rows carry
+    /// log 1 = 0 and are only for exercising the pipe).
+    logp: Vec<f32>,
+}
+
+impl Acting {
+    fn new(cfg: &TrainConfig, spec: &TrainSpec, seed: u64) -> Self {
+        let layout = spec.layout();
+        let k = cfg.envs_per_actor;
+        // Until the first broadcast arrives the actor explores with its own random weights.
+        let scripted = match cfg.behaviour {
+            Behaviour::Policy => None,
+            Behaviour::Qlb => Some(scripted_controller(ControllerKind::Qlb, &cfg.sim, seed)),
+            Behaviour::Random => Some(scripted_controller(ControllerKind::Random, &cfg.sim, seed)),
+        };
+        Self {
+            policy: Mlp::new(&layout, seed),
+            scripted,
+            rng: acting_rng(seed),
+            on_policy: spec.algo.on_policy(),
+            prev: vec![0.0; k * N_GUARDS * layout.obs_dim],
+            actions: vec![0.0; k * N_GUARDS * ACT_DIM],
+            logits: vec![0.0; k * N_GUARDS * ACT_DIM],
+            logp: vec![0.0; k * N_GUARDS],
+        }
+    }
+
+    /// Choose the actions for `venv`'s current observations (kept in `prev`); exploring
+    /// MADDPG scales its Gumbel noise by `noise`.
+    fn act(&mut self, venv: &VecEnv, noise: f64, tau: f32) {
+        self.prev.copy_from_slice(venv.obs());
+        match self.scripted.as_mut() {
+            Some(c) => c.act(venv, &mut self.actions),
+            None if self.on_policy => {
+                self.policy.logits(&self.prev, &mut self.logits);
+                let (rng, actions, logp) = (&mut self.rng, &mut self.actions, &mut self.logp);
+                sample_from_logits(&self.logits, true, rng, actions, logp);
+            }
+            None => {
+                self.policy.logits(&self.prev, &mut self.actions);
+                gumbel_softmax_scaled(&mut self.actions, tau, noise as f32, &mut self.rng);
+            }
+        }
+    }
+}
+
+/// Which broadcast weights an actor takes: those of its layout, whole and finite, newer than
+/// its own or from another learner incarnation (a restarted learner may start from an older
+/// checkpoint, so its weights are taken whatever their version).
+struct WeightsGate {
+    hash: u64,
+    len: usize,
+    epoch: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Take {
+    Load,
+    Stale,
+    Reject,
+}
+
+impl WeightsGate {
+    fn check(&self, h: &WeightsHeader, p: &[f32], have_version: u64) -> Take {
+        if h.layout_hash != self.hash || p.len() != self.len || p.iter().any(|x| !x.is_finite()) {
+            Take::Reject
+        } else if h.version >= have_version || h.epoch != self.epoch {
+            Take::Load
+        } else {
+            Take::Stale
+        }
+    }
+}
+
+/// One actor process: its ports, envs, acting, flow control and counters.
+struct Actor {
+    ports: Ports,
+    envs: Envs,
+    acting: Acting,
+    credit: Credit,
+    gate: WeightsGate,
+    fault: Fault,
+    id: u32,
+    generation: u32,
+    actors: u64,
+    learn: LearnConfig,
+    obs_dim: usize,
+    st: ActorStatus,
+    paused: bool,
+    started: Instant,
+    last_status: Instant,
+}
+
+/// What the control messages said.
+enum Flow {
+    Go,
+    Stop,
+}
+
+impl Actor {
+    fn new(a: &ActorArgs) -> Result<Self> {
+        let (cfg, spec) = load_run_config(&a.config)?;
+        let layout = spec.layout();
+        let rl = spec.rows();
+        let scenarios = parse_scenarios(&a.scenarios)?;
+        let k = cfg.envs_per_actor;
+        let fault = Fault::parse(a.fault.as_deref())?;
+        // n-step windows (`[learn] n_step` > 1, off-policy): a step writes 0 to n rows per env.
+        let windows = NStep::for_run(rl, &cfg.learn, k);
+        if windows.is_some() && fault == Fault::Short {
+            bail!("--fault short needs [learn] n_step = 1");
+        }
+        let ports =
+            Ports::open(a, cfg.actors, NStep::step_capacity(windows.as_ref(), k) * rl.len())?;
+        let seed = cfg.seed ^ (0x00AC_7000 + ((a.actor_id as u64) << 8) + a.generation as u64);
+        let hash = layout.hash() ^ u64::from(fault == Fault::WrongLayout);
+        let st = ActorStatus {
+            id: a.actor_id,
+            generation: a.generation as u64,
+            ..ActorStatus::default()
+        };
+        Ok(Self {
+            ports,
+            envs: Envs::new(scenarios, &cfg, &spec, seed),
+            acting: Acting::new(&cfg, &spec, seed),
+            credit: Credit::new(a.actor_id, a.generation, cfg.actors),
+            gate: WeightsGate { hash, len: layout.actor_len(), epoch: u64::MAX },
+            fault,
+            id: a.actor_id,
+            generation: a.generation,
+            actors: cfg.actors as u64,
+            learn: cfg.learn.clone(),
+            obs_dim: layout.obs_dim,
+            st,
+            paused: false,
+            started: Instant::now(),
+            last_status: Instant::now(),
+        })
+    }
+
+    /// Apply the queued control messages for this actor.
+    fn control(&mut self) -> Flow {
+        while let Ok(Some(m)) = self.ports.control.receive() {
             let m: ControlMsg = *m.payload();
-            if !m.is_for(a.actor_id) {
+            if !m.is_for(self.id) {
                 continue;
             }
             match m.control() {
-                Some(Control::Stop) => break 'run,
-                Some(Control::Pause) => paused = true,
-                Some(Control::Resume) => paused = false,
+                Some(Control::Stop) => return Flow::Stop,
+                Some(Control::Pause) => self.paused = true,
+                Some(Control::Resume) => self.paused = false,
                 Some(Control::Swap(s)) if (s as usize) < N_SCENARIOS => {
-                    scenarios = vec![s as usize];
-                    env_seed = env_seed.wrapping_add(0x9E37_79B9);
-                    venvs = make_all(&scenarios, env_seed);
-                    nsteps = make_windows(venvs.len());
-                    tracing::info!("actor {}: swapped to scenario {s}", a.actor_id);
+                    self.envs.swap(s as usize);
+                    tracing::info!("actor {}: swapped to scenario {s}", self.id);
                 }
                 _ => {}
             }
         }
+        Flow::Go
+    }
+
+    /// Take the newest broadcast weights, if any arrived and the gate lets them in.
+    fn take_weights(&mut self) {
         let mut newest = None;
-        while let Ok(Some(s)) = weights.receive() {
+        while let Ok(Some(s)) = self.ports.weights.receive() {
             newest = Some(s);
         }
-        if let Some(s) = newest {
-            let h = *s.user_header();
-            let p = s.payload();
-            if h.layout_hash != hash
-                || p.len() != layout.actor_len()
-                || p.iter().any(|x| !x.is_finite())
-            {
-                st.weights_rejected += 1;
+        let Some(s) = newest else { return };
+        let (h, p) = (*s.user_header(), s.payload());
+        match self.gate.check(&h, p, self.st.weights_version) {
+            Take::Reject => {
+                self.st.weights_rejected += 1;
                 tracing::warn!(
-                    "actor {}: rejected weights v{} (layout {:016x} vs {hash:016x}, len {})",
-                    a.actor_id,
+                    "actor {}: rejected weights v{} (layout {:016x} vs {:016x}, len {})",
+                    self.id,
                     h.version,
                     h.layout_hash,
+                    self.gate.hash,
                     p.len()
                 );
-            } else if h.version >= st.weights_version || h.epoch != weights_epoch {
-                policy.load_flat(p);
-                st.weights_version = h.version;
-                weights_epoch = h.epoch;
             }
+            Take::Load => {
+                self.acting.policy.load_flat(p);
+                self.st.weights_version = h.version;
+                self.gate.epoch = h.epoch;
+            }
+            Take::Stale => {}
         }
-        if let Ok(Some(c)) = credit.receive() {
-            let c: &CreditMsg = c.payload();
-            let i = a.actor_id as usize;
-            if i < wire::MAX_ACTORS && c.generation[i] == a.generation {
-                allowed = c.allow[i];
-            }
-        }
-        let ahead = seq >= allowed;
-        // Ahead for 500 ms: the batches the learner would have answered may have been lost
-        // (a full buffer, a cut link), so one more goes out as a probe.
-        let probe =
-            ahead && blocked_since.is_some_and(|t| t.elapsed() > Duration::from_millis(500));
-        if paused || (ahead && !probe) {
-            // Paused, or ahead of what the learner can train on: leave the CPU to it.
-            if ahead {
-                blocked_since.get_or_insert_with(Instant::now);
-            }
-            let wait = if paused { 20 } else { 1 };
-            if node.wait(Duration::from_millis(wait)).is_err() {
-                break;
-            }
-            continue;
-        }
-        blocked_since = None;
-        let busy = Instant::now();
-        for ((scenario, venv), nstep) in venvs.iter_mut().zip(nsteps.iter_mut()) {
-            let scenario = *scenario;
+    }
 
-            prev.copy_from_slice(venv.obs());
-            match scripted.as_mut() {
-                Some(c) => c.act(venv, &mut actions),
-                None if rl.on_policy => {
-                    policy.logits(&prev, &mut logits);
-                    sample_from_logits(&logits, true, &mut rng, &mut actions, &mut logp);
-                }
-                None => {
-                    policy.logits(&prev, &mut actions);
-                    // The schedule's clock: the team's env steps, as this actor's share of them.
-                    let noise = cfg.learn.explore_noise(st.env_steps * cfg.actors as u64);
-                    let tau = cfg.learn.gumbel_temperature as f32;
-                    gumbel_softmax_scaled(&mut actions, tau, noise as f32, &mut rng);
-                }
-            }
-            let out = venv.step(&actions);
+    /// Step every scenario's envs once and publish what they produced.
+    fn step(&mut self) -> Result<()> {
+        let busy = Instant::now();
+        let tau = self.learn.gumbel_temperature as f32;
+        for j in 0..self.envs.venvs.len() {
+            // The schedule's clock: the team's env steps, as this actor's share of them.
+            let noise = self.learn.explore_noise(self.st.env_steps * self.actors);
+            let (scenario, venv) = &mut self.envs.venvs[j];
+            let scenario = *scenario;
+            self.acting.act(venv, noise, tau);
+            let out = venv.step(&self.acting.actions);
             let publish = Instant::now();
-            st.env_steps += k as u64;
-            let rows = nstep.as_ref().map_or(k, |ns| ns.rows_for(&out));
-            if rows == 0 {
+            self.st.env_steps += self.envs.k as u64;
+            let nstep = &mut self.envs.nsteps[j];
+            let rows = nstep.as_ref().map_or(self.envs.k, |ns| ns.rows_for(&out));
+            if rows > 0 {
+                let ports = &self.ports;
+                let rl = self.envs.rl;
+                let short = usize::from(self.fault == Fault::Short);
+                let mut sample = match ports.transitions.loan_slice(rows * rl.len() - short) {
+                    Ok(s) => s,
+                    Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
+                };
+                *sample.user_header_mut() = TransitionHeader {
+                    layout_hash: self.gate.hash,
+                    seq: self.credit.next_seq(),
+                    policy_version: self.st.weights_version,
+                    actor_id: self.id,
+                    scenario: scenario as u32,
+                    rows: rows as u32,
+                    row_len: rl.len() as u32,
+                    obs_dim: self.obs_dim as u32,
+                    generation: self.generation,
+                };
+                let buf = sample.payload_mut();
+                let a = &self.acting;
+                match nstep.as_mut() {
+                    Some(ns) => {
+                        ns.push(&a.prev, &a.actions, &out, buf);
+                    }
+                    None => write_rows(&rl, &mut buf[..], &a.prev, &a.actions, &a.logp, &out),
+                }
+                if self.fault == Fault::Nan {
+                    buf[0] = f32::NAN;
+                }
+                let receivers =
+                    sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;
+                self.st.batches_sent += 1;
+                if receivers == 0 {
+                    self.st.batches_dropped += 1;
+                }
+                self.st.publish_s += publish.elapsed().as_secs_f64();
+            } else if let Some(ns) = nstep.as_mut() {
                 // Every window still open (the first n - 1 steps of the run): nothing to send.
-                if let Some(ns) = nstep.as_mut() {
-                    ns.push(&prev, &actions, &out, &mut []);
-                }
-                report_episodes(&mut st, a.actor_id, out.finished, |m| {
-                    let _ = episodes.send_copy(m);
-                });
-                continue;
+                ns.push(&self.acting.prev, &self.acting.actions, &out, &mut []);
             }
-            let mut sample = match publisher.loan_slice(rows * row - short) {
-                Ok(s) => s,
-                Err(e) => bail!("cannot loan a transitions sample: {e:?}"),
-            };
-            *sample.user_header_mut() = TransitionHeader {
-                layout_hash: hash,
-                seq,
-                policy_version: st.weights_version,
-                actor_id: a.actor_id,
-                scenario: scenario as u32,
-                rows: rows as u32,
-                row_len: row as u32,
-                obs_dim: d as u32,
-                generation: a.generation,
-            };
-            let buf = sample.payload_mut();
-            match nstep.as_mut() {
-                Some(ns) => {
-                    ns.push(&prev, &actions, &out, buf);
-                }
-                None => write_rows(&rl, &mut buf[..], &prev, &actions, &logp, &out),
-            }
-            if fault == "nan" {
-                buf[0] = f32::NAN;
-            }
-            let receivers =
-                sample.send().map_err(|e| anyhow::anyhow!("send transitions: {e:?}"))?;
-            seq += 1;
-            st.batches_sent += 1;
-            if receivers == 0 {
-                st.batches_dropped += 1;
-            }
-            st.publish_s += publish.elapsed().as_secs_f64();
-            report_episodes(&mut st, a.actor_id, out.finished, |m| {
+            let episodes = &self.ports.episodes;
+            report_episodes(&mut self.st, self.id, out.finished, |m| {
                 let _ = episodes.send_copy(m);
             });
         }
-        st.busy_s += busy.elapsed().as_secs_f64();
-        if last_status.elapsed() >= Duration::from_millis(500) {
-            st.scenarios = mask(&scenarios);
-            st.uptime_s = started.elapsed().as_secs_f64();
-            let _ = status.send_copy(st);
-            last_status = Instant::now();
-        }
+        self.st.busy_s += busy.elapsed().as_secs_f64();
+        Ok(())
     }
-    st.scenarios = mask(&scenarios);
-    st.final_msg = 1;
-    st.uptime_s = started.elapsed().as_secs_f64();
-    let _ = status.send_copy(st);
-    Ok(())
+
+    /// Publish the counters (every 500 ms, and a last time with `final_msg`).
+    fn status(&mut self, last: bool) {
+        if !last && self.last_status.elapsed() < Duration::from_millis(500) {
+            return;
+        }
+        self.st.scenarios = self.envs.mask();
+        self.st.uptime_s = self.started.elapsed().as_secs_f64();
+        self.st.final_msg = u32::from(last);
+        let _ = self.ports.status.send_copy(self.st);
+        self.last_status = Instant::now();
+    }
+
+    /// Until stopped: control, weights, credit, then a step of every env if the credit
+    /// allows (else leave the CPU to the learner).
+    fn run(&mut self) -> Result<()> {
+        while self.ports.node.wait(Duration::ZERO).is_ok() {
+            if let Flow::Stop = self.control() {
+                break;
+            }
+            self.take_weights();
+            if let Ok(Some(c)) = self.ports.credit.receive() {
+                self.credit.grant(c.payload());
+            }
+            if self.paused || !self.credit.may_send(Instant::now()) {
+                // Paused, or ahead of what the learner can train on.
+                let wait = if self.paused { 20 } else { 1 };
+                if self.ports.node.wait(Duration::from_millis(wait)).is_err() {
+                    break;
+                }
+                continue;
+            }
+            self.step()?;
+            self.status(false);
+        }
+        self.status(true);
+        Ok(())
+    }
+}
+
+/// Run until stopped (control message or SIGINT/SIGTERM).
+pub fn run(a: ActorArgs) -> Result<()> {
+    wire::quiet_logs();
+    Actor::new(&a)?.run()
 }
 
 /// Count the episodes that ended at a step and hand each, as the learner's message, to `send`.
@@ -366,5 +596,64 @@ fn report_episodes(
             _pad: 0,
         };
         send(m);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grant(id: usize, generation: u32, allow: u64) -> CreditMsg {
+        let mut c = CreditMsg::default();
+        c.generation[id] = generation;
+        c.allow[id] = allow;
+        c
+    }
+
+    #[test]
+    fn credit_sends_within_its_grant_then_probes_every_half_second() {
+        let t0 = Instant::now();
+        let mut c = Credit::new(1, 2, 4);
+        let initial = c.allowed;
+        assert!(initial >= 1);
+        for _ in 0..initial {
+            assert!(c.may_send(t0));
+            c.next_seq();
+        }
+        assert!(!c.may_send(t0), "ahead of the initial allowance");
+        assert!(!c.may_send(t0 + PROBE_AFTER), "not before the probe time has passed");
+        let probe = t0 + PROBE_AFTER + Duration::from_millis(1);
+        assert!(c.may_send(probe), "one probe after 500 ms ahead");
+        c.next_seq();
+        assert!(!c.may_send(probe), "and the clock starts again");
+        // A grant for another generation (a dead predecessor's) or another actor is ignored.
+        c.grant(&grant(1, 1, 1000));
+        c.grant(&grant(0, 2, 1000));
+        assert!(!c.may_send(probe));
+        c.grant(&grant(1, 2, c.seq + 2));
+        assert!(c.may_send(probe) && c.blocked_since.is_none());
+        assert_eq!(c.next_seq(), initial + 1);
+    }
+
+    #[test]
+    fn the_weights_gate_takes_newer_or_new_incarnation_weights_of_its_layout_only() {
+        let mut g = WeightsGate { hash: 7, len: 3, epoch: u64::MAX };
+        let h = |layout_hash, version, epoch| WeightsHeader { layout_hash, version, len: 3, epoch };
+        let ok = [0.5f32; 3];
+        assert_eq!(g.check(&h(7, 1, 0), &ok, 0), Take::Load, "the first weights");
+        g.epoch = 0;
+        assert_eq!(g.check(&h(7, 4, 0), &ok, 5), Take::Stale, "older, same learner");
+        assert_eq!(g.check(&h(7, 4, 1), &ok, 5), Take::Load, "a restarted learner's");
+        assert_eq!(g.check(&h(8, 9, 0), &ok, 5), Take::Reject, "another layout");
+        assert_eq!(g.check(&h(7, 9, 0), &ok[..2], 5), Take::Reject, "short");
+        assert_eq!(g.check(&h(7, 9, 0), &[0.0, f32::NAN, 0.0], 5), Take::Reject, "non-finite");
+    }
+
+    #[test]
+    fn faults_parse_and_unknown_ones_are_named() {
+        assert_eq!(Fault::parse(None).unwrap(), Fault::None);
+        assert_eq!(Fault::parse(Some("short")).unwrap(), Fault::Short);
+        let err = Fault::parse(Some("bogus")).unwrap_err().to_string();
+        assert!(err.contains("bogus") && err.contains("wrong-layout"), "{err}");
     }
 }

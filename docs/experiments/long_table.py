@@ -19,7 +19,10 @@ Each run's final table evaluates the learned policy, QLB and random on the same 
 - pooled: all seeds' episodes as one sample (n = seeds x episodes), the per-seed standard
   deviations recovered from their CIs (t with n - 1 degrees of freedom) plus the spread of
   the seed means.
-A cell is "apart" when the learned policy's CI and QLB's do not overlap.
+A cell is "apart" when the learned policy's CI and QLB's do not overlap. Each learned
+controller's rows take the runs that evaluated it on that scenario (with QLB and random on the
+same episodes), so MAUPG runs and scenario-specific MADDPG runs can be read together; with two
+learned controllers a last table sets them side by side, pooled.
 """
 import math
 import os
@@ -117,27 +120,49 @@ def main(args, sub):
     tables = [t for _, t in named]
     learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
     scenarios = []
-    for (s, _) in tables[0]:
-        if s not in scenarios:
-            scenarios.append(s)
+    for t in tables:
+        for (s, _) in t:
+            if s not in scenarios:
+                scenarios.append(s)
     print(f"{len(runs)} runs ({sub} tables): " + ", ".join(runs))
     print()
+    apart = lambda x, y: x[0] + x[1] < y[0] - y[1]
+    pooled_of = {}
     for algo in learned:
         print(f"| scenario | {algo} (over seeds) | QLB (over seeds) | random (over seeds) | "
               f"{algo} (pooled) | QLB (pooled) | per-seed {algo} | below QLB, CIs apart "
               "(seeds / pooled) |")
         print("|---|---|---|---|---|---|---|---|")
         for s in scenarios:
-            cell = {c: [t[(s, c)] for t in tables if (s, c) in t] for c in (algo, 'qlb', 'random')}
-            if any(len(v) != len(runs) for v in cell.values()):
+            # The runs that evaluated this algorithm on this scenario, with the baselines of
+            # the same episodes.
+            with_algo = [t for t in tables if (s, algo) in t]
+            cell = {c: [t[(s, c)] for t in with_algo if (s, c) in t] for c in (algo, 'qlb', 'random')}
+            if not with_algo or any(len(v) != len(with_algo) for v in cell.values()):
                 continue
             a, q, r = (over_seeds(cell[c]) for c in (algo, 'qlb', 'random'))
             ap, qp = pooled(cell[algo]), pooled(cell['qlb'])
-            apart = lambda x, y: 'yes' if x[0] + x[1] < y[0] - y[1] else 'no'
+            pooled_of[(algo, s)] = (ap, len(with_algo))
+            yes = lambda b: 'yes' if b else 'no'
             per = " / ".join(f"{m:.4f}" for _, m, _ in cell[algo])
             print(f"| {s} | {a[0]:.4f} ± {a[1]:.4f} | {q[0]:.4f} ± {q[1]:.4f} | "
                   f"{r[0]:.4f} ± {r[1]:.4f} | {ap[0]:.4f} ± {ap[1]:.4f} | "
-                  f"{qp[0]:.4f} ± {qp[1]:.4f} | {per} | {apart(a, q)} / {apart(ap, qp)} |")
+                  f"{qp[0]:.4f} ± {qp[1]:.4f} | {per} | {yes(apart(a, q))} / {yes(apart(ap, qp))} |")
+        print()
+    # Two learned algorithms evaluated on the same scenarios (MAUPG and scenario-specific
+    # MADDPG on its env steps): side by side, pooled.
+    if len(learned) == 2:
+        x, y = learned
+        print(f"| scenario | {x} (pooled, runs) | {y} (pooled, runs) | verdict |")
+        print("|---|---|---|---|")
+        for s in scenarios:
+            if (x, s) not in pooled_of or (y, s) not in pooled_of:
+                continue
+            (px, nx), (py, ny) = pooled_of[(x, s)], pooled_of[(y, s)]
+            verdict = (f"{x} better" if apart(px, py) else f"{y} better" if apart(py, px)
+                       else "level (CIs overlap)")
+            print(f"| {s} | {px[0]:.4f} ± {px[1]:.4f} ({nx}) | {py[0]:.4f} ± {py[1]:.4f} ({ny}) "
+                  f"| {verdict} |")
         print()
 
 

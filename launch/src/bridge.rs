@@ -46,6 +46,7 @@ use bodyguard_shared::ipc::{
     self as wire, ActorStatus, Control, ControlMsg, CreditMsg, EpisodeMsg, LearnerStatus,
     TransitionHeader, WeightsHeader,
 };
+use bodyguard_shared::ipc::{Pub as IoxPub, Sub as IoxSub};
 use serde_json::json;
 use std::collections::{BTreeMap, HashSet};
 use std::ops::Range;
@@ -595,6 +596,503 @@ fn audit_links(z: &zenoh::Session, hosts: &BTreeMap<String, HostState>, r: &mut 
     }
 }
 
+/// A Zenoh publisher of the bridge (keys are owned strings).
+type ZPub = zenoh::pubsub::Publisher<'static>;
+/// A Zenoh subscriber of the bridge, queueing samples for `try_recv`.
+type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// The learner host's admission of actor-host messages: the host (from the key) listed in
+/// hosts.toml, the message within the size limit and the host's rate limits.
+struct Gate {
+    refusals: Refusals,
+    hosts: BTreeMap<String, HostState>,
+    limits: Limits,
+}
+
+impl Gate {
+    fn new(allowed: &[AllowedHost], limits: Limits) -> Self {
+        let hosts = (allowed.iter())
+            .map(|h| {
+                let st = HostState {
+                    ids: h.ids.clone(),
+                    msgs: Bucket::new(limits.max_msgs_per_s),
+                    bytes: Bucket::new(limits.max_bytes_per_s),
+                    forwarded: 0,
+                    refused: 0,
+                    bytes_in: 0,
+                };
+                (h.name.clone(), st)
+            })
+            .collect();
+        Self { refusals: Refusals::default(), hosts, limits }
+    }
+
+    /// A message of `len` bytes on `key` (of `service`): its host and that host's actor ids
+    /// when admitted; a refusal counted otherwise.
+    fn admit(
+        &mut self,
+        run: &str,
+        key: &str,
+        service: &str,
+        len: usize,
+    ) -> Option<(String, Range<u32>)> {
+        let Some(host) = host_of_key(run, key, service) else {
+            self.refusals.refuse(key, Refusal::UnlistedHost);
+            return None;
+        };
+        let Some(st) = self.hosts.get_mut(host) else {
+            self.refusals.refuse(host, Refusal::UnlistedHost);
+            return None;
+        };
+        let now = Instant::now();
+        let why = if len > self.limits.max_msg_bytes {
+            Some(Refusal::TooBig)
+        } else if !st.msgs.take(1.0, now) || !st.bytes.take(len as f64, now) {
+            Some(Refusal::RateLimited)
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            st.refused += 1;
+            self.refusals.refuse(host, why);
+            return None;
+        }
+        st.bytes_in += len as u64;
+        Some((host.to_string(), st.ids.clone()))
+    }
+
+    /// An admitted message of `host` that its checks refused.
+    fn refuse_admitted(&mut self, host: &str, why: Refusal) {
+        if let Some(st) = self.hosts.get_mut(host) {
+            st.refused += 1;
+        }
+        self.refusals.refuse(host, why);
+    }
+
+    fn forwarded(&mut self, host: &str) {
+        if let Some(st) = self.hosts.get_mut(host) {
+            st.forwarded += 1;
+        }
+    }
+}
+
+/// What the bridge counts: per flow, and the gate's refusals and hosts.
+struct Counts {
+    flows: BTreeMap<&'static str, Flow>,
+    gate: Gate,
+}
+
+/// The `--stats` file: the counters, the security setup and the limits, rewritten every 2 s
+/// and at exit.
+struct StatsFile<'a> {
+    a: &'a BridgeArgs,
+    auth: &'a Auth,
+    started: Instant,
+}
+
+impl StatsFile<'_> {
+    fn write(&self, c: &Counts) -> Result<()> {
+        let (a, auth) = (self.a, self.auth);
+        let Some(p) = &a.stats else { return Ok(()) };
+        let v = json!({
+            "role": a.role,
+            "run": a.run,
+            "uptime_s": self.started.elapsed().as_secs_f64(),
+            "flows": c.flows.iter().map(|(k, f)| (k.to_string(), f.json())).collect::<serde_json::Map<_, _>>(),
+            "security": {
+                "mode": if matches!(auth, Auth::Insecure) { "insecure" } else { "mtls" },
+                "identity": auth.identity().map(|i| i.common_name.clone()),
+                "ca_fingerprint": auth.identity().map(|i| i.ca_fingerprint.clone()),
+                "cert_not_after_unix": auth.identity().map(|i| i.not_after),
+                "limits": {
+                    "max_msg_bytes": a.limits.max_msg_bytes,
+                    "max_msgs_per_s": a.limits.max_msgs_per_s,
+                    "max_bytes_per_s": a.limits.max_bytes_per_s,
+                },
+                "refusals": c.gate.refusals.json(),
+            },
+            "hosts": c.gate.hosts.iter().map(|(k, h)| (k.clone(), json!({
+                "ids": [h.ids.start, h.ids.end],
+                "forwarded": h.forwarded,
+                "refused": h.refused,
+                "bytes": h.bytes_in,
+            }))).collect::<serde_json::Map<_, _>>(),
+        });
+        let tmp = p.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
+        std::fs::rename(&tmp, p)?;
+        Ok(())
+    }
+}
+
+/// Both ends of the bridge: the Zenoh session and the host's iceoryx2 node, and the
+/// host's counters.
+struct Ends<'a> {
+    a: &'a BridgeArgs,
+    auth: &'a Auth,
+    z: &'a zenoh::Session,
+    node: &'a wire::IpcNode,
+    /// The local services' run id (`--local-run-id`, else the run's).
+    local: &'a str,
+    sizing: wire::Sizing,
+    stats: StatsFile<'a>,
+    counts: Counts,
+    /// Scenario ids a remote message may name.
+    scenarios: u32,
+}
+
+impl Ends<'_> {
+    fn zput(&self, k: String, cc: CongestionControl) -> Result<ZPub> {
+        (self.z.declare_publisher(k).congestion_control(cc).wait())
+            .map_err(|err| anyhow::anyhow!("zenoh publisher: {err}"))
+    }
+
+    fn zsub(&self, k: String) -> Result<ZSub> {
+        self.z
+            .declare_subscriber(k)
+            .wait()
+            .map_err(|err| anyhow::anyhow!("zenoh subscriber: {err}"))
+    }
+
+    /// One of the host's iceoryx2 services (`wire::transitions`, ...).
+    fn service<T>(
+        &self,
+        open: impl Fn(&wire::IpcNode, &str, wire::Sizing) -> Result<T, wire::IpcError>,
+    ) -> Result<T> {
+        open(self.node, self.local, self.sizing).map_err(anyhow::Error::msg)
+    }
+
+    fn flow(&mut self, name: &'static str) -> &mut Flow {
+        self.counts.flows.entry(name).or_default()
+    }
+
+    /// One actor host's transitions message into iceoryx2: admitted, decoded, its actor ids
+    /// and scenario checked.
+    fn transitions_in(&mut self, s: &zenoh::sample::Sample, p: &IoxPub<[f32], TransitionHeader>) {
+        let t = Instant::now();
+        let b = s.payload().to_bytes();
+        let (run, scenarios) = (&self.a.run, self.scenarios);
+        let c = &mut self.counts;
+        let f = c.flows.entry("transitions_in").or_default();
+        let Some((host, ids)) = c.gate.admit(run, s.key_expr().as_str(), "transitions", b.len())
+        else {
+            f.dropped += 1;
+            return;
+        };
+        match decode_transitions(&b, &ids, scenarios) {
+            Ok((h, payload)) => match p.loan_slice(payload.len() / 4) {
+                Ok(mut smp) => {
+                    *smp.user_header_mut() = h;
+                    copy_floats(smp.payload_mut(), payload);
+                    let _ = smp.send();
+                    f.forwarded += 1;
+                    f.bytes += b.len() as u64;
+                    c.gate.forwarded(&host);
+                }
+                Err(_) => f.dropped += 1,
+            },
+            Err(why) => {
+                f.dropped += 1;
+                c.gate.refuse_admitted(&host, why);
+            }
+        }
+        f.busy_s += t.elapsed().as_secs_f64();
+    }
+
+    /// One actor host's fixed-size message (`service`, counted in `flow`) into iceoryx2:
+    /// admitted, decoded, then `check`ed against the host's actor ids.
+    fn fixed_in<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+        &mut self,
+        s: &zenoh::sample::Sample,
+        service: &str,
+        flow: &'static str,
+        p: &IoxPub<T>,
+        check: impl Fn(&T, &Range<u32>) -> Result<(), Refusal>,
+    ) {
+        let b = s.payload().to_bytes();
+        let run = &self.a.run;
+        let c = &mut self.counts;
+        let f = c.flows.entry(flow).or_default();
+        let Some((host, ids)) = c.gate.admit(run, s.key_expr().as_str(), service, b.len()) else {
+            f.dropped += 1;
+            return;
+        };
+        let m = decode_fixed::<T>(&b).and_then(|m| check(&m, &ids).map(|_| m));
+        forward_fixed(m, p, f, b.len(), &host, &mut c.gate.refusals);
+    }
+
+    /// The learner host: actor hosts' transitions, episodes and status in (each message
+    /// admitted by the gate and checked); the learner's weights, credit, control and status
+    /// out, and the run's config.toml to whoever may query it.
+    fn serve_learner_host(&mut self) -> Result<()> {
+        let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
+        let run = self.a.run.clone();
+        // Remote -> local: every host's keys, checked against hosts.toml per message.
+        let z_tx = self.zsub(host_key(&run, "*", "transitions"))?;
+        let z_ep = self.zsub(host_key(&run, "*", "episodes"))?;
+        let z_st = self.zsub(host_key(&run, "*", "status"))?;
+        let p_tx = (self.service(wire::transitions)?)
+            .publisher_builder()
+            .initial_max_slice_len(1)
+            .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|x| e(&x))?;
+        let p_ep = (self.service(wire::episodes)?)
+            .publisher_builder()
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|x| e(&x))?;
+        let p_st = (self.service(wire::actor_status)?)
+            .publisher_builder()
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|x| e(&x))?;
+        // Local -> remote.
+        let s_w = self.service(wire::weights)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_cr = self.service(wire::credit)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_ctl =
+            self.service(wire::control)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_lst =
+            self.service(wire::learner_status)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let z_w = self.zput(learner_key(&run, "weights"), CongestionControl::Drop)?;
+        let z_cr = self.zput(learner_key(&run, "credit"), CongestionControl::Drop)?;
+        let z_ctl = self.zput(learner_key(&run, "control"), CongestionControl::Block)?;
+        let z_lst = self.zput(learner_key(&run, "status"), CongestionControl::Drop)?;
+        let config = match &self.a.config {
+            Some(p) => {
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+            }
+            None => String::new(),
+        };
+        let cfg_key = learner_key(&run, "config");
+        let _q = (self.z)
+            .declare_queryable(cfg_key.clone())
+            .callback(move |q| {
+                let _ = q.reply(cfg_key.clone(), config.clone()).wait();
+            })
+            .wait()
+            .map_err(|err| anyhow::anyhow!("zenoh queryable: {err}"))?;
+        let scenarios = self.scenarios;
+        let mut stop: Option<(ControlMsg, Instant)> = None;
+        let mut last_stats = Instant::now();
+        let mut last_audit = Instant::now() - Duration::from_secs(10);
+        while self.node.wait(Duration::from_micros(200)).is_ok() {
+            while let Ok(Some(s)) = z_tx.try_recv() {
+                self.transitions_in(&s, &p_tx);
+            }
+            while let Ok(Some(s)) = z_ep.try_recv() {
+                self.fixed_in(&s, "episodes", "episodes_in", &p_ep, |m: &EpisodeMsg, ids| {
+                    check_episode(m, ids, scenarios)
+                });
+            }
+            while let Ok(Some(s)) = z_st.try_recv() {
+                self.fixed_in(&s, "status", "status_in", &p_st, check_status);
+            }
+            // The learner's own status goes out too (its last one stops the actor hosts).
+            while let Ok(Some(s)) = s_lst.receive() {
+                let _ = z_lst.put(bytes_of(s.payload()).to_vec()).wait();
+            }
+            let mut newest = None;
+            while let Ok(Some(s)) = s_w.receive() {
+                newest = Some(s);
+            }
+            if let Some(s) = newest {
+                slice_out(s.user_header(), s.payload(), &z_w, self.flow("weights_out"));
+            }
+            fixed_out::<CreditMsg>(&s_cr, &z_cr, self.flow("credit_out"));
+            let f = self.flow("control_out");
+            while let Ok(Some(m)) = s_ctl.receive() {
+                let m = *m.payload();
+                put_control(&m, &z_ctl, f);
+                if m.control() == Some(Control::Stop) {
+                    stop = Some((m, Instant::now()));
+                }
+            }
+            // A STOP is the end of the run: repeated every 200 ms until this bridge exits, so
+            // an actor host whose link was re-established just then still gets it (one sent
+            // once was seen lost after a link cut). Actors exit on the first.
+            if let Some((m, at)) = stop.as_mut() {
+                if at.elapsed() >= Duration::from_millis(200) {
+                    put_control(m, &z_ctl, f);
+                    *at = Instant::now();
+                }
+            }
+            if matches!(self.auth, Auth::Mtls(..)) && last_audit.elapsed() >= Duration::from_secs(1)
+            {
+                let t = self.stats.started.elapsed().as_secs_f64();
+                let g = &mut self.counts.gate;
+                audit_links(self.z, &g.hosts, &mut g.refusals, t);
+                last_audit = Instant::now();
+            }
+            if last_stats.elapsed() >= Duration::from_secs(2) {
+                self.stats.write(&self.counts)?;
+                last_stats = Instant::now();
+            }
+        }
+        Ok(())
+    }
+
+    /// The host name an actor host publishes under: `--name`, else its certificate's.
+    fn actor_host_name(&self) -> Result<String> {
+        let name = match (&self.a.name, self.auth.identity()) {
+            (Some(n), Some(id)) if *n != id.host => {
+                tracing::warn!(
+                    "bridge: publishing as host `{n}` with a certificate for `{}`: the learner \
+                     host will refuse everything",
+                    id.host
+                );
+                n.clone()
+            }
+            (Some(n), _) => n.clone(),
+            (None, Some(id)) => id.host.clone(),
+            (None, None) => {
+                bail!("--insecure actor hosts need --name NAME (their hosts.toml name)")
+            }
+        };
+        crate::certs::check_host(&name)?;
+        Ok(name)
+    }
+
+    /// An actor host: its actors' transitions, episodes and status out; the learner's
+    /// weights, credit and control in, only while the peer is a learner host of this CA.
+    fn serve_actor_host(&mut self) -> Result<()> {
+        let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
+        let name = self.actor_host_name()?;
+        let run = self.a.run.clone();
+        let peer = "the learner host";
+        // Local -> remote.
+        let s_tx =
+            self.service(wire::transitions)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_ep =
+            self.service(wire::episodes)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let s_st =
+            self.service(wire::actor_status)?.subscriber_builder().create().map_err(|x| e(&x))?;
+        let z_tx = self.zput(host_key(&run, &name, "transitions"), CongestionControl::Drop)?;
+        let z_ep = self.zput(host_key(&run, &name, "episodes"), CongestionControl::Drop)?;
+        let z_st = self.zput(host_key(&run, &name, "status"), CongestionControl::Drop)?;
+        // Remote -> local.
+        let z_w = self.zsub(learner_key(&run, "weights"))?;
+        let z_cr = self.zsub(learner_key(&run, "credit"))?;
+        let z_ctl = self.zsub(learner_key(&run, "control"))?;
+        let z_lst = self.zsub(learner_key(&run, "status"))?;
+        let p_w = (self.service(wire::weights)?)
+            .publisher_builder()
+            .initial_max_slice_len(1)
+            .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|x| e(&x))?;
+        let p_cr = self.service(wire::credit)?.publisher_builder().create().map_err(|x| e(&x))?;
+        let p_ctl = self.service(wire::control)?.publisher_builder().create().map_err(|x| e(&x))?;
+        let mut learner = LearnerPeer {
+            z: self.z,
+            auth: self.auth,
+            verified: false,
+            last_check: Instant::now() - Duration::from_secs(10),
+        };
+        let mut stopped = false;
+        let mut last_stats = Instant::now();
+        while self.node.wait(Duration::from_micros(200)).is_ok() {
+            while let Ok(Some(s)) = s_tx.receive() {
+                slice_out(s.user_header(), s.payload(), &z_tx, self.flow("transitions_out"));
+            }
+            fixed_out::<EpisodeMsg>(&s_ep, &z_ep, self.flow("episodes_out"));
+            fixed_out::<ActorStatus>(&s_st, &z_st, self.flow("status_out"));
+            let ok = learner.ok(false);
+            let c = &mut self.counts;
+            let mut newest = None;
+            while let Ok(Some(s)) = z_w.try_recv() {
+                newest = Some(s);
+            }
+            if let Some(s) = newest {
+                let b = s.payload().to_bytes();
+                let f = c.flows.entry("weights_in").or_default();
+                if !(ok || learner.ok(true)) {
+                    f.dropped += 1;
+                    c.gate.refusals.refuse(peer, Refusal::NotLearner);
+                } else {
+                    match decode_weights(&b) {
+                        Ok((h, payload)) => match p_w.loan_slice(payload.len() / 4) {
+                            Ok(mut smp) => {
+                                *smp.user_header_mut() = h;
+                                copy_floats(smp.payload_mut(), payload);
+                                let _ = smp.send();
+                                f.forwarded += 1;
+                                f.bytes += b.len() as u64;
+                            }
+                            Err(_) => f.dropped += 1,
+                        },
+                        Err(why) => {
+                            f.dropped += 1;
+                            c.gate.refusals.refuse(peer, why);
+                        }
+                    }
+                }
+            }
+            while let Ok(Some(s)) = z_cr.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = c.flows.entry("credit_in").or_default();
+                let m = if ok || learner.ok(true) {
+                    decode_fixed::<CreditMsg>(&b)
+                } else {
+                    Err(Refusal::NotLearner)
+                };
+                forward_fixed(m, &p_cr, f, b.len(), peer, &mut c.gate.refusals);
+            }
+            while let Ok(Some(s)) = z_ctl.try_recv() {
+                let b = s.payload().to_bytes();
+                let f = c.flows.entry("control_in").or_default();
+                let m = if ok || learner.ok(true) {
+                    decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m).map(|_| m))
+                } else {
+                    Err(Refusal::NotLearner)
+                };
+                forward_fixed(m, &p_ctl, f, b.len(), peer, &mut c.gate.refusals);
+            }
+            // The learner's last status (sent when the run stops) also stops this host's
+            // actors: a second path beside the STOP control message.
+            while let Ok(Some(s)) = z_lst.try_recv() {
+                let b = s.payload().to_bytes();
+                let last = decode_fixed::<LearnerStatus>(&b).is_ok_and(|m| m.final_msg == 1);
+                if last && !stopped && (ok || learner.ok(true)) {
+                    let stop = ControlMsg::new(wire::ALL_ACTORS, Control::Stop);
+                    let f = c.flows.entry("stop_from_learner_status").or_default();
+                    forward_fixed(Ok(stop), &p_ctl, f, b.len(), peer, &mut c.gate.refusals);
+                    stopped = true;
+                }
+            }
+            if last_stats.elapsed() >= Duration::from_secs(2) {
+                self.stats.write(&self.counts)?;
+                last_stats = Instant::now();
+            }
+        }
+        Ok(())
+    }
+}
+
+/// An actor host's check that its peer is a learner host of this CA, re-done every 500 ms
+/// and whenever a message arrives while it was not.
+struct LearnerPeer<'a> {
+    z: &'a zenoh::Session,
+    auth: &'a Auth,
+    verified: bool,
+    last_check: Instant,
+}
+
+impl LearnerPeer<'_> {
+    fn ok(&mut self, force: bool) -> bool {
+        if force || self.last_check.elapsed() >= Duration::from_millis(500) {
+            let now_ok = peers_are_learners(self.z, self.auth);
+            if self.verified && !now_ok {
+                tracing::warn!("bridge: the peer is not (or no longer) a learner host of this CA");
+            }
+            self.verified = now_ok;
+            self.last_check = Instant::now();
+        }
+        self.verified
+    }
+}
+
 /// Run the bridge until SIGINT/SIGTERM.
 pub fn run(a: BridgeArgs) -> Result<()> {
     wire::quiet_logs();
@@ -613,7 +1111,6 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     unsafe { libc::umask(0o077) };
     let want = if learner_host { Role::Learner } else { Role::Actors };
     let auth = Auth::resolve(&a.tls, a.insecure, &endpoint, want)?;
-    let scenarios = bodyguard_actor::scenario::REGISTRY.len() as u32;
     let local = a.local_run_id.clone().unwrap_or_else(|| a.run.clone());
     let allowed: Vec<AllowedHost> =
         a.remote.iter().map(|s| parse_remote(s)).collect::<Result<_>>()?;
@@ -632,402 +1129,24 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         a.limits.max_msg_bytes,
     )?;
     let node = wire::run_node(&local, "bridge").map_err(anyhow::Error::msg)?;
-    let sizing = wire::Sizing { actors: a.actors };
-    let tx = wire::transitions(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let wt = wire::weights(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let ep = wire::episodes(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let ast = wire::actor_status(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let lst = wire::learner_status(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let ctl = wire::control(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let cr = wire::credit(&node, &local, sizing).map_err(anyhow::Error::msg)?;
-    let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
-    let zput = |k: String, cc: CongestionControl| -> Result<zenoh::pubsub::Publisher<'static>> {
-        z.declare_publisher(k)
-            .congestion_control(cc)
-            .wait()
-            .map_err(|err| anyhow::anyhow!("zenoh publisher: {err}"))
+    let mut ends = Ends {
+        a: &a,
+        auth: &auth,
+        z: &z,
+        node: &node,
+        local: &local,
+        sizing: wire::Sizing { actors: a.actors },
+        stats: StatsFile { a: &a, auth: &auth, started: Instant::now() },
+        counts: Counts { flows: BTreeMap::new(), gate: Gate::new(&allowed, a.limits) },
+        scenarios: bodyguard_actor::scenario::REGISTRY.len() as u32,
     };
-    let zsub = |k: String| {
-        z.declare_subscriber(k).wait().map_err(|err| anyhow::anyhow!("zenoh subscriber: {err}"))
-    };
-    let mut flows: BTreeMap<&'static str, Flow> = Default::default();
-    let mut refusals = Refusals::default();
-    let mut hosts: BTreeMap<String, HostState> = allowed
-        .iter()
-        .map(|h| {
-            (
-                h.name.clone(),
-                HostState {
-                    ids: h.ids.clone(),
-                    msgs: Bucket::new(a.limits.max_msgs_per_s),
-                    bytes: Bucket::new(a.limits.max_bytes_per_s),
-                    forwarded: 0,
-                    refused: 0,
-                    bytes_in: 0,
-                },
-            )
-        })
-        .collect();
-    let started = Instant::now();
-    let mut last_stats = Instant::now();
-    let mut last_audit = Instant::now() - Duration::from_secs(10);
-    let write_stats = |flows: &BTreeMap<&'static str, Flow>,
-                       refusals: &Refusals,
-                       hosts: &BTreeMap<String, HostState>|
-     -> Result<()> {
-        if let Some(p) = &a.stats {
-            let v = json!({
-                "role": a.role,
-                "run": a.run,
-                "uptime_s": started.elapsed().as_secs_f64(),
-                "flows": flows.iter().map(|(k, f)| (k.to_string(), f.json())).collect::<serde_json::Map<_, _>>(),
-                "security": {
-                    "mode": if matches!(auth, Auth::Insecure) { "insecure" } else { "mtls" },
-                    "identity": auth.identity().map(|i| i.common_name.clone()),
-                    "ca_fingerprint": auth.identity().map(|i| i.ca_fingerprint.clone()),
-                    "cert_not_after_unix": auth.identity().map(|i| i.not_after),
-                    "limits": {
-                        "max_msg_bytes": a.limits.max_msg_bytes,
-                        "max_msgs_per_s": a.limits.max_msgs_per_s,
-                        "max_bytes_per_s": a.limits.max_bytes_per_s,
-                    },
-                    "refusals": refusals.json(),
-                },
-                "hosts": hosts.iter().map(|(k, h)| (k.clone(), json!({
-                    "ids": [h.ids.start, h.ids.end],
-                    "forwarded": h.forwarded,
-                    "refused": h.refused,
-                    "bytes": h.bytes_in,
-                }))).collect::<serde_json::Map<_, _>>(),
-            });
-            let tmp = p.with_extension("tmp");
-            std::fs::write(&tmp, serde_json::to_string_pretty(&v)?)?;
-            std::fs::rename(&tmp, p)?;
-        }
-        Ok(())
-    };
-
     if learner_host {
-        // Remote -> local: every host's keys, checked against hosts.toml per message.
-        let z_tx = zsub(host_key(&a.run, "*", "transitions"))?;
-        let z_ep = zsub(host_key(&a.run, "*", "episodes"))?;
-        let z_st = zsub(host_key(&a.run, "*", "status"))?;
-        let p_tx = tx
-            .publisher_builder()
-            .initial_max_slice_len(1)
-            .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|x| e(&x))?;
-        let p_ep = ep
-            .publisher_builder()
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|x| e(&x))?;
-        let p_st = ast
-            .publisher_builder()
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|x| e(&x))?;
-        // Local -> remote.
-        let s_w = wt.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_cr = cr.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_ctl = ctl.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_lst = lst.subscriber_builder().create().map_err(|x| e(&x))?;
-        let z_w = zput(learner_key(&a.run, "weights"), CongestionControl::Drop)?;
-        let z_cr = zput(learner_key(&a.run, "credit"), CongestionControl::Drop)?;
-        let z_ctl = zput(learner_key(&a.run, "control"), CongestionControl::Block)?;
-        let z_lst = zput(learner_key(&a.run, "status"), CongestionControl::Drop)?;
-        let config = match &a.config {
-            Some(p) => {
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
-            }
-            None => String::new(),
-        };
-        let cfg_key = learner_key(&a.run, "config");
-        let _q = z
-            .declare_queryable(cfg_key.clone())
-            .callback(move |q| {
-                let _ = q.reply(cfg_key.clone(), config.clone()).wait();
-            })
-            .wait()
-            .map_err(|err| anyhow::anyhow!("zenoh queryable: {err}"))?;
-        let admit = |key: &str,
-                     service: &str,
-                     len: usize,
-                     hosts: &mut BTreeMap<String, HostState>,
-                     refusals: &mut Refusals|
-         -> Option<(String, Range<u32>)> {
-            let Some(host) = host_of_key(&a.run, key, service) else {
-                refusals.refuse(key, Refusal::UnlistedHost);
-                return None;
-            };
-            let Some(st) = hosts.get_mut(host) else {
-                refusals.refuse(host, Refusal::UnlistedHost);
-                return None;
-            };
-            let now = Instant::now();
-            let why = if len > a.limits.max_msg_bytes {
-                Some(Refusal::TooBig)
-            } else if !st.msgs.take(1.0, now) || !st.bytes.take(len as f64, now) {
-                Some(Refusal::RateLimited)
-            } else {
-                None
-            };
-            if let Some(why) = why {
-                st.refused += 1;
-                refusals.refuse(host, why);
-                return None;
-            }
-            st.bytes_in += len as u64;
-            Some((host.to_string(), st.ids.clone()))
-        };
-        let mut stop: Option<(ControlMsg, Instant)> = None;
-        while node.wait(Duration::from_micros(200)).is_ok() {
-            while let Ok(Some(s)) = z_tx.try_recv() {
-                let t = Instant::now();
-                let b = s.payload().to_bytes();
-                let f = flows.entry("transitions_in").or_default();
-                let Some((host, ids)) =
-                    admit(s.key_expr().as_str(), "transitions", b.len(), &mut hosts, &mut refusals)
-                else {
-                    f.dropped += 1;
-                    continue;
-                };
-                match decode_transitions(&b, &ids, scenarios) {
-                    Ok((h, payload)) => match p_tx.loan_slice(payload.len() / 4) {
-                        Ok(mut smp) => {
-                            *smp.user_header_mut() = h;
-                            copy_floats(smp.payload_mut(), payload);
-                            let _ = smp.send();
-                            f.forwarded += 1;
-                            f.bytes += b.len() as u64;
-                            if let Some(st) = hosts.get_mut(&host) {
-                                st.forwarded += 1;
-                            }
-                        }
-                        Err(_) => f.dropped += 1,
-                    },
-                    Err(why) => {
-                        f.dropped += 1;
-                        if let Some(st) = hosts.get_mut(&host) {
-                            st.refused += 1;
-                        }
-                        refusals.refuse(&host, why);
-                    }
-                }
-                f.busy_s += t.elapsed().as_secs_f64();
-            }
-            while let Ok(Some(s)) = z_ep.try_recv() {
-                let b = s.payload().to_bytes();
-                let f = flows.entry("episodes_in").or_default();
-                let Some((host, ids)) =
-                    admit(s.key_expr().as_str(), "episodes", b.len(), &mut hosts, &mut refusals)
-                else {
-                    f.dropped += 1;
-                    continue;
-                };
-                let m = decode_fixed::<EpisodeMsg>(&b)
-                    .and_then(|m| check_episode(&m, &ids, scenarios).map(|_| m));
-                forward_fixed(m, &p_ep, f, b.len(), &host, &mut refusals);
-            }
-            while let Ok(Some(s)) = z_st.try_recv() {
-                let b = s.payload().to_bytes();
-                let f = flows.entry("status_in").or_default();
-                let Some((host, ids)) =
-                    admit(s.key_expr().as_str(), "status", b.len(), &mut hosts, &mut refusals)
-                else {
-                    f.dropped += 1;
-                    continue;
-                };
-                let m =
-                    decode_fixed::<ActorStatus>(&b).and_then(|m| check_status(&m, &ids).map(|_| m));
-                forward_fixed(m, &p_st, f, b.len(), &host, &mut refusals);
-            }
-            // The learner's own status goes out too (its last one stops the actor hosts).
-            while let Ok(Some(s)) = s_lst.receive() {
-                let _ = z_lst.put(bytes_of(s.payload()).to_vec()).wait();
-            }
-            let mut newest = None;
-            while let Ok(Some(s)) = s_w.receive() {
-                newest = Some(s);
-            }
-            if let Some(s) = newest {
-                slice_out(
-                    s.user_header(),
-                    s.payload(),
-                    &z_w,
-                    flows.entry("weights_out").or_default(),
-                );
-            }
-            fixed_out::<CreditMsg>(&s_cr, &z_cr, flows.entry("credit_out").or_default());
-            let f = flows.entry("control_out").or_default();
-            while let Ok(Some(m)) = s_ctl.receive() {
-                let m = *m.payload();
-                put_control(&m, &z_ctl, f);
-                if m.control() == Some(Control::Stop) {
-                    stop = Some((m, Instant::now()));
-                }
-            }
-            // A STOP is the end of the run: repeated every 200 ms until this bridge exits, so
-            // an actor host whose link was re-established just then still gets it (one sent
-            // once was seen lost after a link cut). Actors exit on the first.
-            if let Some((m, at)) = stop.as_mut() {
-                if at.elapsed() >= Duration::from_millis(200) {
-                    put_control(m, &z_ctl, f);
-                    *at = Instant::now();
-                }
-            }
-            if matches!(auth, Auth::Mtls(..)) && last_audit.elapsed() >= Duration::from_secs(1) {
-                audit_links(&z, &hosts, &mut refusals, started.elapsed().as_secs_f64());
-                last_audit = Instant::now();
-            }
-            if last_stats.elapsed() >= Duration::from_secs(2) {
-                write_stats(&flows, &refusals, &hosts)?;
-                last_stats = Instant::now();
-            }
-        }
+        ends.serve_learner_host()?;
     } else {
-        let name = match (&a.name, auth.identity()) {
-            (Some(n), Some(id)) if *n != id.host => {
-                tracing::warn!(
-                    "bridge: publishing as host `{n}` with a certificate for `{}`: the learner \
-                     host will refuse everything",
-                    id.host
-                );
-                n.clone()
-            }
-            (Some(n), _) => n.clone(),
-            (None, Some(id)) => id.host.clone(),
-            (None, None) => {
-                bail!("--insecure actor hosts need --name NAME (their hosts.toml name)")
-            }
-        };
-        crate::certs::check_host(&name)?;
-        let peer = "the learner host";
-        // Local -> remote.
-        let s_tx = tx.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_ep = ep.subscriber_builder().create().map_err(|x| e(&x))?;
-        let s_st = ast.subscriber_builder().create().map_err(|x| e(&x))?;
-        let z_tx = zput(host_key(&a.run, &name, "transitions"), CongestionControl::Drop)?;
-        let z_ep = zput(host_key(&a.run, &name, "episodes"), CongestionControl::Drop)?;
-        let z_st = zput(host_key(&a.run, &name, "status"), CongestionControl::Drop)?;
-        // Remote -> local.
-        let z_w = zsub(learner_key(&a.run, "weights"))?;
-        let z_cr = zsub(learner_key(&a.run, "credit"))?;
-        let z_ctl = zsub(learner_key(&a.run, "control"))?;
-        let z_lst = zsub(learner_key(&a.run, "status"))?;
-        let mut stopped = false;
-        let p_w = wt
-            .publisher_builder()
-            .initial_max_slice_len(1)
-            .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(|x| e(&x))?;
-        let p_cr = cr.publisher_builder().create().map_err(|x| e(&x))?;
-        let p_ctl = ctl.publisher_builder().create().map_err(|x| e(&x))?;
-        let mut verified = false;
-        let mut last_check = Instant::now() - Duration::from_secs(10);
-        // Whether the peer is a learner host of this CA, re-checked every 500 ms and whenever
-        // a message arrives while it was not.
-        let mut learner_ok = |force: bool| -> bool {
-            if force || last_check.elapsed() >= Duration::from_millis(500) {
-                let now_ok = peers_are_learners(&z, &auth);
-                if verified && !now_ok {
-                    tracing::warn!(
-                        "bridge: the peer is not (or no longer) a learner host of this CA"
-                    );
-                }
-                verified = now_ok;
-                last_check = Instant::now();
-            }
-            verified
-        };
-        while node.wait(Duration::from_micros(200)).is_ok() {
-            while let Ok(Some(s)) = s_tx.receive() {
-                slice_out(
-                    s.user_header(),
-                    s.payload(),
-                    &z_tx,
-                    flows.entry("transitions_out").or_default(),
-                );
-            }
-            fixed_out::<EpisodeMsg>(&s_ep, &z_ep, flows.entry("episodes_out").or_default());
-            fixed_out::<ActorStatus>(&s_st, &z_st, flows.entry("status_out").or_default());
-            let ok = learner_ok(false);
-            let mut newest = None;
-            while let Ok(Some(s)) = z_w.try_recv() {
-                newest = Some(s);
-            }
-            if let Some(s) = newest {
-                let b = s.payload().to_bytes();
-                let f = flows.entry("weights_in").or_default();
-                if !(ok || learner_ok(true)) {
-                    f.dropped += 1;
-                    refusals.refuse(peer, Refusal::NotLearner);
-                } else {
-                    match decode_weights(&b) {
-                        Ok((h, payload)) => match p_w.loan_slice(payload.len() / 4) {
-                            Ok(mut smp) => {
-                                *smp.user_header_mut() = h;
-                                copy_floats(smp.payload_mut(), payload);
-                                let _ = smp.send();
-                                f.forwarded += 1;
-                                f.bytes += b.len() as u64;
-                            }
-                            Err(_) => f.dropped += 1,
-                        },
-                        Err(why) => {
-                            f.dropped += 1;
-                            refusals.refuse(peer, why);
-                        }
-                    }
-                }
-            }
-            while let Ok(Some(s)) = z_cr.try_recv() {
-                let b = s.payload().to_bytes();
-                let f = flows.entry("credit_in").or_default();
-                let m = if ok || learner_ok(true) {
-                    decode_fixed::<CreditMsg>(&b)
-                } else {
-                    Err(Refusal::NotLearner)
-                };
-                forward_fixed(m, &p_cr, f, b.len(), peer, &mut refusals);
-            }
-            while let Ok(Some(s)) = z_ctl.try_recv() {
-                let b = s.payload().to_bytes();
-                let f = flows.entry("control_in").or_default();
-                let m = if ok || learner_ok(true) {
-                    decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m).map(|_| m))
-                } else {
-                    Err(Refusal::NotLearner)
-                };
-                forward_fixed(m, &p_ctl, f, b.len(), peer, &mut refusals);
-            }
-            // The learner's last status (sent when the run stops) also stops this host's
-            // actors: a second path beside the STOP control message.
-            while let Ok(Some(s)) = z_lst.try_recv() {
-                let b = s.payload().to_bytes();
-                let last = decode_fixed::<LearnerStatus>(&b).is_ok_and(|m| m.final_msg == 1);
-                if last && !stopped && (ok || learner_ok(true)) {
-                    let stop = ControlMsg::new(wire::ALL_ACTORS, Control::Stop);
-                    let f = flows.entry("stop_from_learner_status").or_default();
-                    forward_fixed(Ok(stop), &p_ctl, f, b.len(), peer, &mut refusals);
-                    stopped = true;
-                }
-            }
-            if last_stats.elapsed() >= Duration::from_secs(2) {
-                write_stats(&flows, &refusals, &hosts)?;
-                last_stats = Instant::now();
-            }
-        }
+        ends.serve_actor_host()?;
     }
-    write_stats(&flows, &refusals, &hosts)?;
-    Ok(())
+    ends.stats.write(&ends.counts)
 }
-
-type IoxPub<T> = iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, T, ()>;
-type IoxSub<T> = iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>;
 
 /// A checked fixed-size message into iceoryx2, or its refusal counted.
 fn forward_fixed<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(

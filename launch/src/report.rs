@@ -156,225 +156,290 @@ pub fn write(dir: &Path) -> Result<()> {
             dir.display()
         );
     }
-    let names: Vec<String> = REGISTRY.iter().map(|e| e.name.to_string()).collect();
-    let short: Vec<String> = names.clone();
+    let rep = Report::new(dir, &r);
+    rep.figures()?;
+    let frames = team_frames(dir)?;
+    let mut md = String::new();
+    rep.preamble(&mut md)?;
+    rep.configuration(&mut md)?;
+    let claim2 = rep.experiment2(&mut md)?;
+    rep.per_seed(&mut md)?;
+    let claim1 = rep.experiment1(&mut md)?;
+    rep.claims(&mut md, &claim1, &claim2)?;
+    rep.closing(&mut md, frames)?;
+    std::fs::write(dir.join("report.md"), md)?;
+    eprintln!("wrote {}", dir.join("report.md").display());
+    Ok(())
+}
 
-    // Figures.
-    let nan = Stat { mean: f64::NAN, ci: f64::NAN, n: 0 };
-    let matrix: Vec<Vec<Stat>> = names
-        .iter()
-        .map(|tr| {
-            names.iter().map(|ev| r.stat(&format!("maddpg-{tr}"), ev).unwrap_or(nan)).collect()
-        })
-        .collect();
-    let rows: Vec<String> = short.iter().map(|s| format!("MADDPG {s}")).collect();
-    figures::heatmap(
-        &dir.join("confusion.png"),
-        "MADDPG trained on the row's scenario, evaluated on the column's: average residual threat",
-        &rows,
-        &short,
-        &matrix.iter().map(|row| row.iter().map(|s| s.mean).collect()).collect::<Vec<_>>(),
-    )?;
-    let bars: Vec<Vec<(f64, f64)>> = METHODS
-        .iter()
-        .map(|m| {
-            names
-                .iter()
-                .map(|s| r.method(m, s).map(|st| (st.mean, st.ci)).unwrap_or((f64::NAN, f64::NAN)))
-                .collect()
-        })
-        .collect();
-    let method_labels: Vec<String> = METHODS.iter().map(|m| m.to_uppercase()).collect();
-    figures::grouped_bars(
-        &dir.join("comparison.png"),
-        "Average residual threat per scenario (lower is better; whiskers: 95% CI)",
-        "avg RT",
-        &short,
-        &method_labels,
-        &bars,
-    )?;
-    let mut ps = Vec::new();
-    for (si, name) in names.iter().enumerate() {
+/// The report of one experiment directory: its results, the scenario names, and the
+/// confusion matrix (MADDPG trained on the row's scenario, evaluated on the column's).
+struct Report<'a> {
+    dir: &'a Path,
+    r: &'a Results,
+    names: Vec<String>,
+    matrix: Vec<Vec<Stat>>,
+}
+
+/// Experiment 1's claim: off-diagonal cells worse than their column's diagonal.
+struct Claim1 {
+    off: usize,
+    worse: usize,
+    clearly: usize,
+}
+
+/// Experiment 2's claim, counted over scenarios.
+struct Claim2 {
+    beats_qlb: usize,
+    not_worse_than_maddpg: usize,
+    mappo_beats_qlb: usize,
+    lines: Vec<String>,
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
+}
+
+impl<'a> Report<'a> {
+    fn new(dir: &'a Path, r: &'a Results) -> Self {
+        let names: Vec<String> = REGISTRY.iter().map(|e| e.name.to_string()).collect();
+        let nan = Stat { mean: f64::NAN, ci: f64::NAN, n: 0 };
+        let matrix: Vec<Vec<Stat>> = (names.iter())
+            .map(|tr| {
+                names.iter().map(|ev| r.stat(&format!("maddpg-{tr}"), ev).unwrap_or(nan)).collect()
+            })
+            .collect();
+        Self { dir, r, names, matrix }
+    }
+
+    /// confusion.png, comparison.png and learning_curves.png.
+    fn figures(&self) -> Result<()> {
+        let (dir, r, names) = (self.dir, self.r, &self.names);
+        let rows: Vec<String> = names.iter().map(|s| format!("MADDPG {s}")).collect();
+        figures::heatmap(
+            &dir.join("confusion.png"),
+            "MADDPG trained on the row's scenario, evaluated on the column's: average residual threat",
+            &rows,
+            names,
+            &self.matrix.iter().map(|row| row.iter().map(|s| s.mean).collect()).collect::<Vec<_>>(),
+        )?;
+        let bars: Vec<Vec<(f64, f64)>> = METHODS
+            .iter()
+            .map(|m| {
+                names
+                    .iter()
+                    .map(|s| {
+                        r.method(m, s).map(|st| (st.mean, st.ci)).unwrap_or((f64::NAN, f64::NAN))
+                    })
+                    .collect()
+            })
+            .collect();
+        let method_labels: Vec<String> = METHODS.iter().map(|m| m.to_uppercase()).collect();
+        figures::grouped_bars(
+            &dir.join("comparison.png"),
+            "Average residual threat per scenario (lower is better; whiskers: 95% CI)",
+            "avg RT",
+            names,
+            &method_labels,
+            &bars,
+        )?;
+        let ps: Vec<Panel> = names.iter().map(|name| self.curve_panel(name)).collect();
+        figures::panels(
+            &dir.join("learning_curves.png"),
+            "Recent residual threat during training (all seeds; dashed: evaluated baselines)",
+            "env steps of the run",
+            &ps,
+            2,
+        )
+    }
+
+    /// One scenario's learning curves (every seed's MAUPG, own-scenario MADDPG and MAPPO
+    /// runs) with QLB's and random's evaluated levels.
+    fn curve_panel(&self, name: &str) -> Panel {
         let mut curves = Vec::new();
-        for seed in 0..r.plan.seeds {
+        for seed in 0..self.r.plan.seeds {
             for (colour, run, label) in [
                 (0usize, format!("maupg-all-seed{seed}"), "MAUPG"),
                 (1, format!("maddpg-{name}-seed{seed}"), "MADDPG (own scenario)"),
                 (4, format!("mappo-all-seed{seed}"), "MAPPO"),
             ] {
-                let m = dir.join("runs").join(&run).join("metrics.csv");
-                if let Ok((x, series)) = figures::read_metrics(&m) {
-                    if let Some((_, y)) = series.into_iter().find(|(n, _)| n == name) {
-                        // Before a scenario's first episode its recent RT reads 0: skip those.
-                        let (x, y): (Vec<f64>, Vec<f64>) = x
-                            .iter()
-                            .zip(&y)
-                            .filter(|(_, &v)| v > 0.0)
-                            .map(|(a, b)| (*a, *b))
-                            .unzip();
-                        curves.push(Curve { label: label.into(), colour, x, y });
-                    }
-                }
+                let m = self.dir.join("runs").join(&run).join("metrics.csv");
+                let Ok((x, series)) = figures::read_metrics(&m) else { continue };
+                let Some((_, y)) = series.into_iter().find(|(n, _)| n == name) else { continue };
+                // Before a scenario's first episode its recent RT reads 0: skip those.
+                let (x, y): (Vec<f64>, Vec<f64>) =
+                    x.iter().zip(&y).filter(|(_, &v)| v > 0.0).map(|(a, b)| (*a, *b)).unzip();
+                curves.push(Curve { label: label.into(), colour, x, y });
             }
         }
-        let mut levels = Vec::new();
-        for (colour, m) in [(2usize, "qlb"), (3, "random")] {
-            if let Some(s) = r.stat(m, name) {
-                levels.push((m.to_uppercase(), colour, s.mean));
+        let levels = [(2usize, "qlb"), (3, "random")]
+            .into_iter()
+            .filter_map(|(colour, m)| {
+                self.r.stat(m, name).map(|s| (m.to_uppercase(), colour, s.mean))
+            })
+            .collect();
+        Panel { title: name.to_string(), y_label: "recent avg RT".into(), curves, levels }
+    }
+
+    /// Title, command, machine, seeds and error bars.
+    fn preamble(&self, md: &mut String) -> Result<()> {
+        let r = self.r;
+        let train_wall: f64 = r.runs.values().map(|d| d.wall_s).sum();
+        let eval_wall: f64 = r.cells.values().flatten().map(|c| c.wall_s).sum();
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+        let seeds_done = (0..r.plan.seeds)
+            .filter(|s| {
+                runs(r.plan.seeds)
+                    .iter()
+                    .filter(|x| x.seed == *s)
+                    .all(|x| r.runs.contains_key(&x.name()))
+            })
+            .count();
+        writeln!(md, "# The paper's experiments on this implementation\n")?;
+        writeln!(
+            md,
+            "Generated by `bodyguard report` from the results of `bodyguard experiment paper` in \
+             this directory. Lower average residual threat (RT) is better.\n"
+        )?;
+        writeln!(
+            md,
+            "- Command(s): {}",
+            r.commands.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", then ")
+        )?;
+        writeln!(
+            md,
+            "- Machine: {cores} cores ({}). Wall time: {:.1} min training ({} runs), {:.1} min evaluation.",
+            cpu_model(),
+            train_wall / 60.0,
+            r.runs.len(),
+            eval_wall / 60.0
+        )?;
+        writeln!(
+            md,
+            "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`; {} episodes \
+             per evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same for every \
+             controller.",
+            r.plan.seeds, r.plan.budget_per_run, r.plan.episodes
+        )?;
+        writeln!(
+            md,
+            "- Error bars: 95% CI of the mean over seeds (Student t); where only one seed is in, \
+             the CI over that seed's episodes.\n"
+        )?;
+        Ok(())
+    }
+
+    /// The training configuration's changes from SPEC, and the config file's notes on why.
+    fn configuration(&self, md: &mut String) -> Result<()> {
+        let plan = &self.r.plan;
+        let changed = changed_defaults(&plan.config);
+        writeln!(md, "## Training configuration: changes from SPEC\n")?;
+        if changed.is_empty() {
+            writeln!(md, "None: the SPEC/reference defaults.\n")?;
+        } else {
+            writeln!(md, "| key | SPEC default | here |\n|---|---|---|")?;
+            for (k, a, b) in &changed {
+                writeln!(md, "| `{k}` | {a} | {b} |")?;
             }
+            writeln!(md)?;
         }
-        let _ = si;
-        ps.push(Panel {
-            title: short[si].clone(),
-            y_label: "recent avg RT".into(),
-            curves,
-            levels,
-        });
-    }
-    figures::panels(
-        &dir.join("learning_curves.png"),
-        "Recent residual threat during training (all seeds; dashed: evaluated baselines)",
-        "env steps of the run",
-        &ps,
-        2,
-    )?;
-
-    let frames = team_frames(dir)?;
-
-    // The text.
-    let mut md = String::new();
-    let train_wall: f64 = r.runs.values().map(|d| d.wall_s).sum();
-    let eval_wall: f64 = r.cells.values().flatten().map(|c| c.wall_s).sum();
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
-    let seeds_done = (0..r.plan.seeds)
-        .filter(|s| {
-            runs(r.plan.seeds)
-                .iter()
-                .filter(|x| x.seed == *s)
-                .all(|x| r.runs.contains_key(&x.name()))
-        })
-        .count();
-    writeln!(md, "# The paper's experiments on this implementation\n")?;
-    writeln!(
-        md,
-        "Generated by `bodyguard report` from the results of `bodyguard experiment paper` in this \
-         directory. Lower average residual threat (RT) is better.\n"
-    )?;
-    writeln!(
-        md,
-        "- Command(s): {}",
-        r.commands.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", then ")
-    )?;
-    writeln!(
-        md,
-        "- Machine: {cores} cores ({}). Wall time: {:.1} min training ({} runs), {:.1} min evaluation.",
-        cpu_model(),
-        train_wall / 60.0,
-        r.runs.len(),
-        eval_wall / 60.0
-    )?;
-    writeln!(
-        md,
-        "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`; {} episodes per \
-         evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same for every controller.",
-        r.plan.seeds, r.plan.budget_per_run, r.plan.episodes
-    )?;
-    writeln!(
-        md,
-        "- Error bars: 95% CI of the mean over seeds (Student t); where only one seed is in, the \
-         CI over that seed's episodes.\n"
-    )?;
-    let changed = changed_defaults(&r.plan.config);
-    writeln!(md, "## Training configuration: changes from SPEC\n")?;
-    if changed.is_empty() {
-        writeln!(md, "None: the SPEC/reference defaults.\n")?;
-    } else {
-        writeln!(md, "| key | SPEC default | here |\n|---|---|---|")?;
-        for (k, a, b) in &changed {
-            writeln!(md, "| `{k}` | {a} | {b} |")?;
-        }
-        writeln!(md)?;
-    }
-    if !r.plan.config_notes.is_empty() {
-        writeln!(md, "Why (from {}):\n", r.plan.config_file.as_deref().unwrap_or("the config"))?;
-        for l in &r.plan.config_notes {
-            writeln!(md, "> {l}")?;
-        }
-        writeln!(md)?;
-    }
-
-    writeln!(
-        md,
-        "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB (and universal MAPPO)\n"
-    )?;
-    writeln!(md, "![comparison](comparison.png)\n")?;
-    writeln!(
-        md,
-        "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) | MAPPO < QLB (CIs apart) |",
-        METHODS.iter().map(|m| m.to_uppercase()).collect::<Vec<_>>().join(" | ")
-    )?;
-    writeln!(md, "|---|{}---|---|---|", "---|".repeat(METHODS.len()))?;
-    let mut beats_qlb = 0;
-    let mut not_worse_than_maddpg = 0;
-    let mut mappo_beats_qlb = 0;
-    let mut claim2_lines = Vec::new();
-    for name in &names {
-        let s: Vec<Option<Stat>> = METHODS.iter().map(|m| r.method(m, name)).collect();
-        let cells: Vec<String> =
-            s.iter().map(|x| x.map(|x| x.show()).unwrap_or("-".into())).collect();
-        let mappo_vs_qlb = match (s[1], s[3]) {
-            (Some(p), Some(q)) => {
-                mappo_beats_qlb += p.clearly_below(&q) as usize;
-                if p.clearly_below(&q) {
-                    "yes"
-                } else {
-                    "no"
-                }
+        if !plan.config_notes.is_empty() {
+            writeln!(md, "Why (from {}):\n", plan.config_file.as_deref().unwrap_or("the config"))?;
+            for l in &plan.config_notes {
+                writeln!(md, "> {l}")?;
             }
-            _ => "-",
+            writeln!(md)?;
+        }
+        Ok(())
+    }
+
+    /// Experiment 2's table: every method per scenario, and the claim's verdict per row.
+    fn experiment2(&self, md: &mut String) -> Result<Claim2> {
+        writeln!(
+            md,
+            "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB (and universal MAPPO)\n"
+        )?;
+        writeln!(md, "![comparison](comparison.png)\n")?;
+        writeln!(
+            md,
+            "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) | MAPPO < QLB (CIs apart) |",
+            METHODS.iter().map(|m| m.to_uppercase()).collect::<Vec<_>>().join(" | ")
+        )?;
+        writeln!(md, "|---|{}---|---|---|", "---|".repeat(METHODS.len()))?;
+        let mut c = Claim2 {
+            beats_qlb: 0,
+            not_worse_than_maddpg: 0,
+            mappo_beats_qlb: 0,
+            lines: Vec::new(),
         };
-        let (vs_qlb, vs_own) = match (s[0], s[2], s[3]) {
-            (Some(u), Some(d), Some(q)) => {
-                let a = u.clearly_below(&q);
-                let b = !d.clearly_below(&u);
-                beats_qlb += a as usize;
-                not_worse_than_maddpg += b as usize;
-                claim2_lines.push(format!(
-                    "{name}: MAUPG {:.4} vs QLB {:.4} ({:+.0}%), vs MADDPG (own) {:.4} ({:+.0}%)",
-                    u.mean,
-                    q.mean,
-                    100.0 * (u.mean / q.mean - 1.0),
-                    d.mean,
-                    100.0 * (u.mean / d.mean - 1.0)
-                ));
-                (if a { "yes" } else { "no" }, if b { "yes" } else { "no (MADDPG CI-below)" })
-            }
-            _ => ("-", "-"),
-        };
-        writeln!(md, "| {name} | {} | {vs_qlb} | {vs_own} | {mappo_vs_qlb} |", cells.join(" | "))?;
+        for name in &self.names {
+            let s: Vec<Option<Stat>> = METHODS.iter().map(|m| self.r.method(m, name)).collect();
+            let cells: Vec<String> =
+                s.iter().map(|x| x.map(|x| x.show()).unwrap_or("-".into())).collect();
+            let mappo_vs_qlb = match (s[1], s[3]) {
+                (Some(p), Some(q)) => {
+                    c.mappo_beats_qlb += p.clearly_below(&q) as usize;
+                    yes_no(p.clearly_below(&q))
+                }
+                _ => "-",
+            };
+            let (vs_qlb, vs_own) = match (s[0], s[2], s[3]) {
+                (Some(u), Some(d), Some(q)) => {
+                    let a = u.clearly_below(&q);
+                    let b = !d.clearly_below(&u);
+                    c.beats_qlb += a as usize;
+                    c.not_worse_than_maddpg += b as usize;
+                    c.lines.push(format!(
+                        "{name}: MAUPG {:.4} vs QLB {:.4} ({:+.0}%), vs MADDPG (own) {:.4} ({:+.0}%)",
+                        u.mean,
+                        q.mean,
+                        100.0 * (u.mean / q.mean - 1.0),
+                        d.mean,
+                        100.0 * (u.mean / d.mean - 1.0)
+                    ));
+                    (yes_no(a), if b { "yes" } else { "no (MADDPG CI-below)" })
+                }
+                _ => ("-", "-"),
+            };
+            writeln!(
+                md,
+                "| {name} | {} | {vs_qlb} | {vs_own} | {mappo_vs_qlb} |",
+                cells.join(" | ")
+            )?;
+        }
+        writeln!(
+            md,
+            "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
+        )?;
+        Ok(c)
     }
-    writeln!(
-        md,
-        "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
-    )?;
-    if r.plan.seeds > 1 {
-        // With few seeds the t interval is wide; each seed's own numbers (CI over its
-        // episodes) show how far apart the seeds are.
-        writeln!(md, "Per seed (95% CI over that seed's {} episodes):\n", r.plan.episodes)?;
-        let seeds: Vec<u64> = (0..r.plan.seeds).collect();
+
+    /// With several seeds (whose t interval is wide), each seed's own numbers (CI over its
+    /// episodes): how far apart the seeds are.
+    fn per_seed(&self, md: &mut String) -> Result<()> {
+        let plan = &self.r.plan;
+        if plan.seeds <= 1 {
+            return Ok(());
+        }
+        writeln!(md, "Per seed (95% CI over that seed's {} episodes):\n", plan.episodes)?;
+        let seeds: Vec<u64> = (0..plan.seeds).collect();
         writeln!(
             md,
             "| scenario | method | {} |",
             seeds.iter().map(|s| format!("seed {s}")).collect::<Vec<_>>().join(" | ")
         )?;
         writeln!(md, "|---|---|{}", "---|".repeat(seeds.len()))?;
-        for name in &names {
+        for name in &self.names {
             for m in METHODS {
                 let c = match m {
                     "maddpg (own)" => format!("maddpg-{name}"),
                     other => other.to_string(),
                 };
-                let cells = r.cells.get(&(c, name.clone()));
+                let cells = self.r.cells.get(&(c, name.clone()));
                 let row: Vec<String> = seeds
                     .iter()
                     .map(|&sd| {
@@ -388,101 +453,115 @@ pub fn write(dir: &Path) -> Result<()> {
             }
         }
         writeln!(md)?;
+        Ok(())
     }
 
-    writeln!(md, "## Experiment 1: confusion matrix of scenario-specific MADDPG\n")?;
-    writeln!(md, "![confusion](confusion.png)\n")?;
-    writeln!(md, "Rows: trained on; columns: evaluated on.\n")?;
-    writeln!(md, "| trained on \\ evaluated on | {} |", names.join(" | "))?;
-    writeln!(md, "|---|{}", "---|".repeat(names.len()))?;
-    for (i, tr) in names.iter().enumerate() {
-        let cells: Vec<String> = matrix[i]
-            .iter()
-            .enumerate()
-            .map(|(j, s)| {
-                if s.n == 0 {
-                    "-".into()
-                } else if i == j {
-                    format!("**{}**", s.show())
-                } else {
-                    s.show()
+    /// Experiment 1: the confusion matrix, with every other controller as a reference row.
+    fn experiment1(&self, md: &mut String) -> Result<Claim1> {
+        let names = &self.names;
+        writeln!(md, "## Experiment 1: confusion matrix of scenario-specific MADDPG\n")?;
+        writeln!(md, "![confusion](confusion.png)\n")?;
+        writeln!(md, "Rows: trained on; columns: evaluated on.\n")?;
+        writeln!(md, "| trained on \\ evaluated on | {} |", names.join(" | "))?;
+        writeln!(md, "|---|{}", "---|".repeat(names.len()))?;
+        for (i, tr) in names.iter().enumerate() {
+            let cells: Vec<String> = self.matrix[i]
+                .iter()
+                .enumerate()
+                .map(|(j, s)| match (s.n, i == j) {
+                    (0, _) => "-".into(),
+                    (_, true) => format!("**{}**", s.show()),
+                    _ => s.show(),
+                })
+                .collect();
+            writeln!(md, "| {tr} | {} |", cells.join(" | "))?;
+        }
+        for m in ["maupg", "mappo", "qlb", "random", "none"] {
+            let cells: Vec<String> = (names.iter())
+                .map(|s| self.r.stat(m, s).map(|x| x.show()).unwrap_or("-".into()))
+                .collect();
+            writeln!(md, "| *{m} (reference)* | {} |", cells.join(" | "))?;
+        }
+        writeln!(md)?;
+        let mut c = Claim1 { off: 0, worse: 0, clearly: 0 };
+        for (i, row) in self.matrix.iter().enumerate() {
+            for (j, cell) in row.iter().enumerate() {
+                let diag = &self.matrix[j][j];
+                if i == j || cell.n == 0 || diag.n == 0 {
+                    continue;
                 }
-            })
-            .collect();
-        writeln!(md, "| {tr} | {} |", cells.join(" | "))?;
-    }
-    for m in ["maupg", "mappo", "qlb", "random", "none"] {
-        let cells: Vec<String> =
-            names.iter().map(|s| r.stat(m, s).map(|x| x.show()).unwrap_or("-".into())).collect();
-        writeln!(md, "| *{m} (reference)* | {} |", cells.join(" | "))?;
-    }
-    let mut off = 0;
-    let mut off_worse = 0;
-    let mut off_clearly = 0;
-    for (i, row) in matrix.iter().enumerate() {
-        for (j, cell) in row.iter().enumerate() {
-            let diag = &matrix[j][j];
-            if i == j || cell.n == 0 || diag.n == 0 {
-                continue;
+                c.off += 1;
+                c.worse += (cell.mean > diag.mean) as usize;
+                c.clearly += diag.clearly_below(cell) as usize;
             }
-            off += 1;
-            off_worse += (cell.mean > diag.mean) as usize;
-            off_clearly += diag.clearly_below(cell) as usize;
         }
+        Ok(c)
     }
-    writeln!(md)?;
 
-    writeln!(md, "## The paper's claims, checked\n")?;
-    writeln!(
-        md,
-        "1. *Specialists do not transfer* (off-diagonal worse than the diagonal of its column): \
-         {off_worse} of {off} off-diagonal cells are worse than the diagonal, {off_clearly} of \
-         them with CIs apart. {}",
-        if off > 0 && off_worse == off {
-            "The claim holds."
-        } else {
-            "The claim holds only in part."
-        }
-    )?;
-    writeln!(
-        md,
-        "2. *MAUPG at least as good as scenario-specific MADDPG and better than QLB, on every \
-         scenario*: MAUPG is not worse than MADDPG (own) on {not_worse_than_maddpg} of {n} \
-         scenarios and below QLB with CIs apart on {beats_qlb} of {n}. {}",
-        if beats_qlb == names.len() && not_worse_than_maddpg == names.len() {
-            "The claim holds."
-        } else {
-            "The claim does not hold in full."
-        },
-        n = names.len()
-    )?;
-    for l in &claim2_lines {
-        writeln!(md, "   - {l}")?;
-    }
-    writeln!(
-        md,
-        "3. *Beyond the paper*: universal MAPPO (one shared actor on observation, scenario \
-         one-hot and guard index; centralised value), trained with the same budget and seeds, is \
-         below QLB with CIs apart on {mappo_beats_qlb} of {} scenarios.",
-        names.len()
-    )?;
-    writeln!(md, "\n## Learning curves\n\n![learning curves](learning_curves.png)\n")?;
-    if frames {
+    /// The paper's claims, checked against the tables.
+    fn claims(&self, md: &mut String, c1: &Claim1, c2: &Claim2) -> Result<()> {
+        let n = self.names.len();
+        writeln!(md, "## The paper's claims, checked\n")?;
         writeln!(
             md,
-            "## The learned team beside QLB\n\nEpisode 0 of seed {FRAME_SEED} per scenario at steps \
-             {FRAME_STEPS:?}: QLB (left two), the seed-0 MAUPG policy (right two, deterministic). \
-             Bodyguards blue, the VIP yellow, bystanders green to red by their chance of attack, a \
-             white ring on each covered one.\n\n![frames](frames.png)\n"
+            "1. *Specialists do not transfer* (off-diagonal worse than the diagonal of its column): \
+             {} of {} off-diagonal cells are worse than the diagonal, {} of them with CIs apart. {}",
+            c1.worse,
+            c1.off,
+            c1.clearly,
+            if c1.off > 0 && c1.worse == c1.off {
+                "The claim holds."
+            } else {
+                "The claim holds only in part."
+            }
         )?;
+        writeln!(
+            md,
+            "2. *MAUPG at least as good as scenario-specific MADDPG and better than QLB, on every \
+             scenario*: MAUPG is not worse than MADDPG (own) on {} of {n} scenarios and below QLB \
+             with CIs apart on {} of {n}. {}",
+            c2.not_worse_than_maddpg,
+            c2.beats_qlb,
+            if c2.beats_qlb == n && c2.not_worse_than_maddpg == n {
+                "The claim holds."
+            } else {
+                "The claim does not hold in full."
+            }
+        )?;
+        for l in &c2.lines {
+            writeln!(md, "   - {l}")?;
+        }
+        writeln!(
+            md,
+            "3. *Beyond the paper*: universal MAPPO (one shared actor on observation, scenario \
+             one-hot and guard index; centralised value), trained with the same budget and seeds, \
+             is below QLB with CIs apart on {} of {n} scenarios.",
+            c2.mappo_beats_qlb
+        )?;
+        Ok(())
     }
-    writeln!(md, "## Training runs\n\n| run | wall s | env steps | updates |\n|---|---|---|---|")?;
-    for (name, d) in &r.runs {
-        writeln!(md, "| {name} | {:.0} | {} | {} |", d.wall_s, d.env_steps, d.updates)?;
+
+    /// Learning curves, the frames of the learned team (when rendered), the training runs.
+    fn closing(&self, md: &mut String, frames: bool) -> Result<()> {
+        writeln!(md, "\n## Learning curves\n\n![learning curves](learning_curves.png)\n")?;
+        if frames {
+            writeln!(
+                md,
+                "## The learned team beside QLB\n\nEpisode 0 of seed {FRAME_SEED} per scenario at \
+                 steps {FRAME_STEPS:?}: QLB (left two), the seed-0 MAUPG policy (right two, \
+                 deterministic). Bodyguards blue, the VIP yellow, bystanders green to red by their \
+                 chance of attack, a white ring on each covered one.\n\n![frames](frames.png)\n"
+            )?;
+        }
+        writeln!(
+            md,
+            "## Training runs\n\n| run | wall s | env steps | updates |\n|---|---|---|---|"
+        )?;
+        for (name, d) in &self.r.runs {
+            writeln!(md, "| {name} | {:.0} | {} | {} |", d.wall_s, d.env_steps, d.updates)?;
+        }
+        Ok(())
     }
-    std::fs::write(dir.join("report.md"), md)?;
-    eprintln!("wrote {}", dir.join("report.md").display());
-    Ok(())
 }
 
 /// Episode seed and steps of the report's frames of the learned team.

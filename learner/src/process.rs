@@ -10,8 +10,10 @@ use crate::learn::{Learner, Pushed};
 use crate::maddpg::DiagSum;
 use crate::ppo::stream_key;
 use anyhow::{bail, Context, Result};
-use bodyguard_shared::ipc::{self as wire, LearnerStatus, TransitionHeader, WeightsHeader};
-use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
+use bodyguard_shared::ipc::{
+    self as wire, CreditMsg, LearnerStatus, TransitionHeader, WeightsHeader,
+};
+use bodyguard_shared::{Budget, RowLayout, TrainConfig, TrainSpec};
 use clap::Parser;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -152,223 +154,374 @@ fn save(
 /// Updates run before the learner looks for new transitions again.
 const UPDATES_PER_POLL: u32 = 1;
 
+/// The learner's iceoryx2 ports: transitions in; weights, credit and status out.
+struct Ports {
+    node: wire::IpcNode,
+    transitions: wire::Sub<[f32], TransitionHeader>,
+    weights: wire::Pub<[f32], WeightsHeader>,
+    credit: wire::Pub<CreditMsg>,
+    status: wire::Pub<LearnerStatus>,
+}
+
+impl Ports {
+    fn open(a: &LearnerArgs, actors: usize, actor_len: usize) -> Result<Self> {
+        let sizing = wire::Sizing { actors };
+        let id = &a.run_id;
+        let node = ipc(wire::run_node(id, "learner"), "learner node")?;
+        let transitions = ipc(wire::transitions(&node, id, sizing), "open transitions")?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
+        let weights = ipc(wire::weights(&node, id, sizing), "open weights")?
+            .publisher_builder()
+            .initial_max_slice_len(actor_len)
+            .create()
+            .map_err(|e| anyhow::anyhow!("weights publisher: {e:?}"))?;
+        let credit = ipc(wire::credit(&node, id, sizing), "open credit")?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("credit publisher: {e:?}"))?;
+        let status = ipc(wire::learner_status(&node, id, sizing), "open learner status")?
+            .publisher_builder()
+            .backpressure_strategy(wire::BACKPRESSURE)
+            .create()
+            .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
+        Ok(Self { node, transitions, weights, credit, status })
+    }
+}
+
+/// The learner's view of every actor's batches: sequence gaps (lost batches) per actor
+/// generation, whether a stream's batch continues its previous one, and the rejections.
+struct Intake {
+    hash: u64,
+    row: usize,
+    obs_dim: usize,
+    next_seq: HashMap<(u32, u32), u64>,
+    lost_of: HashMap<(u32, u32), u64>,
+    stream_lost: HashMap<u64, u64>,
+    /// Rejected batches by reason (the first few of each are logged).
+    rejections: HashMap<Reject, u64>,
+}
+
+/// A batch let in: its stream, and whether it continues that stream's previous batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Admitted {
+    stream: u64,
+    contiguous: bool,
+}
+
+impl Intake {
+    fn new(hash: u64, row: usize, obs_dim: usize) -> Self {
+        Self {
+            hash,
+            row,
+            obs_dim,
+            next_seq: HashMap::new(),
+            lost_of: HashMap::new(),
+            stream_lost: HashMap::new(),
+            rejections: HashMap::new(),
+        }
+    }
+
+    /// Account for one received batch (its sequence gap goes into `st.lost`) and check it;
+    /// `None` when it is refused (counted in `st.rejected`).
+    fn admit(
+        &mut self,
+        h: &TransitionHeader,
+        p: &[f32],
+        st: &mut LearnerStatus,
+    ) -> Option<Admitted> {
+        let gap = seq_gap(&mut self.next_seq, h);
+        st.lost += gap;
+        // Lost batches of an actor so far; a stream's batch continues its previous one when
+        // none was lost since (an actor steps its scenarios in turn, so one stream's batches
+        // are not consecutive in the actor's sequence).
+        let lost = self.lost_of.entry((h.actor_id, h.generation)).or_insert(0u64);
+        *lost += gap;
+        let lost = *lost;
+        if let Err(why) = check_batch(h, p, self.hash, self.row, self.obs_dim) {
+            st.rejected += 1;
+            let seen = self.rejections.entry(why).or_insert(0u64);
+            *seen += 1;
+            if *seen <= 3 {
+                tracing::warn!(
+                    "learner: rejected batch {} of actor {} generation {}: {why:?} \
+                     (layout {:016x}, ours {:016x}; {} rows of {} floats, payload {})",
+                    h.seq,
+                    h.actor_id,
+                    h.generation,
+                    h.layout_hash,
+                    self.hash,
+                    h.rows,
+                    h.row_len,
+                    p.len()
+                );
+            }
+            return None;
+        }
+        let stream = stream_key(h.actor_id, h.generation, h.scenario);
+        let contiguous = self.stream_lost.insert(stream, lost) == Some(lost);
+        Some(Admitted { stream, contiguous })
+    }
+}
+
+/// One learner process: ports, the learner, its counters and its clocks.
+struct LearnerProc {
+    a: LearnerArgs,
+    cfg: TrainConfig,
+    spec: TrainSpec,
+    rl: RowLayout,
+    ports: Ports,
+    m: Learner,
+    st: LearnerStatus,
+    diag: DiagSum,
+    nonfinite_streak: u64,
+    grants: Credit,
+    intake: Intake,
+    /// An env-step budget (exact: rows past it are not trained on), or none.
+    budget_steps: u64,
+    hash: u64,
+    /// Updates between broadcasts (MAPPO: every round, rows of older policies are dropped
+    /// beyond the lag).
+    publish_every: u64,
+    last_published: u64,
+    last_publish_at: Instant,
+    /// Time trained by earlier incarnations (resume, restart).
+    wall_before: f64,
+    started: Instant,
+    last_status: Instant,
+    last_ckpt: Instant,
+    last_credit: Instant,
+}
+
+impl LearnerProc {
+    fn new(a: LearnerArgs) -> Result<Self> {
+        let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
+        let layout = spec.layout();
+        let ports = Ports::open(&a, cfg.actors, layout.actor_len())?;
+        // The replay buffer is not checkpointed: it refills, and updates wait for
+        // `learning_starts` transitions again. Its sampling stream differs per incarnation.
+        let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));
+        let mut st = LearnerStatus { epoch: a.epoch, ..LearnerStatus::default() };
+        let mut wall_before = 0.0;
+        if a.resume {
+            let meta = m.resume(&a.run_dir)?;
+            st.env_steps = meta.env_steps;
+            st.batches = meta.batches_received;
+            for (d, s) in st.per_scenario.iter_mut().zip(&meta.env_steps_by_scenario) {
+                *d = *s;
+            }
+            wall_before = meta.wall_s;
+            tracing::info!(
+                "learner: resumed from update {} at {} env steps (epoch {})",
+                meta.updates,
+                meta.env_steps,
+                a.epoch
+            );
+        }
+        let budget_steps = match cfg.budget {
+            Budget::EnvSteps(n) => n,
+            Budget::Seconds(_) => u64::MAX,
+        };
+        // Env steps each actor may run ahead of what has arrived here: a few of its batches,
+        // plus two updates' worth at the replay ratio (MADDPG) or its share of a rollout
+        // (MAPPO). Credit (crate::credit) counts in each actor's own batch numbering.
+        let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
+        let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios + m.headroom(cfg.actors);
+        let grants =
+            Credit::new(a.epoch, cfg.actors, headroom_batches(headroom, cfg.envs_per_actor));
+        let rl = spec.rows();
+        let hash = layout.hash();
+        let publish_every = if spec.algo.on_policy() { 1 } else { cfg.publish_every };
+        let now = Instant::now();
+        Ok(Self {
+            intake: Intake::new(hash, rl.len(), layout.obs_dim),
+            a,
+            cfg,
+            spec,
+            rl,
+            ports,
+            m,
+            st,
+            diag: DiagSum::default(),
+            nonfinite_streak: 0,
+            grants,
+            budget_steps,
+            hash,
+            publish_every,
+            last_published: 0,
+            last_publish_at: now,
+            wall_before,
+            started: now,
+            last_status: now,
+            last_ckpt: now,
+            last_credit: now,
+        })
+    }
+
+    /// Broadcast the actor weights.
+    fn publish(&mut self) -> Result<()> {
+        let flat = self.m.actor().to_flat();
+        let mut s = (self.ports.weights)
+            .loan_slice(flat.len())
+            .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
+        *s.user_header_mut() = WeightsHeader {
+            layout_hash: self.hash,
+            version: self.m.version(),
+            len: flat.len() as u64,
+            epoch: self.a.epoch,
+        };
+        s.payload_mut().copy_from_slice(&flat);
+        s.send().map_err(|e| anyhow::anyhow!("send weights: {e:?}"))?;
+        self.last_published = self.m.version();
+        self.last_publish_at = Instant::now();
+        Ok(())
+    }
+
+    /// Take every queued batch into the learner; how many arrived.
+    fn receive(&mut self) -> u32 {
+        let mut got = 0;
+        while let Ok(Some(sample)) = self.ports.transitions.receive() {
+            got += 1;
+            let st = &mut self.st;
+            st.batches += 1;
+            let (h, p) = (*sample.user_header(), sample.payload());
+            let Some(admitted) = self.intake.admit(&h, p, st) else { continue };
+            // An env-step budget is exact: rows past it are not trained on.
+            let take = (h.rows as u64).min(self.budget_steps.saturating_sub(st.env_steps)) as usize;
+            st.over_budget += h.rows as u64 - take as u64;
+            let pushed = if take == 0 {
+                Pushed::default()
+            } else {
+                let rows = &p[..take * self.rl.len()];
+                let (stream, contiguous) = (admitted.stream, admitted.contiguous);
+                (self.m).push_batch(
+                    &self.rl,
+                    stream,
+                    contiguous,
+                    h.policy_version,
+                    h.scenario as u8,
+                    rows,
+                )
+            };
+            st.stale += pushed.stale;
+            st.env_steps += pushed.accepted;
+            self.grants.received(h.actor_id, h.generation, h.seq);
+            if let Some(n) = st.per_scenario.get_mut(h.scenario as usize) {
+                *n += pushed.accepted;
+            }
+        }
+        got
+    }
+
+    /// The updates due, at most [`UPDATES_PER_POLL`]; how many ran.
+    fn train(&mut self) -> Result<u32> {
+        let mut ran = 0;
+        while ran < UPDATES_PER_POLL && self.m.due(self.st.env_steps) {
+            update(&mut self.m, &mut self.st, &mut self.nonfinite_streak, &mut self.diag)?;
+            ran += 1;
+        }
+        Ok(ran)
+    }
+
+    /// Grants go out when something changed, and at least every 200 ms: a grant lost on the
+    /// way (a Zenoh bridge across a cut link) must not leave an actor waiting forever.
+    fn grant(&mut self, changed: bool) {
+        if changed || self.last_credit.elapsed() >= Duration::from_millis(200) {
+            self.last_credit = Instant::now();
+            let behind = self.m.throttle(self.st.env_steps);
+            let _ = self.ports.credit.send_copy(self.grants.grant(behind));
+        }
+    }
+
+    /// Broadcast every `publish_every` updates, and also every second whatever the updates:
+    /// an actor that missed the broadcasts (one started after them) would otherwise act on
+    /// its own weights until the next update, and for MAPPO, whose rows from such an actor
+    /// are all stale, that never comes.
+    fn publish_when_due(&mut self) -> Result<()> {
+        if self.m.version() >= self.last_published + self.publish_every
+            || self.last_publish_at.elapsed() >= Duration::from_secs(1)
+        {
+            self.publish()?;
+        }
+        Ok(())
+    }
+
+    /// Publish the counters (every 500 ms, and a last time with `final_msg`). A window
+    /// without updates repeats the last diagnostics it had.
+    fn status(&mut self, last: bool) {
+        if !last && self.last_status.elapsed() < Duration::from_millis(500) {
+            return;
+        }
+        let st = &mut self.st;
+        st.diag = self.diag.latest();
+        st.updates = self.m.version();
+        st.skipped = self.m.skipped();
+        st.replay_len = self.m.held() as u64;
+        st.uptime_s = self.started.elapsed().as_secs_f64();
+        st.final_msg = u32::from(last);
+        let _ = self.ports.status.send_copy(*st);
+        self.last_status = Instant::now();
+    }
+
+    fn checkpoint(&mut self) -> Result<()> {
+        let wall = self.wall_before + self.started.elapsed().as_secs_f64();
+        save(&self.a, &self.spec, &self.m, &self.st, wall)?;
+        self.last_ckpt = Instant::now();
+        Ok(())
+    }
+
+    /// Until SIGINT/SIGTERM: receive, update, grant, broadcast, report, checkpoint.
+    fn run(&mut self) -> Result<()> {
+        self.publish()?;
+        let _ = self.ports.credit.send_copy(self.grants.initial());
+        while self.ports.node.wait(Duration::ZERO).is_ok() {
+            let got = self.receive();
+            let ran = self.train()?;
+            self.grant(got > 0 || ran > 0);
+            self.publish_when_due()?;
+            self.status(false);
+            if self.last_ckpt.elapsed().as_secs_f64() >= self.cfg.checkpoint_every_s {
+                self.checkpoint()?;
+            }
+            if got == 0 && ran == 0 && self.ports.node.wait(Duration::from_millis(1)).is_err() {
+                break;
+            }
+        }
+        self.finish()
+    }
+
+    /// After the stop request: count what still arrived (received, not trained on), run the
+    /// updates owed, write the final checkpoint and the last status.
+    fn finish(&mut self) -> Result<()> {
+        while let Ok(Some(sample)) = self.ports.transitions.receive() {
+            self.st.batches += 1;
+            self.st.lost += seq_gap(&mut self.intake.next_seq, sample.user_header());
+            self.st.over_budget += sample.user_header().rows as u64;
+        }
+        // The updates the env steps received are owed (a bounded few: credit keeps actors
+        // within two updates of the ratio), so a stopped-and-resumed run does as many as an
+        // unbroken one.
+        let drain = Instant::now();
+        while self.m.due(self.st.env_steps) && drain.elapsed() < Duration::from_secs(2) {
+            update(&mut self.m, &mut self.st, &mut self.nonfinite_streak, &mut self.diag)?;
+        }
+        self.checkpoint()?;
+        self.status(true);
+        tracing::info!(
+            "learner: stopped after {} updates, {} env steps received; checkpoint written",
+            self.m.version(),
+            self.st.env_steps
+        );
+        Ok(())
+    }
+}
+
 /// Run until SIGINT/SIGTERM, then write the final checkpoint.
 pub fn run(a: LearnerArgs) -> Result<()> {
     wire::quiet_logs();
     crate::init_torch_threads();
-    let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
-    let layout = spec.layout();
-    let sizing = wire::Sizing { actors: cfg.actors };
-    let node = ipc(wire::run_node(&a.run_id, "learner"), "learner node")?;
-    let tx = ipc(wire::transitions(&node, &a.run_id, sizing), "open transitions")?;
-    let transitions = tx
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
-    let w = ipc(wire::weights(&node, &a.run_id, sizing), "open weights")?;
-    let weights = w
-        .publisher_builder()
-        .initial_max_slice_len(layout.actor_len())
-        .create()
-        .map_err(|e| anyhow::anyhow!("weights publisher: {e:?}"))?;
-    let cr = ipc(wire::credit(&node, &a.run_id, sizing), "open credit")?;
-    let credit =
-        cr.publisher_builder().create().map_err(|e| anyhow::anyhow!("credit publisher: {e:?}"))?;
-    let s = ipc(wire::learner_status(&node, &a.run_id, sizing), "open learner status")?;
-    let status = s
-        .publisher_builder()
-        .backpressure_strategy(wire::BACKPRESSURE)
-        .create()
-        .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
-
-    // The replay buffer is not checkpointed: it refills, and updates wait for
-    // `learning_starts` transitions again. Its sampling stream differs per incarnation.
-    let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));
-    let mut st = LearnerStatus { epoch: a.epoch, ..LearnerStatus::default() };
-    let mut diag = DiagSum::default();
-    // Time trained by earlier incarnations (resume, restart).
-    let mut wall_before = 0.0;
-    if a.resume {
-        let meta = m.resume(&a.run_dir)?;
-        st.env_steps = meta.env_steps;
-        st.batches = meta.batches_received;
-        for (d, s) in st.per_scenario.iter_mut().zip(&meta.env_steps_by_scenario) {
-            *d = *s;
-        }
-        wall_before = meta.wall_s;
-        tracing::info!(
-            "learner: resumed from update {} at {} env steps (epoch {})",
-            meta.updates,
-            meta.env_steps,
-            a.epoch
-        );
-    }
-    let budget_steps = match cfg.budget {
-        Budget::EnvSteps(n) => n,
-        Budget::Seconds(_) => u64::MAX,
-    };
-    let hash = layout.hash();
-    let rl = spec.rows();
-    let row = rl.len();
-
-    let publish = |m: &Learner| -> Result<()> {
-        let flat = m.actor().to_flat();
-        let mut s = weights
-            .loan_slice(flat.len())
-            .map_err(|e| anyhow::anyhow!("loan weights sample: {e:?}"))?;
-        *s.user_header_mut() = WeightsHeader {
-            layout_hash: hash,
-            version: m.version(),
-            len: flat.len() as u64,
-            epoch: a.epoch,
-        };
-        s.payload_mut().copy_from_slice(&flat);
-        s.send().map_err(|e| anyhow::anyhow!("send weights: {e:?}"))?;
-        Ok(())
-    };
-    publish(&m)?;
-
-    // Env steps each actor may run ahead of what has arrived here: a few of its batches, plus
-    // two updates' worth at the replay ratio (MADDPG) or its share of a rollout (MAPPO).
-    let per_actor_scenarios = scenarios_per_actor(spec.scenarios.len(), cfg.actors) as u64;
-    let headroom = 4 * cfg.envs_per_actor as u64 * per_actor_scenarios + m.headroom(cfg.actors);
-    // Credit (crate::credit): each actor's own batch numbering, `headroom` env steps ahead.
-    let mut grants =
-        Credit::new(a.epoch, cfg.actors, headroom_batches(headroom, cfg.envs_per_actor));
-    let _ = credit.send_copy(grants.initial());
-    let mut next_seq: HashMap<(u32, u32), u64> = HashMap::new();
-    let mut lost_of: HashMap<(u32, u32), u64> = HashMap::new();
-    let mut stream_lost: HashMap<u64, u64> = HashMap::new();
-    let mut nonfinite_streak = 0u64;
-    // Rejected batches by reason (the first few of each are logged).
-    let mut rejections: HashMap<Reject, u64> = HashMap::new();
-    let mut last_published = 0u64;
-    let mut last_publish_at = Instant::now();
-    let started = Instant::now();
-    let mut last_status = Instant::now();
-    let mut last_ckpt = Instant::now();
-    let mut last_credit = Instant::now();
-    // MAPPO publishes every round: rows of older policies are dropped beyond the lag.
-    let publish_every = if spec.algo.on_policy() { 1 } else { cfg.publish_every };
-    while node.wait(Duration::ZERO).is_ok() {
-        let mut got = 0;
-        while let Ok(Some(sample)) = transitions.receive() {
-            got += 1;
-            st.batches += 1;
-            let h = *sample.user_header();
-            let p = sample.payload();
-            let gap = seq_gap(&mut next_seq, &h);
-            st.lost += gap;
-            // Lost batches of an actor so far; a stream's batch continues its previous one
-            // when none was lost since (an actor steps its scenarios in turn, so one stream's
-            // batches are not consecutive in the actor's sequence).
-            let lost = lost_of.entry((h.actor_id, h.generation)).or_insert(0u64);
-            *lost += gap;
-            let lost = *lost;
-            if let Err(why) = check_batch(&h, p, hash, row, layout.obs_dim) {
-                st.rejected += 1;
-                let seen = rejections.entry(why).or_insert(0u64);
-                *seen += 1;
-                if *seen <= 3 {
-                    tracing::warn!(
-                        "learner: rejected batch {} of actor {} generation {}: {why:?} \
-                         (layout {:016x}, ours {hash:016x}; {} rows of {} floats, payload {})",
-                        h.seq,
-                        h.actor_id,
-                        h.generation,
-                        h.layout_hash,
-                        h.rows,
-                        h.row_len,
-                        p.len()
-                    );
-                }
-                continue;
-            }
-            // An env-step budget is exact: rows past it are not trained on.
-            let take = (h.rows as u64).min(budget_steps.saturating_sub(st.env_steps)) as usize;
-            st.over_budget += h.rows as u64 - take as u64;
-            let stream = stream_key(h.actor_id, h.generation, h.scenario);
-            let contiguous = stream_lost.insert(stream, lost) == Some(lost);
-            let pushed = if take == 0 {
-                Pushed::default()
-            } else {
-                let rows = &p[..take * row];
-                m.push_batch(&rl, stream, contiguous, h.policy_version, h.scenario as u8, rows)
-            };
-            st.stale += pushed.stale;
-            let take = pushed.accepted as usize;
-            st.env_steps += take as u64;
-            grants.received(h.actor_id, h.generation, h.seq);
-            if (h.scenario as usize) < st.per_scenario.len() {
-                st.per_scenario[h.scenario as usize] += take as u64;
-            }
-        }
-        let mut ran = 0;
-        while ran < UPDATES_PER_POLL && m.due(st.env_steps) {
-            update(&mut m, &mut st, &mut nonfinite_streak, &mut diag)?;
-            ran += 1;
-        }
-        let behind = m.throttle(st.env_steps);
-        // Grants go out when something changed, and at least every 200 ms: a grant lost on
-        // the way (a Zenoh bridge across a cut link) must not leave an actor waiting forever.
-        if got > 0 || ran > 0 || last_credit.elapsed() >= Duration::from_millis(200) {
-            last_credit = Instant::now();
-            let _ = credit.send_copy(grants.grant(behind));
-        }
-        // Also every second whatever the updates: an actor that missed the broadcasts (one
-        // started after them) would otherwise act on its own weights until the next update,
-        // and for MAPPO, whose rows from such an actor are all stale, that never comes.
-        if m.version() >= last_published + publish_every
-            || last_publish_at.elapsed() >= Duration::from_secs(1)
-        {
-            publish(&m)?;
-            last_published = m.version();
-            last_publish_at = Instant::now();
-        }
-        if last_status.elapsed() >= Duration::from_millis(500) {
-            // A window without updates repeats the last diagnostics it had.
-            st.diag = diag.latest();
-            st.updates = m.version();
-            st.skipped = m.skipped();
-            st.replay_len = m.held() as u64;
-            st.uptime_s = started.elapsed().as_secs_f64();
-            let _ = status.send_copy(st);
-            last_status = Instant::now();
-        }
-        if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_every_s {
-            save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
-            last_ckpt = Instant::now();
-        }
-        if got == 0 && ran == 0 && node.wait(Duration::from_millis(1)).is_err() {
-            break;
-        }
-    }
-    // Whatever arrived after the stop request counts as received, not trained on.
-    while let Ok(Some(sample)) = transitions.receive() {
-        st.batches += 1;
-        st.lost += seq_gap(&mut next_seq, sample.user_header());
-        st.over_budget += sample.user_header().rows as u64;
-    }
-    // The updates the env steps received are owed (a bounded few: credit keeps actors within
-    // two updates of the ratio), so a stopped-and-resumed run does as many as an unbroken one.
-    let drain = Instant::now();
-    while m.due(st.env_steps) && drain.elapsed() < Duration::from_secs(2) {
-        update(&mut m, &mut st, &mut nonfinite_streak, &mut diag)?;
-    }
-    save(&a, &spec, &m, &st, wall_before + started.elapsed().as_secs_f64())?;
-    st.diag = diag.latest();
-    st.updates = m.version();
-    st.skipped = m.skipped();
-    st.replay_len = m.held() as u64;
-    st.final_msg = 1;
-    st.uptime_s = started.elapsed().as_secs_f64();
-    let _ = status.send_copy(st);
-    tracing::info!(
-        "learner: stopped after {} updates, {} env steps received; checkpoint written",
-        m.version(),
-        st.env_steps
-    );
-    Ok(())
+    LearnerProc::new(a)?.run()
 }
 
 #[cfg(test)]
@@ -415,6 +568,33 @@ mod tests {
         assert_eq!(seq_gap(&mut next, &h(0, 0, 10)), 0);
         // A batch from the past (reordered) is no gap.
         assert_eq!(seq_gap(&mut next, &h(0, 0, 4)), 0);
+    }
+
+    #[test]
+    fn the_intake_counts_gaps_chains_streams_and_refuses_bad_batches() {
+        let mut intake = Intake::new(7, 5, 2);
+        let mut st = LearnerStatus::default();
+        let ok = vec![0.5f32; 10];
+        let h = |seq, scenario| TransitionHeader { seq, scenario, ..header(2) };
+        let first = intake.admit(&h(0, 1), &ok, &mut st).unwrap();
+        assert!(!first.contiguous, "a stream's first batch continues nothing");
+        let next = intake.admit(&h(1, 1), &ok, &mut st).unwrap();
+        assert_eq!(next, Admitted { stream: first.stream, contiguous: true });
+        // Another scenario of the same actor: its own stream, whose first batch it is.
+        assert!(!intake.admit(&h(2, 2), &ok, &mut st).unwrap().contiguous);
+        assert!(intake.admit(&h(3, 1), &ok, &mut st).unwrap().contiguous, "no batch lost");
+        // Batch 4 lost: the next of either stream does not continue it.
+        assert!(!intake.admit(&h(5, 1), &ok, &mut st).unwrap().contiguous);
+        assert_eq!(st.lost, 1);
+        assert!(intake.admit(&h(6, 1), &ok, &mut st).unwrap().contiguous);
+        // Refused batches are counted (and their gaps too), and train nothing.
+        assert!(intake
+            .admit(&TransitionHeader { layout_hash: 8, ..h(7, 1) }, &ok, &mut st)
+            .is_none());
+        assert!(intake.admit(&h(9, 1), &ok[..9], &mut st).is_none());
+        assert_eq!((st.rejected, st.lost), (2, 2));
+        assert_eq!(intake.rejections[&Reject::Layout], 1);
+        assert_eq!(intake.rejections[&Reject::Shape], 1);
     }
 
     #[test]

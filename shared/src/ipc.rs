@@ -330,7 +330,7 @@ pub struct LearnerStatus {
 /// Floats in one off-policy transition row: obs, action, reward, next obs, terminal flag
 /// ([`crate::layout::RowLayout`] has the fields, and the on-policy row).
 pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
-    crate::layout::RowLayout { agents, obs_dim, act_dim, on_policy: false }.len()
+    crate::layout::RowLayout { agents, obs_dim, act_dim, on_policy: false, individual: false }.len()
 }
 
 /// Why an iceoryx2 node or service could not be had. iceoryx2's own error is kept as its
@@ -468,6 +468,14 @@ impl Sizing {
 
 type PubSub<P, H> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, P, H>;
+
+/// A node of the run's services (iceoryx2's inter-process variant), nameable where iceoryx2
+/// is not a dependency.
+pub type IpcNode = Node<ipc::Service>;
+/// A publisher on one of the run's services (payload `P`, user header `H`).
+pub type Pub<P, H = ()> = iceoryx2::port::publisher::Publisher<ipc::Service, P, H>;
+/// A subscriber to one of the run's services (payload `P`, user header `H`).
+pub type Sub<P, H = ()> = iceoryx2::port::subscriber::Subscriber<ipc::Service, P, H>;
 
 /// The transitions service.
 pub fn transitions(

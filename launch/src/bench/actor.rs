@@ -29,8 +29,7 @@ struct Row {
     parts: [(&'static str, f64); 5],
 }
 
-type Publisher =
-    iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, [f32], TransitionHeader>;
+type Publisher = bodyguard_shared::ipc::Pub<[f32], TransitionHeader>;
 
 /// The actor's per-step work.
 struct Loop {

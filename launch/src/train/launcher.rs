@@ -5,7 +5,9 @@
 use super::serial::Recent;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
-use bodyguard_shared::ipc::{self as wire, ActorStatus, Control, ControlMsg, LearnerStatus};
+use bodyguard_shared::ipc::{
+    self as wire, ActorStatus, Control, ControlMsg, LearnerStatus, Pub as Publisher, Sub,
+};
 use bodyguard_shared::Budget;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -520,9 +522,6 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     }
     Ok(interrupted)
 }
-
-type Sub<T> = iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>;
-type Publisher<T> = iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, T, ()>;
 
 /// The launcher's two status subscriptions.
 struct Status {
