@@ -22,7 +22,7 @@ Each run's final table evaluates the learned policy, QLB and random on the same 
 A cell is "apart" when the learned policy's CI and QLB's do not overlap. Each learned
 controller's rows take the runs that evaluated it on that scenario (with QLB and random on the
 same episodes), so MAUPG runs and scenario-specific MADDPG runs can be read together; with two
-learned controllers a last table sets them side by side, pooled.
+learned controllers a last table sets them side by side, pooled over the seeds both have.
 """
 import math
 import os
@@ -127,7 +127,6 @@ def main(args, sub):
     print(f"{len(runs)} runs ({sub} tables): " + ", ".join(runs))
     print()
     apart = lambda x, y: x[0] + x[1] < y[0] - y[1]
-    pooled_of = {}
     for algo in learned:
         print(f"| scenario | {algo} (over seeds) | QLB (over seeds) | random (over seeds) | "
               f"{algo} (pooled) | QLB (pooled) | per-seed {algo} | below QLB, CIs apart "
@@ -142,7 +141,6 @@ def main(args, sub):
                 continue
             a, q, r = (over_seeds(cell[c]) for c in (algo, 'qlb', 'random'))
             ap, qp = pooled(cell[algo]), pooled(cell['qlb'])
-            pooled_of[(algo, s)] = (ap, len(with_algo))
             yes = lambda b: 'yes' if b else 'no'
             per = " / ".join(f"{m:.4f}" for _, m, _ in cell[algo])
             print(f"| {s} | {a[0]:.4f} ± {a[1]:.4f} | {q[0]:.4f} ± {q[1]:.4f} | "
@@ -150,19 +148,23 @@ def main(args, sub):
                   f"{qp[0]:.4f} ± {qp[1]:.4f} | {per} | {yes(apart(a, q))} / {yes(apart(ap, qp))} |")
         print()
     # Two learned algorithms evaluated on the same scenarios (MAUPG and scenario-specific
-    # MADDPG on its env steps): side by side, pooled.
+    # MADDPG on its env steps): side by side, pooled over the seeds both have (a run's seed
+    # is its name's `seedN` suffix).
     if len(learned) == 2:
         x, y = learned
-        print(f"| scenario | {x} (pooled, runs) | {y} (pooled, runs) | verdict |")
-        print("|---|---|---|---|")
+        seed_of = lambda name: (re.search(r'seed(\d+)$', name) or [None, name])[1]
+        print(f"| scenario | seeds | {x} (pooled) | {y} (pooled) | verdict |")
+        print("|---|---|---|---|---|")
         for s in scenarios:
-            if (x, s) not in pooled_of or (y, s) not in pooled_of:
+            by = {c: {seed_of(n): t[(s, c)] for n, t in named if (s, c) in t} for c in (x, y)}
+            common = sorted(set(by[x]) & set(by[y]))
+            if not common:
                 continue
-            (px, nx), (py, ny) = pooled_of[(x, s)], pooled_of[(y, s)]
+            px, py = (pooled([by[c][k] for k in common]) for c in (x, y))
             verdict = (f"{x} better" if apart(px, py) else f"{y} better" if apart(py, px)
                        else "level (CIs overlap)")
-            print(f"| {s} | {px[0]:.4f} ± {px[1]:.4f} ({nx}) | {py[0]:.4f} ± {py[1]:.4f} ({ny}) "
-                  f"| {verdict} |")
+            print(f"| {s} | {', '.join(common)} | {px[0]:.4f} ± {px[1]:.4f} | "
+                  f"{py[0]:.4f} ± {py[1]:.4f} | {verdict} |")
         print()
 
 
