@@ -3,7 +3,8 @@
 #   docs/experiments/long_runs.sh ALGO BUDGET "SEEDS" [extra train flags...]
 # e.g. `docs/experiments/long_runs.sh mappo 60m "1 2 3"`. Runs go to experiments/long/
 # (ignored by git), one directory and log per seed; a seed whose run finished (eval/table.md
-# exists) is skipped, so the script can be rerun after an interruption. Write each result
+# exists and summary.json shows the whole budget trained) is skipped, so the script can be
+# rerun after an interruption. Write each result
 # into the lab notebook (docs/experiments/README.md) when it ends.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -14,7 +15,13 @@ mkdir -p "$out"
 export OPENBLAS_NUM_THREADS=1
 for s in $seeds; do
     run="$out/$algo-$budget-seed$s"
-    if [ -f "$run/eval/table.md" ]; then
+    # Finished: its final table exists and it trained for its whole budget (a run stopped
+    # early, by a signal or the end of a session, also writes a final table).
+    if [ -f "$run/eval/table.md" ] && python3 -c 'import json, sys
+b = sys.argv[2]
+s = float(b[:-1]) * {"s": 1, "m": 60, "h": 3600}[b[-1]]
+sys.exit(json.load(open(sys.argv[1]))["training_wall_s"] < 0.99 * s)' \
+        "$run/summary.json" "$budget" 2>/dev/null; then
         echo "skip $run (finished)"
         continue
     fi

@@ -7,7 +7,8 @@
 # Its final table is on the same episodes as the MAUPG run's row of that scenario (episode
 # seed = run seed + 1, scenes independent of the other scenarios evaluated). Runs go to
 # experiments/long/maddpg-matched-<scenario>-seed<S>/, one log each; a finished one
-# (eval/table.md exists) is skipped. One run at a time: each owns both cores.
+# (eval/table.md exists and its summary.json shows the whole budget received) is skipped.
+# One run at a time: each owns both cores.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 src=$1
@@ -22,7 +23,11 @@ for sc in $scenarios; do
 print(json.load(open(sys.argv[1]))["learner"]["env_steps_by_scenario"][sys.argv[2]])' \
         "$src/summary.json" "$sc")
     run="$out/maddpg-matched-$sc-seed$seed"
-    if [ -f "$run/eval/table.md" ]; then
+    # Finished: its final table exists and it received its whole budget (a run stopped early,
+    # by a signal or the end of a session, also writes a final table, of a shorter run).
+    if [ -f "$run/eval/table.md" ] && python3 -c 'import json, sys
+sys.exit(json.load(open(sys.argv[1]))["learner"]["env_steps_received"] < int(sys.argv[2]))' \
+        "$run/summary.json" "$steps" 2>/dev/null; then
         echo "skip $run (finished)"
         continue
     fi
