@@ -612,8 +612,18 @@ mod tests {
     /// 300 updates on a replay of 256 terminal transitions with reward -1 everywhere (random
     /// observations): Q must converge to -1. Every update must apply.
     fn fit_constant_reward(layout: NetLayout, cfg: LearnConfig) -> (Maddpg, UpdateStats) {
-        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 1);
-        let mut r = Replay::new(256, 4, 6, 9, 1);
+        let m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 1);
+        let (m, last, _) = fit_constant(m, None);
+        (m, last)
+    }
+
+    /// 300 updates of `m` on a replay of 256 terminal transitions with reward -1 everywhere
+    /// (random observations), of which `ind` is the individual part (a replay that keeps it);
+    /// every update must apply. Returns the replay too.
+    fn fit_constant(mut m: Maddpg, ind: Option<f32>) -> (Maddpg, UpdateStats, Replay) {
+        let r = Replay::new(256, 4, 6, 9, 1);
+        let mut r = if ind.is_some() { r.with_individual() } else { r };
+        let ind = ind.map(|v| [v; 4]);
         tch::manual_seed(9);
         for _ in 0..256 {
             let obs: Vec<f32> = Vec::from(&Tensor::rand(&[24], (Kind::Float, tch::Device::Cpu)));
@@ -621,7 +631,7 @@ mod tests {
                 obs: &obs,
                 act: &[0.2; 36],
                 rew: &[-1.0; 4],
-                ind: &[],
+                ind: ind.as_ref().map_or(&[][..], |v| &v[..]),
                 next_obs: &obs,
                 terminal: true,
                 scenario: 0,
@@ -632,7 +642,7 @@ mod tests {
             last = m.update(&r.sample(32));
             assert!(last.applied);
         }
-        (m, last)
+        (m, last, r)
     }
 
     #[test]
@@ -679,26 +689,7 @@ mod tests {
     fn decomposed_critics_each_fit_their_part_of_a_constant_reward() {
         // Reward -1 of which -0.25 individual, every transition terminal: the team critics
         // must converge to -0.75 and the local ones to -0.25 (q_mean reports their sum).
-        let mut m = decomposed();
-        let mut r = Replay::new(256, 4, 6, 9, 1).with_individual();
-        tch::manual_seed(9);
-        for _ in 0..256 {
-            let obs: Vec<f32> = Vec::from(&Tensor::rand(&[24], (Kind::Float, tch::Device::Cpu)));
-            r.push(&Transition {
-                obs: &obs,
-                act: &[0.2; 36],
-                rew: &[-1.0; 4],
-                ind: &[-0.25; 4],
-                next_obs: &obs,
-                terminal: true,
-                scenario: 0,
-            });
-        }
-        let mut last = UpdateStats::default();
-        for _ in 0..300 {
-            last = m.update(&r.sample(32));
-            assert!(last.applied);
-        }
+        let (m, last, mut r) = fit_constant(decomposed(), Some(-0.25));
         assert!((last.q_mean + 1.0).abs() < 0.1, "Q_team + Q_local = {}", last.q_mean);
         let b = r.sample(64);
         let own_obs = b.obs.permute(&[1, 0, 2]);
