@@ -5,7 +5,9 @@
 # (ignored by git), one directory and log per seed; a seed whose run finished (eval/table.md
 # exists and summary.json shows the whole budget trained) is skipped, so the script can be
 # rerun after an interruption. Write each result
-# into the lab notebook (docs/experiments/README.md) when it ends.
+# into the lab notebook (docs/experiments/README.md) when it ends. A lever's runs get their own
+# directories with NAME, e.g. `NAME=maupg-decomposed docs/experiments/long_runs.sh maupg 30m
+# "1 2" --config experiments/decomposed.toml` (default NAME: ALGO).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 algo=$1 budget=$2 seeds=$3
@@ -14,7 +16,7 @@ out=experiments/long
 mkdir -p "$out"
 export OPENBLAS_NUM_THREADS=1
 for s in $seeds; do
-    run="$out/$algo-$budget-seed$s"
+    run="$out/${NAME:-$algo}-$budget-seed$s"
     # Finished: its final table exists and it trained for its whole budget (a run stopped
     # early, by a signal or the end of a session, also writes a final table).
     if [ -f "$run/eval/table.md" ] && python3 -c 'import json, sys

@@ -4,6 +4,7 @@
     python3 docs/experiments/long_table.py [--table SUBDIR] experiments/long/mappo-60m-seed{1,2,3}
     python3 docs/experiments/long_table.py [--table SUBDIR] docs/results/mappo-60min/seeds.csv
     python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows
+    python3 docs/experiments/long_table.py --arms experiments/long/maupg{,-decomposed}-30m-seed{1,2}
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
@@ -23,6 +24,10 @@ A cell is "apart" when the learned policy's CI and QLB's do not overlap. Each le
 controller's rows take the runs that evaluated it on that scenario (with QLB and random on the
 same episodes), so MAUPG runs and scenario-specific MADDPG runs can be read together; with two
 learned controllers a last table sets them side by side, pooled over the seeds both have.
+
+`--arms` compares settings of one algorithm (a lever against the defaults): each run's learned
+controller is named after its run, less the `-seedN` suffix (`maupg-30m`,
+`maupg-decomposed-30m`), so the arms get their own rows and the side-by-side table.
 """
 import math
 import os
@@ -114,8 +119,20 @@ def pooled(cells):
     return mu, t95(n_tot - 1) * math.sqrt(var / n_tot)
 
 
-def main(args, sub):
+def as_arms(named):
+    """Each run's learned controller renamed after the run, less its `-seedN` suffix."""
+    out = []
+    for name, table in named:
+        arm = re.sub(r'-seed\d+$', '', name)
+        out.append((name, {(s, c if c in ('qlb', 'random', 'none') else arm): v
+                           for (s, c), v in table.items()}))
+    return out
+
+
+def main(args, sub, arms=False):
     named = sources(args, sub)
+    if arms:
+        named = as_arms(named)
     runs = [n for n, _ in named]
     tables = [t for _, t in named]
     learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
@@ -174,8 +191,11 @@ if __name__ == '__main__':
     if args[:1] == ['--csv'] and len(args) == 3:
         dump_csv(args[1], args[2])
         sys.exit(0)
+    arms = args[:1] == ['--arms']
+    if arms:
+        args = args[1:]
     if args[:1] == ['--table']:
         sub, args = args[1], args[2:]
     if not args:
         sys.exit(__doc__)
-    main(args, sub)
+    main(args, sub, arms)
