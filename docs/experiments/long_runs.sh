@@ -7,7 +7,7 @@
 # rerun after an interruption. Write each result
 # into the lab notebook (docs/experiments/README.md) when it ends. A lever's runs get their own
 # directories with NAME, e.g. `NAME=maupg-decomposed docs/experiments/long_runs.sh maupg 30m
-# "1 2" --config experiments/decomposed.toml` (default NAME: ALGO).
+# "1 2" --config docs/experiments/decomposed.toml` (default NAME: ALGO).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 algo=$1 budget=$2 seeds=$3

@@ -37,6 +37,11 @@ import sys
 # scenario, controller (one or two words), episodes, mean ± ci
 ROW = re.compile(r'^(\S+)\s+(.+?)\s+(\d+)\s+([\d.]+) ± ([\d.]+)')
 
+# The controllers every table evaluates beside the learned one, on the same episodes.
+BASELINES = ('qlb', 'random', 'none')
+# A run's seed: its name's `-seedN` suffix.
+SEED = re.compile(r'-seed(\d+)$')
+
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
        9: 2.262, 10: 2.228, 20: 2.086, 30: 2.042, 60: 2.000, 99: 1.984, 120: 1.980}
 
@@ -123,8 +128,8 @@ def as_arms(named):
     """Each run's learned controller renamed after the run, less its `-seedN` suffix."""
     out = []
     for name, table in named:
-        arm = re.sub(r'-seed\d+$', '', name)
-        out.append((name, {(s, c if c in ('qlb', 'random', 'none') else arm): v
+        arm = SEED.sub('', name)
+        out.append((name, {(s, c if c in BASELINES else arm): v
                            for (s, c), v in table.items()}))
     return out
 
@@ -135,7 +140,7 @@ def main(args, sub, arms=False):
         named = as_arms(named)
     runs = [n for n, _ in named]
     tables = [t for _, t in named]
-    learned = sorted({c for t in tables for (_, c) in t if c not in ('qlb', 'random', 'none')})
+    learned = sorted({c for t in tables for (_, c) in t if c not in BASELINES})
     scenarios = []
     for t in tables:
         for (s, _) in t:
@@ -165,11 +170,10 @@ def main(args, sub, arms=False):
                   f"{qp[0]:.4f} ± {qp[1]:.4f} | {per} | {yes(apart(a, q))} / {yes(apart(ap, qp))} |")
         print()
     # Two learned algorithms evaluated on the same scenarios (MAUPG and scenario-specific
-    # MADDPG on its env steps): side by side, pooled over the seeds both have (a run's seed
-    # is its name's `seedN` suffix).
+    # MADDPG on its env steps): side by side, pooled over the seeds both have.
     if len(learned) == 2:
         x, y = learned
-        seed_of = lambda name: (re.search(r'seed(\d+)$', name) or [None, name])[1]
+        seed_of = lambda name: (SEED.search(name) or [None, name])[1]
         print(f"| scenario | seeds | {x} (pooled) | {y} (pooled) | verdict |")
         print("|---|---|---|---|---|")
         for s in scenarios:
