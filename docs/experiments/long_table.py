@@ -5,6 +5,7 @@
     python3 docs/experiments/long_table.py [--table SUBDIR] docs/results/mappo-60min/seeds.csv
     python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows
     python3 docs/experiments/long_table.py --arms experiments/long/maupg{,-decomposed}-30m-seed{1,2}
+    python3 docs/experiments/long_table.py --arms --runs '^maupg-' A/seeds.csv B/seeds.csv
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
@@ -28,6 +29,8 @@ learned controllers a last table sets them side by side, pooled over the seeds b
 `--arms` compares settings of one algorithm (a lever against the defaults): each run's learned
 controller is named after its run, less the `-seedN` suffix (`maupg-30m`,
 `maupg-decomposed-30m`), so the arms get their own rows and the side-by-side table.
+`--runs REGEX` keeps the runs whose name matches REGEX (Python `re.search`), e.g. the MAUPG
+runs of a CSV that also holds scenario-specific MADDPG runs.
 """
 import math
 import os
@@ -134,8 +137,12 @@ def as_arms(named):
     return out
 
 
-def main(args, sub, arms=False):
+def main(args, sub, arms=False, keep=None):
     named = sources(args, sub)
+    if keep is not None:
+        named = [(n, t) for n, t in named if keep.search(n)]
+        if not named:
+            sys.exit(f"--runs {keep.pattern}: no run matches")
     if arms:
         named = as_arms(named)
     runs = [n for n, _ in named]
@@ -191,15 +198,20 @@ def main(args, sub, arms=False):
 
 if __name__ == '__main__':
     args = sys.argv[1:]
-    sub = 'eval'
     if args[:1] == ['--csv'] and len(args) == 3:
         dump_csv(args[1], args[2])
         sys.exit(0)
-    arms = args[:1] == ['--arms']
-    if arms:
-        args = args[1:]
-    if args[:1] == ['--table']:
-        sub, args = args[1], args[2:]
+    sub, arms, keep = 'eval', False, None
+    while args and args[0] in ('--arms', '--table', '--runs'):
+        flag = args.pop(0)
+        if flag == '--arms':
+            arms = True
+        elif not args:
+            sys.exit(f"{flag} needs a value\n{__doc__}")
+        elif flag == '--table':
+            sub = args.pop(0)
+        else:
+            keep = re.compile(args.pop(0))
     if not args:
         sys.exit(__doc__)
-    main(args, sub, arms)
+    main(args, sub, arms, keep)
