@@ -91,6 +91,8 @@ def sources(args, sub):
     """[(name, table)] for every run directory or CSV file among ARGS, in order."""
     out = []
     for a in args:
+        if not os.path.exists(a):
+            sys.exit(f"{a}: no such run directory or CSV file (flags go before the sources)")
         if a.endswith('.csv'):
             out.extend(read_csv(a, sub))
         else:
