@@ -55,40 +55,39 @@ else
     say "python packages present ($VENV)"
 fi
 
-# The Python package itself, built by maturin into the same environment as an editable
-# install: python/bodyguard_env/ plus the compiled bodyguard_env/_core*.so. Optimised
-# (`--release`) unless BODYGUARD_PY_PROFILE=dev: the test command asks for dev, which shares
-# the dev build's dependencies (already opt-level 3) instead of compiling them a second time
-# (minutes on a cold 2-core machine); a release build present satisfies a dev request.
-# Rebuilt when a Rust source, manifest or the lock file it is built from is newer than the
-# last build (a no-op build would still cost cargo's and pip's start-up).
-PY_PROFILE="${BODYGUARD_PY_PROFILE:-release}"
-case "$PY_PROFILE" in
-    release | dev) ;;
+# The Python package itself, built by maturin (release) into the same environment as an
+# editable install: python/bodyguard_env/ plus the compiled bodyguard_env/_core*.so. Rebuilt
+# when a Rust source, manifest or the lock file it is built from is newer than the last build
+# (a no-op build would still cost cargo's and pip's start-up), or when the one installed is not
+# maturin's release build. BODYGUARD_PY_PACKAGE=skip leaves it out: the test command installs
+# the extension its own debug build compiles (deploy/python-develop.sh) instead of compiling
+# every dependency a second time.
+case "${BODYGUARD_PY_PACKAGE:-build}" in
+    build) ;;
+    skip)
+        say "python package left to the caller (BODYGUARD_PY_PACKAGE=skip)"
+        exit 0
+        ;;
     *)
-        say "BODYGUARD_PY_PROFILE must be release or dev, not '$PY_PROFILE'"
+        say "BODYGUARD_PY_PACKAGE must be build or skip, not '$BODYGUARD_PY_PACKAGE'"
         exit 2
         ;;
 esac
 STAMP="$VENV/.bodyguard_env.stamp"
-built="$(cat "$STAMP" 2>/dev/null || true)"
 stale=""
 if [ ! -f "$STAMP" ] || ! "$VENV/bin/python" -c "import bodyguard_env" >/dev/null 2>&1; then
     stale=yes
 elif [ -n "$(find python actor shared Cargo.toml Cargo.lock -newer "$STAMP" \
         \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock \) -print -quit)" ]; then
     stale=yes
-elif [ "$PY_PROFILE" = release ] && [ "${built:-release}" != release ]; then
-    stale=yes # a dev build does not satisfy a release request (an older, empty stamp was release)
+elif [ -s "$STAMP" ]; then
+    stale=yes # deploy/python-develop.sh's debug build (maturin's stamp is empty)
 fi
 if [ -n "$stale" ]; then
-    flag=()
-    [ "$PY_PROFILE" = release ] && flag=(--release)
-    say "building the Python package (maturin develop ${flag[*]:-(dev profile)}) into $VENV"
-    # Written before the build, so a source saved during it is newer than the stamp.
-    printf '%s\n' "$PY_PROFILE" >"$STAMP.new"
+    say "building the Python package (maturin develop --release) into $VENV"
+    : >"$STAMP.new" # before the build, so a source saved during it is newer than the stamp
     log="$VENV/maturin.log"
-    if ! VIRTUAL_ENV="$PWD/$VENV" "$VENV/bin/maturin" develop "${flag[@]}" -m python/Cargo.toml \
+    if ! VIRTUAL_ENV="$PWD/$VENV" "$VENV/bin/maturin" develop --release -m python/Cargo.toml \
         >"$log" 2>&1; then
         cat "$log" >&2
         say "building the Python package failed (log: $log)"
@@ -96,5 +95,5 @@ if [ -n "$stale" ]; then
     fi
     mv "$STAMP.new" "$STAMP"
 else
-    say "python package bodyguard_env up to date (${built:-release} build, $VENV)"
+    say "python package bodyguard_env up to date ($VENV)"
 fi
