@@ -1,5 +1,7 @@
 //! Evaluation: play N episodes of a scenario under a controller and summarise them as the
-//! paper does (average residual threat), with a 95% confidence interval over episodes.
+//! paper does (average residual threat), with a 95% confidence interval over episodes, or,
+//! with fixed layouts, over the layouts (an episode replays its layout exactly, so the
+//! repeats of one layout are not independent samples).
 
 use crate::control::{scripted, Controller, ControllerKind};
 use crate::env::{EpisodeStats, VecEnv, VecEnvConfig};
@@ -21,7 +23,10 @@ pub struct EvalRow {
     pub controller: String,
     /// Episodes played.
     pub episodes: u64,
-    /// Mean over episodes of mean_t RT_t.
+    /// The independent samples the means and CIs are over: `episodes`, or with fixed
+    /// layouts the layouts played (each layout's episodes averaged first).
+    pub ci_units: u64,
+    /// Mean over episodes (fixed layouts: over layouts) of mean_t RT_t.
     pub avg_rt: f64,
     /// Half-width of its 95% confidence interval.
     pub avg_rt_ci95: f64,
@@ -106,17 +111,33 @@ pub fn evaluate(
             run_episodes(scenario, c.as_mut(), kind.has_guards(), false, episodes, seed, sim)
         }
     };
-    summarise(scenario, label, &eps)
+    summarise(scenario, label, &eps, sim.layouts)
 }
 
-/// Summarise episodes as one table row.
-pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> EvalRow {
-    let rt: Vec<f64> = eps.iter().map(|e| e.avg_rt as f64).collect();
-    let tt: Vec<f64> = eps.iter().map(|e| e.avg_tt as f64).collect();
-    let goal: Vec<f64> = eps.iter().map(|e| e.goal_reached as u8 as f64).collect();
-    let len: Vec<f64> = eps.iter().map(|e| e.len as f64).collect();
+/// Per independent unit, the mean of `f`: per episode, or with `layouts` > 0 per layout
+/// (episode e plays layout e mod `layouts`; layouts no episode played are left out).
+fn unit_means(eps: &[EpisodeStats], layouts: u32, f: impl Fn(&EpisodeStats) -> f64) -> Vec<f64> {
+    if layouts == 0 {
+        return eps.iter().map(f).collect();
+    }
+    let mut sum = vec![(0.0, 0u32); layouts as usize];
+    for e in eps {
+        let s = &mut sum[(e.episode % layouts as u64) as usize];
+        *s = (s.0 + f(e), s.1 + 1);
+    }
+    sum.iter().filter(|s| s.1 > 0).map(|&(x, n)| x / n as f64).collect()
+}
+
+/// Summarise episodes as one table row. `layouts`: the run's `sim.layouts` (0: every
+/// episode a fresh layout; N > 0: episode e replayed layout e mod N, and the means and CIs
+/// are over the layouts, each layout's episodes averaged first).
+pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats], layouts: u32) -> EvalRow {
+    let rt = unit_means(eps, layouts, |e| e.avg_rt as f64);
+    let tt = unit_means(eps, layouts, |e| e.avg_tt as f64);
+    let goal = unit_means(eps, layouts, |e| e.goal_reached as u8 as f64);
+    let len = unit_means(eps, layouts, |e| e.len as f64);
     let (avg_rt, avg_rt_ci95) = mean_ci95(&rt);
-    let ret: Vec<f64> = eps.iter().map(|e| e.team_return as f64).collect();
+    let ret = unit_means(eps, layouts, |e| e.team_return as f64);
     let (mean_return, mean_return_ci95) = mean_ci95(&ret);
     let sum = |f: fn(&EpisodeStats) -> f64| eps.iter().map(f).sum::<f64>();
     let guard_steps = sum(|e| e.guard_steps as f64).max(1.0);
@@ -124,6 +145,7 @@ pub fn summarise(scenario: usize, controller: &str, eps: &[EpisodeStats]) -> Eva
         scenario: REGISTRY[scenario].name.to_string(),
         controller: controller.to_string(),
         episodes: eps.len() as u64,
+        ci_units: rt.len() as u64,
         avg_rt,
         avg_rt_ci95,
         avg_tt: mean(&tt),
@@ -152,5 +174,32 @@ mod tests {
         let none = row(ControllerKind::None, 5);
         assert_eq!((none.avg_rt, none.cover_frac, none.episodes), (none.avg_tt, 0.0, 3));
         assert_ne!(controller_seed(5, 1), controller_seed(5, 2));
+    }
+
+    #[test]
+    fn with_fixed_layouts_the_ci_is_over_layouts_not_their_replays() {
+        let sim = SimConfig { max_steps: 40, layouts: 3, ..SimConfig::default() };
+        let qlb =
+            |episodes| evaluate(2, Evaluee::Scripted(ControllerKind::Qlb), "q", episodes, 5, &sim);
+        // QLB is deterministic and an episode replays its layout exactly: nine episodes are
+        // three layouts three times, and summarise as the three layouts once each.
+        let (once, thrice) = (qlb(3), qlb(9));
+        assert_eq!((once.ci_units, thrice.ci_units, thrice.episodes), (3, 3, 9));
+        assert!((once.avg_rt - thrice.avg_rt).abs() < 1e-12);
+        assert!((once.avg_rt_ci95 - thrice.avg_rt_ci95).abs() < 1e-12, "{once:?} {thrice:?}");
+        assert!(thrice.avg_rt_ci95 > 0.0, "the layouts differ");
+        // Counted as nine independent episodes the interval would be narrower.
+        let eps = run_episodes(
+            2,
+            scripted(ControllerKind::Qlb, &sim, 0).as_mut(),
+            true,
+            false,
+            9,
+            5,
+            &sim,
+        );
+        let naive = summarise(2, "q", &eps, 0);
+        assert_eq!(naive.ci_units, 9);
+        assert!(naive.avg_rt_ci95 < thrice.avg_rt_ci95);
     }
 }

@@ -12,7 +12,7 @@ fn eval(id: usize, kind: ControllerKind, episodes: u64) -> EvalRow {
     let sim = SimConfig::default();
     let mut c = scripted(kind, &sim, 77);
     let eps = run_episodes(id, c.as_mut(), kind.has_guards(), false, episodes, 2024, &sim);
-    summarise(id, &kind.to_string(), &eps)
+    summarise(id, &kind.to_string(), &eps, sim.layouts)
 }
 
 #[test]

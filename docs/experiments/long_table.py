@@ -37,8 +37,8 @@ import os
 import re
 import sys
 
-# scenario, controller (one or two words), episodes, mean ± ci
-ROW = re.compile(r'^(\S+)\s+(.+?)\s+(\d+)\s+([\d.]+) ± ([\d.]+)')
+# scenario, controller (one or two words), episodes [(N layouts)], mean ± ci
+ROW = re.compile(r'^(\S+)\s+(.+?)\s+(\d+)(?: \((\d+) layouts\))?\s+([\d.]+) ± ([\d.]+)')
 
 # The controllers every table evaluates beside the learned one, on the same episodes.
 BASELINES = ('qlb', 'random', 'none')
@@ -58,7 +58,8 @@ def t95(df):
 
 
 def read(run, sub):
-    """{(scenario, controller): (episodes, mean, ci)} from RUN/SUB/table.md."""
+    """{(scenario, controller): (samples, mean, ci)} from RUN/SUB/table.md. Samples are the
+    episodes, or with fixed layouts (`100 (9 layouts)`) the layouts: the CI is over them."""
     out = {}
     with open(os.path.join(run, sub, 'table.md')) as f:
         for line in f.read().splitlines()[2:]:
@@ -68,7 +69,7 @@ def read(run, sub):
             ctl = m[2].strip()
             if ctl.startswith('policy ('):  # `bodyguard eval`'s name for a checkpoint's policy
                 ctl = ctl[len('policy ('):-1]
-            out[(m[1], ctl)] = (int(m[3]), float(m[4]), float(m[5]))
+            out[(m[1], ctl)] = (int(m[4] or m[3]), float(m[5]), float(m[6]))
     return out
 
 

@@ -507,6 +507,7 @@ fn rows_json(rows: &[EvalRow]) -> serde_json::Value {
                 "scenario": r.scenario,
                 "controller": r.controller,
                 "episodes": r.episodes,
+                "ci_units": r.ci_units,
                 "avg_rt": r.avg_rt,
                 "avg_rt_ci95": r.avg_rt_ci95,
                 "avg_tt": r.avg_tt,
@@ -529,7 +530,12 @@ pub fn eval_table(rows: &[EvalRow]) -> String {
             vec![
                 r.scenario.clone(),
                 r.controller.clone(),
-                r.episodes.to_string(),
+                // With fixed layouts the CIs are over the layouts: say how many.
+                if r.ci_units == r.episodes {
+                    r.episodes.to_string()
+                } else {
+                    format!("{} ({} layouts)", r.episodes, r.ci_units)
+                },
                 format!("{:.4} ± {:.4}", r.avg_rt, r.avg_rt_ci95),
                 format!("{:.4}", r.avg_tt),
                 format!("{:.2}", r.goal_reached),

@@ -325,6 +325,24 @@ def _mean_ci95(xs: list[float]) -> tuple[float, float]:
     return mean, _t975(n - 1) * (var / n) ** 0.5
 
 
+def _unit_means(done: list[dict], layouts: int):
+    """Per independent unit, the mean of a key (actor/src/eval.rs's ``unit_means``): per
+    episode, or with fixed layouts per layout (episode e replays layout e mod ``layouts``
+    exactly, so its repeats are not independent samples)."""
+
+    def means(key: str) -> list[float]:
+        if layouts == 0:
+            return [float(d[key]) for d in done]
+        sums: dict[int, list[float]] = {}
+        for d in done:
+            s = sums.setdefault(d["episode"] % layouts, [0.0, 0.0])
+            s[0] += float(d[key])
+            s[1] += 1.0
+        return [x / c for _, (x, c) in sorted(sums.items())]
+
+    return means
+
+
 def evaluate(
     scenario: str,
     controller: Any = "qlb",
@@ -365,19 +383,22 @@ def evaluate(
         obs, _, _, _, info = v.step(a)
         done += info["episodes"]
     done.sort(key=lambda d: d["episode"])
-    avg_rt, avg_rt_ci95 = _mean_ci95([d["avg_rt"] for d in done])
-    mean_return, mean_return_ci95 = _mean_ci95([d["return"] for d in done])
+    units = _unit_means(done, v.layouts)
+    avg_rt, avg_rt_ci95 = _mean_ci95(units("avg_rt"))
+    mean_return, mean_return_ci95 = _mean_ci95(units("return"))
+    tt, goal, length = units("avg_tt"), units("goal_reached"), units("len")
     n = len(done)
     guard_steps = max(float(sum(d["guard_steps"] for d in done)), 1.0)
     return {
         "scenario": v.scenario,
         "controller": name,
         "episodes": n,
+        "ci_units": len(tt),
         "avg_rt": avg_rt,
         "avg_rt_ci95": avg_rt_ci95,
-        "avg_tt": sum(d["avg_tt"] for d in done) / n,
-        "goal_reached": sum(float(d["goal_reached"]) for d in done) / n,
-        "mean_len": sum(float(d["len"]) for d in done) / n,
+        "avg_tt": sum(tt) / len(tt),
+        "goal_reached": sum(goal) / len(goal),
+        "mean_len": sum(length) / len(length),
         "ring_frac": float(sum(d["ring_steps"] for d in done)) / guard_steps,
         "cover_frac": sum(d["sum_cover"] for d in done)
         / max(float(sum(d["threat_steps"] for d in done)), 1.0),

@@ -462,6 +462,13 @@ impl PyVecEnv {
         Ok(locked(&self.inner)?.seed)
     }
 
+    /// The simulator's `layouts`: 0, a fresh layout per episode; N, episode e replays layout
+    /// e mod N of a fixed set (the authors' protocol).
+    #[getter]
+    fn layouts(&self) -> PyResult<u32> {
+        Ok(locked(&self.inner)?.cfg.sim.layouts)
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "VecEnv(scenario={:?}, num_envs={}, obs_dim={}, num_agents={})",

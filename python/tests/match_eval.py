@@ -1,7 +1,8 @@
 """Check that Python gives `bodyguard eval`'s figures exactly.
 
-    bodyguard eval --controller qlb,random,none --scenario all --episodes N --seed S --json > rows.json
-    python python/tests/match_eval.py rows.json S
+    bodyguard eval --controller qlb,random,none --scenario all --episodes N --seed S --json \
+        [--config SIM.toml] > rows.json
+    python python/tests/match_eval.py rows.json S [SIM.toml]
 
 For every row, `bodyguard_env.evaluate` on the same scenario, controller, episodes and seed
 must give the same value for every key (the confidence intervals within 1e-12, relative;
@@ -21,6 +22,7 @@ import bodyguard_env as be
 def main(argv: list[str]) -> int:
     rows = json.load(open(argv[1]))
     seed = int(argv[2])
+    config = argv[3] if len(argv) > 3 else None
     passed = failed = 0
 
     def verdict(what: str, bad: list[str]) -> None:
@@ -33,7 +35,9 @@ def main(argv: list[str]) -> int:
             print(f"ok   {what}")
 
     for r in rows:
-        p = be.evaluate(r["scenario"], r["controller"], episodes=r["episodes"], seed=seed)
+        p = be.evaluate(
+            r["scenario"], r["controller"], episodes=r["episodes"], seed=seed, config=config
+        )
         bad = []
         for k, want in r.items():
             got = p.get(k)
@@ -47,15 +51,19 @@ def main(argv: list[str]) -> int:
         if r["controller"] != "qlb":
             continue
         n = r["episodes"]
-        other = be.evaluate(r["scenario"], "qlb", episodes=n, seed=seed, num_envs=5)
-        e = be.parallel_env(r["scenario"], seed=seed)
+        other = be.evaluate(r["scenario"], "qlb", episodes=n, seed=seed, num_envs=5, config=config)
+        e = be.parallel_env(r["scenario"], seed=seed, config=config)
         rts = []
         for _ in range(n):
             e.reset()
             while e.agents:
                 infos = e.step(be.qlb_actions(e))[4]
             rts.append(infos["guard_0"]["episode"]["avg_rt"])
-        par = sum(rts) / n
+        # With fixed layouts the mean is over layouts, each layout's episodes averaged first.
+        layouts = be.VecEnv(r["scenario"], 1, config=config).layouts
+        eps = [{"episode": i, "avg_rt": x} for i, x in enumerate(rts)]
+        units = be._unit_means(eps, layouts)("avg_rt")
+        par = sum(units) / len(units)
         bad = [
             f"{what}: {got!r} != {r['avg_rt']!r}"
             for what, got in [("VecEnv of 5", other["avg_rt"]), ("parallel_env", par)]

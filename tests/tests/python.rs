@@ -58,7 +58,8 @@ fn python_package_checks_pass() {
 }
 
 /// QLB, random and none evaluated from Python (VecEnv; QLB also through the PettingZoo env
-/// and another number of envs) give `bodyguard eval`'s rows exactly.
+/// and another number of envs) give `bodyguard eval`'s rows exactly, on random layouts and
+/// on fixed ones.
 #[test]
 fn python_evaluation_gives_bodyguard_evals_figures_exactly() {
     let dir = temp_dir("py-eval");
@@ -77,6 +78,22 @@ fn python_evaluation_gives_bodyguard_evals_figures_exactly() {
     let path = dir.join("rows.json");
     std::fs::write(&path, rows).expect("write rows");
     let out = run_script(python().arg("python/tests/match_eval.py").arg(&path).arg("5"));
+    println!("{out}");
+    assert!(out.contains("16 passed, 0 failed"), "{out}");
+    // The authors' protocol: 12 episodes replay 3 fixed layouts, and both sides summarise
+    // them over the 3 layouts.
+    let sim = dir.join("fixed.toml");
+    std::fs::write(&sim, "layouts = 3\nmax_steps = 100\n").expect("write");
+    let rows = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--controller", "qlb,random,none"])
+            .args(["--scenario", "all", "--episodes", "12", "--seed", "5", "--json", "--config"])
+            .arg(&sim),
+    );
+    let parsed: serde_json::Value = serde_json::from_str(&rows).expect("rows");
+    assert!(parsed.as_array().unwrap().iter().all(|r| r["ci_units"] == 3), "{rows}");
+    std::fs::write(&path, rows).expect("write rows");
+    let out = run_script(python().arg("python/tests/match_eval.py").arg(&path).arg("5").arg(&sim));
     println!("{out}");
     assert!(out.contains("16 passed, 0 failed"), "{out}");
 }
