@@ -22,6 +22,7 @@ fn eval_json_has_one_row_per_scenario_and_controller_with_the_documented_keys() 
         "scenario",
         "controller",
         "episodes",
+        "ci_units",
         "avg_rt",
         "avg_rt_ci95",
         "avg_tt",
@@ -40,6 +41,7 @@ fn eval_json_has_one_row_per_scenario_and_controller_with_the_documented_keys() 
             assert!(obj.contains_key(k), "missing {k} in {r}");
         }
         assert_eq!(r["episodes"], 3);
+        assert_eq!(r["ci_units"], 3, "random layouts: the CI is over the episodes");
         let rt = r["avg_rt"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&rt));
     }
