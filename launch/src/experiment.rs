@@ -69,9 +69,9 @@ pub struct Cell {
     pub eval_seed: u64,
     /// Episodes.
     pub episodes: u64,
-    /// Mean over episodes of the average residual threat.
+    /// Mean over episodes (with fixed layouts, over layouts) of the average residual threat.
     pub avg_rt: f64,
-    /// Half-width of its 95% CI over episodes.
+    /// Half-width of its 95% CI over the same samples (the evaluation row's `ci_units`).
     pub avg_rt_ci95: f64,
     /// Average threat to the VIP without bodyguards' cover (TT).
     pub avg_tt: f64,
