@@ -109,10 +109,12 @@ impl QlbController {
     }
 }
 
-impl Controller for QlbController {
-    fn act(&mut self, envs: &VecEnv, actions: &mut [f32]) {
+impl QlbController {
+    /// Write QLB's actions for the first `n` envs of `envs` only (demonstrators beside a
+    /// policy that acts in the others; `[learn] demo_fraction`).
+    pub fn act_first(&self, envs: &VecEnv, n: usize, actions: &mut [f32]) {
         let g = envs.n_guards();
-        for (k, env) in envs.envs().iter().enumerate() {
+        for (k, env) in envs.envs().iter().enumerate().take(n) {
             let s = &env.scene;
             let vip = s.vip();
             let q = qlb::quadrants(vip, s.bystander_pos(), self.range);
@@ -124,6 +126,12 @@ impl Controller for QlbController {
                 action_from_force(f, &mut actions[o..o + ACT_DIM]);
             }
         }
+    }
+}
+
+impl Controller for QlbController {
+    fn act(&mut self, envs: &VecEnv, actions: &mut [f32]) {
+        self.act_first(envs, envs.envs().len(), actions);
     }
 }
 

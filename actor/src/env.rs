@@ -43,6 +43,8 @@ pub struct EpisodeStats {
     pub scenario: usize,
     /// Episode number within its VecEnv's seed schedule.
     pub episode: u64,
+    /// Index of the env within its VecEnv that ran it.
+    pub env: usize,
     /// Steps taken.
     pub len: u32,
     /// mean_t RT_t: the paper's figure.
@@ -340,12 +342,13 @@ impl Env {
         }
     }
 
-    /// Statistics of the episode that just ended.
+    /// Statistics of the episode that just ended (`env` 0: its [`VecEnv`] sets its index).
     pub fn stats(&self, ending: Ending) -> EpisodeStats {
         let n = self.scene.t.max(1) as f64;
         EpisodeStats {
             scenario: self.scenario_id,
             episode: self.episode,
+            env: 0,
             len: self.scene.t,
             avg_rt: (self.sum_rt / n) as f32,
             avg_tt: (self.sum_tt / n) as f32,
@@ -610,7 +613,7 @@ impl VecEnv {
                     let o = (k * g + i) * d;
                     self.envs[k].observe(i, &mut self.final_obs[o..o + d]);
                 }
-                self.finished.push(self.envs[k].stats(ending));
+                self.finished.push(EpisodeStats { env: k, ..self.envs[k].stats(ending) });
                 self.active[k] = self.start_next(k);
             }
             self.write_obs(k);

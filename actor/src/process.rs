@@ -4,7 +4,7 @@
 //! MAPPO), one `VecEnv` step, and the K transition rows written into one loaned iceoryx2
 //! sample.
 
-use crate::control::{scripted as scripted_controller, Controller, ControllerKind};
+use crate::control::{scripted as scripted_controller, Controller, ControllerKind, QlbController};
 use crate::env::write_rows;
 use crate::nstep::NStep;
 use crate::policy::{acting_rng, gumbel_softmax_scaled, sample_from_logits, Mlp};
@@ -266,6 +266,8 @@ impl Envs {
 struct Acting {
     policy: Mlp,
     scripted: Option<Box<dyn Controller>>,
+    /// QLB for the demonstrating envs (`[learn] demo_fraction` > 0).
+    demo: Option<QlbController>,
     rng: Pcg64,
     on_policy: bool,
     /// The observations acted on, `[K][G][obs_dim]`.
@@ -287,9 +289,11 @@ impl Acting {
             Behaviour::Qlb => Some(scripted_controller(ControllerKind::Qlb, &cfg.sim, seed)),
             Behaviour::Random => Some(scripted_controller(ControllerKind::Random, &cfg.sim, seed)),
         };
+        let demo = (cfg.learn.demo_fraction > 0.0).then(|| QlbController::new(&cfg.sim));
         Self {
             policy: Mlp::new(&layout, seed),
             scripted,
+            demo,
             rng: acting_rng(seed),
             on_policy: spec.algo.on_policy(),
             prev: vec![0.0; k * N_GUARDS * layout.obs_dim],
@@ -300,8 +304,8 @@ impl Acting {
     }
 
     /// Choose the actions for `venv`'s current observations (kept in `prev`); exploring
-    /// MADDPG scales its Gumbel noise by `noise`.
-    fn act(&mut self, venv: &VecEnv, noise: f64, tau: f32) {
+    /// MADDPG scales its Gumbel noise by `noise`; QLB acts in the first `demos` envs.
+    fn act(&mut self, venv: &VecEnv, noise: f64, tau: f32, demos: usize) {
         self.prev.copy_from_slice(venv.obs());
         match self.scripted.as_mut() {
             Some(c) => c.act(venv, &mut self.actions),
@@ -313,6 +317,9 @@ impl Acting {
             None => {
                 self.policy.logits(&self.prev, &mut self.actions);
                 gumbel_softmax_scaled(&mut self.actions, tau, noise as f32, &mut self.rng);
+                if let Some(q) = self.demo.as_ref() {
+                    q.act_first(venv, demos, &mut self.actions);
+                }
             }
         }
     }
@@ -469,9 +476,10 @@ impl Actor {
         for j in 0..self.envs.venvs.len() {
             // The schedule's clock: the team's env steps, as this actor's share of them.
             let noise = self.learn.explore_noise(self.st.env_steps * self.actors);
+            let demos = self.learn.demo_envs(self.st.env_steps * self.actors, self.envs.k);
             let (scenario, venv) = &mut self.envs.venvs[j];
             let scenario = *scenario;
-            self.acting.act(venv, noise, tau);
+            self.acting.act(venv, noise, tau, demos);
             let out = venv.step(&self.acting.actions);
             let publish = Instant::now();
             self.st.env_steps += self.envs.k as u64;
@@ -519,7 +527,9 @@ impl Actor {
                 ns.push(&self.acting.prev, &self.acting.actions, &out, &mut []);
             }
             let episodes = &self.ports.episodes;
-            report_episodes(&mut self.st, self.id, out.finished, |m| {
+            // The demonstrators' episodes are QLB's, not the policy's: left out of its curves.
+            let policy_eps = out.finished.iter().filter(|e| e.env >= demos);
+            report_episodes(&mut self.st, self.id, policy_eps, |m| {
                 let _ = episodes.send_copy(m);
             });
         }
@@ -573,10 +583,10 @@ pub fn run(a: ActorArgs) -> Result<()> {
 }
 
 /// Count the episodes that ended at a step and hand each, as the learner's message, to `send`.
-fn report_episodes(
+fn report_episodes<'a>(
     st: &mut ActorStatus,
     actor_id: u32,
-    finished: &[crate::EpisodeStats],
+    finished: impl IntoIterator<Item = &'a crate::EpisodeStats>,
     mut send: impl FnMut(EpisodeMsg),
 ) {
     for ep in finished {
@@ -647,6 +657,32 @@ mod tests {
         assert_eq!(g.check(&h(8, 9, 0), &ok, 5), Take::Reject, "another layout");
         assert_eq!(g.check(&h(7, 9, 0), &ok[..2], 5), Take::Reject, "short");
         assert_eq!(g.check(&h(7, 9, 0), &[0.0, f32::NAN, 0.0], 5), Take::Reject, "non-finite");
+    }
+
+    #[test]
+    fn demonstrating_envs_act_by_qlb_beside_the_exploring_policy() {
+        let cfg = TrainConfig {
+            learn: LearnConfig { demo_fraction: 0.25, ..LearnConfig::default() },
+            ..TrainConfig::default()
+        };
+        cfg.validate().unwrap();
+        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let k = cfg.envs_per_actor;
+        let demos = cfg.learn.demo_envs(0, k);
+        assert!(demos > 0 && demos < k);
+        let mut acting = Acting::new(&cfg, &spec, 3);
+        let venv = make_env(2, k, spec.algo.onehot(), &cfg.sim, 11);
+        let mut want = vec![0.0; acting.actions.len()];
+        QlbController::new(&cfg.sim).act(&venv, &mut want);
+        acting.act(&venv, 1.0, 1.0, demos);
+        let split = demos * N_GUARDS * ACT_DIM;
+        assert_eq!(&acting.actions[..split], &want[..split], "QLB in the first envs");
+        // The others are the policy's Gumbel-softmax samples: each part sums to 1.
+        for a in acting.actions[split..].chunks_exact(ACT_DIM) {
+            assert!((a[..5].iter().sum::<f32>() - 1.0).abs() < 1e-4, "{a:?}");
+        }
+        acting.act(&venv, 1.0, 1.0, 0);
+        assert_ne!(&acting.actions[..split], &want[..split], "no demonstrators: the policy");
     }
 
     #[test]

@@ -363,6 +363,15 @@ pub struct LearnConfig {
     /// pen_i`, the ring term); the actor ascends the sum of both. Rows then carry the
     /// individual reward beside the whole one. MADDPG and MAUPG, with `n_step = 1`.
     pub decomposed_critics: bool,
+    /// Demonstrations (DDPGfD's idea, Vecerik et al. 2017): this share of each actor's envs
+    /// (of each scenario's K, rounded) act by QLB instead of the policy, and their rows enter
+    /// the replay buffer like the policy's, so the critics see screening from the start (0:
+    /// none, the reference). Their episodes are left out of the training curves, which stay
+    /// the policy's. MADDPG and MAUPG only (off-policy).
+    pub demo_fraction: f64,
+    /// The demonstrators' share falls linearly from `demo_fraction` to 0 over the run's first
+    /// this many env steps (0: it holds for the whole run).
+    pub demo_anneal_steps: u64,
 }
 
 impl Default for LearnConfig {
@@ -398,7 +407,20 @@ impl LearnConfig {
             explore_anneal_steps: 0,
             explore_noise_end: 1.0,
             decomposed_critics: false,
+            demo_fraction: 0.0,
+            demo_anneal_steps: 0,
         }
+    }
+
+    /// How many of K envs act by QLB (demonstrate) after `env_steps` env steps of the run.
+    pub fn demo_envs(&self, env_steps: u64, k: usize) -> usize {
+        let share = if self.demo_anneal_steps == 0 {
+            self.demo_fraction
+        } else {
+            let f = (env_steps as f64 / self.demo_anneal_steps as f64).min(1.0);
+            self.demo_fraction * (1.0 - f)
+        };
+        ((share * k as f64).round() as usize).min(k)
     }
 
     /// The scale of the Gumbel noise actors explore with after `env_steps` env steps of the
@@ -448,6 +470,12 @@ impl LearnConfig {
             return Err(ConfigError::Invalid {
                 key: "learn.explore_noise_end",
                 message: format!("must be >= 0, got {}", self.explore_noise_end),
+            });
+        }
+        if !(0.0..=1.0).contains(&self.demo_fraction) {
+            return Err(ConfigError::Invalid {
+                key: "learn.demo_fraction",
+                message: format!("must be in [0, 1], got {}", self.demo_fraction),
             });
         }
         if !(self.entropy_coef.is_finite() && self.entropy_coef >= 0.0) {
@@ -812,6 +840,16 @@ impl TrainConfig {
                 ),
             });
         }
+        if self.algo.on_policy() && self.learn.demo_fraction > 0.0 {
+            return Err(ConfigError::Invalid {
+                key: "learn.demo_fraction",
+                message: format!(
+                    "demonstrations are for the off-policy MADDPG and MAUPG, got algo {}: an \
+                     on-policy update needs rows from the policy it updates",
+                    self.algo
+                ),
+            });
+        }
         if self.actors == 0 || self.actors > crate::ipc::MAX_ACTORS {
             return Err(ConfigError::Invalid {
                 key: "actors",
@@ -945,6 +983,29 @@ mod train_tests {
             let err = bad.validate().unwrap_err().to_string();
             assert!(err.contains("learn.decomposed_critics"), "{err}");
         }
+    }
+
+    #[test]
+    fn demonstrators_are_a_rounded_share_of_the_envs_annealed_to_none() {
+        let l = LearnConfig::default();
+        assert_eq!(l.demo_envs(0, 8), 0, "none by default");
+        let l = LearnConfig { demo_fraction: 0.25, ..LearnConfig::default() };
+        assert_eq!((l.demo_envs(0, 8), l.demo_envs(u64::MAX, 8)), (2, 2), "held");
+        assert_eq!(LearnConfig { demo_fraction: 1.0, ..l.clone() }.demo_envs(7, 8), 8);
+        let l = LearnConfig { demo_fraction: 0.5, demo_anneal_steps: 1000, ..l };
+        assert_eq!(l.demo_envs(0, 8), 4);
+        assert_eq!(l.demo_envs(500, 8), 2);
+        assert_eq!(l.demo_envs(1000, 8), 0);
+        assert_eq!(l.demo_envs(u64::MAX, 8), 0);
+        for bad in [-0.1, 1.5, f64::NAN] {
+            let err = LearnConfig { demo_fraction: bad, ..LearnConfig::default() }.validate();
+            assert!(err.unwrap_err().to_string().contains("learn.demo_fraction"));
+        }
+        let demo = LearnConfig { demo_fraction: 0.25, ..LearnConfig::default() };
+        TrainConfig { learn: demo.clone(), ..TrainConfig::default() }.validate().unwrap();
+        let mappo = TrainConfig { algo: Algo::Mappo, learn: demo, ..TrainConfig::default() };
+        let err = mappo.validate().unwrap_err().to_string();
+        assert!(err.contains("learn.demo_fraction") && err.contains("mappo"), "{err}");
     }
 
     #[test]

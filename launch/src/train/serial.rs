@@ -4,6 +4,7 @@
 //! trained on, stepped in turn; every env step goes to the learner as the rows an actor
 //! would publish; updates run whenever they are due (the replay ratio, or a full rollout).
 
+use bodyguard_actor::control::QlbController;
 use bodyguard_actor::env::write_rows;
 use bodyguard_actor::nstep::NStep;
 use bodyguard_actor::scenario::N_SCENARIOS;
@@ -115,6 +116,8 @@ pub struct Trainer {
     pub recent: [Recent; N_SCENARIOS],
     /// The updates' diagnostics since the last metrics row.
     pub diag: DiagSum,
+    /// QLB for the demonstrating envs (`[learn] demo_fraction` > 0).
+    demo: Option<QlbController>,
 }
 
 impl Trainer {
@@ -143,6 +146,7 @@ impl Trainer {
         let nsteps: Vec<_> =
             (0..spec.scenarios.len()).map(|_| NStep::for_run(rl, &spec.learn, k)).collect();
         let capacity = NStep::step_capacity(nsteps.first().and_then(Option::as_ref), k);
+        let demo = (spec.learn.demo_fraction > 0.0).then(|| QlbController::new(&spec.sim));
         Self {
             prev_obs: vec![0.0; k * N_GUARDS * layout.obs_dim],
             actions: vec![0.0; k * N_GUARDS * ACT_DIM],
@@ -156,6 +160,7 @@ impl Trainer {
             env_steps: 0,
             recent: [Recent::default(); N_SCENARIOS],
             diag: DiagSum::default(),
+            demo,
         }
     }
 
@@ -164,10 +169,14 @@ impl Trainer {
     pub fn step(&mut self) -> u64 {
         let rl = self.spec.rows();
         let noise = self.spec.learn.explore_noise(self.env_steps);
+        let demos = self.spec.learn.demo_envs(self.env_steps, self.spec.envs_per_actor);
         for (v, nstep) in self.envs.iter_mut().zip(&mut self.nsteps) {
             self.prev_obs.copy_from_slice(v.obs());
             let (obs, rng) = (&self.prev_obs, &mut self.rng);
             self.learner.act(obs, noise, rng, &mut self.actions, &mut self.logp);
+            if let Some(q) = self.demo.as_ref() {
+                q.act_first(v, demos, &mut self.actions);
+            }
             let scenario = v.envs()[0].scenario_id();
             let out = v.step(&self.actions);
             let rows = match nstep {
@@ -187,7 +196,8 @@ impl Trainer {
             if !rows.is_empty() {
                 self.learner.push_batch(&rl, stream, true, version, scenario as u8, rows);
             }
-            for e in out.finished {
+            // The demonstrators' episodes are QLB's, not the policy's: left out of its curves.
+            for e in out.finished.iter().filter(|e| e.env >= demos) {
                 self.recent[e.scenario].push(e.into());
             }
             self.env_steps += out.dones.len() as u64;
@@ -210,5 +220,52 @@ impl Trainer {
     /// Write the run's latest checkpoint.
     pub fn save(&self, run_dir: &Path, wall_s: f64) -> Result<(), CheckpointError> {
         checkpoint::save(run_dir, self.learner.nets(), &self.meta(wall_s))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bodyguard_actor::control::Controller;
+    use bodyguard_shared::{Algo, LearnConfig, PpoConfig, SimConfig};
+
+    fn trainer(demo_fraction: f64) -> Trainer {
+        Trainer::new(TrainSpec {
+            algo: Algo::Maddpg,
+            scenarios: vec![3],
+            envs_per_actor: 4,
+            seed: 5,
+            learn: LearnConfig {
+                learning_starts: usize::MAX,
+                demo_fraction,
+                ..LearnConfig::default()
+            },
+            ppo: PpoConfig::default(),
+            sim: SimConfig { max_steps: 20, ..SimConfig::default() },
+        })
+    }
+
+    #[test]
+    fn demonstrating_envs_act_by_qlb_and_stay_out_of_the_policys_curves() {
+        let mut t = trainer(0.5);
+        let mut qlb = QlbController::new(&t.spec.sim);
+        let mut want = vec![0.0; t.actions.len()];
+        let per_env = N_GUARDS * ACT_DIM;
+        let mut episodes = 0;
+        for _ in 0..30 {
+            qlb.act(&t.envs[0], &mut want);
+            let env_steps = t.env_steps;
+            t.step();
+            assert_eq!(t.env_steps, env_steps + 4);
+            // Envs 0 and 1 demonstrate: exactly QLB's actions; envs 2 and 3 are the policy's
+            // Gumbel-softmax samples (on the simplex, QLB's are not in general).
+            assert_eq!(&t.actions[..2 * per_env], &want[..2 * per_env]);
+            assert_ne!(&t.actions[2 * per_env..], &want[2 * per_env..]);
+            episodes = t.recent[3].episodes;
+        }
+        // 20-step episodes: 30 steps end one episode in each of the 4 envs, and only the
+        // policy's two count.
+        assert_eq!(episodes, 2, "the demonstrators' episodes are not the policy's");
+        assert!(trainer(0.0).demo.is_none());
     }
 }
