@@ -1091,6 +1091,8 @@ mod committed_configs {
             explore_anneal_steps: 0,
             explore_noise_end: 1.0,
             decomposed_critics: false,
+            demo_fraction: 0.0,
+            demo_anneal_steps: 0,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);
