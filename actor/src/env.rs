@@ -342,13 +342,13 @@ impl Env {
         }
     }
 
-    /// Statistics of the episode that just ended (`env` 0: its [`VecEnv`] sets its index).
-    pub fn stats(&self, ending: Ending) -> EpisodeStats {
+    /// Statistics of the episode that just ended, run by env `env` of its [`VecEnv`].
+    pub fn stats(&self, ending: Ending, env: usize) -> EpisodeStats {
         let n = self.scene.t.max(1) as f64;
         EpisodeStats {
             scenario: self.scenario_id,
             episode: self.episode,
-            env: 0,
+            env,
             len: self.scene.t,
             avg_rt: (self.sum_rt / n) as f32,
             avg_tt: (self.sum_tt / n) as f32,
@@ -613,7 +613,7 @@ impl VecEnv {
                     let o = (k * g + i) * d;
                     self.envs[k].observe(i, &mut self.final_obs[o..o + d]);
                 }
-                self.finished.push(EpisodeStats { env: k, ..self.envs[k].stats(ending) });
+                self.finished.push(self.envs[k].stats(ending, k));
                 self.active[k] = self.start_next(k);
             }
             self.write_obs(k);

@@ -605,7 +605,7 @@ impl PyEnv {
     /// The episode's statistics so far (those of the finished episode after its last step).
     fn stats<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let o = lock(&mut self.inner)?;
-        episode_dict(py, &o.env.stats(o.ending), 0)
+        episode_dict(py, &o.env.stats(o.ending, 0), 0)
     }
 
     /// QLB's actions for the current state, `[4, 9]`.
