@@ -200,6 +200,43 @@ enum ExperimentCommand {
     /// The learnability ladder: (a) ring only, (b) fixed layouts, (c) the full task, each a
     /// short serial MADDPG run on one scenario with a pass mark; writes DIR/ladder.json.
     Ladder(LadderCliArgs),
+    /// What a trained MADDPG / MAUPG critic makes of QLB's actions: at the states of a few
+    /// episodes (driven by QLB, by the policy, or both), per guard, does the value its actor
+    /// ascends rank QLB's move above the policy's own (and above a random move), and does the
+    /// actor's gradient point towards QLB's move?
+    Probe(ProbeCliArgs),
+}
+
+#[derive(Args)]
+struct ProbeCliArgs {
+    /// Run directory (its config.toml and latest checkpoint).
+    #[arg(long, value_name = "RUN_DIR")]
+    run: PathBuf,
+    /// Scenarios (`all` or a comma-separated list; default: the run's).
+    #[arg(long)]
+    scenarios: Option<String>,
+    /// Episodes per scenario and driver.
+    #[arg(long, default_value_t = 16)]
+    episodes: u64,
+    /// Episode seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Who acts in the probed episodes: qlb, policy or both.
+    #[arg(long, default_value = "both")]
+    driver: String,
+    /// Probe every this many steps of each episode.
+    #[arg(long, default_value_t = 5)]
+    every: u64,
+    /// Steps of the Monte Carlo check of the critic's ranking of QLB's move (0: no check).
+    #[arg(long, default_value_t = 60)]
+    mc_horizon: u64,
+    /// The Monte Carlo check takes every guard at every this many steps (a multiple of
+    /// --every).
+    #[arg(long, default_value_t = 50)]
+    mc_every: u64,
+    /// Print the rows as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -326,6 +363,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Certs { what } => crate::certs::run(what),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
+        Command::Experiment { what: ExperimentCommand::Probe(a) } => probe(a),
         Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
         Command::Bench { what: BenchCommand::Flood(a) } => crate::bench::flood::run(a),
@@ -432,6 +470,25 @@ fn paper(a: PaperArgs) -> Result<()> {
         episodes: a.episodes,
         command,
     })
+}
+
+fn probe(a: ProbeCliArgs) -> Result<()> {
+    let rows = crate::probe::probe(&crate::probe::ProbeArgs {
+        drivers: crate::probe::Driver::parse_list(&a.driver)?,
+        run: a.run,
+        scenarios: a.scenarios,
+        episodes: a.episodes,
+        seed: a.seed,
+        every: a.every,
+        mc_horizon: a.mc_horizon,
+        mc_every: a.mc_every,
+    })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        print!("{}", crate::probe::table(&rows));
+    }
+    Ok(())
 }
 
 fn ladder(a: LadderCliArgs) -> Result<()> {

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod experiment;
 pub mod figures;
 pub mod ladder;
+pub mod probe;
 pub mod report;
 pub mod table;
 #[cfg(test)]

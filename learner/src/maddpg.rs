@@ -467,6 +467,77 @@ impl Maddpg {
     }
 }
 
+/// What the critics make of other actions than the policy's, per agent and row (`[agents,
+/// B]`): the diagnostic of `bodyguard experiment probe` ([`Maddpg::probe`]).
+pub struct CriticProbe {
+    /// The value agent i's actor ascends (its critic, plus its local critic with decomposed
+    /// critics) with agent i acting the alternative, minus that value at the policy's own
+    /// action. The other agents' actions are the team's in both.
+    pub dq_alt: Tensor,
+    /// The same for another action (e.g. a uniformly random move): how much any other action
+    /// changes the value, the scale `dq_alt` is read against.
+    pub dq_other: Tensor,
+    /// Cosine between the actor's ascent direction (the value's gradient with respect to the
+    /// movement probabilities at the policy's action) and the step from the policy's movement
+    /// to the alternative's, both projected onto the probability simplex's tangent (sum zero):
+    /// does the deterministic policy gradient lead towards the alternative?
+    pub cos_alt: Tensor,
+    /// The value at the policy's own action.
+    pub q_pi: Tensor,
+}
+
+impl Maddpg {
+    /// The value agent i's actor ascends, `[agents, B]`, with agent i acting `own` `[agents, B,
+    /// 9]` and the others as in `team` `[B, agents, 9]`; `obs` is `[B, agents, D]`.
+    pub fn own_values(&self, obs: &Tensor, team: &Tensor, own: &Tensor) -> Tensor {
+        let (a, b) = (self.layout.agents as i64, obs.size()[0]);
+        let team_act = team.reshape(&[1, b, a, -1]).expand(&[a, b, a, -1], false);
+        let mask = Tensor::eye(a, (Kind::Float, tch::Device::Cpu)).reshape(&[a, 1, a, 1]);
+        let mixed = &team_act * (-&mask + 1.0) + own.unsqueeze(2) * &mask;
+        let obs_part = self.critic_obs_part(&self.critic, obs).detach();
+        let q = self.critic_rest(&self.critic, &obs_part, &mixed);
+        match &self.local {
+            Some(l) => q + self.local_q(&l.critic, &obs.permute(&[1, 0, 2]), own),
+            None => q,
+        }
+    }
+
+    /// Probe the critics at the states `obs` `[B, agents, D]` with the team acting `team` `[B,
+    /// agents, 9]`: against the policy's deterministic action (the softmax of its logits, as
+    /// evaluated), how do they value agent i acting as in `alt` `[B, agents, 9]` (e.g. QLB's
+    /// action) or as in `other` (the same shape, e.g. a random action), and where does the
+    /// actor's gradient point?
+    pub fn probe(&self, obs: &Tensor, team: &Tensor, alt: &Tensor, other: &Tensor) -> CriticProbe {
+        let mv = MOVE_DIM as i64;
+        let own_obs = obs.permute(&[1, 0, 2]);
+        let mu = tch::no_grad(|| {
+            softmax_parts(&self.actor.forward_as(&self.actor_input(&own_obs), self.kind))
+        })
+        .detach()
+        .set_requires_grad(true);
+        let q_pi = self.own_values(obs, team, &mu);
+        let g = Tensor::run_backward(&[&q_pi.sum(Kind::Float)], &[&mu], false, false)
+            .pop()
+            .expect("one gradient");
+        let mu = mu.detach();
+        let alt_own = alt.permute(&[1, 0, 2]);
+        let (q_alt, q_other) = tch::no_grad(|| {
+            let other_own = other.permute(&[1, 0, 2]);
+            (self.own_values(obs, team, &alt_own), self.own_values(obs, team, &other_own))
+        });
+        let q_pi = q_pi.detach();
+        let tangent = |t: &Tensor| t - t.mean_dim(&[2][..], true, Kind::Float);
+        let gm = tangent(&g.narrow(2, 0, mv));
+        let d = tangent(&(alt_own.narrow(2, 0, mv) - mu.narrow(2, 0, mv)));
+        let norm = |t: &Tensor| {
+            t.pow_tensor_scalar(2).sum_dim_intlist(&[2][..], false, Kind::Float).sqrt()
+        };
+        let dot = (&gm * &d).sum_dim_intlist(&[2][..], false, Kind::Float);
+        let cos_alt = dot / (norm(&gm) * norm(&d) + 1e-12);
+        CriticProbe { dq_alt: &q_alt - &q_pi, dq_other: &q_other - &q_pi, cos_alt, q_pi }
+    }
+}
+
 /// The matrix products of one update, per agent, as `(k, n, times)`: a `[B, k] x [k, n]`
 /// product (or its transposed twins in the backward pass, which cost the same) done `times`
 /// times. The critic's observation part is listed per agent (`A*D x H`) though it runs as one
@@ -912,6 +983,65 @@ mod tests {
             critic: bodyguard_shared::Critic::Q,
         };
         assert_eq!(update_flops(&l, 1024), 2.0 * 94_528.0 * 4.0 * 1024.0);
+    }
+
+    /// A probe's inputs at random states: observations `[B, 4, 6]`, the team's actions, an
+    /// alternative and another action `[B, 4, 9]` (softmax distributions per part).
+    fn probe_inputs(b: i64) -> (Tensor, Tensor, Tensor, Tensor) {
+        tch::manual_seed(7);
+        let obs = Tensor::randn(&[b, 4, 6], (Kind::Float, tch::Device::Cpu));
+        let dist =
+            || softmax_parts(&(Tensor::randn(&[b, 4, 9], (Kind::Float, tch::Device::Cpu)) * 2.0));
+        (obs, dist(), dist(), dist())
+    }
+
+    #[test]
+    fn the_probe_sees_no_change_at_the_policys_own_move() {
+        let (layout, cfg) = tiny();
+        let m = Maddpg::new(layout, cfg, 3);
+        let (obs, team, _, other) = probe_inputs(32);
+        // The policy's own action as the alternative (and as the other move).
+        let mu = tch::no_grad(|| softmax_parts(&m.actor.forward(&obs.permute(&[1, 0, 2]))))
+            .permute(&[1, 0, 2]);
+        let p = m.probe(&obs, &team, &mu, &mu);
+        assert!(p.dq_alt.abs().max().double_value(&[]) < 1e-5);
+        assert!(p.dq_other.abs().max().double_value(&[]) < 1e-5);
+        assert!(p.cos_alt.abs().max().double_value(&[]) < 1e-6, "no step, no direction");
+        // Another move does change the value.
+        let p = m.probe(&obs, &team, &mu, &other);
+        assert!(p.dq_other.abs().mean(Kind::Float).double_value(&[]) > 1e-4);
+        assert_eq!(p.q_pi.size(), [4, 32]);
+    }
+
+    #[test]
+    fn the_probes_direction_is_the_sign_of_a_finite_difference_towards_the_alternative() {
+        for decomposed in [false, true] {
+            let (layout, cfg) = tiny();
+            let m = Maddpg::new(layout, LearnConfig { decomposed_critics: decomposed, ..cfg }, 5);
+            let (obs, team, alt, other) = probe_inputs(256);
+            let p = m.probe(&obs, &team, &alt, &other);
+            let mu = tch::no_grad(|| softmax_parts(&m.actor.forward(&obs.permute(&[1, 0, 2]))));
+            // A small step of agent i's movement towards the alternative's, message unchanged.
+            let step = Tensor::cat(
+                &[
+                    alt.permute(&[1, 0, 2]).narrow(2, 0, 5) - mu.narrow(2, 0, 5),
+                    mu.narrow(2, 5, 4) * 0.0,
+                ],
+                2,
+            );
+            let fd = tch::no_grad(|| {
+                m.own_values(&obs, &team, &(&mu + &step * 1e-3)) - m.own_values(&obs, &team, &mu)
+            });
+            let (fd, cos) =
+                (Vec::<f32>::from(fd.reshape(&[-1])), Vec::<f32>::from(p.cos_alt.reshape(&[-1])));
+            let clear: Vec<_> = fd.iter().zip(&cos).filter(|(f, _)| f.abs() > 1e-6).collect();
+            assert!(clear.len() > 900, "{} rows with a clear difference", clear.len());
+            let agree = clear.iter().filter(|(f, c)| (**f > 0.0) == (**c > 0.0)).count();
+            assert!(agree as f64 >= 0.98 * clear.len() as f64, "{agree} of {} agree", clear.len());
+            // The cosine is one: at most 1 in size, and both signs occur at random states.
+            assert!(cos.iter().all(|c| c.abs() <= 1.0 + 1e-5));
+            assert!(cos.iter().any(|c| *c > 0.1) && cos.iter().any(|c| *c < -0.1));
+        }
     }
 
     #[test]

@@ -509,3 +509,87 @@ fn the_ladder_s_first_rung_passes() {
         "policy {p} vs random {r}"
     );
 }
+
+/// `experiment probe` reads a trained run's critics: one row per scenario and driver, its
+/// shares in [0, 1], and a Monte Carlo check on every guard at the steps it names. A MAPPO run
+/// (a value function, no Q(s, a)) and a directory without a run are refused by name.
+#[test]
+fn the_critic_probe_reads_a_maupg_run_and_refuses_what_has_no_critic() {
+    let dir = temp_dir("probe");
+    let cfg = tiny_config(&dir, "policy");
+    let train = |algo: &str, run: &Path| {
+        run_ok(
+            bin("bodyguard")
+                .args(["train", "--serial", "--algo", algo, "--config"])
+                .arg(&cfg)
+                .args(["--scenarios", "street,pie-in-the-face", "--budget", "2k", "--quiet"])
+                .arg("--no-eval")
+                .arg("--run-dir")
+                .arg(run),
+        )
+    };
+    let run = dir.join("maupg");
+    train("maupg", &run);
+    let probe = |run: &Path, extra: &[&str]| {
+        let mut c = bin("bodyguard");
+        c.args(["experiment", "probe", "--run"]).arg(run);
+        c.args(["--episodes", "2", "--every", "10", "--mc-every", "20", "--mc-horizon", "8"]);
+        c.args(extra);
+        c
+    };
+    let rows: Value = serde_json::from_str(&run_ok(&mut probe(&run, &["--json"]))).unwrap();
+    let rows = rows.as_array().unwrap();
+    // The run's two scenarios, QLB then the policy driving each.
+    let names: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r["scenario"].as_str().unwrap(), r["driver"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ("street", "qlb"),
+            ("street", "policy"),
+            ("pie-in-the-face", "qlb"),
+            ("pie-in-the-face", "policy")
+        ]
+    );
+    for r in rows {
+        // Episodes of 60 steps (the run's sim): steps 0, 10, .., 50 of 2 episodes, 4 guards;
+        // the Monte Carlo check at steps 0, 20, 40.
+        assert_eq!(r["samples"].as_u64(), Some(2 * 6 * 4), "{r}");
+        assert_eq!(r["mc_samples"].as_u64(), Some(2 * 3 * 4), "{r}");
+        for k in ["prefer_qlb", "prefer_random", "towards_qlb", "prefer_and_towards"] {
+            let v = r[k].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&v), "{k} = {v}");
+        }
+        for k in ["cos_qlb", "mc_sign_agree", "mc_corr", "mc_reliability"] {
+            let v = r[k].as_f64().unwrap();
+            assert!((-1.0..=1.0).contains(&v), "{k} = {v}");
+        }
+        assert!(r["mc_dq_ci"].as_f64().unwrap() >= 0.0);
+        assert!(r["q_pi"].as_f64().unwrap().is_finite());
+    }
+    // The same seed gives the same numbers; the table names its columns.
+    let again: Value = serde_json::from_str(&run_ok(&mut probe(&run, &["--json"]))).unwrap();
+    assert_eq!(rows, again.as_array().unwrap());
+    let table = run_ok(&mut probe(&run, &["--driver", "qlb", "--scenarios", "street"]));
+    assert!(table.contains("prefers QLB's move") && table.contains("MC reliability"), "{table}");
+    assert_eq!(table.lines().count(), 3, "one row: {table}");
+
+    let fails = |mut c: std::process::Command, needle: &str| {
+        let out = c.output().unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+    };
+    let mappo = dir.join("mappo");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, format!("{text}[ppo]\nrollout = 64\nepochs = 2\n")).unwrap();
+    train("mappo", &mappo);
+    fails(probe(&mappo, &[]), "value function");
+    fails(probe(&dir.join("nothing"), &[]), "config.toml");
+    let mut odd = bin("bodyguard");
+    odd.args(["experiment", "probe", "--every", "7", "--run"]).arg(&run);
+    fails(odd, "must be a multiple of --every (7)");
+    fails(probe(&run, &["--driver", "me"]), "unknown driver `me`");
+}
