@@ -84,13 +84,14 @@ impl EpisodeStats {
     }
 }
 
-/// The individual ring term's penalty at guard-VIP distance `d`.
-pub fn ring_penalty(d: f32, shaping: RingShaping) -> f32 {
+/// The individual ring term's penalty at guard-VIP distance `d`, for a ring from `inner`
+/// (SPEC: `RING.0`; `[sim] ring_inner`) to `RING.1`.
+pub fn ring_penalty(d: f32, shaping: RingShaping, inner: f32) -> f32 {
     match shaping {
-        RingShaping::Flat if (RING.0..=RING.1).contains(&d) => 0.0,
+        RingShaping::Flat if (inner..=RING.1).contains(&d) => 0.0,
         RingShaping::Flat => RING_PENALTY,
         RingShaping::Dense => {
-            let outside = (RING.0 - d).max(d - RING.1).max(0.0);
+            let outside = (inner - d).max(d - RING.1).max(0.0);
             RING_PENALTY * (outside / 0.2).min(1.0)
         }
     }
@@ -277,7 +278,7 @@ impl Env {
             let in_ring = (RING.0..=RING.1).contains(&d);
             self.ring_steps += in_ring as u32;
             self.sum_guard_dist += d as f64;
-            let pen = ring_penalty(d, self.cfg.ring_shaping);
+            let pen = ring_penalty(d, self.cfg.ring_shaping, self.cfg.ring_inner);
             let team_term = shaped_rt - w * without[g];
             self.individual[g] = -beta * pen;
             *r = -alpha * team_term + self.individual[g];
@@ -668,8 +669,36 @@ pub fn write_rows(
 
 #[cfg(test)]
 mod tests {
-    use super::{ring_penalty, RING_PENALTY};
+    use super::{ring_penalty, RING, RING_PENALTY};
     use bodyguard_shared::RingShaping::{Dense, Flat};
+
+    #[test]
+    fn a_lower_inner_edge_stops_charging_guards_near_the_vip_and_leaves_ring_frac_as_spec() {
+        use crate::geom::V2;
+        assert_eq!(ring_penalty(0.17, Flat, 0.15), 0.0);
+        assert_eq!(ring_penalty(0.17, Flat, RING.0), RING_PENALTY);
+        assert_eq!(ring_penalty(0.12, Flat, 0.15), RING_PENALTY);
+        assert!((ring_penalty(0.05, Dense, 0.15) - 0.25).abs() < 1e-6);
+        let id = crate::scenario_id("pie-in-the-face").unwrap();
+        for (inner, charged) in [(0.2, true), (0.15, false)] {
+            let sim = bodyguard_shared::SimConfig { ring_inner: inner, ..Default::default() };
+            let mut env = super::Env::new(id, 4, &sim);
+            env.reset(3, 0);
+            let vip = env.scene.vip();
+            for g in 0..4 {
+                let i = env.scene.guard(g);
+                let a = g as f32 * std::f32::consts::FRAC_PI_2;
+                env.scene.pos[i] = vip + V2::new(a.cos(), a.sin()) * 0.17;
+            }
+            let mut r = [0.0f32; 4];
+            let _ = env.evaluate(&mut r);
+            let (_, beta) = env.reward_weights();
+            let want = if charged { -beta * RING_PENALTY } else { 0.0 };
+            assert!(env.individual_rewards().iter().all(|&x| x == want), "inner {inner}");
+            // ring_frac counts SPEC's ring whatever the training reward's edge.
+            assert_eq!(env.stats(super::Ending::TimeLimit, 0).ring_frac(), 0.0);
+        }
+    }
 
     #[test]
     fn fixed_layouts_replay_the_same_scenes_whatever_the_seed() {
@@ -790,14 +819,14 @@ mod tests {
     #[test]
     fn the_dense_ring_term_keeps_the_ring_and_points_back_to_it() {
         for d in [0.2, 0.3, 0.4] {
-            assert_eq!(ring_penalty(d, Flat), 0.0);
-            assert_eq!(ring_penalty(d, Dense), 0.0);
+            assert_eq!(ring_penalty(d, Flat, RING.0), 0.0);
+            assert_eq!(ring_penalty(d, Dense, RING.0), 0.0);
         }
-        assert_eq!(ring_penalty(0.1, Flat), RING_PENALTY);
-        assert!((ring_penalty(0.1, Dense) - 0.25).abs() < 1e-6);
-        assert!((ring_penalty(0.5, Dense) - 0.25).abs() < 1e-6);
-        assert!(ring_penalty(0.45, Dense) < ring_penalty(0.55, Dense));
-        assert_eq!(ring_penalty(0.0, Dense), RING_PENALTY);
-        assert_eq!(ring_penalty(1.5, Dense), RING_PENALTY);
+        assert_eq!(ring_penalty(0.1, Flat, RING.0), RING_PENALTY);
+        assert!((ring_penalty(0.1, Dense, RING.0) - 0.25).abs() < 1e-6);
+        assert!((ring_penalty(0.5, Dense, RING.0) - 0.25).abs() < 1e-6);
+        assert!(ring_penalty(0.45, Dense, RING.0) < ring_penalty(0.55, Dense, RING.0));
+        assert_eq!(ring_penalty(0.0, Dense, RING.0), RING_PENALTY);
+        assert_eq!(ring_penalty(1.5, Dense, RING.0), RING_PENALTY);
     }
 }

@@ -129,6 +129,12 @@ pub struct SimConfig {
     pub beta: Option<f32>,
     /// Shape of the ring term: "flat" (SPEC) or "dense".
     pub ring_shaping: RingShaping,
+    /// Inner edge of the training reward's ring term (SPEC: 0.2): the individual term charges
+    /// a guard nearer the VIP than this, or farther than 0.4. QLB's targets lie at 0.2, on
+    /// SPEC's edge, so it is charged about half of the time; a lower edge lets a guard stand
+    /// where the nearest bystanders can be covered. Evaluation's `ring_frac` keeps SPEC's
+    /// [0.2, 0.4].
+    pub ring_inner: f32,
     /// Weight w of the difference reward in the team term: guard i's team term becomes
     /// `-alpha ((1 - w) RT + w (RT - RT_-i))`, where RT_-i is the residual threat had guard i
     /// covered nobody; `RT_-i - RT` is the threat guard i alone removes. 0 (SPEC): the
@@ -184,6 +190,7 @@ impl Default for SimConfig {
             alpha: None,
             beta: None,
             ring_shaping: RingShaping::Flat,
+            ring_inner: 0.2,
             credit: 1.0,
             soft_cover: 0.02,
             layouts: 0,
@@ -233,6 +240,15 @@ impl SimConfig {
                 message: format!("must be >= 0, got {}", self.soft_cover),
             });
         }
+        if !(0.0..0.4).contains(&self.ring_inner) {
+            return Err(ConfigError::Invalid {
+                key: "ring_inner",
+                message: format!(
+                    "must be in [0, 0.4) (the ring's outer edge is 0.4), got {}",
+                    self.ring_inner
+                ),
+            });
+        }
         if !(0.0..=1.0).contains(&self.credit) {
             return Err(ConfigError::Invalid {
                 key: "credit",
@@ -279,6 +295,11 @@ mod tests {
         assert!(err.to_string().contains("max_steps"), "{err}");
         let err = SimConfig::from_toml_str("cover = \"square\"\n", "t").unwrap_err();
         assert!(err.to_string().contains("square") || err.to_string().contains("cover"), "{err}");
+        for bad in ["0.4", "-0.1", "nan"] {
+            let err = SimConfig::from_toml_str(&format!("ring_inner = {bad}\n"), "t").unwrap_err();
+            assert!(err.to_string().contains("ring_inner"), "{err}");
+        }
+        assert_eq!(SimConfig::from_toml_str("ring_inner = 0.1\n", "t").unwrap().ring_inner, 0.1);
     }
 }
 
@@ -1101,6 +1122,7 @@ mod committed_configs {
             credit: 0.0,
             soft_cover: 0.0,
             ring_shaping: RingShaping::Flat,
+            ring_inner: 0.2,
             layouts: 0,
             alpha: None,
             beta: None,
