@@ -554,10 +554,11 @@ fn the_critic_probe_reads_a_maupg_run_and_refuses_what_has_no_critic() {
         ]
     );
     for r in rows {
-        // Episodes of 60 steps (the run's sim): steps 0, 10, .., 50 of 2 episodes, 4 guards;
-        // the Monte Carlo check at steps 0, 20, 40.
-        assert_eq!(r["samples"].as_u64(), Some(2 * 6 * 4), "{r}");
-        assert_eq!(r["mc_samples"].as_u64(), Some(2 * 3 * 4), "{r}");
+        // Episodes of at most 60 steps (the run's sim): steps 0, 10, .., 50 of 2 episodes, 4
+        // guards; the Monte Carlo check at steps 0, 20, 40 (fewer where the VIP arrives).
+        let (n, mc) = (r["samples"].as_u64().unwrap(), r["mc_samples"].as_u64().unwrap());
+        assert!((8..=2 * 6 * 4).contains(&n) && (8..=2 * 3 * 4).contains(&mc), "{r}");
+        assert_eq!(n % 4 + mc % 4, 0, "every guard of a probed step: {r}");
         for k in ["prefer_qlb", "prefer_random", "towards_qlb", "prefer_and_towards"] {
             let v = r[k].as_f64().unwrap();
             assert!((0.0..=1.0).contains(&v), "{k} = {v}");
