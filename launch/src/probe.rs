@@ -353,8 +353,7 @@ fn probe_scenario(
                 }
             }
         }
-        let acting = acting.clone();
-        v.step(&acting);
+        v.step(acting);
         t += 1;
     }
     Ok((sums, pairs, taken))
