@@ -641,13 +641,15 @@ impl VecEnv {
 /// Write one `VecEnv` step as K transition rows into `buf` (`[K][rl.len()]`), as actors
 /// publish them and the serial trainer hands them to the learner: the observations the
 /// actions were chosen on, the actions, rewards, the next observation (the final one where an
-/// episode ended), the ending flags, and on-policy the log-probabilities.
+/// episode ended), the ending flags, on-policy the log-probabilities, and with
+/// [`RowLayout::teacher`] QLB's actions `teach` (`[K][G][act_dim]`, in the states acted on).
 pub fn write_rows(
     rl: &RowLayout,
     buf: &mut [f32],
     prev: &[f32],
     actions: &[f32],
     logp: &[f32],
+    teach: &[f32],
     out: &StepOut<'_>,
 ) {
     let (o, ar, a) = (rl.agents * rl.obs_dim, rl.agents * rl.act_dim, rl.agents);
@@ -658,6 +660,7 @@ pub fn write_rows(
             act: &actions[e * ar..(e + 1) * ar],
             rew: &out.rewards[e * a..(e + 1) * a],
             ind: if rl.individual { &out.individual[e * a..(e + 1) * a] } else { &[] },
+            teach: if rl.teacher { &teach[e * ar..(e + 1) * ar] } else { &[] },
             next_obs: &next[e * o..(e + 1) * o],
             terminal: out.endings[e] == Ending::GoalReached,
             logp: if rl.on_policy { &logp[e * a..(e + 1) * a] } else { &[] },
@@ -752,7 +755,7 @@ mod tests {
             for _ in 0..40 {
                 let prev = v.obs().to_vec();
                 let out = v.step(&actions);
-                super::write_rows(&rl, &mut buf, &prev, &actions, &[], &out);
+                super::write_rows(&rl, &mut buf, &prev, &actions, &[], &[], &out);
                 for (e, r) in buf.chunks_exact(rl.len()).enumerate() {
                     let r = rl.split(r);
                     assert_eq!(r.ind, &out.individual[e * N_GUARDS..(e + 1) * N_GUARDS]);
@@ -800,7 +803,7 @@ mod tests {
         for step in 0..3 {
             let prev = v.obs().to_vec();
             let out = v.step(&actions);
-            super::write_rows(&rl, &mut buf, &prev, &actions, &logp, &out);
+            super::write_rows(&rl, &mut buf, &prev, &actions, &logp, &[], &out);
             for e in 0..2 {
                 let r = rl.split(&buf[e * rl.len()..(e + 1) * rl.len()]);
                 let team = N_GUARDS * d;

@@ -44,6 +44,7 @@ impl NStep {
         assert!(n >= 1, "an n-step window holds at least one step");
         assert!(!rl.on_policy, "n-step rows are for off-policy learners");
         assert!(!rl.individual, "n-step rows carry no individual rewards");
+        assert!(!rl.teacher, "n-step rows carry no teacher actions");
         let (o, a) = (rl.agents * rl.obs_dim, rl.agents * rl.act_dim);
         Self {
             rl,
@@ -134,6 +135,7 @@ impl NStep {
                     act: &self.act[first * a..(first + 1) * a],
                     rew: &self.ret,
                     ind: &[],
+                    teach: &[],
                     next_obs: next,
                     terminal,
                     logp: &[],
@@ -162,7 +164,14 @@ mod tests {
 
     /// One agent, one-float observations and actions: rows are 5 floats.
     fn tiny() -> RowLayout {
-        RowLayout { agents: 1, obs_dim: 1, act_dim: 1, on_policy: false, individual: false }
+        RowLayout {
+            agents: 1,
+            obs_dim: 1,
+            act_dim: 1,
+            on_policy: false,
+            individual: false,
+            teacher: false,
+        }
     }
 
     /// A step of one env: observation acted on `t`, reward `r`, next observation `t + 1`.
@@ -241,7 +250,7 @@ mod tests {
         for _ in 0..9 {
             let prev = v.obs().to_vec();
             let out = v.step(&actions);
-            write_rows(&rl, &mut plain, &prev, &actions, &[], &out);
+            write_rows(&rl, &mut plain, &prev, &actions, &[], &[], &out);
             assert_eq!(ns.rows_for(&out), k);
             assert_eq!(ns.push(&prev, &actions, &out, &mut windows), k);
             assert_eq!(plain, windows);

@@ -268,6 +268,10 @@ struct Acting {
     scripted: Option<Box<dyn Controller>>,
     /// QLB for the demonstrating envs (`[learn] demo_fraction` > 0).
     demo: Option<QlbController>,
+    /// QLB as the teacher whose action every row carries (`[learn] bc_coef` > 0).
+    teacher: Option<QlbController>,
+    /// The teacher's actions in the states acted on, `[K][G][ACT_DIM]` (empty without one).
+    teach: Vec<f32>,
     rng: Pcg64,
     on_policy: bool,
     /// The observations acted on, `[K][G][obs_dim]`.
@@ -290,10 +294,14 @@ impl Acting {
             Behaviour::Random => Some(scripted_controller(ControllerKind::Random, &cfg.sim, seed)),
         };
         let demo = (cfg.learn.demo_fraction > 0.0).then(|| QlbController::new(&cfg.sim));
+        let teacher = spec.rows().teacher.then(|| QlbController::new(&cfg.sim));
+        let teach = vec![0.0; if teacher.is_some() { k * N_GUARDS * ACT_DIM } else { 0 }];
         Self {
             policy: Mlp::new(&layout, seed),
             scripted,
             demo,
+            teacher,
+            teach,
             rng: acting_rng(seed),
             on_policy: spec.algo.on_policy(),
             prev: vec![0.0; k * N_GUARDS * layout.obs_dim],
@@ -304,9 +312,13 @@ impl Acting {
     }
 
     /// Choose the actions for `venv`'s current observations (kept in `prev`); exploring
-    /// MADDPG scales its Gumbel noise by `noise`; QLB acts in the first `demos` envs.
+    /// MADDPG scales its Gumbel noise by `noise`; QLB acts in the first `demos` envs. With a
+    /// teacher, QLB's actions in these states go to `teach`.
     fn act(&mut self, venv: &VecEnv, noise: f64, tau: f32, demos: usize) {
         self.prev.copy_from_slice(venv.obs());
+        if let Some(t) = self.teacher.as_ref() {
+            t.act_first(venv, venv.envs().len(), &mut self.teach);
+        }
         match self.scripted.as_mut() {
             Some(c) => c.act(venv, &mut self.actions),
             None if self.on_policy => {
@@ -510,7 +522,9 @@ impl Actor {
                     Some(ns) => {
                         ns.push(&a.prev, &a.actions, &out, buf);
                     }
-                    None => write_rows(&rl, &mut buf[..], &a.prev, &a.actions, &a.logp, &out),
+                    None => {
+                        write_rows(&rl, &mut buf[..], &a.prev, &a.actions, &a.logp, &a.teach, &out)
+                    }
                 }
                 if self.fault == Fault::Nan {
                     buf[0] = f32::NAN;
@@ -657,6 +671,38 @@ mod tests {
         assert_eq!(g.check(&h(8, 9, 0), &ok, 5), Take::Reject, "another layout");
         assert_eq!(g.check(&h(7, 9, 0), &ok[..2], 5), Take::Reject, "short");
         assert_eq!(g.check(&h(7, 9, 0), &[0.0, f32::NAN, 0.0], 5), Take::Reject, "non-finite");
+    }
+
+    #[test]
+    fn with_a_teacher_the_rows_carry_qlbs_actions_beside_the_policys() {
+        let cfg = TrainConfig {
+            learn: LearnConfig { bc_coef: 1.0, ..LearnConfig::default() },
+            ..TrainConfig::default()
+        };
+        cfg.validate().unwrap();
+        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let rl = spec.rows();
+        let k = cfg.envs_per_actor;
+        let mut acting = Acting::new(&cfg, &spec, 3);
+        let mut venv = make_env(3, k, spec.algo.onehot(), &cfg.sim, 11);
+        let mut want = vec![0.0; acting.actions.len()];
+        QlbController::new(&cfg.sim).act(&venv, &mut want);
+        acting.act(&venv, 1.0, 1.0, 0);
+        assert_eq!(acting.teach, want, "QLB's actions in the states acted on");
+        assert_ne!(acting.actions, want, "while the policy acts");
+        let out = venv.step(&acting.actions);
+        let mut buf = vec![f32::NAN; k * rl.len()];
+        write_rows(&rl, &mut buf, &acting.prev, &acting.actions, &[], &acting.teach, &out);
+        let a = N_GUARDS * ACT_DIM;
+        for (e, r) in buf.chunks_exact(rl.len()).enumerate() {
+            let row = rl.split(r);
+            assert_eq!(row.teach, &want[e * a..(e + 1) * a]);
+            assert_eq!(row.act, &acting.actions[e * a..(e + 1) * a]);
+        }
+        // Without bc_coef there is no teacher and nothing extra in a row.
+        let plain_cfg = TrainConfig::default();
+        let plain = Acting::new(&plain_cfg, &TrainSpec::from_config(&plain_cfg).unwrap(), 3);
+        assert!(plain.teacher.is_none() && plain.teach.is_empty());
     }
 
     #[test]

@@ -29,6 +29,7 @@ fn main() {
                 act: &act,
                 rew: &[-0.1; 4],
                 ind: &[],
+                teach: &[],
                 next_obs: &obs,
                 terminal: false,
                 logp: &[-3.0; 4],

@@ -22,6 +22,7 @@ fn main() {
             act: &[0.1; 36],
             rew: &[0.0; 4],
             ind: &[],
+            teach: &[],
             next_obs: &[0.1; 164],
             terminal: false,
             scenario: 0,

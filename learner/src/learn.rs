@@ -53,6 +53,7 @@ impl Learner {
             );
             let replay =
                 if spec.learn.decomposed_critics { replay.with_individual() } else { replay };
+            let replay = if spec.rows().teacher { replay.with_teacher() } else { replay };
             Learner::OffPolicy { m: Box::new(m), replay: Box::new(replay), sampled: 0 }
         }
     }
@@ -138,6 +139,7 @@ impl Learner {
                         act: r.act,
                         rew: r.rew,
                         ind: r.ind,
+                        teach: r.teach,
                         next_obs: r.next_obs,
                         terminal: r.terminal,
                         scenario,
@@ -169,10 +171,12 @@ impl Learner {
 
     /// One step of work: an update on a sampled minibatch (MADDPG), or one minibatch step
     /// of a MAPPO round. Returns the update's statistics when an update (a whole round for
-    /// MAPPO) ended with it, `None` when the round goes on.
-    pub fn step(&mut self) -> Option<UpdateStats> {
+    /// MAPPO) ended with it, `None` when the round goes on. `env_steps`, the run's env steps
+    /// so far, is the clock of the behaviour-cloning weight's schedule (`[learn] bc_coef`).
+    pub fn step(&mut self, env_steps: u64) -> Option<UpdateStats> {
         match self {
             Learner::OffPolicy { m, replay, sampled } => {
+                m.bc_weight = m.cfg.bc_weight(env_steps);
                 let b = replay.sample(m.cfg.batch_size);
                 *sampled += m.cfg.batch_size as u64;
                 Some(m.update(&b))

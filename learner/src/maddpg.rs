@@ -112,6 +112,24 @@ impl DiagSum {
     }
 }
 
+/// The movement part's force per unit of the force limit, `[.., 2]`, of actions `[.., 9]`
+/// whose movement part is a distribution (or QLB's action).
+fn unit_force(act: &Tensor) -> Tensor {
+    let m = |i: i64| act.select(-1, i);
+    Tensor::stack(&[m(1) - m(2), m(3) - m(4)], -1)
+}
+
+/// Per agent, the mean over the batch of `|f(softmax(m)) - f(teacher)|^2` (forces in units of
+/// the force limit) of the actors' `logits` `[A, B, 9]` and the teacher's actions `[A, B,
+/// 9]`, differentiable (the behaviour-cloning term).
+pub fn bc_distance(logits: &Tensor, teach: &Tensor) -> Tensor {
+    let s = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
+    (unit_force(&s) - unit_force(teach))
+        .pow_tensor_scalar(2)
+        .sum_dim_intlist(&[-1][..], false, Kind::Float)
+        .mean_dim(&[1][..], false, Kind::Float)
+}
+
 /// Per agent, the mean over the batch of H(movement) + H(message) of `logits` `[A, B, 9]`,
 /// differentiable (the entropy bonus).
 fn part_entropy_sum(logits: &Tensor) -> Tensor {
@@ -189,6 +207,9 @@ pub struct Maddpg {
     pub skipped: u64,
     /// Number format of the matrix products (fp32, or bf16 for mixed precision).
     pub kind: Kind,
+    /// The behaviour-cloning weight of the next update (`cfg.bc_weight` at the run's env
+    /// steps, which [`crate::learn::Learner::step`] sets; `cfg.bc_coef` at first).
+    pub bc_weight: f64,
 }
 
 impl Maddpg {
@@ -215,6 +236,7 @@ impl Maddpg {
             Local { critic, target, opt }
         });
         let kind = crate::precision::kind(cfg.precision);
+        let bc_weight = cfg.bc_coef;
         Self {
             layout,
             cfg,
@@ -229,6 +251,7 @@ impl Maddpg {
             updates: 0,
             skipped: 0,
             kind,
+            bc_weight,
         }
     }
 
@@ -385,6 +408,12 @@ impl Maddpg {
         };
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
         let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg;
+        // Behaviour cloning towards QLB: the squared distance between the forces the policy's
+        // movement softmax (its evaluated action) and the teacher's action give, / 25.
+        let q_term = match batch.teach.as_ref().filter(|_| self.bc_weight > 0.0) {
+            Some(t) => q_term + bc_distance(&logits, &t.permute(&[1, 0, 2])) * self.bc_weight,
+            None => q_term,
+        };
         let actor_loss = if self.cfg.entropy_coef > 0.0 {
             q_term - part_entropy_sum(&logits) * self.cfg.entropy_coef
         } else {
@@ -636,6 +665,7 @@ mod tests {
             act: &act,
             rew: &[1.0, 2.0, 3.0, 4.0],
             ind: &[],
+            teach: &[],
             next_obs: &obs,
             terminal: done == 1.0,
             scenario: 0,
@@ -703,6 +733,7 @@ mod tests {
                 act: &[0.2; 36],
                 rew: &[-1.0; 4],
                 ind: ind.as_ref().map_or(&[][..], |v| &v[..]),
+                teach: &[],
                 next_obs: &obs,
                 terminal: true,
                 scenario: 0,
@@ -739,6 +770,7 @@ mod tests {
             act: &[0.1; 36],
             rew: &[1.0, 2.0, 3.0, 4.0],
             ind: &[0.25, 0.5, 0.75, 1.0],
+            teach: &[],
             next_obs: &obs,
             terminal: true,
             scenario: 0,
@@ -824,6 +856,7 @@ mod tests {
                 act: &[0.1; 36],
                 rew: &[-0.5; 4],
                 ind: &[],
+                teach: &[],
                 next_obs: &obs,
                 terminal: k % 7 == 0,
                 scenario: 0,
@@ -1053,6 +1086,69 @@ mod tests {
         }
     }
 
+    /// Guard g's evaluated force per unit of the force limit after 200 updates on a replay
+    /// whose teacher always pushes guard g along +x (g even) or -y (g odd), rewards 0, with
+    /// behaviour-cloning weight `bc`.
+    fn cloned_forces(bc: f64) -> Vec<[f32; 2]> {
+        use rand::{Rng, SeedableRng};
+        let (layout, cfg) = tiny();
+        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, bc_coef: bc, ..cfg }, 2);
+        let mut r = Replay::new(256, 4, 6, 9, 1).with_teacher();
+        let mut teach = [0.0f32; 36];
+        for g in 0..4 {
+            teach[g * 9 + if g % 2 == 0 { 1 } else { 4 }] = 1.0;
+        }
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        for _ in 0..256 {
+            let obs: Vec<f32> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let act: Vec<f32> = (0..36).map(|_| rng.random_range(0.0..0.25)).collect();
+            r.push(&Transition {
+                obs: &obs,
+                act: &act,
+                rew: &[0.0; 4],
+                ind: &[],
+                teach: &teach,
+                next_obs: &obs,
+                terminal: true,
+                scenario: 0,
+            });
+        }
+        for _ in 0..200 {
+            assert!(m.update(&r.sample(32)).applied);
+        }
+        let obs: Vec<f32> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut out = [0.0f32; 36];
+        m.act(&obs, None, &mut out);
+        out.chunks_exact(9).map(|a| [a[1] - a[2], a[3] - a[4]]).collect()
+    }
+
+    #[test]
+    fn behaviour_cloning_pulls_the_evaluated_force_to_the_teachers() {
+        let cloned = cloned_forces(5.0);
+        for (g, f) in cloned.iter().enumerate() {
+            let want = if g % 2 == 0 { [1.0, 0.0] } else { [0.0, -1.0] };
+            let err = (f[0] - want[0]).abs() + (f[1] - want[1]).abs();
+            assert!(err < 0.3, "guard {g}: force {f:?}, teacher {want:?}");
+        }
+        // Without the term nothing pulls it there (the rewards are all 0).
+        let free = cloned_forces(0.0);
+        assert!(free.iter().all(|f| f[0].abs() + f[1].abs() < 0.7), "{free:?}");
+    }
+
+    #[test]
+    fn the_cloning_distance_is_zero_at_the_teachers_force_and_grows_away_from_it() {
+        // Logits whose softmax puts 1/2 on +x and 1/2 on no-op: force (0.5, 0).
+        let big = 20.0f32;
+        let l =
+            Tensor::of_slice(&[big, big, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).reshape(&[1, 1, 9]);
+        let at = Tensor::of_slice(&[0.5f32, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let off = Tensor::of_slice(&[0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let d = |t: &Tensor| bc_distance(&l, &t.reshape(&[1, 1, 9])).double_value(&[0]);
+        assert!(d(&at) < 1e-6, "{}", d(&at));
+        // From (0.5, 0) to (0, 1): 0.25 + 1.
+        assert!((d(&off) - 1.25).abs() < 1e-5, "{}", d(&off));
+    }
+
     #[test]
     fn entropies_of_uniform_and_peaked_logits() {
         let zeros = Tensor::zeros(&[4, 8, 9], (Kind::Float, tch::Device::Cpu));
@@ -1108,6 +1204,7 @@ mod tests {
                     act: &act,
                     rew: &rew,
                     ind: &[],
+                    teach: &[],
                     next_obs: &obs,
                     terminal: true,
                     scenario: 0,

@@ -188,6 +188,7 @@ mod tests {
                 act: &act,
                 rew: &[0.0; 4],
                 ind: &[],
+                teach: &[],
                 next_obs: &obs,
                 terminal: false,
                 scenario: 0,

@@ -110,7 +110,7 @@ fn update(
     diag: &mut DiagSum,
 ) -> Result<()> {
     let t0 = Instant::now();
-    let u = m.step();
+    let u = m.step(st.env_steps);
     st.busy_s += t0.elapsed().as_secs_f64();
     let Some(u) = u else {
         return Ok(()); // a MAPPO round goes on

@@ -20,6 +20,9 @@ pub struct Transition<'a> {
     /// `[agents]`: the individual part of `rew`, in a replay [`Replay::with_individual`]
     /// (empty otherwise).
     pub ind: &'a [f32],
+    /// `[agents][act_dim]`: QLB's action in this state, in a replay [`Replay::with_teacher`]
+    /// (empty otherwise).
+    pub teach: &'a [f32],
     /// `[agents][obs_dim]`.
     pub next_obs: &'a [f32],
     /// The episode ended in a terminal state (not by the time limit).
@@ -38,6 +41,8 @@ pub struct Batch {
     pub rew: Tensor,
     /// `[B, A]`: the individual part of `rew`, from a replay that keeps it.
     pub ind: Option<Tensor>,
+    /// `[B, A, 9]`: QLB's actions in these states, from a replay that keeps them.
+    pub teach: Option<Tensor>,
     /// `[B, A, D]`.
     pub next_obs: Tensor,
     /// `[B]`: 1.0 where the next state is terminal.
@@ -58,6 +63,9 @@ pub struct Replay {
     /// Individual rewards `[len][agents]`, when kept (`individual`).
     ind: Vec<f32>,
     individual: bool,
+    /// QLB's actions `[len][agents][act_dim]`, when kept (`teacher`).
+    teach: Vec<f32>,
+    teacher: bool,
     next_obs: Vec<f32>,
     done: Vec<f32>,
     scenario: Vec<u8>,
@@ -71,6 +79,7 @@ struct Scratch {
     act: Vec<f32>,
     rew: Vec<f32>,
     ind: Vec<f32>,
+    teach: Vec<f32>,
     next_obs: Vec<f32>,
     done: Vec<f32>,
     idx: Vec<usize>,
@@ -92,6 +101,8 @@ impl Replay {
             rew: Vec::new(),
             ind: Vec::new(),
             individual: false,
+            teach: Vec::new(),
+            teacher: false,
             next_obs: Vec::new(),
             done: Vec::new(),
             scenario: Vec::new(),
@@ -104,6 +115,12 @@ impl Replay {
     /// every pushed transition then carries them, and every batch has them.
     pub fn with_individual(self) -> Self {
         Self { individual: true, ..self }
+    }
+
+    /// This buffer keeping QLB's action beside each transition's (behaviour cloning): every
+    /// pushed transition then carries it, and every batch has it.
+    pub fn with_teacher(self) -> Self {
+        Self { teacher: true, ..self }
     }
 
     /// Transitions held.
@@ -130,12 +147,15 @@ impl Replay {
         assert_eq!(t.rew.len(), r, "reward row of the wrong size");
         let ir = if self.individual { r } else { 0 };
         assert_eq!(t.ind.len(), ir, "individual reward row of the wrong size");
+        let ta = if self.teacher { a } else { 0 };
+        assert_eq!(t.teach.len(), ta, "teacher action row of the wrong size");
         let d = if t.terminal { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             self.obs.extend_from_slice(t.obs);
             self.act.extend_from_slice(t.act);
             self.rew.extend_from_slice(t.rew);
             self.ind.extend_from_slice(t.ind);
+            self.teach.extend_from_slice(t.teach);
             self.next_obs.extend_from_slice(t.next_obs);
             self.done.push(d);
             self.scenario.push(t.scenario);
@@ -146,6 +166,7 @@ impl Replay {
             self.act[i * a..(i + 1) * a].copy_from_slice(t.act);
             self.rew[i * r..(i + 1) * r].copy_from_slice(t.rew);
             self.ind[i * ir..(i + 1) * ir].copy_from_slice(t.ind);
+            self.teach[i * ta..(i + 1) * ta].copy_from_slice(t.teach);
             self.next_obs[i * o..(i + 1) * o].copy_from_slice(t.next_obs);
             self.done[i] = d;
             self.scenario[i] = t.scenario;
@@ -170,14 +191,18 @@ impl Replay {
         let (o, a, r) = (self.agents * self.obs_dim, self.agents * self.act_dim, self.agents);
         let s = &mut self.scratch;
         let ir = if self.individual { r } else { 0 };
-        for buf in [&mut s.obs, &mut s.act, &mut s.rew, &mut s.ind, &mut s.next_obs, &mut s.done] {
+        let ta = if self.teacher { a } else { 0 };
+        for buf in [&mut s.obs, &mut s.act, &mut s.rew, &mut s.ind, &mut s.teach] {
             buf.clear();
         }
+        s.next_obs.clear();
+        s.done.clear();
         for &i in &s.idx {
             s.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
             s.act.extend_from_slice(&self.act[i * a..(i + 1) * a]);
             s.rew.extend_from_slice(&self.rew[i * r..(i + 1) * r]);
             s.ind.extend_from_slice(&self.ind[i * ir..(i + 1) * ir]);
+            s.teach.extend_from_slice(&self.teach[i * ta..(i + 1) * ta]);
             s.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             s.done.push(self.done[i]);
         }
@@ -187,6 +212,9 @@ impl Replay {
             act: Tensor::of_slice(&s.act).reshape(&[b, ag, self.act_dim as i64]),
             rew: Tensor::of_slice(&s.rew).reshape(&[b, ag]),
             ind: self.individual.then(|| Tensor::of_slice(&s.ind).reshape(&[b, ag])),
+            teach: self
+                .teacher
+                .then(|| Tensor::of_slice(&s.teach).reshape(&[b, ag, self.act_dim as i64])),
             next_obs: Tensor::of_slice(&s.next_obs).reshape(&[b, ag, self.obs_dim as i64]),
             done: Tensor::of_slice(&s.done),
         }
@@ -206,6 +234,7 @@ mod tests {
                 act: &[v; 2 * 9],
                 rew: &[v; 2],
                 ind: &[],
+                teach: &[],
                 next_obs: &obs,
                 terminal: k % 2 == 0,
                 scenario: (k % 4) as u8,
@@ -224,6 +253,7 @@ mod tests {
                 act: &[v; 18],
                 rew: &[v; 2],
                 ind: &[-v, -2.0 * v],
+                teach: &[],
                 next_obs: &obs,
                 terminal: false,
                 scenario: 0,
@@ -241,6 +271,38 @@ mod tests {
         let mut plain = Replay::new(3, 2, 3, 9, 4);
         push_n(&mut plain, 2, 0.0);
         assert!(plain.sample(4).ind.is_none(), "a plain replay keeps none");
+    }
+
+    #[test]
+    fn teacher_actions_stay_with_their_transition() {
+        let mut r = Replay::new(3, 2, 3, 9, 4).with_teacher();
+        for k in 0..5 {
+            let v = k as f32;
+            let obs = [v; 6];
+            let teach: Vec<f32> = (0..18).map(|j| v + 0.01 * j as f32).collect();
+            r.push(&Transition {
+                obs: &obs,
+                act: &[v; 18],
+                rew: &[v; 2],
+                ind: &[],
+                teach: &teach,
+                next_obs: &obs,
+                terminal: false,
+                scenario: 0,
+            });
+        }
+        let b = r.sample(100);
+        let rew: Vec<f32> = Vec::from(&b.rew.select(1, 0));
+        let teach = b.teach.expect("a replay with a teacher samples its actions");
+        assert_eq!(teach.size(), vec![100, 2, 9]);
+        let last: Vec<f32> = Vec::from(&teach.select(1, 1).select(1, 8));
+        for (v, t) in rew.iter().zip(&last) {
+            assert!((2.0..=4.0).contains(v), "the oldest two were overwritten: {v}");
+            assert!((t - (v + 0.17)).abs() < 1e-6, "guard 1's last entry: {t} for {v}");
+        }
+        let mut plain = Replay::new(3, 2, 3, 9, 4);
+        push_n(&mut plain, 2, 0.0);
+        assert!(plain.sample(4).teach.is_none(), "a plain replay keeps none");
     }
 
     #[test]

@@ -30,6 +30,7 @@ fn a_bf16_update_agrees_with_the_fp32_one() {
             act: &act,
             rew: &[-0.3 * (i % 5) as f32; 4],
             ind: &[],
+            teach: &[],
             next_obs: &obs,
             terminal: i % 7 == 0,
             scenario: 0,

@@ -393,6 +393,15 @@ pub struct LearnConfig {
     /// The demonstrators' share falls linearly from `demo_fraction` to 0 over the run's first
     /// this many env steps (0: it holds for the whole run).
     pub demo_anneal_steps: u64,
+    /// Weight of a behaviour-cloning term towards QLB in the actor loss (the BC regulariser
+    /// of DDPG from demonstrations, Nair et al. 2018, and TD3+BC, Fujimoto & Gu 2021): actors
+    /// write QLB's action in every state beside the one taken, and each actor's loss adds
+    /// `coef * mean |f(mu_i(o_i)) - f_QLB|^2 / 25`, f the force a movement part gives
+    /// (0: none, the reference). MADDPG and MAUPG, with `n_step = 1`.
+    pub bc_coef: f64,
+    /// The BC weight falls linearly from `bc_coef` to 0 over the run's first this many env
+    /// steps (0: it holds for the whole run).
+    pub bc_anneal_steps: u64,
 }
 
 impl Default for LearnConfig {
@@ -430,7 +439,19 @@ impl LearnConfig {
             decomposed_critics: false,
             demo_fraction: 0.0,
             demo_anneal_steps: 0,
+            bc_coef: 0.0,
+            bc_anneal_steps: 0,
         }
+    }
+
+    /// The behaviour-cloning weight after `env_steps` env steps of the run (`bc_coef`,
+    /// annealed over `bc_anneal_steps`).
+    pub fn bc_weight(&self, env_steps: u64) -> f64 {
+        if self.bc_anneal_steps == 0 {
+            return self.bc_coef;
+        }
+        let f = (env_steps as f64 / self.bc_anneal_steps as f64).min(1.0);
+        self.bc_coef * (1.0 - f)
     }
 
     /// How many of K envs act by QLB (demonstrate) after `env_steps` env steps of the run.
@@ -497,6 +518,12 @@ impl LearnConfig {
             return Err(ConfigError::Invalid {
                 key: "learn.demo_fraction",
                 message: format!("must be in [0, 1], got {}", self.demo_fraction),
+            });
+        }
+        if !(self.bc_coef.is_finite() && self.bc_coef >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "learn.bc_coef",
+                message: format!("must be >= 0, got {}", self.bc_coef),
             });
         }
         if !(self.entropy_coef.is_finite() && self.entropy_coef >= 0.0) {
@@ -861,6 +888,16 @@ impl TrainConfig {
                 ),
             });
         }
+        if self.learn.bc_coef > 0.0 && (self.algo.on_policy() || self.learn.n_step != 1) {
+            return Err(ConfigError::Invalid {
+                key: "learn.bc_coef",
+                message: format!(
+                    "behaviour cloning towards QLB is for MADDPG and MAUPG with n_step = 1, got \
+                     algo {} and n_step {}",
+                    self.algo, self.learn.n_step
+                ),
+            });
+        }
         if self.algo.on_policy() && self.learn.demo_fraction > 0.0 {
             return Err(ConfigError::Invalid {
                 key: "learn.demo_fraction",
@@ -990,6 +1027,31 @@ mod train_tests {
     }
 
     #[test]
+    fn behaviour_cloning_is_annealed_validated_and_carried_in_the_rows() {
+        let l = LearnConfig { bc_coef: 2.0, bc_anneal_steps: 1000, ..LearnConfig::default() };
+        assert_eq!((l.bc_weight(0), l.bc_weight(500), l.bc_weight(5000)), (2.0, 1.0, 0.0));
+        let held = LearnConfig { bc_anneal_steps: 0, ..l.clone() };
+        assert_eq!(held.bc_weight(u64::MAX), 2.0, "held for the whole run");
+        assert_eq!(LearnConfig::default().bc_weight(0), 0.0, "none by default");
+        for bad in [-0.5, f64::NAN, f64::INFINITY] {
+            let err = LearnConfig { bc_coef: bad, ..l.clone() }.validate().unwrap_err();
+            assert!(err.to_string().contains("learn.bc_coef"), "{bad}: {err}");
+        }
+        let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
+        maupg.validate().unwrap();
+        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).unwrap().rows();
+        assert!(rows(&maupg).teacher, "its rows carry QLB's actions");
+        assert!(!rows(&TrainConfig::default()).teacher);
+        for bad in [
+            TrainConfig { algo: Algo::Mappo, learn: l.clone(), ..TrainConfig::default() },
+            TrainConfig { learn: LearnConfig { n_step: 3, ..l }, ..TrainConfig::default() },
+        ] {
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains("learn.bc_coef") && err.contains("n_step = 1"), "{err}");
+        }
+    }
+
+    #[test]
     fn decomposed_critics_are_for_one_step_off_policy_learners() {
         let l = LearnConfig { decomposed_critics: true, ..LearnConfig::default() };
         let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
@@ -1114,6 +1176,8 @@ mod committed_configs {
             decomposed_critics: false,
             demo_fraction: 0.0,
             demo_anneal_steps: 0,
+            bc_coef: 0.0,
+            bc_anneal_steps: 0,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);

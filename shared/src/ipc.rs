@@ -330,7 +330,15 @@ pub struct LearnerStatus {
 /// Floats in one off-policy transition row: obs, action, reward, next obs, terminal flag
 /// ([`crate::layout::RowLayout`] has the fields, and the on-policy row).
 pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
-    crate::layout::RowLayout { agents, obs_dim, act_dim, on_policy: false, individual: false }.len()
+    crate::layout::RowLayout {
+        agents,
+        obs_dim,
+        act_dim,
+        on_policy: false,
+        individual: false,
+        teacher: false,
+    }
+    .len()
 }
 
 /// Why an iceoryx2 node or service could not be had. iceoryx2's own error is kept as its

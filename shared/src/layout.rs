@@ -139,6 +139,9 @@ pub struct RowLayout {
     /// With each agent's individual reward (the ring term) beside its total reward, for
     /// decomposed critics (`[learn] decomposed_critics`); off-policy rows only.
     pub individual: bool,
+    /// With QLB's action in the row's state beside the action taken, for behaviour cloning
+    /// (`[learn] bc_coef`); off-policy rows only.
+    pub teacher: bool,
 }
 
 /// One row, split into its fields (views into the row).
@@ -153,6 +156,9 @@ pub struct Row<'a> {
     /// `[agents]`: the individual part of `rew` (`-beta pen_i`, the ring term; the rest is the
     /// team term), in rows with [`RowLayout::individual`] (empty otherwise).
     pub ind: &'a [f32],
+    /// `[agents][act_dim]`: QLB's action in this state, in rows with [`RowLayout::teacher`]
+    /// (empty otherwise).
+    pub teach: &'a [f32],
     /// `[agents][obs_dim]`: the next observation, or the final one where the episode ended.
     pub next_obs: &'a [f32],
     /// The VIP reached the goal.
@@ -172,6 +178,7 @@ impl RowLayout {
             act_dim: layout.act_dim,
             on_policy,
             individual: false,
+            teacher: false,
         }
     }
 
@@ -181,16 +188,23 @@ impl RowLayout {
         Self { individual, ..self }
     }
 
-    fn offsets(&self) -> [usize; 7] {
+    /// These rows with (or without) QLB's action beside the one taken.
+    pub fn with_teacher(self, teacher: bool) -> Self {
+        assert!(!(teacher && self.on_policy), "teacher actions are for off-policy rows");
+        Self { teacher, ..self }
+    }
+
+    fn offsets(&self) -> [usize; 8] {
         let (o, a) = (self.agents * self.obs_dim, self.agents * self.act_dim);
         let act = o;
         let rew = act + a;
         let ind = rew + self.agents;
-        let next = ind + if self.individual { self.agents } else { 0 };
+        let teach = ind + if self.individual { self.agents } else { 0 };
+        let next = teach + if self.teacher { a } else { 0 };
         let terminal = next + o;
         let logp = terminal + 1;
         let done = logp + if self.on_policy { self.agents } else { 0 };
-        [act, rew, ind, next, terminal, logp, done]
+        [act, rew, ind, teach, next, terminal, logp, done]
     }
 
     /// Floats per row.
@@ -207,12 +221,13 @@ impl RowLayout {
     /// The fields of row `r` (exactly [`RowLayout::len`] floats).
     pub fn split<'a>(&self, r: &'a [f32]) -> Row<'a> {
         assert_eq!(r.len(), self.len(), "a transition row of the wrong length");
-        let [act, rew, ind, next, terminal, logp, done] = self.offsets();
+        let [act, rew, ind, teach, next, terminal, logp, done] = self.offsets();
         Row {
             obs: &r[..act],
             act: &r[act..rew],
             rew: &r[rew..ind],
-            ind: &r[ind..next],
+            ind: &r[ind..teach],
+            teach: &r[teach..next],
             next_obs: &r[next..terminal],
             terminal: r[terminal] > 0.5,
             logp: &r[logp..done],
@@ -224,11 +239,12 @@ impl RowLayout {
     /// leave out `logp` and `done`.
     pub fn write(&self, out: &mut [f32], row: &Row<'_>) {
         assert_eq!(out.len(), self.len(), "a transition row of the wrong length");
-        let [act, rew, ind, next, terminal, logp, done] = self.offsets();
+        let [act, rew, ind, teach, next, terminal, logp, done] = self.offsets();
         out[..act].copy_from_slice(row.obs);
         out[act..rew].copy_from_slice(row.act);
         out[rew..ind].copy_from_slice(row.rew);
-        out[ind..next].copy_from_slice(row.ind);
+        out[ind..teach].copy_from_slice(row.ind);
+        out[teach..next].copy_from_slice(row.teach);
         out[next..terminal].copy_from_slice(row.next_obs);
         out[terminal] = f32::from(u8::from(row.terminal));
         if self.on_policy {
@@ -291,20 +307,31 @@ mod tests {
     #[test]
     fn rows_round_trip_through_write_and_split() {
         let l = base();
-        for (on_policy, individual) in [(false, false), (true, false), (false, true)] {
-            let rl = RowLayout::new(&l, on_policy).with_individual(individual);
-            let extra = if on_policy { 5 } else { 0 } + if individual { 4 } else { 0 };
+        for (on_policy, individual, teacher) in [
+            (false, false, false),
+            (true, false, false),
+            (false, true, false),
+            (false, false, true),
+            (false, true, true),
+        ] {
+            let rl =
+                RowLayout::new(&l, on_policy).with_individual(individual).with_teacher(teacher);
+            let extra = if on_policy { 5 } else { 0 }
+                + if individual { 4 } else { 0 }
+                + if teacher { 36 } else { 0 };
             assert_eq!(rl.len(), 4 * (2 * 41 + 9 + 1) + 1 + extra);
             let obs: Vec<f32> = (0..164).map(|i| i as f32).collect();
             let next: Vec<f32> = (0..164).map(|i| -(i as f32)).collect();
             let act = [0.5f32; 36];
             let (rew, logp) = ([1.0f32, 2.0, 3.0, 4.0], [-0.1f32, -0.2, -0.3, -0.4]);
             let ind = [-0.5f32, -0.6, -0.7, -0.8];
+            let teach: Vec<f32> = (0..36).map(|i| 0.01 * i as f32).collect();
             let row = Row {
                 obs: &obs,
                 act: &act,
                 rew: &rew,
                 ind: if individual { &ind } else { &[] },
+                teach: if teacher { &teach } else { &[] },
                 next_obs: &next,
                 terminal: false,
                 logp: if on_policy { &logp } else { &[] },
@@ -320,6 +347,7 @@ mod tests {
             assert_eq!(back.done, on_policy, "off-policy rows know only terminal endings");
             assert_eq!(back.logp, row.logp);
             assert_eq!(back.ind, row.ind);
+            assert_eq!(back.teach, row.teach);
         }
     }
 }

@@ -120,6 +120,7 @@ impl TrainSpec {
     pub fn rows(&self) -> RowLayout {
         RowLayout::new(&self.layout(), self.algo.on_policy())
             .with_individual(self.learn.decomposed_critics && !self.algo.on_policy())
+            .with_teacher(self.learn.bc_coef > 0.0 && !self.algo.on_policy())
     }
 }
 

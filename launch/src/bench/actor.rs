@@ -65,7 +65,7 @@ impl Loop {
             ..TransitionHeader::default()
         };
         let rl = bodyguard_shared::RowLayout::new(&self.layout, false);
-        write_rows(&rl, sample.payload_mut(), &self.prev, &self.actions, &[], &out);
+        write_rows(&rl, sample.payload_mut(), &self.prev, &self.actions, &[], &[], &out);
         sample.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let t3 = Instant::now();
         t[0] += t1 - t0;

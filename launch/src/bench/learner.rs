@@ -61,6 +61,7 @@ fn filled_replay(layout: NetLayout, n: usize) -> Replay {
             act: &[0.1; N_GUARDS * ACT_DIM],
             rew: &[-0.1; N_GUARDS],
             ind: &[],
+            teach: &[],
             next_obs: &obs,
             terminal: false,
             scenario: 0,

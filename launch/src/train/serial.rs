@@ -118,6 +118,10 @@ pub struct Trainer {
     pub diag: DiagSum,
     /// QLB for the demonstrating envs (`[learn] demo_fraction` > 0).
     demo: Option<QlbController>,
+    /// QLB as the teacher whose action every row carries (`[learn] bc_coef` > 0), and its
+    /// actions in the states acted on.
+    teacher: Option<QlbController>,
+    teach: Vec<f32>,
 }
 
 impl Trainer {
@@ -147,6 +151,8 @@ impl Trainer {
             (0..spec.scenarios.len()).map(|_| NStep::for_run(rl, &spec.learn, k)).collect();
         let capacity = NStep::step_capacity(nsteps.first().and_then(Option::as_ref), k);
         let demo = (spec.learn.demo_fraction > 0.0).then(|| QlbController::new(&spec.sim));
+        let teacher = rl.teacher.then(|| QlbController::new(&spec.sim));
+        let teach = vec![0.0; if rl.teacher { k * N_GUARDS * ACT_DIM } else { 0 }];
         Self {
             prev_obs: vec![0.0; k * N_GUARDS * layout.obs_dim],
             actions: vec![0.0; k * N_GUARDS * ACT_DIM],
@@ -161,6 +167,8 @@ impl Trainer {
             recent: [Recent::default(); N_SCENARIOS],
             diag: DiagSum::default(),
             demo,
+            teacher,
+            teach,
         }
     }
 
@@ -177,6 +185,9 @@ impl Trainer {
             if let Some(q) = self.demo.as_ref() {
                 q.act_first(v, demos, &mut self.actions);
             }
+            if let Some(t) = self.teacher.as_ref() {
+                t.act_first(v, v.envs().len(), &mut self.teach);
+            }
             let scenario = v.envs()[0].scenario_id();
             let out = v.step(&self.actions);
             let rows = match nstep {
@@ -187,7 +198,8 @@ impl Trainer {
                 }
                 None => {
                     let rows = &mut self.rows[..out.dones.len() * rl.len()];
-                    write_rows(&rl, rows, &self.prev_obs, &self.actions, &self.logp, &out);
+                    let (prev, teach) = (&self.prev_obs, &self.teach);
+                    write_rows(&rl, rows, prev, &self.actions, &self.logp, teach, &out);
                     rows
                 }
             };
@@ -204,7 +216,7 @@ impl Trainer {
         }
         let mut n = 0;
         while self.learner.due(self.env_steps) {
-            if let Some(u) = self.learner.step() {
+            if let Some(u) = self.learner.step(self.env_steps) {
                 self.diag.add(&u);
                 n += 1;
             }
