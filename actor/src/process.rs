@@ -700,7 +700,8 @@ mod tests {
             assert_eq!(row.act, &acting.actions[e * a..(e + 1) * a]);
         }
         // Without bc_coef there is no teacher and nothing extra in a row.
-        let plain_cfg = TrainConfig::default();
+        let learn = LearnConfig { bc_coef: 0.0, ..LearnConfig::default() };
+        let plain_cfg = TrainConfig { learn, ..TrainConfig::default() };
         let plain = Acting::new(&plain_cfg, &TrainSpec::from_config(&plain_cfg).unwrap(), 3);
         assert!(plain.teacher.is_none() && plain.teach.is_empty());
     }

@@ -244,8 +244,9 @@ fn episodes_end_at_the_goal_or_the_time_limit() {
 }
 
 /// SPEC section 4's reward: the shared team term and the flat ring term.
+/// SPEC's reward: the shared team term and the flat ring term on [0.2, 0.4].
 fn spec_reward() -> SimConfig {
-    SimConfig { credit: 0.0, soft_cover: 0.0, ..SimConfig::default() }
+    SimConfig { credit: 0.0, soft_cover: 0.0, ring_inner: 0.2, ..SimConfig::default() }
 }
 
 #[test]
@@ -292,7 +293,8 @@ fn difference_credit_pays_each_guard_the_threat_only_it_removes() {
                 others.remove(g);
                 let rt_without = threat(cfg.cover, cfg.threat_range, vip, bys, &others).residual;
                 let d = s.pos[s.guard(g)].distance(vip);
-                let pen = if (0.2..=0.4).contains(&d) { 0.0 } else { 0.5 };
+                // The default ring term, from `ring_inner` (0.15) to 0.4.
+                let pen = if (cfg.ring_inner..=0.4).contains(&d) { 0.0 } else { 0.5 };
                 let want = alpha * (rt_without - rt) - beta * pen;
                 assert!((rg - want).abs() < 1e-5, "scenario {id} guard {g}: {rg} vs {want}");
                 seen_credit |= rt_without > rt;

@@ -2,7 +2,8 @@
 //! serial MADDPG run on one scenario with a pass mark a working learner must reach, so an
 //! optimisation failure can be told from task difficulty:
 //!
-//! - (a) ring only: the team term off (`alpha = 0`); pass: ring_frac >= 0.9.
+//! - (a) ring only: the team term off (`alpha = 0`), no cloning towards QLB, SPEC's ring;
+//!   pass: ring_frac >= 0.9.
 //! - (b) the authors' protocol: a fixed set of layouts (`sim.layouts`), evaluated on those
 //!   layouts; pass: RT below random's with 95% CIs apart and cover at least 0.1 above
 //!   random's.
@@ -57,8 +58,12 @@ fn rungs(a: &LadderArgs) -> Result<Vec<Rung>> {
     base.budget = a.budget;
     base.seed = a.seed;
     base.eval_episodes = a.episodes;
+    // Ring only: the team term off, nothing but the ring term to learn (no cloning towards
+    // QLB, whose targets lie on the ring's edge) and SPEC's ring, the one ring_frac measures.
     let mut ring = base.clone();
     ring.sim.alpha = Some(0.0);
+    ring.learn.bc_coef = 0.0;
+    ring.sim.ring_inner = bodyguard_shared::config::SPEC_RING_INNER;
     let mut fixed = base.clone();
     fixed.sim.layouts = a.layouts;
     let all = [

@@ -100,9 +100,10 @@ def check_terminations_and_truncations_are_apart():
 
 
 def check_rewards_are_the_simulators():
-    # SPEC's reward (credit 0, hard cover): r_i = -alpha RT - beta pen_i, pen_i = 0.5
-    # outside 0.2 <= d(i, VIP) <= 0.4; Random Landmark's (alpha, beta) = (2, 2).
-    e = be.parallel_env("random-landmark", seed=5, config={"credit": 0.0, "soft_cover": 0.0})
+    # SPEC's reward (credit 0, hard cover, the ring from 0.2): r_i = -alpha RT - beta pen_i,
+    # pen_i = 0.5 outside 0.2 <= d(i, VIP) <= 0.4; Random Landmark's (alpha, beta) = (2, 2).
+    spec = {"credit": 0.0, "soft_cover": 0.0, "ring_inner": 0.2}
+    e = be.parallel_env("random-landmark", seed=5, config=spec)
     e.reset()
     rng = np.random.default_rng(1)
     checked = 0

@@ -190,7 +190,7 @@ impl Default for SimConfig {
             alpha: None,
             beta: None,
             ring_shaping: RingShaping::Flat,
-            ring_inner: 0.2,
+            ring_inner: DEFAULT_RING_INNER,
             credit: 1.0,
             soft_cover: 0.02,
             layouts: 0,
@@ -405,15 +405,27 @@ pub struct LearnConfig {
 }
 
 impl Default for LearnConfig {
-    /// SPEC's reference ([`LearnConfig::reference`]).
+    /// SPEC's reference ([`LearnConfig::reference`]) with behaviour cloning towards QLB,
+    /// `bc_coef = 10` (issue 12's session-16 screens and 10-minute runs, docs/experiments;
+    /// on-policy runs get 0, [`TrainConfig::apply_algo_defaults`]).
     fn default() -> Self {
-        Self::reference()
+        Self { bc_coef: DEFAULT_BC_COEF, ..Self::reference() }
     }
 }
 
+/// The default behaviour-cloning weight of MADDPG and MAUPG ([`LearnConfig::bc_coef`]).
+pub const DEFAULT_BC_COEF: f64 = 10.0;
+
+/// The default inner edge of the training reward's ring term ([`SimConfig::ring_inner`];
+/// SPEC's 0.2, which MAPPO and IPPO keep).
+pub const DEFAULT_RING_INNER: f32 = 0.15;
+
+/// SPEC's inner edge of the ring (section 4), where QLB's targets lie.
+pub const SPEC_RING_INNER: f32 = 0.2;
+
 impl LearnConfig {
-    /// SPEC section 6's reference hyper-parameters (openai/maddpg), which are the defaults;
-    /// code that means the reference (bench e2e) says so, whatever the defaults become.
+    /// SPEC section 6's reference hyper-parameters (openai/maddpg), the defaults but for
+    /// `bc_coef`; code that means the reference (bench e2e) says so.
     pub fn reference() -> Self {
         Self {
             lr: 1e-2,
@@ -738,6 +750,9 @@ pub struct TrainConfig {
     /// per-algorithm defaults ([`TrainConfig::apply_algo_defaults`]) it overrides.
     #[serde(skip)]
     pub sim_keys_set: Vec<String>,
+    /// The `[learn]` keys that file set (likewise).
+    #[serde(skip)]
+    pub learn_keys_set: Vec<String>,
 }
 
 impl Default for TrainConfig {
@@ -757,6 +772,7 @@ impl Default for TrainConfig {
             ppo: PpoConfig::default(),
             sim: SimConfig::default(),
             sim_keys_set: Vec::new(),
+            learn_keys_set: Vec::new(),
         }
     }
 }
@@ -837,16 +853,21 @@ impl TrainConfig {
         if let Some(toml::Value::Table(sim)) = table.get("sim") {
             cfg.sim_keys_set = sim.keys().cloned().collect();
         }
+        if let Some(toml::Value::Table(learn)) = table.get("learn") {
+            cfg.learn_keys_set = learn.keys().cloned().collect();
+        }
         Ok(cfg)
     }
 
-    /// The training reward's per-algorithm defaults, for the `[sim]` keys the config file did
-    /// not set: MAPPO and IPPO train on SPEC's shared team term (`credit = 0`, `soft_cover =
-    /// 0`, which their centralised value is made for) weighted `alpha = 20` in every scenario
+    /// The per-algorithm defaults, for the `[sim]` and `[learn]` keys the config file did not
+    /// set: MAPPO and IPPO train on SPEC's shared team term (`credit = 0`, `soft_cover = 0`,
+    /// which their centralised value is made for) weighted `alpha = 20` in every scenario
     /// (SPEC's 2-4 let the ring penalty win: the team settles in the ring and stops screening;
-    /// issue 13's screens in docs/experiments); MADDPG and MAUPG keep `SimConfig`'s defaults
-    /// (`credit = 1`, `soft_cover = 0.02`, the scenarios' own alpha, chosen for them by issue
-    /// 12's runs). Call it once the algorithm is final (after command-line flags).
+    /// issue 13's screens in docs/experiments), with SPEC's ring (`ring_inner = 0.2`) and no
+    /// behaviour cloning (`bc_coef = 0`: an on-policy update needs the policy's own actions);
+    /// MADDPG and MAUPG keep the defaults (`credit = 1`, `soft_cover = 0.02`, `ring_inner =
+    /// 0.15`, `bc_coef = 10`, the scenarios' own alpha, chosen for them by issue 12's runs).
+    /// Call it once the algorithm is final (after command-line flags).
     pub fn apply_algo_defaults(&mut self) {
         if !self.algo.on_policy() {
             return;
@@ -860,6 +881,12 @@ impl TrainConfig {
         }
         if unset("alpha") {
             self.sim.alpha = Some(MAPPO_ALPHA);
+        }
+        if unset("ring_inner") {
+            self.sim.ring_inner = SPEC_RING_INNER;
+        }
+        if !self.learn_keys_set.iter().any(|s| s == "bc_coef") {
+            self.learn.bc_coef = 0.0;
         }
     }
 
@@ -892,8 +919,9 @@ impl TrainConfig {
             return Err(ConfigError::Invalid {
                 key: "learn.bc_coef",
                 message: format!(
-                    "behaviour cloning towards QLB is for MADDPG and MAUPG with n_step = 1, got \
-                     algo {} and n_step {}",
+                    "behaviour cloning towards QLB (default {DEFAULT_BC_COEF} for MADDPG and \
+                     MAUPG) is for MADDPG and MAUPG with n_step = 1, got algo {} and n_step {}; \
+                     set learn.bc_coef = 0 to train without it",
                     self.algo, self.learn.n_step
                 ),
             });
@@ -1012,7 +1040,8 @@ mod train_tests {
 
     #[test]
     fn n_step_discounts_and_is_for_off_policy_learners_only() {
-        let l = LearnConfig { gamma: 0.9, n_step: 3, ..LearnConfig::default() };
+        // Without cloning, which wants one-step rows.
+        let l = LearnConfig { gamma: 0.9, n_step: 3, bc_coef: 0.0, ..LearnConfig::default() };
         assert!((l.bootstrap_discount() - 0.729).abs() < 1e-12);
         assert_eq!(LearnConfig::default().bootstrap_discount(), 0.95);
         for bad in [0, MAX_N_STEP + 1] {
@@ -1032,7 +1061,8 @@ mod train_tests {
         assert_eq!((l.bc_weight(0), l.bc_weight(500), l.bc_weight(5000)), (2.0, 1.0, 0.0));
         let held = LearnConfig { bc_anneal_steps: 0, ..l.clone() };
         assert_eq!(held.bc_weight(u64::MAX), 2.0, "held for the whole run");
-        assert_eq!(LearnConfig::default().bc_weight(0), 0.0, "none by default");
+        assert_eq!(LearnConfig::default().bc_weight(0), DEFAULT_BC_COEF, "MAUPG's default");
+        assert_eq!(LearnConfig::reference().bc_weight(0), 0.0, "none in SPEC's reference");
         for bad in [-0.5, f64::NAN, f64::INFINITY] {
             let err = LearnConfig { bc_coef: bad, ..l.clone() }.validate().unwrap_err();
             assert!(err.to_string().contains("learn.bc_coef"), "{bad}: {err}");
@@ -1041,7 +1071,9 @@ mod train_tests {
         maupg.validate().unwrap();
         let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).unwrap().rows();
         assert!(rows(&maupg).teacher, "its rows carry QLB's actions");
-        assert!(!rows(&TrainConfig::default()).teacher);
+        assert!(rows(&TrainConfig::default()).teacher, "cloning is MAUPG's default");
+        let none = LearnConfig { bc_coef: 0.0, ..LearnConfig::default() };
+        assert!(!rows(&TrainConfig { learn: none, ..TrainConfig::default() }).teacher);
         for bad in [
             TrainConfig { algo: Algo::Mappo, learn: l.clone(), ..TrainConfig::default() },
             TrainConfig { learn: LearnConfig { n_step: 3, ..l }, ..TrainConfig::default() },
@@ -1086,6 +1118,7 @@ mod train_tests {
         }
         let demo = LearnConfig { demo_fraction: 0.25, ..LearnConfig::default() };
         TrainConfig { learn: demo.clone(), ..TrainConfig::default() }.validate().unwrap();
+        let demo = LearnConfig { bc_coef: 0.0, ..demo };
         let mappo = TrainConfig { algo: Algo::Mappo, learn: demo, ..TrainConfig::default() };
         let err = mappo.validate().unwrap_err().to_string();
         assert!(err.contains("learn.demo_fraction") && err.contains("mappo"), "{err}");
@@ -1127,9 +1160,12 @@ mod committed_configs {
         let mut c = TrainConfig { algo: Algo::Mappo, ..TrainConfig::default() };
         c.apply_algo_defaults();
         assert_eq!((c.sim.credit, c.sim.soft_cover, c.sim.alpha), (0.0, 0.0, Some(MAPPO_ALPHA)));
+        assert_eq!((c.sim.ring_inner, c.learn.bc_coef), (SPEC_RING_INNER, 0.0));
+        c.validate().unwrap();
         let mut m = TrainConfig::default();
         m.apply_algo_defaults();
         assert_eq!((m.sim.credit, m.sim.soft_cover), (1.0, 0.02), "MAUPG keeps its defaults");
+        assert_eq!((m.sim.ring_inner, m.learn.bc_coef), (DEFAULT_RING_INNER, DEFAULT_BC_COEF));
         assert_eq!(m.sim.alpha, None);
         let dir = std::env::temp_dir().join(format!("bg-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -1139,6 +1175,12 @@ mod committed_configs {
         f.apply_algo_defaults();
         assert_eq!((f.sim.credit, f.sim.soft_cover), (0.5, 0.0), "the file's credit stays");
         assert_eq!(f.sim.alpha, Some(3.0));
+        // A MAPPO file that asks for cloning keeps it, and is refused by name.
+        std::fs::write(&p, "algo = \"mappo\"\n[learn]\nbc_coef = 1.0\n").unwrap();
+        let mut f = TrainConfig::load(&p).unwrap();
+        f.apply_algo_defaults();
+        assert_eq!(f.learn.bc_coef, 1.0);
+        assert!(f.validate().unwrap_err().to_string().contains("learn.bc_coef"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
