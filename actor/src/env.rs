@@ -19,8 +19,9 @@ use std::time::{Duration, Instant};
 
 /// Penalty of a bodyguard outside the ring 0.2 <= d(i, VIP) <= 0.4.
 pub const RING_PENALTY: f32 = 0.5;
-/// Inner and outer radius of the ring bodyguards are rewarded to stay in.
-pub const RING: (f32, f32) = (0.2, 0.4);
+/// Inner and outer radius of SPEC's ring, which bodyguards are rewarded to stay in (the
+/// training reward's inner edge is `[sim] ring_inner`; `ring_frac` measures this ring).
+pub const RING: (f32, f32) = (bodyguard_shared::config::SPEC_RING_INNER, 0.4);
 
 pub use bodyguard_shared::episode_seed;
 

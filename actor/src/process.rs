@@ -316,8 +316,8 @@ impl Acting {
     /// teacher, QLB's actions in these states go to `teach`.
     fn act(&mut self, venv: &VecEnv, noise: f64, tau: f32, demos: usize) {
         self.prev.copy_from_slice(venv.obs());
-        if let Some(t) = self.teacher.as_ref() {
-            t.act_first(venv, venv.envs().len(), &mut self.teach);
+        if let Some(t) = self.teacher.as_mut() {
+            t.act(venv, &mut self.teach);
         }
         match self.scripted.as_mut() {
             Some(c) => c.act(venv, &mut self.actions),

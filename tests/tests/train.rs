@@ -218,15 +218,16 @@ fn n_step_rows_train_through_the_pipeline_to_an_exact_budget() {
 }
 
 #[test]
-fn decomposed_critics_train_through_the_pipeline_and_resume() {
-    // DE-MADDPG's rows carry the individual reward beside the whole one: actors and learner
-    // must agree on the longer row (no batch rejected), distributed and serial, and a resume
-    // (distributed runs resume) must find the local critics in the checkpoint.
+fn decomposed_critics_and_cloning_train_through_the_pipeline_and_resume() {
+    // DE-MADDPG's rows carry the individual reward beside the whole one, and with `bc_coef`
+    // QLB's action beside the one taken: actors and learner must agree on the longer row (no
+    // batch rejected), distributed and serial, and a resume (distributed runs resume) must
+    // find the local critics in the checkpoint.
     let dir = temp_dir("e2e-decomposed");
     let cfg = tiny_config(&dir, "policy");
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
-        .replace("[learn]\n", "[learn]\ndecomposed_critics = true\n");
+        .replace("[learn]\n", "[learn]\ndecomposed_critics = true\nbc_coef = 1.0\n");
     std::fs::write(&cfg, text).unwrap();
     for serial in [false, true] {
         let run = dir.join(if serial { "serial" } else { "distributed" });
@@ -252,6 +253,7 @@ fn decomposed_critics_train_through_the_pipeline_and_resume() {
         let meta = train("3000", false);
         assert!(meta["updates"].as_u64().unwrap() > 0, "{meta}");
         assert_eq!(meta["learn"]["decomposed_critics"], true, "{meta}");
+        assert_eq!(meta["learn"]["bc_coef"], 1.0, "{meta}");
         if !serial {
             let s = summary(&run);
             assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
@@ -264,33 +266,6 @@ fn decomposed_critics_train_through_the_pipeline_and_resume() {
             assert_eq!(meta["env_steps"], 5000, "{meta}");
         }
     }
-}
-
-#[test]
-fn behaviour_cloning_rows_carry_qlbs_actions_through_the_pipeline() {
-    // With `bc_coef` the rows carry QLB's action beside the one taken (and, with decomposed
-    // critics, the individual reward too): actors and learner must agree on the longer row
-    // (no batch rejected), and the updates must run on it.
-    let dir = temp_dir("e2e-bc");
-    let cfg = tiny_config(&dir, "policy");
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("[learn]\n", "[learn]\nbc_coef = 1.0\ndecomposed_critics = true\n");
-    std::fs::write(&cfg, text).unwrap();
-    let run = dir.join("run");
-    let mut cmd = bin("bodyguard");
-    cmd.arg("train").arg("--config").arg(&cfg);
-    cmd.args(["--actors", "2", "--scenarios", "pie-in-the-face"]).arg("--run-dir").arg(&run);
-    run_ok(cmd.args(["--budget", "3000", "--quiet", "--no-eval"]));
-    let s = summary(&run);
-    assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
-    assert_eq!(s["learner"]["env_steps_by_scenario"]["pie-in-the-face"], 3000, "{s}");
-    let meta: Value = serde_json::from_str(
-        &std::fs::read_to_string(run.join("checkpoints/latest.json")).unwrap(),
-    )
-    .unwrap();
-    assert!(meta["updates"].as_u64().unwrap() > 0, "{meta}");
-    assert_eq!(meta["learn"]["bc_coef"], 1.0, "{meta}");
 }
 
 #[test]

@@ -4,7 +4,7 @@
 //! trained on, stepped in turn; every env step goes to the learner as the rows an actor
 //! would publish; updates run whenever they are due (the replay ratio, or a full rollout).
 
-use bodyguard_actor::control::QlbController;
+use bodyguard_actor::control::{Controller, QlbController};
 use bodyguard_actor::env::write_rows;
 use bodyguard_actor::nstep::NStep;
 use bodyguard_actor::scenario::N_SCENARIOS;
@@ -185,8 +185,8 @@ impl Trainer {
             if let Some(q) = self.demo.as_ref() {
                 q.act_first(v, demos, &mut self.actions);
             }
-            if let Some(t) = self.teacher.as_ref() {
-                t.act_first(v, v.envs().len(), &mut self.teach);
+            if let Some(t) = self.teacher.as_mut() {
+                t.act(v, &mut self.teach);
             }
             let scenario = v.envs()[0].scenario_id();
             let out = v.step(&self.actions);
