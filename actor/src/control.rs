@@ -100,12 +100,13 @@ impl Controller for RandomController {
 pub struct QlbController {
     gain: f32,
     range: f32,
+    limit: qlb::QlbForce,
 }
 
 impl QlbController {
     /// With the gain and threat range of `cfg`.
     pub fn new(cfg: &SimConfig) -> Self {
-        Self { gain: cfg.qlb_gain, range: cfg.threat_range }
+        Self { gain: cfg.qlb_gain, range: cfg.threat_range, limit: cfg.qlb_force }
     }
 }
 
@@ -121,7 +122,7 @@ impl QlbController {
             let heading = s.vip_goal - vip;
             for i in 0..g {
                 let t = qlb::target(i, s.guard_pos(), vip, heading, &q);
-                let f = qlb::force(s.guard_pos()[i], t, self.gain, GUARD_MAX_FORCE);
+                let f = qlb::force(s.guard_pos()[i], t, self.gain, GUARD_MAX_FORCE, self.limit);
                 let o = (k * g + i) * ACT_DIM;
                 action_from_force(f, &mut actions[o..o + ACT_DIM]);
             }

@@ -305,20 +305,47 @@ impl Mlp {
     }
 }
 
+/// How a trained policy turns its logits into actions in evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Acting {
+    /// The softmax of the logits, no noise (the expected action).
+    Mean,
+    /// The draw the policy acted with in training, from a generator seeded at load (so an
+    /// evaluation is reproducible): MAPPO's movement and message drawn from their softmax;
+    /// MADDPG's Gumbel-softmax sample (SPEC section 6: "Gumbel-softmax at temperature 1 for
+    /// acting"; the reference MADDPG acts so at evaluation too) at the run's temperature and
+    /// with its exploration noise at the end of training.
+    Sample,
+}
+
+impl Acting {
+    /// `mean` or `sample`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "mean" => Ok(Self::Mean),
+            "sample" => Ok(Self::Sample),
+            _ => Err(format!("unknown acting `{s}`; valid: mean, sample")),
+        }
+    }
+}
+
 /// A trained policy as a [`Controller`]: a checkpoint's actor weights (read from its
-/// safetensors file, no libtorch) run by [`Mlp`]. MADDPG's policy is deterministic (the
-/// softmax of the logits, no Gumbel noise). MAPPO's is the stochastic policy it was trained
-/// as: movement and message drawn from their softmax by a generator seeded at load, so an
-/// evaluation is reproducible (its mode, the most likely action every step, is a different
-/// and worse policy: see docs/experiments).
+/// safetensors file, no libtorch) run by [`Mlp`]. By default every policy acts as it was
+/// trained to act, with its draws ([`Acting::Sample`]); [`PolicyController::with_acting`]
+/// picks the noise-free softmax instead. MAPPO's mode (the most likely action every step) is a
+/// different and worse policy, and MADDPG's softmax a worse one than its Gumbel draw: see
+/// docs/experiments.
 pub struct PolicyController {
     actor: Mlp,
     layout: NetLayout,
     /// The checkpoint's metadata.
     pub meta: CheckpointMeta,
-    /// On-policy checkpoints: the generator of the draws, and scratch logits and
-    /// log-probabilities.
-    sampled: Option<(Pcg64, Vec<f32>, Vec<f32>)>,
+    acting: Acting,
+    on_policy: bool,
+    /// The generator of the draws, and scratch logits and log-probabilities.
+    rng: Pcg64,
+    logits: Vec<f32>,
+    logp: Vec<f32>,
 }
 
 impl PolicyController {
@@ -329,8 +356,20 @@ impl PolicyController {
         let mut actor = Mlp::new(&layout, 0);
         actor.load_flat(&weights);
         let on_policy = Algo::parse(&meta.algo).is_ok_and(|a| a.on_policy());
-        let sampled = on_policy.then(|| (acting_rng(meta.seed), Vec::new(), Vec::new()));
-        Ok(Self { actor, layout, meta, sampled })
+        let rng = acting_rng(meta.seed);
+        let (logits, logp) = (Vec::new(), Vec::new());
+        Ok(Self { actor, layout, meta, acting: Acting::Sample, on_policy, rng, logits, logp })
+    }
+
+    /// Act with `acting` instead of the training draw.
+    pub fn with_acting(mut self, acting: Acting) -> Self {
+        self.acting = acting;
+        self
+    }
+
+    /// How this policy acts.
+    pub fn acting(&self) -> Acting {
+        self.acting
     }
 
     /// Does the policy want the scenario one-hot in its observations?
@@ -346,14 +385,23 @@ impl Controller for PolicyController {
             self.layout.obs_dim,
             "observation width differs from the policy's"
         );
-        match &mut self.sampled {
-            Some((rng, logits, logp)) => {
-                logits.resize(actions.len(), 0.0);
-                logp.resize(actions.len() / self.layout.act_dim, 0.0);
-                self.actor.logits(envs.obs(), logits);
-                sample_from_logits(logits, true, rng, actions, logp);
+        match (self.acting, self.on_policy) {
+            (Acting::Sample, true) => {
+                self.logits.resize(actions.len(), 0.0);
+                self.logp.resize(actions.len() / self.layout.act_dim, 0.0);
+                self.actor.logits(envs.obs(), &mut self.logits);
+                sample_from_logits(&self.logits, true, &mut self.rng, actions, &mut self.logp);
             }
-            None => {
+            (Acting::Sample, false) => {
+                // As the actors acted at the end of training: the run's temperature, and its
+                // exploration noise at the env steps trained (1 without a schedule).
+                let learn = &self.meta.learn;
+                let tau = learn.gumbel_temperature as f32;
+                let noise = learn.explore_noise(self.meta.env_steps) as f32;
+                self.actor.logits(envs.obs(), actions);
+                gumbel_softmax_scaled(actions, tau, noise, &mut self.rng);
+            }
+            (Acting::Mean, _) => {
                 self.actor.logits(envs.obs(), actions);
                 softmax_parts(actions);
             }

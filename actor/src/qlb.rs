@@ -7,6 +7,7 @@
 
 use crate::geom::{angle_0_2pi, unit, V2};
 use crate::threat::{p_attack, GUARD_RADIUS};
+pub use bodyguard_shared::QlbForce;
 use std::f32::consts::{FRAC_PI_2, FRAC_PI_4};
 
 /// Bystanders one bodyguard can handle.
@@ -104,9 +105,21 @@ pub fn target(me: usize, guards: &[V2], vip: V2, heading: V2, q: &Quadrants) -> 
     t.clamp(V2::splat(-lim), V2::splat(lim))
 }
 
-/// The force that moves a bodyguard at `p` towards `target`: clamp(gain (target - p), 5).
-pub fn force(p: V2, target: V2, gain: f32, max_force: f32) -> V2 {
-    (gain * (target - p)).clamp(V2::splat(-max_force), V2::splat(max_force))
+/// The force that moves a bodyguard at `p` towards `target`: clamp(gain (target - p), 5),
+/// within `limit`'s bound (see [`QlbForce`]).
+pub fn force(p: V2, target: V2, gain: f32, max_force: f32, limit: QlbForce) -> V2 {
+    let f = (gain * (target - p)).clamp(V2::splat(-max_force), V2::splat(max_force));
+    match limit {
+        QlbForce::Axes => f,
+        QlbForce::Actions => {
+            let l1 = f.x.abs() + f.y.abs();
+            if l1 > max_force {
+                f * (max_force / l1)
+            } else {
+                f
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -195,6 +208,19 @@ mod tests {
 
     #[test]
     fn force_is_clamped_per_axis() {
-        assert_eq!(force(v(0.0, 0.0), v(10.0, -0.1), 4.0, 5.0), v(5.0, -0.4));
+        assert_eq!(force(v(0.0, 0.0), v(10.0, -0.1), 4.0, 5.0, QlbForce::Axes), v(5.0, -0.4));
+        assert_eq!(force(v(0.0, 0.0), v(10.0, 10.0), 4.0, 5.0, QlbForce::Axes), v(5.0, 5.0));
+    }
+
+    #[test]
+    fn the_actions_limit_keeps_what_an_action_can_ask_for_and_scales_the_rest() {
+        // Within |f_x| + |f_y| <= 5: unchanged.
+        assert_eq!(force(v(0.0, 0.0), v(0.3, -0.2), 8.0, 5.0, QlbForce::Actions), v(2.4, -1.6));
+        // The diagonal corner of the axes' square, (5, 5), scaled along itself to (2.5, 2.5).
+        let f = force(v(0.0, 0.0), v(10.0, 10.0), 4.0, 5.0, QlbForce::Actions);
+        assert!((f - v(2.5, 2.5)).length() < 1e-6, "{f:?}");
+        // Clamped per axis first, then scaled: (5, -0.4) has L1 5.4.
+        let f = force(v(0.0, 0.0), v(10.0, -0.1), 4.0, 5.0, QlbForce::Actions);
+        assert!((f.x.abs() + f.y.abs() - 5.0).abs() < 1e-5 && (f.y / f.x + 0.08).abs() < 1e-6);
     }
 }

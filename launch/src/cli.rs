@@ -5,7 +5,7 @@ use crate::train::launcher;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
-use bodyguard_actor::policy::PolicyController;
+use bodyguard_actor::policy::{Acting, PolicyController};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
 use bodyguard_shared::{Algo, Budget, SimConfig};
@@ -93,6 +93,11 @@ struct EvalArgs {
     /// Evaluation seed: episode e of every controller is the same scene.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// How `policy` acts: `sample` (the draw it acted with in training: MADDPG's
+    /// Gumbel-softmax at temperature 1, MAPPO's categorical draw) or `mean` (the softmax of
+    /// its logits, no noise).
+    #[arg(long, default_value = "sample", value_parser = Acting::parse)]
+    acting: Acting,
     /// Print the rows as a JSON array.
     #[arg(long)]
     json: bool,
@@ -108,10 +113,13 @@ struct RenderArgs {
     /// none | random | qlb | policy (`policy` needs --checkpoint)
     #[arg(long, default_value = "qlb")]
     controller: String,
-    /// Run directory whose latest checkpoint `--controller policy` shows (deterministic:
-    /// the softmax of its logits, as evaluation runs it).
+    /// Run directory whose latest checkpoint `--controller policy` shows.
     #[arg(long, value_name = "RUN_DIR")]
     checkpoint: Option<PathBuf>,
+    /// How `policy` acts: `sample` (as in training, and as `eval` runs it by default) or
+    /// `mean` (the softmax of its logits).
+    #[arg(long, default_value = "sample", value_parser = Acting::parse)]
+    acting: Acting,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -525,7 +533,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut policy = if names.contains(&"policy") {
         let dir =
             a.checkpoint.as_ref().context("--controller policy needs --checkpoint RUN_DIR")?;
-        Some(PolicyController::load(dir)?)
+        Some(PolicyController::load(dir)?.with_acting(a.acting))
     } else {
         None
     };
@@ -541,7 +549,10 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut rows: Vec<EvalRow> = Vec::new();
     for &id in &scenarios {
         if let Some(p) = policy.as_mut() {
-            let label = format!("policy ({})", p.meta.algo);
+            let label = match p.acting() {
+                Acting::Sample => format!("policy ({})", p.meta.algo),
+                Acting::Mean => format!("policy ({}, mean)", p.meta.algo),
+            };
             rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
         }
         for &kind in &kinds {
@@ -628,7 +639,7 @@ fn render(a: RenderArgs) -> Result<()> {
     let s = if a.controller == "policy" {
         let dir =
             a.checkpoint.as_ref().context("--controller policy needs --checkpoint RUN_DIR")?;
-        let mut p = PolicyController::load(dir)?;
+        let mut p = PolicyController::load(dir)?.with_acting(a.acting);
         // The policy is shown in the simulator it was trained in, unless --config says
         // otherwise (as `eval` does).
         let sim = if a.sim.config.is_some() { a.sim.load()? } else { p.meta.sim.clone() };

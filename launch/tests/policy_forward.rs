@@ -4,7 +4,7 @@
 //! in the composition root because it is the one crate that sees both.
 
 use bodyguard_actor::control::Controller;
-use bodyguard_actor::policy::{acting_rng, Mlp, PolicyController};
+use bodyguard_actor::policy::{acting_rng, gumbel_softmax, Acting, Mlp, PolicyController};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::checkpoint::{self, meta_for};
 use bodyguard_learner::maddpg::{with_index, Maddpg};
@@ -71,22 +71,38 @@ fn venv(scenario: usize, onehot: bool) -> VecEnv {
 
 #[test]
 fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_acts() {
-    let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+    let spec = TrainSpec::from_config(&TrainConfig { seed: 3, ..TrainConfig::default() }).unwrap();
     let m = Maddpg::new(spec.layout(), spec.learn.clone(), 3);
     let run = temp_run("maupg");
     checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
-    let mut policy = PolicyController::load(&run).unwrap();
-    assert_eq!(policy.meta.layout(), spec.layout());
-    assert!(policy.onehot());
+    let mut mean = PolicyController::load(&run).unwrap().with_acting(Acting::Mean);
+    let mut sample = PolicyController::load(&run).unwrap();
+    assert_eq!(sample.acting(), Acting::Sample, "a policy acts as in training by default");
+    assert_eq!(mean.meta.layout(), spec.layout());
+    assert!(mean.onehot());
+    // The draws come from a generator seeded with the checkpoint's seed.
+    let mut rng = acting_rng(3);
     for scenario in 0..4 {
         let mut v = venv(scenario, true);
         for _ in 0..5 {
             let mut ours = vec![0.0f32; 3 * 4 * 9];
             let mut theirs = ours.clone();
-            policy.act(&v, &mut ours);
+            mean.act(&v, &mut ours);
             m.act(v.obs(), None, &mut theirs);
             let err = max_diff(&ours, &theirs);
             assert!(err < 1e-5, "scenario {scenario}: {err}");
+            // The Gumbel-softmax draw at temperature 1 over the same logits (softmax is blind
+            // to a constant per part, so the log of the learner's softmax stands for them).
+            let mut drawn = vec![0.0f32; ours.len()];
+            sample.act(&v, &mut drawn);
+            let mut expected: Vec<f32> = theirs.iter().map(|p| p.ln()).collect();
+            gumbel_softmax(&mut expected, 1.0, &mut rng);
+            let err = max_diff(&drawn, &expected);
+            assert!(err < 1e-4, "scenario {scenario}: the draw differs by {err}");
+            assert!(max_diff(&drawn, &ours) > 1e-2, "a draw equal to the softmax has no noise");
+            for part in drawn.chunks(9).flat_map(|a| [&a[..5], &a[5..]]) {
+                assert!((part.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{part:?}");
+            }
             v.step(&ours);
         }
     }

@@ -513,7 +513,13 @@ impl One {
         let heading = s.vip_goal - vip;
         for i in 0..s.n_guards {
             let t = qlb::target(i, s.guard_pos(), vip, heading, &q);
-            let f = qlb::force(s.guard_pos()[i], t, self.sim.qlb_gain, GUARD_MAX_FORCE);
+            let f = qlb::force(
+                s.guard_pos()[i],
+                t,
+                self.sim.qlb_gain,
+                GUARD_MAX_FORCE,
+                self.sim.qlb_force,
+            );
             action_from_force(f, &mut out[i * ACT_DIM..(i + 1) * ACT_DIM]);
         }
     }

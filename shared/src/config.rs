@@ -49,6 +49,21 @@ pub enum CoverModel {
     Ellipse,
 }
 
+/// The force limit QLB's controller obeys (SPEC section 5, step 6: "clamp(gain (target - p),
+/// 5), the same force limit as learned agents").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum QlbForce {
+    /// Each axis clamped to +-5 on its own: diagonally up to 5 sqrt(2), twice what an action
+    /// can ask for there.
+    #[default]
+    Axes,
+    /// The forces an action can ask for: `5 (m[+x] - m[-x], m[+y] - m[-y])` with `m` a
+    /// probability vector, i.e. |f_x| + |f_y| <= 5; a force beyond is scaled down along its
+    /// own direction.
+    Actions,
+}
+
 /// The individual ring term of the reward (SPEC section 4) as training sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -117,6 +132,9 @@ pub struct SimConfig {
     pub give_up_steps: u32,
     /// Proportional gain of the QLB controller: force = clamp(gain * (target - p), 5).
     pub qlb_gain: f32,
+    /// QLB's force limit: "axes" (each axis within +-5) or "actions" (what a learned
+    /// bodyguard's action can ask for, |f_x| + |f_y| <= 5).
+    pub qlb_force: QlbForce,
     /// Street scenario parameters.
     pub street: StreetConfig,
     /// Pie-in-the-Face scenario parameters.
@@ -185,6 +203,7 @@ impl Default for SimConfig {
             freeze_radius: 0.3,
             give_up_steps: 50,
             qlb_gain: 8.0,
+            qlb_force: QlbForce::Axes,
             street: StreetConfig::default(),
             pie: PieConfig::default(),
             alpha: None,
@@ -277,6 +296,9 @@ mod tests {
         assert_eq!(cfg.street.vicsek_eta, 0.1);
         assert_eq!(cfg.street.vicsek_radius, 0.3);
         assert_eq!(cfg.cover, CoverModel::Disc);
+        assert_eq!(cfg.qlb_force, QlbForce::Axes, "SPEC's per-axis clamp by default");
+        let cfg = SimConfig::from_toml_str("qlb_force = \"actions\"\n", "t").unwrap();
+        assert_eq!(cfg.qlb_force, QlbForce::Actions);
     }
 
     #[test]
@@ -295,6 +317,9 @@ mod tests {
         assert!(err.to_string().contains("max_steps"), "{err}");
         let err = SimConfig::from_toml_str("cover = \"square\"\n", "t").unwrap_err();
         assert!(err.to_string().contains("square") || err.to_string().contains("cover"), "{err}");
+        let err = SimConfig::from_toml_str("qlb_force = \"l2\"\n", "t").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("l2") && msg.contains("actions"), "names the valid values: {msg}");
         for bad in ["0.4", "-0.1", "nan"] {
             let err = SimConfig::from_toml_str(&format!("ring_inner = {bad}\n"), "t").unwrap_err();
             assert!(err.to_string().contains("ring_inner"), "{err}");

@@ -102,6 +102,17 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     assert_eq!(rows[0]["controller"], "policy (maupg)");
     assert_eq!(rows[1]["controller"], "qlb");
     assert_eq!(rows[0]["mean_len"], 60.0, "the run's own sim config is used");
+    // By default the policy acts with the draws it trained with; `--acting mean` takes the
+    // softmax of its logits, and says so.
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--controller", "policy", "--acting", "mean", "--checkpoint"])
+            .arg(&run)
+            .args(["--scenario", "street", "--episodes", "2", "--json"]),
+    );
+    let mean: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(mean[0]["controller"], "policy (maupg, mean)");
+    assert_eq!(mean[0]["episodes"], 2);
 
     // The trained team can be watched: render takes the checkpoint (a MAUPG policy, so the
     // observations get the one-hot), in the run's own simulator (60-step episodes).
@@ -451,6 +462,7 @@ fn bad_training_input_is_refused_with_a_clear_error() {
     std::fs::write(&cfg, "[learn]\nlearning_rate = 0.1\n").unwrap();
     fail(&["train", "--config", cfg.to_str().unwrap(), "--run-dir", &run], "learning_rate");
     fail(&["eval", "--controller", "policy"], "--checkpoint");
+    fail(&["eval", "--acting", "greedy"], "unknown acting `greedy`; valid: mean, sample");
     let missing = dir.join("nothing").display().to_string();
     fail(&["eval", "--controller", "policy", "--checkpoint", &missing], "no checkpoint");
     // A corrupt checkpoint is named as such.
