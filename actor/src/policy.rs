@@ -333,8 +333,8 @@ impl Acting {
 /// safetensors file, no libtorch) run by [`Mlp`]. By default every policy acts as it was
 /// trained to act, with its draws ([`Acting::Sample`]); [`PolicyController::with_acting`]
 /// picks the noise-free softmax instead. MAPPO's mode (the most likely action every step) is a
-/// different and worse policy, and MADDPG's softmax a worse one than its Gumbel draw: see
-/// docs/experiments.
+/// different and worse policy; MADDPG's softmax is a different policy from its Gumbel draw too
+/// (worse on Random Landmark and Street, better on Shopping Mall: see docs/experiments).
 pub struct PolicyController {
     actor: Mlp,
     layout: NetLayout,

@@ -94,8 +94,8 @@ struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// How `policy` acts: `sample` (the draw it acted with in training: MADDPG's
-    /// Gumbel-softmax at temperature 1, MAPPO's categorical draw) or `mean` (the softmax of
-    /// its logits, no noise).
+    /// Gumbel-softmax at the run's temperature, MAPPO's categorical draw; seeded) or `mean`
+    /// (the softmax of its logits, no noise).
     #[arg(long, default_value = "sample", value_parser = Acting::parse)]
     acting: Acting,
     /// Print the rows as a JSON array.
