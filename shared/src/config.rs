@@ -398,8 +398,8 @@ pub struct LearnConfig {
     /// logits, g Gumbel noise, tau `gumbel_temperature`), the noise scale s going linearly
     /// from 1 to `explore_noise_end` over the run's first `explore_anneal_steps` env steps,
     /// then staying there (0: no schedule, s = 1, the reference). At s = 0 the behaviour is
-    /// the evaluated policy (the softmax of the logits). The learner's target actions and
-    /// actor loss keep s = 1.
+    /// the softmax of the logits (`eval --acting mean`); evaluation's default draw uses the
+    /// schedule's final s. The learner's target actions and actor loss keep s = 1.
     pub explore_anneal_steps: u64,
     /// Where the exploration schedule's noise scale ends (see `explore_anneal_steps`).
     pub explore_noise_end: f64,
