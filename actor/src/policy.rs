@@ -307,7 +307,7 @@ impl Mlp {
 
 /// How a trained policy turns its logits into actions in evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Acting {
+pub enum ActingMode {
     /// The softmax of the logits, no noise (the expected action).
     Mean,
     /// The draw the policy acted with in training, from a generator seeded at load (so an
@@ -318,7 +318,7 @@ pub enum Acting {
     Sample,
 }
 
-impl Acting {
+impl ActingMode {
     /// `mean` or `sample`.
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
@@ -331,7 +331,7 @@ impl Acting {
 
 /// A trained policy as a [`Controller`]: a checkpoint's actor weights (read from its
 /// safetensors file, no libtorch) run by [`Mlp`]. By default every policy acts as it was
-/// trained to act, with its draws ([`Acting::Sample`]); [`PolicyController::with_acting`]
+/// trained to act, with its draws ([`ActingMode::Sample`]); [`PolicyController::with_acting`]
 /// picks the noise-free softmax instead. MAPPO's mode (the most likely action every step) is a
 /// different and worse policy; MADDPG's softmax is a different policy from its Gumbel draw too
 /// (worse on Random Landmark and Street, better on Shopping Mall: see docs/experiments).
@@ -340,7 +340,7 @@ pub struct PolicyController {
     layout: NetLayout,
     /// The checkpoint's metadata.
     pub meta: CheckpointMeta,
-    acting: Acting,
+    acting: ActingMode,
     on_policy: bool,
     /// The generator of the draws, and scratch logits and log-probabilities.
     rng: Pcg64,
@@ -358,17 +358,17 @@ impl PolicyController {
         let on_policy = Algo::parse(&meta.algo).is_ok_and(|a| a.on_policy());
         let rng = acting_rng(meta.seed);
         let (logits, logp) = (Vec::new(), Vec::new());
-        Ok(Self { actor, layout, meta, acting: Acting::Sample, on_policy, rng, logits, logp })
+        Ok(Self { actor, layout, meta, acting: ActingMode::Sample, on_policy, rng, logits, logp })
     }
 
     /// Act with `acting` instead of the training draw.
-    pub fn with_acting(mut self, acting: Acting) -> Self {
+    pub fn with_acting(mut self, acting: ActingMode) -> Self {
         self.acting = acting;
         self
     }
 
     /// How this policy acts.
-    pub fn acting(&self) -> Acting {
+    pub fn acting(&self) -> ActingMode {
         self.acting
     }
 
@@ -386,13 +386,13 @@ impl Controller for PolicyController {
             "observation width differs from the policy's"
         );
         match (self.acting, self.on_policy) {
-            (Acting::Sample, true) => {
+            (ActingMode::Sample, true) => {
                 self.logits.resize(actions.len(), 0.0);
                 self.logp.resize(actions.len() / self.layout.act_dim, 0.0);
                 self.actor.logits(envs.obs(), &mut self.logits);
                 sample_from_logits(&self.logits, true, &mut self.rng, actions, &mut self.logp);
             }
-            (Acting::Sample, false) => {
+            (ActingMode::Sample, false) => {
                 // As the actors acted at the end of training: the run's temperature, and its
                 // exploration noise at the env steps trained (1 without a schedule).
                 let learn = &self.meta.learn;
@@ -401,7 +401,7 @@ impl Controller for PolicyController {
                 self.actor.logits(envs.obs(), actions);
                 gumbel_softmax_scaled(actions, tau, noise, &mut self.rng);
             }
-            (Acting::Mean, _) => {
+            (ActingMode::Mean, _) => {
                 self.actor.logits(envs.obs(), actions);
                 softmax_parts(actions);
             }

@@ -5,7 +5,7 @@ use crate::train::launcher;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
-use bodyguard_actor::policy::{Acting, PolicyController};
+use bodyguard_actor::policy::{ActingMode, PolicyController};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
 use bodyguard_shared::{Algo, Budget, SimConfig};
@@ -96,8 +96,8 @@ struct EvalArgs {
     /// How `policy` acts: `sample` (the draw it acted with in training: MADDPG's
     /// Gumbel-softmax at the run's temperature, MAPPO's categorical draw; seeded) or `mean`
     /// (the softmax of its logits, no noise).
-    #[arg(long, default_value = "sample", value_parser = Acting::parse)]
-    acting: Acting,
+    #[arg(long, default_value = "sample", value_parser = ActingMode::parse)]
+    acting: ActingMode,
     /// Print the rows as a JSON array.
     #[arg(long)]
     json: bool,
@@ -118,8 +118,8 @@ struct RenderArgs {
     checkpoint: Option<PathBuf>,
     /// How `policy` acts: `sample` (as in training, and as `eval` runs it by default) or
     /// `mean` (the softmax of its logits).
-    #[arg(long, default_value = "sample", value_parser = Acting::parse)]
-    acting: Acting,
+    #[arg(long, default_value = "sample", value_parser = ActingMode::parse)]
+    acting: ActingMode,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -550,8 +550,8 @@ fn eval(a: EvalArgs) -> Result<()> {
     for &id in &scenarios {
         if let Some(p) = policy.as_mut() {
             let label = match p.acting() {
-                Acting::Sample => format!("policy ({})", p.meta.algo),
-                Acting::Mean => format!("policy ({}, mean)", p.meta.algo),
+                ActingMode::Sample => format!("policy ({})", p.meta.algo),
+                ActingMode::Mean => format!("policy ({}, mean)", p.meta.algo),
             };
             rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
         }

@@ -4,7 +4,7 @@
 //! in the composition root because it is the one crate that sees both.
 
 use bodyguard_actor::control::Controller;
-use bodyguard_actor::policy::{acting_rng, gumbel_softmax, Acting, Mlp, PolicyController};
+use bodyguard_actor::policy::{acting_rng, gumbel_softmax, ActingMode, Mlp, PolicyController};
 use bodyguard_actor::{VecEnv, VecEnvConfig};
 use bodyguard_learner::checkpoint::{self, meta_for};
 use bodyguard_learner::maddpg::{with_index, Maddpg};
@@ -75,9 +75,9 @@ fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_ac
     let m = Maddpg::new(spec.layout(), spec.learn.clone(), 3);
     let run = temp_run("maupg");
     checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
-    let mut mean = PolicyController::load(&run).unwrap().with_acting(Acting::Mean);
+    let mut mean = PolicyController::load(&run).unwrap().with_acting(ActingMode::Mean);
     let mut sample = PolicyController::load(&run).unwrap();
-    assert_eq!(sample.acting(), Acting::Sample, "a policy acts as in training by default");
+    assert_eq!(sample.acting(), ActingMode::Sample, "a policy acts as in training by default");
     assert_eq!(mean.meta.layout(), spec.layout());
     assert!(mean.onehot());
     // The draws come from a generator seeded with the checkpoint's seed.
