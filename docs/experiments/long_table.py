@@ -9,10 +9,12 @@
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
-that no setting was chosen on. A source ending in `.csv` holds several runs' tables, one row
-per cell (run,table,scenario,controller,episodes,mean,ci; `#` lines are comments): the
-committed record, which outlives the run directories. `--csv NAME RUN_DIR` prints RUN_DIR's
-eval and heldout tables in that form, to append to it.
+that no setting was chosen on; `fixed9` is one written by fixed_eval.sh on the authors' nine
+fixed layouts (its samples are the layouts: pool those over seeds with care, every seed plays
+the same nine). A source ending in `.csv` holds several runs' tables, one row per cell
+(run,table,scenario,controller,episodes,mean,ci; `#` lines are comments): the committed
+record, which outlives the run directories. `--csv NAME RUN_DIR` prints RUN_DIR's eval,
+heldout and fixed9 tables in that form, to append to it.
 
 Each run's final table evaluates the learned policy, QLB and random on the same episodes
 (those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
@@ -102,7 +104,7 @@ def sources(args, sub):
 
 
 def dump_csv(name, run):
-    for sub in ('eval', 'heldout'):
+    for sub in ('eval', 'heldout', 'fixed9'):
         if not os.path.exists(os.path.join(run, sub, 'table.md')):
             continue
         for (s, c), (n, m, ci) in read(run, sub).items():
