@@ -83,9 +83,10 @@ pub enum Evaluee<'a> {
     Scripted(ControllerKind),
 }
 
-/// The seed of a scripted controller's own randomness (`random`'s actions) on `scenario` in
-/// an evaluation seeded `seed`: distinct per scenario, reproducible. The scenes (episode
-/// seeds) do not depend on it: they are the same for every controller.
+/// The seed of a controller's own randomness (`random`'s actions, a policy's draws) on
+/// `scenario` in an evaluation seeded `seed`: distinct per scenario, reproducible, whatever
+/// else the command evaluates. The scenes (episode seeds) do not depend on it: they are the
+/// same for every controller.
 pub fn controller_seed(seed: u64, scenario: usize) -> u64 {
     seed ^ (0xA5A5_0000 + scenario as u64)
 }
@@ -103,6 +104,7 @@ pub fn evaluate(
 ) -> EvalRow {
     let eps = match who {
         Evaluee::Policy(p) => {
+            p.reseed(controller_seed(seed, scenario));
             let onehot = p.onehot();
             run_episodes(scenario, p, true, onehot, episodes, seed, sim)
         }

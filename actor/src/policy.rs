@@ -367,6 +367,13 @@ impl PolicyController {
         self
     }
 
+    /// Restart the draws from `seed` (the checkpoint's seed at load). An evaluation restarts
+    /// them per scenario ([`crate::eval::evaluate`]), so a scenario's row does not depend on
+    /// the scenarios evaluated before it in the same command.
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = acting_rng(seed);
+    }
+
     /// How this policy acts.
     pub fn acting(&self) -> ActingMode {
         self.acting

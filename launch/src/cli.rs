@@ -98,6 +98,12 @@ struct EvalArgs {
     /// (the softmax of its logits, no noise).
     #[arg(long, default_value = "sample", value_parser = ActingMode::parse)]
     acting: ActingMode,
+    /// Fixed layouts, in place of the simulator's `layouts` (the policy's run's, or
+    /// --config's): N > 0 replays the first N layouts of the layout set (episode e plays
+    /// layout e mod N; the authors' protocol is 9, and the CIs are then over the layouts),
+    /// 0 draws a new layout every episode.
+    #[arg(long, value_name = "N")]
+    layouts: Option<u32>,
     /// Print the rows as a JSON array.
     #[arg(long)]
     json: bool,
@@ -538,10 +544,13 @@ fn eval(a: EvalArgs) -> Result<()> {
         None
     };
     // A policy is evaluated in the simulator it was trained in, unless --config says otherwise.
-    let sim = match (&policy, &a.sim.config) {
+    let mut sim = match (&policy, &a.sim.config) {
         (Some(p), None) => p.meta.sim.clone(),
         _ => a.sim.load()?,
     };
+    if let Some(n) = a.layouts {
+        sim.layouts = n;
+    }
     let scenarios = parse_scenarios(&a.scenario)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -644,6 +653,8 @@ fn render(a: RenderArgs) -> Result<()> {
         // otherwise (as `eval` does).
         let sim = if a.sim.config.is_some() { a.sim.load()? } else { p.meta.sim.clone() };
         let label = format!("{} {}", REGISTRY[id].name, p.meta.algo);
+        // Its draws seeded as `eval` seeds them on this scenario and seed.
+        p.reseed(bodyguard_actor::eval::controller_seed(a.seed, id));
         let onehot = p.onehot();
         render_episode(id, &mut p, true, onehot, &label, a.seed, &sim, a.every, out)
     } else {

@@ -132,3 +132,27 @@ fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
     }
     std::fs::remove_dir_all(&run).unwrap();
 }
+
+#[test]
+fn a_policy_s_row_does_not_depend_on_the_scenarios_evaluated_before_it() {
+    use bodyguard_actor::eval::{evaluate, Evaluee};
+    let spec = TrainSpec::from_config(&TrainConfig { seed: 6, ..TrainConfig::default() }).unwrap();
+    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 6);
+    let run = temp_run("reseed");
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let sim = bodyguard_shared::SimConfig { max_steps: 40, ..Default::default() };
+    let row = |p: &mut PolicyController, scenario: usize, seed: u64| {
+        evaluate(scenario, Evaluee::Policy(p), "policy", 4, seed, &sim)
+    };
+    let mut p = PolicyController::load(&run).unwrap();
+    let alone = row(&mut p, 2, 9);
+    let _ = row(&mut p, 0, 9);
+    let after = row(&mut p, 2, 9);
+    assert_eq!(alone, after, "Street's row after Random Landmark's is Street's row alone");
+    // The draws matter (so the equality above is one of the draws): the softmax of the same
+    // logits, and another evaluation seed, play other episodes.
+    let mut mean = PolicyController::load(&run).unwrap().with_acting(ActingMode::Mean);
+    assert_ne!(row(&mut mean, 2, 9).mean_guard_dist, alone.mean_guard_dist);
+    assert_ne!(row(&mut p, 2, 10).mean_guard_dist, alone.mean_guard_dist);
+    std::fs::remove_dir_all(&run).unwrap();
+}

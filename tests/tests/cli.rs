@@ -71,6 +71,27 @@ fn eval_is_reproducible_from_its_seed() {
 }
 
 #[test]
+fn eval_layouts_overrides_the_simulators_layouts() {
+    let dir = temp_dir("eval-layouts");
+    let sim = dir.join("sim.toml");
+    std::fs::write(&sim, "layouts = 3\nmax_steps = 60\n").expect("write");
+    let plain = dir.join("plain.toml");
+    std::fs::write(&plain, "max_steps = 60\n").expect("write");
+    let args = ["eval", "--controller", "qlb", "--scenario", "street", "--episodes", "6"];
+    let json = |extra: &[&str]| -> serde_json::Value {
+        let out = run_ok(bin("bodyguard").args(args).args(extra).arg("--json"));
+        serde_json::from_str::<serde_json::Value>(&out).expect("valid JSON")[0].clone()
+    };
+    let from_file = json(&["--config", sim.to_str().unwrap()]);
+    let from_flag = json(&["--config", plain.to_str().unwrap(), "--layouts", "3"]);
+    assert_eq!(from_file["ci_units"], 3, "6 episodes replay 3 layouts: {from_file}");
+    assert_eq!(from_flag, from_file, "--layouts 3 is `layouts = 3`");
+    let random = json(&["--config", sim.to_str().unwrap(), "--layouts", "0"]);
+    assert_eq!(random["ci_units"], 6, "--layouts 0: a new layout every episode: {random}");
+    assert_eq!(random, json(&["--config", plain.to_str().unwrap()]));
+}
+
+#[test]
 fn table_output_names_every_scenario() {
     let out = run_ok(bin("bodyguard").args(["eval", "--episodes", "1"]));
     for s in ["random-landmark", "shopping-mall", "street", "pie-in-the-face"] {
