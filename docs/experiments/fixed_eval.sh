@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Evaluate finished random-layout runs on the authors' protocol, the nine fixed layouts:
 #   docs/experiments/fixed_eval.sh RUN_DIR...
-# The run's own simulator (its config.toml's [sim] table) with `layouts = 9` (layout_seed 0,
-# the set docs/experiments/fixed-layouts.toml trains on), 100 episodes per scenario of
-# episode seed = run seed + 1, the learned policy beside QLB and random on the same layouts,
-# on the scenarios the run trained on (its config's `scenarios`, as heldout_eval.sh); means
-# and CIs are over the nine layouts (an episode replays its layout exactly). Writes
-# RUN_DIR/fixed9/sim.toml and RUN_DIR/fixed9/table.md. It owns both cores while it runs.
+# The run's own simulator with `eval --layouts 9` (layout_seed 0, the set
+# docs/experiments/fixed-layouts.toml trains on), 100 episodes per scenario of episode seed =
+# run seed + 1, the learned policy beside QLB and random on the same layouts, on the scenarios
+# the run trained on (its config's `scenarios`, as heldout_eval.sh); means and CIs are over
+# the nine layouts (an episode replays its layout exactly). Writes RUN_DIR/fixed9/table.md.
+# It owns both cores while it runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export OPENBLAS_NUM_THREADS=1
@@ -14,13 +14,8 @@ for run in "$@"; do
     s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
     sc=$(sed -n 's/^scenarios = "\(.*\)"$/\1/p' "$run/config.toml")
     mkdir -p "$run/fixed9"
-    # The run's [sim] table and its subtables (the last tables of a run's config.toml) as a
-    # simulator file, with layouts = 9.
-    sed -n '/^\[sim\]/,$p' "$run/config.toml" | sed -e '1d' -e 's/^\[sim\./[/' \
-        -e 's/^layouts = .*/layouts = 9/' >"$run/fixed9/sim.toml"
-    grep -q '^layouts = 9$' "$run/fixed9/sim.toml" || sed -i '1i layouts = 9' "$run/fixed9/sim.toml"
     ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --config "$run/fixed9/sim.toml" --scenario "${sc:-all}" --episodes 100 --seed $((s + 1)) \
+        --layouts 9 --scenario "${sc:-all}" --episodes 100 --seed $((s + 1)) \
         >"$run/fixed9/table.md"
     echo "$run: 9 fixed layouts, episode seed $((s + 1))"
 done

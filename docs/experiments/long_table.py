@@ -6,15 +6,17 @@
     python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows
     python3 docs/experiments/long_table.py --arms experiments/long/maupg{,-decomposed}-30m-seed{1,2}
     python3 docs/experiments/long_table.py --arms --runs '^maupg-' A/seeds.csv B/seeds.csv
+    python3 docs/experiments/long_table.py --confusion docs/results/maupg-bc-60min/seeds.csv
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
 that no setting was chosen on; `fixed9` is one written by fixed_eval.sh on the authors' nine
 fixed layouts (its samples are the layouts: pool those over seeds with care, every seed plays
-the same nine). A source ending in `.csv` holds several runs' tables, one row per cell
+the same nine); `cross` is one written by cross_eval.sh, a scenario-specific run evaluated on
+all four scenarios (episode seed = run seed + 1). A source ending in `.csv` holds several runs' tables, one row per cell
 (run,table,scenario,controller,episodes,mean,ci; `#` lines are comments): the committed
 record, which outlives the run directories. `--csv NAME RUN_DIR` prints RUN_DIR's eval,
-heldout and fixed9 tables in that form, to append to it.
+heldout, fixed9 and cross tables in that form, to append to it.
 
 Each run's final table evaluates the learned policy, QLB and random on the same episodes
 (those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
@@ -33,6 +35,13 @@ controller is named after its run, less the `-seedN` suffix (`maupg-30m`,
 `maupg-decomposed-30m`), so the arms get their own rows and the side-by-side table.
 `--runs REGEX` keeps the runs whose name matches REGEX (Python `re.search`), e.g. the MAUPG
 runs of a CSV that also holds scenario-specific MADDPG runs.
+
+`--confusion` is the paper's Experiment 1: rows are the scenario-specific MADDPG runs
+(`maddpg-matched-<scenario>-seedN`, their `cross` tables) by the scenario trained on, columns
+the scenario evaluated on, each cell pooled over the row's seeds; below them, on the same
+episodes, the universal runs' own final tables (`eval`, learned controller `maupg`, the seeds
+the specialists have) and QLB and random. Then the paper's claim that specialists do not
+transfer: how many off-diagonal cells are worse than the diagonal cell of their column.
 """
 import math
 import os
@@ -104,7 +113,7 @@ def sources(args, sub):
 
 
 def dump_csv(name, run):
-    for sub in ('eval', 'heldout', 'fixed9'):
+    for sub in ('eval', 'heldout', 'fixed9', 'cross'):
         if not os.path.exists(os.path.join(run, sub, 'table.md')):
             continue
         for (s, c), (n, m, ci) in read(run, sub).items():
@@ -201,8 +210,90 @@ def main(args, sub, arms=False, keep=None):
         print()
 
 
+# A scenario-specific run beside a universal one: docs/experiments/matched_maddpg.sh's names.
+MATCHED = re.compile(r'^maddpg-matched-(.+)-seed(\d+)$')
+
+
+def confusion(args):
+    cross = sources(args, 'cross')
+    rows = {}  # scenario trained on -> {seed: cross table}
+    for name, t in cross:
+        m = MATCHED.match(name)
+        if m:
+            rows.setdefault(m[1], {})[m[2]] = t
+    if not rows:
+        sys.exit("--confusion: no `cross` table of a maddpg-matched-<scenario>-seedN run "
+                 "(docs/experiments/cross_eval.sh writes them)")
+    scenarios = []
+    for _, t in cross:
+        for (s, _) in t:
+            if s not in scenarios:
+                scenarios.append(s)
+    order = [s for s in scenarios if s in rows] + sorted(set(rows) - set(scenarios))
+    seeds = sorted({k for v in rows.values() for k in v}, key=int)
+    show = lambda x: f"{x[0]:.4f} ± {x[1]:.4f}"
+    print(f"Rows: trained on (seeds {', '.join(seeds)}); columns: evaluated on; pooled over "
+          "the row's seeds, 95% CI.")
+    print()
+    print("| trained on \\ evaluated on | seeds | " + " | ".join(scenarios) + " |")
+    print("|---|---|" + "---|" * len(scenarios))
+    cell = {}
+    for r in order:
+        got = []
+        for s in scenarios:
+            v = [t[(s, 'maddpg')] for t in rows[r].values() if (s, 'maddpg') in t]
+            if v:
+                cell[(r, s)] = pooled(v)
+                got.append(('**' if r == s else '') + show(cell[(r, s)]) + ('**' if r == s else ''))
+            else:
+                got.append('-')
+        print(f"| {r} | {', '.join(sorted(rows[r], key=int))} | " + " | ".join(got) + " |")
+    # The references on the same episodes: universal runs of the specialists' seeds, and the
+    # baselines of the specialists' cross tables.
+    ref = {}
+    for name, t in sources(args, 'eval'):
+        m = SEED.search(name)
+        if m and m[1] in seeds and not MATCHED.match(name):
+            for (s, c), v in t.items():
+                if c == 'maupg':
+                    ref.setdefault(('maupg', s), {})[m[1]] = v
+    for c in ('qlb', 'random'):
+        for r in order:
+            for k, t in rows[r].items():
+                for s in scenarios:
+                    if (s, c) in t:
+                        ref.setdefault((c, s), {})[k] = t[(s, c)]
+    for c in ('maupg', 'qlb', 'random'):
+        got = []
+        for s in scenarios:
+            v = ref.get((c, s), {})
+            got.append(show(pooled(list(v.values()))) if v else '-')
+        have = sorted({k for s in scenarios for k in ref.get((c, s), {})}, key=int)
+        print(f"| *{c} (reference)* | {', '.join(have)} | " + " | ".join(got) + " |")
+    print()
+    worse = apart = total = 0
+    for s in scenarios:
+        d = cell.get((s, s))
+        if d is None:
+            continue
+        for r in order:
+            if r == s or (r, s) not in cell:
+                continue
+            total += 1
+            x = cell[(r, s)]
+            worse += x[0] > d[0]
+            apart += x[0] - x[1] > d[0] + d[1]
+    print(f"Specialists do not transfer: {worse} of {total} off-diagonal cells worse than the "
+          f"diagonal cell of their column, {apart} of them with CIs apart.")
+
+
 if __name__ == '__main__':
     args = sys.argv[1:]
+    if args[:1] == ['--confusion']:
+        if len(args) < 2:
+            sys.exit(__doc__)
+        confusion(args[1:])
+        sys.exit(0)
     if args[:1] == ['--csv'] and len(args) == 3:
         dump_csv(args[1], args[2])
         sys.exit(0)
