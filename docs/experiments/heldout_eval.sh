@@ -5,16 +5,19 @@
 # and seeds 2-3's episodes were looked at while screening), 100 episodes per scenario, the
 # learned policy beside QLB and random on the same episodes, on the scenarios the run trained
 # on (its config's `scenarios`: all four for MAUPG, one for a scenario-specific MADDPG run);
-# writes RUN_DIR/heldout/table.md.
+# writes RUN_DIR/heldout/table.md. EPISODES, SEED_BASE and OUT change the 100, the 9000 and
+# `heldout`: `EPISODES=1000 SEED_BASE=9100 OUT=heldout1k` is the larger held-out sample
+# (episode seeds 9101-9103) of docs/results/maupg-bc-60min.
 # It owns both cores while it runs (10-20 s per four-scenario run on a 2-core AMD EPYC).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export OPENBLAS_NUM_THREADS=1
+episodes=${EPISODES:-100} base=${SEED_BASE:-9000} out=${OUT:-heldout}
 for run in "$@"; do
     s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
     sc=$(sed -n 's/^scenarios = "\(.*\)"$/\1/p' "$run/config.toml")
-    mkdir -p "$run/heldout"
+    mkdir -p "$run/$out"
     ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --scenario "${sc:-all}" --episodes 100 --seed $((9000 + s)) >"$run/heldout/table.md"
-    echo "$run: episode seed $((9000 + s))"
+        --scenario "${sc:-all}" --episodes "$episodes" --seed $((base + s)) >"$run/$out/table.md"
+    echo "$run: $episodes episodes of seed $((base + s)) -> $run/$out"
 done

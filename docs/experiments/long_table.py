@@ -6,17 +6,19 @@
     python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows
     python3 docs/experiments/long_table.py --arms experiments/long/maupg{,-decomposed}-30m-seed{1,2}
     python3 docs/experiments/long_table.py --arms --runs '^maupg-' A/seeds.csv B/seeds.csv
-    python3 docs/experiments/long_table.py --confusion docs/results/maupg-bc-60min/seeds.csv
+    python3 docs/experiments/long_table.py --confusion [--runs REGEX] docs/results/maupg-bc-60min/seeds.csv
 
 SUBDIR (default `eval`) is where each run's table.md is: `eval` is the run's own final
 table (episodes of seed + 1); `heldout` is one written by heldout_eval.sh on episode seeds
-that no setting was chosen on; `fixed9` is one written by fixed_eval.sh on the authors' nine
-fixed layouts (its samples are the layouts: pool those over seeds with care, every seed plays
-the same nine); `cross` is one written by cross_eval.sh, a scenario-specific run evaluated on
-all four scenarios (episode seed = run seed + 1). A source ending in `.csv` holds several runs' tables, one row per cell
+that no setting was chosen on (`heldout1k`: 1000 episodes of seed 9100 + run seed); `fixed9`
+is one written by fixed_eval.sh on the authors' nine fixed layouts (its samples are the
+layouts: pool those over seeds with care, every seed plays the same nine); `cross` is one
+written by cross_eval.sh, a scenario-specific run evaluated on all four scenarios (episode
+seed = run seed + 1); `random-layouts` one of a fixed-layout run on random layouts (`eval
+--layouts 0`). A source ending in `.csv` holds several runs' tables, one row per cell
 (run,table,scenario,controller,episodes,mean,ci; `#` lines are comments): the committed
 record, which outlives the run directories. `--csv NAME RUN_DIR` prints RUN_DIR's eval,
-heldout, fixed9 and cross tables in that form, to append to it.
+heldout, heldout1k, fixed9, cross and random-layouts tables in that form, to append to it.
 
 Each run's final table evaluates the learned policy, QLB and random on the same episodes
 (those of the run's evaluation seed), 100 episodes each. Two 95% CIs per cell:
@@ -38,10 +40,11 @@ runs of a CSV that also holds scenario-specific MADDPG runs.
 
 `--confusion` is the paper's Experiment 1: rows are the scenario-specific MADDPG runs
 (`maddpg-matched-<scenario>-seedN`, their `cross` tables) by the scenario trained on, columns
-the scenario evaluated on, each cell pooled over the row's seeds; below them, on the same
-episodes, the universal runs' own final tables (`eval`, learned controller `maupg`, the seeds
-the specialists have) and QLB and random. Then the paper's claim that specialists do not
-transfer: how many off-diagonal cells are worse than the diagonal cell of their column.
+the scenario evaluated on, each cell pooled over the seeds that have every row; below them, on
+the same episodes, the universal runs' own final tables (`eval`, learned controller `maupg`;
+`--runs REGEX` picks them where several runs share a seed) and QLB and random. Then the
+paper's claim that specialists do not transfer: how many off-diagonal cells are worse than the
+diagonal cell of their column.
 """
 import math
 import os
@@ -99,21 +102,22 @@ def read_csv(path, sub):
     return list(runs.items())
 
 
-def sources(args, sub):
-    """[(name, table)] for every run directory or CSV file among ARGS, in order."""
+def sources(args, sub, missing_ok=False):
+    """[(name, table)] for every run directory or CSV file among ARGS, in order; with
+    MISSING_OK, a run directory without a SUB table is left out."""
     out = []
     for a in args:
         if not os.path.exists(a):
             sys.exit(f"{a}: no such run directory or CSV file (flags go before the sources)")
         if a.endswith('.csv'):
             out.extend(read_csv(a, sub))
-        else:
+        elif not missing_ok or os.path.exists(os.path.join(a, sub, 'table.md')):
             out.append((os.path.basename(a.rstrip('/')), read(a, sub)))
     return out
 
 
 def dump_csv(name, run):
-    for sub in ('eval', 'heldout', 'fixed9', 'cross'):
+    for sub in ('eval', 'heldout', 'heldout1k', 'fixed9', 'cross', 'random-layouts'):
         if not os.path.exists(os.path.join(run, sub, 'table.md')):
             continue
         for (s, c), (n, m, ci) in read(run, sub).items():
@@ -214,8 +218,8 @@ def main(args, sub, arms=False, keep=None):
 MATCHED = re.compile(r'^maddpg-matched-(.+)-seed(\d+)$')
 
 
-def confusion(args):
-    cross = sources(args, 'cross')
+def confusion(args, keep=None):
+    cross = sources(args, 'cross', missing_ok=True)
     rows = {}  # scenario trained on -> {seed: cross table}
     for name, t in cross:
         m = MATCHED.match(name)
@@ -230,10 +234,32 @@ def confusion(args):
             if s not in scenarios:
                 scenarios.append(s)
     order = [s for s in scenarios if s in rows] + sorted(set(rows) - set(scenarios))
-    seeds = sorted({k for v in rows.values() for k in v}, key=int)
+    # The seeds every row has, so each column compares the rows on the same episodes.
+    seeds = sorted(set.intersection(*(set(v) for v in rows.values())), key=int)
+    if not seeds:
+        sys.exit("--confusion: no seed has a cross table of every scenario-specific run")
+    left = sorted(f"{r} seed {k}" for r, v in rows.items() for k in v if k not in seeds)
+    rows = {r: {k: t for k, t in v.items() if k in seeds} for r, v in rows.items()}
+    # The references on the same episodes: universal runs of the specialists' seeds, and the
+    # baselines of the specialists' cross tables.
+    ref, universal = {}, {}
+    for name, t in sources(args, 'eval', missing_ok=True):
+        m = SEED.search(name)
+        if not m or m[1] not in seeds or MATCHED.match(name) or (keep and not keep.search(name)):
+            continue
+        if not any(c == 'maupg' for (_, c) in t):
+            continue
+        if m[1] in universal:
+            sys.exit(f"--confusion: two universal runs of seed {m[1]} ({universal[m[1]]}, {name}): "
+                     "choose with --runs REGEX")
+        universal[m[1]] = name
+        for (s, c), v in t.items():
+            if c == 'maupg':
+                ref.setdefault(('maupg', s), {})[m[1]] = v
     show = lambda x: f"{x[0]:.4f} ± {x[1]:.4f}"
-    print(f"Rows: trained on (seeds {', '.join(seeds)}); columns: evaluated on; pooled over "
-          "the row's seeds, 95% CI.")
+    print(f"Rows: trained on (seeds {', '.join(seeds)}, those with every row); columns: "
+          "evaluated on; pooled over the seeds, 95% CI." +
+          (f" Left out (no full set of rows on their seed): {', '.join(left)}." if left else ""))
     print()
     print("| trained on \\ evaluated on | seeds | " + " | ".join(scenarios) + " |")
     print("|---|---|" + "---|" * len(scenarios))
@@ -248,15 +274,6 @@ def confusion(args):
             else:
                 got.append('-')
         print(f"| {r} | {', '.join(sorted(rows[r], key=int))} | " + " | ".join(got) + " |")
-    # The references on the same episodes: universal runs of the specialists' seeds, and the
-    # baselines of the specialists' cross tables.
-    ref = {}
-    for name, t in sources(args, 'eval'):
-        m = SEED.search(name)
-        if m and m[1] in seeds and not MATCHED.match(name):
-            for (s, c), v in t.items():
-                if c == 'maupg':
-                    ref.setdefault(('maupg', s), {})[m[1]] = v
     for c in ('qlb', 'random'):
         for r in order:
             for k, t in rows[r].items():
@@ -290,9 +307,12 @@ def confusion(args):
 if __name__ == '__main__':
     args = sys.argv[1:]
     if args[:1] == ['--confusion']:
-        if len(args) < 2:
+        args, keep = args[1:], None
+        if args[:1] == ['--runs'] and len(args) >= 2:
+            keep, args = re.compile(args[1]), args[2:]
+        if not args:
             sys.exit(__doc__)
-        confusion(args[1:])
+        confusion(args, keep)
         sys.exit(0)
     if args[:1] == ['--csv'] and len(args) == 3:
         dump_csv(args[1], args[2])
