@@ -9,11 +9,9 @@
 # the confusion matrix of them. It owns both cores while it runs (10-20 s per run).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export OPENBLAS_NUM_THREADS=1
+. docs/experiments/eval_lib.sh
 for run in "$@"; do
-    s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
-    mkdir -p "$run/cross"
-    ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --scenario all --episodes 100 --seed $((s + 1)) >"$run/cross/table.md"
+    s=$(run_seed "$run")
+    eval_table "$run" cross 100 $((s + 1)) all
     echo "$run: all four scenarios, episode seed $((s + 1))"
 done

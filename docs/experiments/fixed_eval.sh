@@ -9,13 +9,9 @@
 # It owns both cores while it runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export OPENBLAS_NUM_THREADS=1
+. docs/experiments/eval_lib.sh
 for run in "$@"; do
-    s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
-    sc=$(sed -n 's/^scenarios = "\(.*\)"$/\1/p' "$run/config.toml")
-    mkdir -p "$run/fixed9"
-    ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --layouts 9 --scenario "${sc:-all}" --episodes 100 --seed $((s + 1)) \
-        >"$run/fixed9/table.md"
+    s=$(run_seed "$run")
+    eval_table "$run" fixed9 100 $((s + 1)) "$(run_scenarios "$run")" --layouts 9
     echo "$run: 9 fixed layouts, episode seed $((s + 1))"
 done

@@ -11,13 +11,10 @@
 # It owns both cores while it runs (10-20 s per four-scenario run on a 2-core AMD EPYC).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export OPENBLAS_NUM_THREADS=1
+. docs/experiments/eval_lib.sh
 episodes=${EPISODES:-100} base=${SEED_BASE:-9000} out=${OUT:-heldout}
 for run in "$@"; do
-    s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
-    sc=$(sed -n 's/^scenarios = "\(.*\)"$/\1/p' "$run/config.toml")
-    mkdir -p "$run/$out"
-    ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --scenario "${sc:-all}" --episodes "$episodes" --seed $((base + s)) >"$run/$out/table.md"
+    s=$(run_seed "$run")
+    eval_table "$run" "$out" "$episodes" $((base + s)) "$(run_scenarios "$run")"
     echo "$run: $episodes episodes of seed $((base + s)) -> $run/$out"
 done

@@ -9,12 +9,10 @@
 # while it runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export OPENBLAS_NUM_THREADS=1
+. docs/experiments/eval_lib.sh
 for run in "$@"; do
-    s=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$run/config.toml")
-    sc=$(sed -n 's/^scenarios = "\(.*\)"$/\1/p' "$run/config.toml")
+    s=$(run_seed "$run")
     [ -f "$run/eval/table.train.md" ] || cp "$run/eval/table.md" "$run/eval/table.train.md"
-    ./target/release/bodyguard eval --controller policy,qlb,random --checkpoint "$run" \
-        --scenario "${sc:-all}" --episodes 100 --seed $((s + 1)) >"$run/eval/table.md"
+    eval_table "$run" eval 100 $((s + 1)) "$(run_scenarios "$run")"
     echo "$run: its final table again, episode seed $((s + 1))"
 done
