@@ -153,7 +153,7 @@ impl Env {
 
     /// The scenario's reward weights.
     pub fn reward_weights(&self) -> (f32, f32) {
-        self.cfg.reward_weights(self.scenario.reward_weights())
+        self.cfg.reward_weights(self.scenario.name(), self.scenario.reward_weights())
     }
 
     /// The episode number being played.
@@ -270,7 +270,7 @@ impl Env {
         } else {
             t.residual
         };
-        let (alpha, beta) = self.cfg.reward_weights(self.scenario.reward_weights());
+        let (alpha, beta) = self.reward_weights();
         let s = &self.scene;
         let vip = s.vip();
         let mut team = 0.0;
@@ -773,6 +773,38 @@ mod tests {
         assert!(ind.iter().any(|&x| x < 0.0));
         let (_, ind) = run(None, Some(0.0));
         assert!(ind.iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn per_scenario_weights_set_the_reward_of_their_scenario_only() {
+        use crate::geom::V2;
+        use bodyguard_shared::{RewardWeights, SimConfig};
+        // Pie-in-the-Face (id 3) with weights (0, 3) through `[sim.weights]`, every guard 0.6
+        // from the VIP (outside the ring: SPEC's flat penalty 0.5): the whole reward is the
+        // ring term, -3 * 0.5; the same weights under another scenario's name leave
+        // Pie-in-the-Face's own (4, 1).
+        let rewards = |name: &str| {
+            let mut sim = SimConfig::default();
+            sim.weights.insert(name.into(), RewardWeights { alpha: Some(0.0), beta: Some(3.0) });
+            let mut env = Env::new(3, 4, &sim);
+            env.reset(11, 0);
+            let vip = env.scene.vip();
+            for g in 0..4 {
+                let i = env.scene.guard(g);
+                let a = g as f32 * std::f32::consts::FRAC_PI_2;
+                env.scene.pos[i] = vip + V2::new(a.cos(), a.sin()) * 0.6;
+            }
+            let mut r = [0.0f32; 4];
+            let _ = env.evaluate(&mut r);
+            (env.reward_weights(), r, env.individual_rewards().to_vec())
+        };
+        let (w, whole, ind) = rewards("pie-in-the-face");
+        assert_eq!(w, (0.0, 3.0));
+        assert_eq!(whole.to_vec(), ind);
+        assert!(ind.iter().all(|&x| x == -3.0 * RING_PENALTY), "{ind:?}");
+        let (w, _, ind) = rewards("street");
+        assert_eq!(w, (4.0, 1.0), "Pie-in-the-Face's own");
+        assert!(ind.iter().all(|&x| x == -RING_PENALTY), "{ind:?}");
     }
 
     #[test]

@@ -6,6 +6,7 @@
 
 use crate::spec::Algo;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Why a configuration could not be loaded.
@@ -110,6 +111,18 @@ impl Default for PieConfig {
     }
 }
 
+/// One scenario's reward weights in `[sim.weights]`; a key left out keeps the scenario's own.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardWeights {
+    /// Weight of the team's threat term.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f32>,
+    /// Weight of the individual ring term.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta: Option<f32>,
+}
+
 /// Everything the simulator needs; defaults are SPEC's, except the training reward's
 /// `credit = 1` and `soft_cover = 0.02` (chosen by the lever screens of issue 12; SPEC's
 /// reward is `credit = 0, soft_cover = 0`).
@@ -145,6 +158,10 @@ pub struct SimConfig {
     pub alpha: Option<f32>,
     /// Weight of the individual ring term, instead of the scenario's own beta.
     pub beta: Option<f32>,
+    /// Per-scenario reward weights, instead of a scenario's own (SPEC 3), keyed by scenario
+    /// name: `[sim.weights]` then `random-landmark = { alpha = 2.0, beta = 1.0 }` (either
+    /// key may be left out). `alpha` and `beta` above, when set, apply over these.
+    pub weights: BTreeMap<String, RewardWeights>,
     /// Shape of the ring term: "flat" (SPEC) or "dense".
     pub ring_shaping: RingShaping,
     /// Inner edge of the training reward's ring term (SPEC: 0.2): the individual term charges
@@ -185,10 +202,13 @@ impl SimConfig {
 }
 
 impl SimConfig {
-    /// The reward weights (alpha, beta) of a scenario whose own are `own`, after this
-    /// config's overrides.
-    pub fn reward_weights(&self, own: (f32, f32)) -> (f32, f32) {
-        (self.alpha.unwrap_or(own.0), self.beta.unwrap_or(own.1))
+    /// The reward weights (alpha, beta) of scenario `scenario`, whose own are `own`, after
+    /// this config's overrides: `weights[scenario]`, then `alpha` and `beta`.
+    pub fn reward_weights(&self, scenario: &str, own: (f32, f32)) -> (f32, f32) {
+        let w = self.weights.get(scenario);
+        let alpha = w.and_then(|w| w.alpha).unwrap_or(own.0);
+        let beta = w.and_then(|w| w.beta).unwrap_or(own.1);
+        (self.alpha.unwrap_or(alpha), self.beta.unwrap_or(beta))
     }
 }
 
@@ -208,6 +228,7 @@ impl Default for SimConfig {
             pie: PieConfig::default(),
             alpha: None,
             beta: None,
+            weights: BTreeMap::new(),
             ring_shaping: RingShaping::Flat,
             ring_inner: DEFAULT_RING_INNER,
             credit: 1.0,
@@ -274,6 +295,18 @@ impl SimConfig {
                 message: format!("must be in [0, 1], got {}", self.credit),
             });
         }
+        for (name, w) in &self.weights {
+            crate::scenario::scenario_id(name)
+                .map_err(|e| ConfigError::Invalid { key: "weights", message: e.to_string() })?;
+            for (k, v) in [("alpha", w.alpha), ("beta", w.beta)] {
+                if let Some(v) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+                    return Err(ConfigError::Invalid {
+                        key: "weights",
+                        message: format!("{name}.{k} must be >= 0, got {v}"),
+                    });
+                }
+            }
+        }
         if !(self.street.vicsek_eta.is_finite() && self.street.vicsek_eta >= 0.0) {
             return Err(ConfigError::Invalid {
                 key: "street.vicsek_eta",
@@ -287,6 +320,34 @@ impl SimConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn per_scenario_weights_replace_a_scenarios_own_and_alpha_beta_apply_over_them() {
+        let text =
+            "[weights]\nrandom-landmark = { beta = 1.0 }\nstreet = { alpha = 3.0, beta = 0.5 }\n";
+        let cfg = SimConfig::from_toml_str(text, "t").unwrap();
+        assert_eq!(cfg.reward_weights("random-landmark", (2.0, 2.0)), (2.0, 1.0));
+        assert_eq!(cfg.reward_weights("street", (2.5, 2.0)), (3.0, 0.5));
+        assert_eq!(cfg.reward_weights("shopping-mall", (2.0, 1.0)), (2.0, 1.0), "not listed");
+        let over = SimConfig { alpha: Some(0.0), ..cfg.clone() };
+        assert_eq!(over.reward_weights("street", (2.5, 2.0)), (0.0, 0.5), "alpha wins");
+        // What a run directory's config.toml holds reads back the same.
+        let back = SimConfig::from_toml_str(&toml::to_string(&cfg).unwrap(), "t").unwrap();
+        assert_eq!(back, cfg);
+
+        let err = SimConfig::from_toml_str("[weights]\nmall = { beta = 1.0 }\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`mall`") && err.contains("pie-in-the-face"), "{err}");
+        let err = SimConfig::from_toml_str("[weights]\nstreet = { beta = -1.0 }\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("street.beta") && err.contains("-1"), "{err}");
+        let err = SimConfig::from_toml_str("[weights]\nstreet = { gamma = 1.0 }\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("gamma"), "{err}");
+    }
 
     #[test]
     fn partial_file_keeps_other_defaults() {
@@ -1257,6 +1318,7 @@ mod committed_configs {
             layouts: 0,
             alpha: None,
             beta: None,
+            weights: BTreeMap::new(),
             ..SimConfig::default()
         };
         assert_eq!(c.sim, sim);

@@ -18,7 +18,7 @@ pub mod spec;
 
 pub use config::{
     Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision,
-    QlbForce, RingShaping, SimConfig, StreetConfig, TrainConfig,
+    QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
 pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};
