@@ -786,7 +786,7 @@ mod tests {
         let rewards = |name: &str| {
             let mut sim = SimConfig::default();
             sim.weights.insert(name.into(), RewardWeights { alpha: Some(0.0), beta: Some(3.0) });
-            let mut env = Env::new(3, 4, &sim);
+            let mut env = super::Env::new(3, 4, &sim);
             env.reset(11, 0);
             let vip = env.scene.vip();
             for g in 0..4 {
