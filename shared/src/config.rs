@@ -965,7 +965,9 @@ impl TrainConfig {
         if unset("soft_cover") {
             self.sim.soft_cover = 0.0;
         }
-        if unset("alpha") {
+        // A file that sets a team weight per scenario (`[sim.weights]`) asks for those: the
+        // global alpha would apply over them.
+        if unset("alpha") && !self.sim.weights.values().any(|w| w.alpha.is_some()) {
             self.sim.alpha = Some(MAPPO_ALPHA);
         }
         if unset("ring_inner") {
@@ -1261,6 +1263,12 @@ mod committed_configs {
         f.apply_algo_defaults();
         assert_eq!((f.sim.credit, f.sim.soft_cover), (0.5, 0.0), "the file's credit stays");
         assert_eq!(f.sim.alpha, Some(3.0));
+        // Per-scenario team weights are the file's too: MAPPO's alpha stays off them.
+        std::fs::write(&p, "algo = \"mappo\"\n[sim.weights]\nstreet = { alpha = 5.0 }\n").unwrap();
+        let mut f = TrainConfig::load(&p).unwrap();
+        f.apply_algo_defaults();
+        assert_eq!(f.sim.alpha, None);
+        assert_eq!(f.sim.reward_weights("street", (2.5, 2.0)), (5.0, 2.0));
         // A MAPPO file that asks for cloning keeps it, and is refused by name.
         std::fs::write(&p, "algo = \"mappo\"\n[learn]\nbc_coef = 1.0\n").unwrap();
         let mut f = TrainConfig::load(&p).unwrap();
