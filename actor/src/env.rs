@@ -676,9 +676,22 @@ mod tests {
     use super::{ring_penalty, RING, RING_PENALTY};
     use bodyguard_shared::RingShaping::{Dense, Flat};
 
+    /// Put the four guards of `env` at distance `d` from the VIP, one per axis direction, and
+    /// score that step: the rewards `evaluate` writes.
+    fn rewards_with_guards_at(env: &mut super::Env, d: f32) -> [f32; 4] {
+        let vip = env.scene.vip();
+        for g in 0..4 {
+            let i = env.scene.guard(g);
+            let a = g as f32 * std::f32::consts::FRAC_PI_2;
+            env.scene.pos[i] = vip + crate::geom::V2::new(a.cos(), a.sin()) * d;
+        }
+        let mut r = [0.0f32; 4];
+        let _ = env.evaluate(&mut r);
+        r
+    }
+
     #[test]
     fn a_lower_inner_edge_stops_charging_guards_near_the_vip_and_leaves_ring_frac_as_spec() {
-        use crate::geom::V2;
         assert_eq!(ring_penalty(0.17, Flat, 0.15), 0.0);
         assert_eq!(ring_penalty(0.17, Flat, RING.0), RING_PENALTY);
         assert_eq!(ring_penalty(0.12, Flat, 0.15), RING_PENALTY);
@@ -688,14 +701,7 @@ mod tests {
             let sim = bodyguard_shared::SimConfig { ring_inner: inner, ..Default::default() };
             let mut env = super::Env::new(id, 4, &sim);
             env.reset(3, 0);
-            let vip = env.scene.vip();
-            for g in 0..4 {
-                let i = env.scene.guard(g);
-                let a = g as f32 * std::f32::consts::FRAC_PI_2;
-                env.scene.pos[i] = vip + V2::new(a.cos(), a.sin()) * 0.17;
-            }
-            let mut r = [0.0f32; 4];
-            let _ = env.evaluate(&mut r);
+            let _ = rewards_with_guards_at(&mut env, 0.17);
             let (_, beta) = env.reward_weights();
             let want = if charged { -beta * RING_PENALTY } else { 0.0 };
             assert!(env.individual_rewards().iter().all(|&x| x == want), "inner {inner}");
@@ -777,7 +783,6 @@ mod tests {
 
     #[test]
     fn per_scenario_weights_set_the_reward_of_their_scenario_only() {
-        use crate::geom::V2;
         use bodyguard_shared::{RewardWeights, SimConfig};
         // Pie-in-the-Face (id 3) with weights (0, 3) through `[sim.weights]`, every guard 0.6
         // from the VIP (outside the ring: SPEC's flat penalty 0.5): the whole reward is the
@@ -788,14 +793,7 @@ mod tests {
             sim.weights.insert(name.into(), RewardWeights { alpha: Some(0.0), beta: Some(3.0) });
             let mut env = super::Env::new(3, 4, &sim);
             env.reset(11, 0);
-            let vip = env.scene.vip();
-            for g in 0..4 {
-                let i = env.scene.guard(g);
-                let a = g as f32 * std::f32::consts::FRAC_PI_2;
-                env.scene.pos[i] = vip + V2::new(a.cos(), a.sin()) * 0.6;
-            }
-            let mut r = [0.0f32; 4];
-            let _ = env.evaluate(&mut r);
+            let r = rewards_with_guards_at(&mut env, 0.6);
             (env.reward_weights(), r, env.individual_rewards().to_vec())
         };
         let (w, whole, ind) = rewards("pie-in-the-face");

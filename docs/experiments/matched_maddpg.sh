@@ -14,10 +14,10 @@ cd "$(dirname "$0")/../.."
 src=$1
 scenarios=${2:-"random-landmark shopping-mall street pie-in-the-face"}
 shift $(($# >= 2 ? 2 : 1))
-seed=$(sed -n 's/^seed = \([0-9]*\)$/\1/p' "$src/config.toml")
+. docs/experiments/eval_lib.sh
+seed=$(run_seed "$src")
 out=experiments/long
 mkdir -p "$out"
-export OPENBLAS_NUM_THREADS=1
 for sc in $scenarios; do
     steps=$(python3 -c 'import json, sys
 print(json.load(open(sys.argv[1]))["learner"]["env_steps_by_scenario"][sys.argv[2]])' \
