@@ -173,8 +173,12 @@ struct TrainArgs {
     serial: bool,
     /// Continue the stopped run in RUN_DIR from its latest checkpoint (weights, optimiser
     /// state, targets, counters) with its own config.toml; `--budget` may extend it.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "algo", "scenarios", "envs_per_actor", "seed", "run_dir", "actors", "serial"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "algo", "scenarios", "envs_per_actor", "seed", "run_dir", "actors", "serial", "init_from"])]
     resume: Option<PathBuf>,
+    /// Warm start: begin from the trained networks (actors, critics, targets) of the run in
+    /// RUN_DIR, same layout, with a fresh optimiser, counters and replay (`[learn] init_from`).
+    #[arg(long, value_name = "RUN_DIR")]
+    init_from: Option<PathBuf>,
     /// Only the final table on stdout; no progress lines.
     #[arg(long)]
     quiet: bool,
@@ -434,6 +438,9 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     if let Some(v) = a.eval_episodes {
         cfg.eval_episodes = v;
+    }
+    if let Some(v) = a.init_from {
+        cfg.learn.init_from = Some(v);
     }
     cfg.apply_algo_defaults();
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));

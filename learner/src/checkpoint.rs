@@ -240,6 +240,25 @@ pub fn resume(run_dir: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta
     Ok(meta)
 }
 
+/// Warm start from another run's latest checkpoint (`[learn] init_from`): its networks and
+/// their targets into `m`, whose layout must be the checkpoint's; Adam's moments and the
+/// counters stay `m`'s own (fresh). Returns the source's metadata.
+pub fn init_from(src: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta, CheckpointError> {
+    let meta = load_meta(src)?;
+    if meta.layout() != m.layout() {
+        return Err(CheckpointError::Layout(format!(
+            "cannot initialise from {}: it holds networks {:?} ({}), this run asks for {:?}",
+            checkpoint_dir(src).display(),
+            meta.layout(),
+            meta.algo,
+            m.layout()
+        )));
+    }
+    let nets = m.named_tensors().into_iter().filter(|(n, _)| !n.starts_with("adam.")).collect();
+    load_named(src, nets, false)?;
+    Ok(meta)
+}
+
 /// Checkpoint metadata for networks `m` trained under `spec`.
 pub fn meta_for(
     spec: &TrainSpec,
@@ -308,6 +327,52 @@ mod tests {
         save(&dir, &p, &meta_for(&plain, &p, 20, 0.0)).unwrap();
         let err = resume(&dir, &mut back).unwrap_err().to_string();
         assert!(err.contains("local.w0"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_warm_start_takes_the_networks_and_leaves_the_optimiser_and_counters_fresh() {
+        let dir = std::env::temp_dir().join(format!("bg-ckpt-init-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let mut m = Maddpg::new(spec.layout(), spec.learn.clone(), 1);
+        // A trained source: moments and counters that a warm start must not take.
+        tch::no_grad(|| {
+            for t in m.actor_opt.m.iter_mut().chain(m.critic_opt.v.iter_mut()) {
+                let _ = t.fill_(0.5);
+            }
+        });
+        m.set_counters(40, 2, [40, 40]);
+        save(&dir, &m, &meta_for(&spec, &m, 1000, 5.0)).unwrap();
+        let mut w = Maddpg::new(spec.layout(), spec.learn.clone(), 2);
+        let flat = |x: &crate::nets::StackedMlp| x.to_flat();
+        assert_ne!(flat(&m.actor), flat(&w.actor), "two seeds, two sets of networks");
+        let meta = init_from(&dir, &mut w).unwrap();
+        assert_eq!((meta.updates, meta.env_steps), (40, 1000));
+        for (a, b) in [
+            (&m.actor, &w.actor),
+            (&m.critic, &w.critic),
+            (&m.target_actor, &w.target_actor),
+            (&m.target_critic, &w.target_critic),
+        ] {
+            assert_eq!(flat(a), flat(b), "networks and targets are the source's");
+        }
+        let zero = |ts: &[Tensor]| ts.iter().all(|t| t.abs().max().double_value(&[]) == 0.0);
+        assert!(zero(&w.actor_opt.m) && zero(&w.critic_opt.v), "Adam's moments start fresh");
+        assert_eq!(w.counters(), (0, 0, [0, 0]), "counters start fresh");
+        // Another layout (hidden 32) is refused, naming both.
+        let cfg = TrainConfig {
+            learn: LearnConfig { hidden: 32, ..LearnConfig::default() },
+            ..TrainConfig::default()
+        };
+        let small = TrainSpec::from_config(&cfg).unwrap();
+        let mut other = Maddpg::new(small.layout(), small.learn.clone(), 3);
+        let err = init_from(&dir, &mut other).unwrap_err().to_string();
+        assert!(err.contains("cannot initialise from") && err.contains("hidden: 32"), "{err}");
+        // A directory without a checkpoint says so.
+        let err = init_from(&dir.join("nothing"), &mut other).unwrap_err().to_string();
+        assert!(err.contains("nothing"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

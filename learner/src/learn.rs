@@ -198,6 +198,15 @@ impl Learner {
         }
     }
 
+    /// Warm start (`[learn] init_from`): the networks and targets of the run in `src`, with
+    /// fresh optimiser state and counters. Returns the source's metadata.
+    pub fn init_from(&mut self, src: &Path) -> Result<CheckpointMeta, CheckpointError> {
+        match self {
+            Learner::OffPolicy { m, .. } => checkpoint::init_from(src, m.as_mut()),
+            Learner::OnPolicy(p) => checkpoint::init_from(src, p.as_mut()),
+        }
+    }
+
     /// Should actors stop at what has arrived (no headroom)? MADDPG: while updates are due,
     /// so the replay ratio holds. MAPPO: once the next rollout is full: rows acted while a
     /// round runs go to the next rollout (one version behind, within the lag), but no more

@@ -28,3 +28,14 @@ pub fn init_torch_threads() {
         tch::set_num_interop_threads(1);
     });
 }
+
+/// Run `draw` on libtorch's generator seeded with `seed`, holding a process-wide lock from
+/// the seed to the last draw. The generator is global: two learners built at once in one
+/// process (tests run in threads) would otherwise interleave their draws, and neither would
+/// get its seed's networks.
+pub fn seeded<T>(seed: u64, draw: impl FnOnce() -> T) -> T {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _held = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    tch::manual_seed(seed as i64);
+    draw()
+}

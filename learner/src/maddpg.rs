@@ -215,22 +215,25 @@ pub struct Maddpg {
 impl Maddpg {
     /// Fresh networks, initialised from libtorch's generator seeded with `seed`.
     pub fn new(layout: NetLayout, cfg: LearnConfig, seed: u64) -> Self {
-        tch::manual_seed(seed as i64);
-        let actor = StackedMlp::new(&layout.actor_tensors());
-        let critic = StackedMlp::new(&layout.critic_tensors());
+        let (actor, critic, twin, local) = crate::seeded(seed, || {
+            let actor = StackedMlp::new(&layout.actor_tensors());
+            let critic = StackedMlp::new(&layout.critic_tensors());
+            // Drawn after the other networks, so a run without twins is initialised as before.
+            let twin = cfg.twin_critics.then(|| StackedMlp::new(&layout.critic_tensors()));
+            let local =
+                cfg.decomposed_critics.then(|| StackedMlp::new(&layout.local_critic_tensors()));
+            (actor, critic, twin, local)
+        });
         let target_actor = actor.deep_clone();
         let target_critic = critic.deep_clone();
         let actor_opt = Adam::new(&actor.params, cfg.lr);
         let critic_opt = Adam::new(&critic.params, cfg.lr);
-        // Drawn after the other networks, so a run without twins is initialised as before.
-        let twin = cfg.twin_critics.then(|| {
-            let critic = StackedMlp::new(&layout.critic_tensors());
+        let twin = twin.map(|critic| {
             let target = critic.deep_clone();
             let opt = Adam::new(&critic.params, cfg.lr);
             Twin { critic, target, opt }
         });
-        let local = cfg.decomposed_critics.then(|| {
-            let critic = StackedMlp::new(&layout.local_critic_tensors());
+        let local = local.map(|critic| {
             let target = critic.deep_clone();
             let opt = Adam::new(&critic.params, cfg.lr);
             Local { critic, target, opt }

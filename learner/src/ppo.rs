@@ -243,14 +243,14 @@ impl Mappo {
     /// scaled by 0.01 (MAPPO's small-gain policy head), so the first policy is near uniform.
     pub fn new(layout: NetLayout, cfg: PpoConfig, seed: u64) -> Self {
         assert!(layout.shared && layout.critic != Critic::Q, "MAPPO takes a shared V layout");
-        tch::manual_seed(seed as i64);
-        let actor = StackedMlp::new(&layout.actor_tensors());
+        let (actor, value) = crate::seeded(seed, || {
+            (StackedMlp::new(&layout.actor_tensors()), StackedMlp::new(&layout.critic_tensors()))
+        });
         tch::no_grad(|| {
             for p in &actor.params[4..6] {
                 let _ = p.shallow_clone().g_mul_scalar_(0.01);
             }
         });
-        let value = StackedMlp::new(&layout.critic_tensors());
         let mut actor_opt = Adam::new(&actor.params, cfg.lr);
         let mut value_opt = Adam::new(&value.params, cfg.lr);
         actor_opt.eps = cfg.adam_eps;

@@ -488,6 +488,12 @@ pub struct LearnConfig {
     /// The BC weight falls linearly from `bc_coef` to 0 over the run's first this many env
     /// steps (0: it holds for the whole run).
     pub bc_anneal_steps: u64,
+    /// Start from another run's trained networks instead of fresh ones: the actors, critics
+    /// and their targets (twin and local critics too, when this run has them) of the latest
+    /// checkpoint in this run directory, whose layout must be this run's. Adam's moments,
+    /// the update counters and the replay buffer start fresh: a warm start (fine-tuning,
+    /// a curriculum), not a resume (`--resume`). None: fresh networks from the run's seed.
+    pub init_from: Option<std::path::PathBuf>,
 }
 
 impl Default for LearnConfig {
@@ -539,6 +545,7 @@ impl LearnConfig {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            init_from: None,
         }
     }
 

@@ -445,6 +445,68 @@ fn swap_changes_the_scenario_of_arriving_transitions() {
 }
 
 #[test]
+fn a_warm_start_begins_from_the_source_run_s_networks() {
+    // `--init-from RUN` (`[learn] init_from`): the new run's learner starts from RUN's
+    // trained networks, distributed and serial. With updates held off (learning_starts
+    // beyond the budget) the new run's checkpoint is exactly the source's actors, on
+    // counters of its own.
+    use bodyguard_shared::checkpoint::read_actor;
+    let dir = temp_dir("e2e-init");
+    let cfg = tiny_config(&dir, "policy");
+    let src = dir.join("source");
+    let train = |cfg: &Path, run: &Path, budget: &str, extra: &[&str]| {
+        let mut cmd = bin("bodyguard");
+        cmd.arg("train").arg("--config").arg(cfg).args(["--scenarios", "street"]);
+        run_ok(
+            cmd.args(extra)
+                .args(["--budget", budget, "--quiet", "--no-eval", "--run-dir"])
+                .arg(run),
+        )
+    };
+    train(&cfg, &src, "3000", &["--actors", "2"]);
+    let (src_meta, src_actor) = read_actor(&src).unwrap();
+    assert!(src_meta.updates > 0, "the source trained");
+    let held = dir.join("held.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&held, text.replace("learning_starts = 256", "learning_starts = 1000000"))
+        .unwrap();
+    let from = src.display().to_string();
+    for serial in [false, true] {
+        let run = dir.join(if serial { "serial" } else { "distributed" });
+        let mode: &[&str] = if serial { &["--serial"] } else { &["--actors", "2"] };
+        train(&held, &run, "600", &[mode, &["--init-from", &from]].concat());
+        let (meta, actor) = read_actor(&run).unwrap();
+        assert_eq!(meta.updates, 0, "no update ran: serial {serial}");
+        assert!(meta.env_steps >= 600, "{}", meta.env_steps);
+        assert_eq!(actor, src_actor, "the source's actors: serial {serial}");
+        let recorded = std::fs::read_to_string(run.join("config.toml")).unwrap();
+        let abs = src.canonicalize().unwrap().display().to_string();
+        assert!(recorded.contains(&format!("init_from = \"{abs}\"")), "{recorded}");
+    }
+    // A source that is not a run, or of another layout, is refused before anything starts.
+    let fail = |cfg: &Path, from: &str, needle: &str| {
+        let run = dir.join("refused");
+        let out = bin("bodyguard")
+            .arg("train")
+            .arg("--config")
+            .arg(cfg)
+            .args(["--serial", "--budget", "600", "--init-from", from, "--run-dir"])
+            .arg(&run)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{from} should be refused");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+        assert!(!run.exists(), "nothing made");
+    };
+    let missing = dir.join("nothing").display().to_string();
+    fail(&held, &missing, "init_from");
+    let wide = dir.join("wide.toml");
+    std::fs::write(&wide, text.replace("hidden = 16", "hidden = 32")).unwrap();
+    fail(&wide, &from, "cannot initialise from");
+}
+
+#[test]
 fn bad_training_input_is_refused_with_a_clear_error() {
     let dir = temp_dir("e2e-bad");
     let fail = |args: &[&str], needle: &str| {

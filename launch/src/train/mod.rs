@@ -174,6 +174,38 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     Ok(rows)
 }
 
+/// Check a warm start's source (`[learn] init_from`) before anything starts: a checkpoint
+/// there (missing or corrupt: its error), networks of this run's layout and the same extra
+/// critics. Returns its absolute path, which the run's config.toml records (the learner
+/// process loads it from there).
+fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
+    let meta = bodyguard_learner::checkpoint::load_meta(src)
+        .with_context(|| format!("[learn] init_from = {}", src.display()))?;
+    let want = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?.layout();
+    if meta.layout() != want {
+        bail!(
+            "cannot initialise from {}: its checkpoint holds networks {:?} ({}), this run asks \
+             for {want:?}",
+            src.display(),
+            meta.layout(),
+            meta.algo
+        );
+    }
+    for (key, theirs, ours) in [
+        ("twin_critics", meta.learn.twin_critics, cfg.learn.twin_critics),
+        ("decomposed_critics", meta.learn.decomposed_critics, cfg.learn.decomposed_critics),
+    ] {
+        if theirs != ours {
+            bail!(
+                "cannot initialise from {}: it was trained with [learn] {key} = {theirs}, this \
+                 run has {ours}",
+                src.display()
+            );
+        }
+    }
+    Ok(src.canonicalize()?)
+}
+
 /// The training phase alone: set up the run directory, train until the budget is spent or an
 /// interrupt, leave the checkpoint, metrics and learning curve.
 pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
@@ -209,6 +241,11 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
                 run.dir.display()
             );
         }
+        // Checked before the run directory is made.
+        let init_from = match &cfg.learn.init_from {
+            Some(src) => Some(warm_start_source(src, cfg)?),
+            None => None,
+        };
         std::fs::create_dir_all(run.dir.join("logs"))
             .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
         // The run's config records what `auto` chose on this machine, so a resumed run (or
@@ -216,6 +253,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         let mut resolved = cfg.clone();
         let (p, why) = bodyguard_learner::precision::resolve(cfg.learn.precision);
         resolved.learn.precision = p;
+        resolved.learn.init_from = init_from;
         if !quiet {
             tracing::info!("learner precision: {why}");
         }
@@ -270,6 +308,9 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let spec = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;
     let scenarios = spec.scenarios.clone();
     let mut t = Trainer::new(spec);
+    if let Some(src) = &cfg.learn.init_from {
+        t.learner.init_from(src)?;
+    }
     let mut metrics = metrics::Metrics::open(&run.dir, false)?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
 
