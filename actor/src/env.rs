@@ -240,7 +240,7 @@ impl Env {
         // With difference credit, RT_-i for every guard comes from the same pass as RT, or,
         // with a soft cover test, from the soft pass below (the hard ones would go unused).
         let mut without = [0.0f32; 32];
-        let w = self.cfg.credit;
+        let w = self.cfg.credit_of(self.scenario.name());
         let soft = self.cfg.soft_cover;
         let t = if w > 0.0 && soft == 0.0 {
             let s = &self.scene;
@@ -790,7 +790,10 @@ mod tests {
         // Pie-in-the-Face's own (4, 1).
         let rewards = |name: &str| {
             let mut sim = SimConfig::default();
-            sim.weights.insert(name.into(), RewardWeights { alpha: Some(0.0), beta: Some(3.0) });
+            sim.weights.insert(
+                name.into(),
+                RewardWeights { alpha: Some(0.0), beta: Some(3.0), credit: None },
+            );
             let mut env = super::Env::new(3, 4, &sim);
             env.reset(11, 0);
             let r = rewards_with_guards_at(&mut env, 0.6);
@@ -803,6 +806,36 @@ mod tests {
         let (w, _, ind) = rewards("street");
         assert_eq!(w, (4.0, 1.0), "Pie-in-the-Face's own");
         assert!(ind.iter().all(|&x| x == -RING_PENALTY), "{ind:?}");
+    }
+
+    #[test]
+    fn per_scenario_credit_sets_the_team_term_of_its_scenario_only() {
+        use bodyguard_shared::{RewardWeights, SimConfig};
+        // Random Landmark (id 0), a bystander 0.15 from the VIP and the guards at 0.6,
+        // outside the threat range (they cover nobody, RT_-i = RT > 0): with the default
+        // credit 1 each guard's team term `RT - RT_-i` is 0 and its reward the ring term
+        // alone; with `credit = 0` for Random Landmark it is `-alpha RT` on top of it.
+        let run = |name: &str| {
+            let mut sim = SimConfig::default();
+            let w = RewardWeights { alpha: None, beta: None, credit: Some(0.0) };
+            sim.weights.insert(name.into(), w);
+            let mut env = super::Env::new(0, 4, &sim);
+            env.reset(5, 0);
+            let (vip, b) = (env.scene.vip(), env.scene.bystander(0));
+            env.scene.pos[b] = vip + crate::geom::V2::new(0.15, 0.0);
+            let r = rewards_with_guards_at(&mut env, 0.6);
+            let ind = env.individual_rewards().to_vec();
+            (r, ind, env.threat().residual, env.reward_weights().0)
+        };
+        let (r, ind, rt, alpha) = run("random-landmark");
+        assert!(rt > 0.0, "a bystander in range, uncovered");
+        for (x, i) in r.iter().zip(&ind) {
+            assert!((x - (i - alpha * rt)).abs() < 1e-5, "credit 0: {x} vs {i} - {alpha} * {rt}");
+        }
+        let (r, ind, _, _) = run("street");
+        for (x, i) in r.iter().zip(&ind) {
+            assert!((x - i).abs() < 1e-5, "credit 1 (the default here): the ring term alone");
+        }
     }
 
     #[test]

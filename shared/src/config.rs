@@ -121,6 +121,9 @@ pub struct RewardWeights {
     /// Weight of the individual ring term.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub beta: Option<f32>,
+    /// The difference-reward weight of this scenario's team term, instead of `[sim] credit`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub credit: Option<f32>,
 }
 
 /// Everything the simulator needs; defaults are SPEC's, except the training reward's
@@ -209,6 +212,12 @@ impl SimConfig {
         let alpha = w.and_then(|w| w.alpha).unwrap_or(own.0);
         let beta = w.and_then(|w| w.beta).unwrap_or(own.1);
         (self.alpha.unwrap_or(alpha), self.beta.unwrap_or(beta))
+    }
+
+    /// The difference-reward weight of scenario `scenario`: `weights[scenario].credit`, else
+    /// `credit`.
+    pub fn credit_of(&self, scenario: &str) -> f32 {
+        self.weights.get(scenario).and_then(|w| w.credit).unwrap_or(self.credit)
     }
 }
 
@@ -306,6 +315,12 @@ impl SimConfig {
                     });
                 }
             }
+            if let Some(c) = w.credit.filter(|c| !(0.0..=1.0).contains(c)) {
+                return Err(ConfigError::Invalid {
+                    key: "weights",
+                    message: format!("{name}.credit must be in [0, 1], got {c}"),
+                });
+            }
         }
         if !(self.street.vicsek_eta.is_finite() && self.street.vicsek_eta >= 0.0) {
             return Err(ConfigError::Invalid {
@@ -347,6 +362,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("gamma"), "{err}");
+    }
+
+    #[test]
+    fn per_scenario_credit_replaces_the_global_one_for_its_scenario_only() {
+        let text = "[weights]\nrandom-landmark = { alpha = 20.0, credit = 0.0 }\n";
+        let cfg = SimConfig::from_toml_str(text, "t").unwrap();
+        assert_eq!(cfg.credit_of("random-landmark"), 0.0);
+        assert_eq!(cfg.credit_of("street"), 1.0, "the default credit elsewhere");
+        assert_eq!(cfg.reward_weights("random-landmark", (2.0, 2.0)), (20.0, 2.0));
+        let back = SimConfig::from_toml_str(&toml::to_string(&cfg).unwrap(), "t").unwrap();
+        assert_eq!(back, cfg);
+        let err = SimConfig::from_toml_str("[weights]\nstreet = { credit = 1.5 }\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("street.credit") && err.contains("1.5"), "{err}");
     }
 
     #[test]
@@ -1321,6 +1351,7 @@ mod committed_configs {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            init_from: None,
         };
         assert_eq!(LearnConfig::reference(), spec);
         assert_eq!(c.learn, spec);
