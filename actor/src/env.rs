@@ -105,6 +105,10 @@ pub struct Env {
     scenario: Box<dyn Scenario>,
     scenario_id: usize,
     cfg: SimConfig,
+    /// The scenario's reward weights (alpha, beta) and difference-reward weight after the
+    /// config's overrides, resolved once: `cfg` does not change after construction.
+    weights: (f32, f32),
+    credit: f32,
     rng: SimRng,
     episode: u64,
     sum_rt: f64,
@@ -126,11 +130,15 @@ impl Env {
         let scenario = scenario::make(scenario_id, cfg);
         let scene = Scene::new(n_guards, scenario.layout());
         let n = scene.len();
+        let weights = cfg.reward_weights(scenario.name(), scenario.reward_weights());
+        let credit = cfg.credit_of(scenario.name());
         Self {
             scene,
             scenario,
             scenario_id,
             cfg: cfg.clone(),
+            weights,
+            credit,
             rng: SimRng::seed_from_u64(0),
             episode: 0,
             sum_rt: 0.0,
@@ -153,7 +161,7 @@ impl Env {
 
     /// The scenario's reward weights.
     pub fn reward_weights(&self) -> (f32, f32) {
-        self.cfg.reward_weights(self.scenario.name(), self.scenario.reward_weights())
+        self.weights
     }
 
     /// The episode number being played.
@@ -240,7 +248,7 @@ impl Env {
         // With difference credit, RT_-i for every guard comes from the same pass as RT, or,
         // with a soft cover test, from the soft pass below (the hard ones would go unused).
         let mut without = [0.0f32; 32];
-        let w = self.cfg.credit_of(self.scenario.name());
+        let w = self.credit;
         let soft = self.cfg.soft_cover;
         let t = if w > 0.0 && soft == 0.0 {
             let s = &self.scene;

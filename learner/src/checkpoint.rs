@@ -240,20 +240,26 @@ pub fn resume(run_dir: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta
     Ok(meta)
 }
 
+/// The metadata of a warm start's source (`[learn] init_from`), whose networks must have
+/// layout `want`: what the learner loads and what the launcher checks before a run starts.
+pub fn warm_start_meta(src: &Path, want: NetLayout) -> Result<CheckpointMeta, CheckpointError> {
+    let meta = load_meta(src)?;
+    if meta.layout() != want {
+        return Err(CheckpointError::Layout(format!(
+            "cannot initialise from {}: it holds networks {:?} ({}), this run asks for {want:?}",
+            checkpoint_dir(src).display(),
+            meta.layout(),
+            meta.algo,
+        )));
+    }
+    Ok(meta)
+}
+
 /// Warm start from another run's latest checkpoint (`[learn] init_from`): its networks and
 /// their targets into `m`, whose layout must be the checkpoint's; Adam's moments and the
 /// counters stay `m`'s own (fresh). Returns the source's metadata.
 pub fn init_from(src: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta, CheckpointError> {
-    let meta = load_meta(src)?;
-    if meta.layout() != m.layout() {
-        return Err(CheckpointError::Layout(format!(
-            "cannot initialise from {}: it holds networks {:?} ({}), this run asks for {:?}",
-            checkpoint_dir(src).display(),
-            meta.layout(),
-            meta.algo,
-            m.layout()
-        )));
-    }
+    let meta = warm_start_meta(src, m.layout())?;
     let nets = m.named_tensors().into_iter().filter(|(n, _)| !n.starts_with("adam.")).collect();
     load_named(src, nets, false)?;
     Ok(meta)

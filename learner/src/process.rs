@@ -304,15 +304,6 @@ impl LearnerProc {
         let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));
         let mut st = LearnerStatus { epoch: a.epoch, ..LearnerStatus::default() };
         let mut wall_before = 0.0;
-        if let (false, Some(src)) = (a.resume, &spec.learn.init_from) {
-            let from = m.init_from(src)?;
-            tracing::info!(
-                "learner: networks from {} ({} updates, {} env steps)",
-                src.display(),
-                from.updates,
-                from.env_steps
-            );
-        }
         if a.resume {
             let meta = m.resume(&a.run_dir)?;
             st.env_steps = meta.env_steps;
@@ -326,6 +317,14 @@ impl LearnerProc {
                 meta.updates,
                 meta.env_steps,
                 a.epoch
+            );
+        } else if let Some(src) = &spec.learn.init_from {
+            let from = m.init_from(src)?;
+            tracing::info!(
+                "learner: networks from {} ({} updates, {} env steps)",
+                src.display(),
+                from.updates,
+                from.env_steps
             );
         }
         let budget_steps = match cfg.budget {

@@ -179,18 +179,9 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
 /// critics. Returns its absolute path, which the run's config.toml records (the learner
 /// process loads it from there).
 fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
-    let meta = bodyguard_learner::checkpoint::load_meta(src)
-        .with_context(|| format!("[learn] init_from = {}", src.display()))?;
     let want = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?.layout();
-    if meta.layout() != want {
-        bail!(
-            "cannot initialise from {}: its checkpoint holds networks {:?} ({}), this run asks \
-             for {want:?}",
-            src.display(),
-            meta.layout(),
-            meta.algo
-        );
-    }
+    let meta = bodyguard_learner::checkpoint::warm_start_meta(src, want)
+        .with_context(|| format!("[learn] init_from = {}", src.display()))?;
     for (key, theirs, ours) in [
         ("twin_critics", meta.learn.twin_critics, cfg.learn.twin_critics),
         ("decomposed_critics", meta.learn.decomposed_critics, cfg.learn.decomposed_critics),
