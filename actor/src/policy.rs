@@ -346,6 +346,10 @@ pub struct PolicyController {
     rng: Pcg64,
     logits: Vec<f32>,
     logp: Vec<f32>,
+    /// `with_scenario_onehot`: the scenario whose one-hot replaces every observation's, and
+    /// the observations so rewritten.
+    as_scenario: Option<usize>,
+    obs: Vec<f32>,
 }
 
 impl PolicyController {
@@ -358,13 +362,39 @@ impl PolicyController {
         let on_policy = Algo::parse(&meta.algo).is_ok_and(|a| a.on_policy());
         let rng = acting_rng(meta.seed);
         let (logits, logp) = (Vec::new(), Vec::new());
-        Ok(Self { actor, layout, meta, acting: ActingMode::Sample, on_policy, rng, logits, logp })
+        let acting = ActingMode::Sample;
+        let (as_scenario, obs) = (None, Vec::new());
+        Ok(Self { actor, layout, meta, acting, on_policy, rng, logits, logp, as_scenario, obs })
     }
 
     /// Act with `acting` instead of the training draw.
     pub fn with_acting(mut self, acting: ActingMode) -> Self {
         self.acting = acting;
         self
+    }
+
+    /// Act on every scenario as on `scenario`: the scenario one-hot of each observation is
+    /// replaced by `scenario`'s before the actor sees it (a universal policy's behaviour of
+    /// one scenario played in another; `eval --as-scenario`). Refused for a policy trained
+    /// without the one-hot.
+    pub fn with_scenario_onehot(mut self, scenario: usize) -> Result<Self, String> {
+        if !self.meta.onehot {
+            return Err(format!(
+                "the {} policy was trained without the scenario one-hot: it acts the same on \
+                 every scenario",
+                self.meta.algo
+            ));
+        }
+        if scenario >= bodyguard_shared::N_SCENARIOS {
+            return Err(format!("no scenario with id {scenario}"));
+        }
+        self.as_scenario = Some(scenario);
+        Ok(self)
+    }
+
+    /// The scenario whose one-hot this policy acts with everywhere, if any.
+    pub fn as_scenario(&self) -> Option<usize> {
+        self.as_scenario
     }
 
     /// Restart the draws from `seed` (the checkpoint's seed at load). An evaluation restarts
@@ -392,11 +422,24 @@ impl Controller for PolicyController {
             self.layout.obs_dim,
             "observation width differs from the policy's"
         );
+        let obs = match self.as_scenario {
+            None => envs.obs(),
+            Some(s) => {
+                let plain = bodyguard_shared::OBS_DIM;
+                self.obs.clear();
+                self.obs.extend_from_slice(envs.obs());
+                for o in self.obs.chunks_exact_mut(self.layout.obs_dim) {
+                    o[plain..].fill(0.0);
+                    o[plain + s] = 1.0;
+                }
+                &self.obs
+            }
+        };
         match (self.acting, self.on_policy) {
             (ActingMode::Sample, true) => {
                 self.logits.resize(actions.len(), 0.0);
                 self.logp.resize(actions.len() / self.layout.act_dim, 0.0);
-                self.actor.logits(envs.obs(), &mut self.logits);
+                self.actor.logits(obs, &mut self.logits);
                 sample_from_logits(&self.logits, true, &mut self.rng, actions, &mut self.logp);
             }
             (ActingMode::Sample, false) => {
@@ -405,11 +448,11 @@ impl Controller for PolicyController {
                 let learn = &self.meta.learn;
                 let tau = learn.gumbel_temperature as f32;
                 let noise = learn.explore_noise(self.meta.env_steps) as f32;
-                self.actor.logits(envs.obs(), actions);
+                self.actor.logits(obs, actions);
                 gumbel_softmax_scaled(actions, tau, noise, &mut self.rng);
             }
             (ActingMode::Mean, _) => {
-                self.actor.logits(envs.obs(), actions);
+                self.actor.logits(obs, actions);
                 softmax_parts(actions);
             }
         }

@@ -2,13 +2,13 @@
 
 use crate::table;
 use crate::train::launcher;
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::{ActingMode, PolicyController};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::{Algo, Budget, SimConfig};
+use bodyguard_shared::{Algo, Budget, SimConfig, SCENARIO_NAMES};
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -104,6 +104,11 @@ struct EvalArgs {
     /// 0 draws a new layout every episode.
     #[arg(long, value_name = "N")]
     layouts: Option<u32>,
+    /// A universal policy (trained with the scenario one-hot) acts on every scenario
+    /// evaluated as on this one: its observations carry this scenario's one-hot (a
+    /// diagnostic: one scenario's learned behaviour played in another).
+    #[arg(long, value_name = "SCENARIO")]
+    as_scenario: Option<String>,
     /// Print the rows as a JSON array.
     #[arg(long)]
     json: bool,
@@ -546,8 +551,18 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut policy = if names.contains(&"policy") {
         let dir =
             a.checkpoint.as_ref().context("--controller policy needs --checkpoint RUN_DIR")?;
-        Some(PolicyController::load(dir)?.with_acting(a.acting))
+        let p = PolicyController::load(dir)?.with_acting(a.acting);
+        Some(match &a.as_scenario {
+            Some(name) => {
+                let id = bodyguard_shared::scenario::scenario_id(name)?;
+                p.with_scenario_onehot(id).map_err(|e| anyhow!("--as-scenario {name}: {e}"))?
+            }
+            None => p,
+        })
     } else {
+        if a.as_scenario.is_some() {
+            bail!("--as-scenario is for --controller policy");
+        }
         None
     };
     // A policy is evaluated in the simulator it was trained in, unless --config says otherwise.
@@ -565,10 +580,13 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut rows: Vec<EvalRow> = Vec::new();
     for &id in &scenarios {
         if let Some(p) = policy.as_mut() {
-            let label = match p.acting() {
+            let mut label = match p.acting() {
                 ActingMode::Sample => format!("policy ({})", p.meta.algo),
                 ActingMode::Mean => format!("policy ({}, mean)", p.meta.algo),
             };
+            if let Some(s) = p.as_scenario() {
+                label = label.replace(')', &format!(", as {})", SCENARIO_NAMES[s]));
+            }
             rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
         }
         for &kind in &kinds {

@@ -156,3 +156,42 @@ fn a_policy_s_row_does_not_depend_on_the_scenarios_evaluated_before_it() {
     assert_ne!(row(&mut p, 2, 10).mean_guard_dist, alone.mean_guard_dist);
     std::fs::remove_dir_all(&run).unwrap();
 }
+
+#[test]
+fn a_universal_policy_acts_as_on_another_scenario_with_that_scenario_s_one_hot() {
+    let spec = TrainSpec::from_config(&TrainConfig { seed: 5, ..TrainConfig::default() }).unwrap();
+    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 5);
+    let run = temp_run("as-scenario");
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let load = || PolicyController::load(&run).unwrap().with_acting(ActingMode::Mean);
+    let mut as_pf = load().with_scenario_onehot(3).unwrap();
+    assert_eq!(as_pf.as_scenario(), Some(3));
+    let mut own = load();
+    // On Random Landmark's observations: the learner's actor on the same observations with
+    // Pie-in-the-Face's one-hot, not on Random Landmark's own.
+    let v = venv(0, true);
+    let d = spec.layout().obs_dim;
+    let mut obs = v.obs().to_vec();
+    for o in obs.chunks_exact_mut(d) {
+        o[d - 4..].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+    }
+    let (mut ours, mut want, mut plain) = (vec![0f32; 108], vec![0f32; 108], vec![0f32; 108]);
+    as_pf.act(&v, &mut ours);
+    m.act(&obs, None, &mut want);
+    own.act(&v, &mut plain);
+    assert!(max_diff(&ours, &want) < 1e-5, "{}", max_diff(&ours, &want));
+    assert!(max_diff(&ours, &plain) > 1e-4, "the one-hot changed nothing");
+    // The environment's observations are left as they were.
+    assert_eq!(&v.obs()[d - 4..d], &[1.0, 0.0, 0.0, 0.0]);
+    assert!(load().with_scenario_onehot(4).is_err());
+    std::fs::remove_dir_all(&run).unwrap();
+    // A scenario-specific policy has no one-hot to replace.
+    let cfg = TrainConfig { algo: Algo::Maddpg, seed: 5, ..TrainConfig::default() };
+    let spec = TrainSpec::from_config(&cfg).unwrap();
+    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 5);
+    let run = temp_run("as-scenario-maddpg");
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let err = PolicyController::load(&run).unwrap().with_scenario_onehot(3).err().unwrap();
+    assert!(err.contains("without the scenario one-hot"), "{err}");
+    std::fs::remove_dir_all(&run).unwrap();
+}

@@ -210,6 +210,47 @@ pub struct Maddpg {
     /// The behaviour-cloning weight of the next update (`cfg.bc_weight` at the run's env
     /// steps, which [`crate::learn::Learner::step`] sets; `cfg.bc_coef` at first).
     pub bc_weight: f64,
+    /// `[learn] bc_teacher` as tensors, when set: `map` `[S, S]` takes a row's scenario
+    /// one-hot to its teacher's (the identity for scenarios that clone QLB), `cloned` `[S]` is
+    /// 1 for the scenarios whose teacher is the actor itself.
+    self_teacher: Option<SelfTeacher>,
+}
+
+/// Which scenarios clone the universal actor under another scenario's one-hot
+/// (`[learn] bc_teacher`), as the update applies it.
+struct SelfTeacher {
+    map: Tensor,
+    cloned: Tensor,
+}
+
+impl SelfTeacher {
+    /// `None` when no scenario has a teacher; panics on an unknown name or a layout without
+    /// the one-hot (`TrainConfig::validate` refuses both first).
+    fn new(cfg: &LearnConfig, layout: &NetLayout) -> Option<Self> {
+        use bodyguard_shared::scenario::{scenario_id, N_SCENARIOS};
+        if cfg.bc_teacher.is_empty() {
+            return None;
+        }
+        assert_eq!(
+            layout.obs_dim,
+            bodyguard_shared::OBS_DIM + N_SCENARIOS,
+            "[learn] bc_teacher needs the scenario one-hot"
+        );
+        let n = N_SCENARIOS;
+        let mut map: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
+        let mut cloned = vec![0f32; n];
+        for (student, teacher) in &cfg.bc_teacher {
+            let (s, t) = (scenario_id(student).unwrap(), scenario_id(teacher).unwrap());
+            map[s * n..][..n].fill(0.0);
+            map[s * n + t] = 1.0;
+            cloned[s] = 1.0;
+        }
+        let n = n as i64;
+        Some(Self {
+            map: Tensor::of_slice(&map).reshape(&[n, n]),
+            cloned: Tensor::of_slice(&cloned),
+        })
+    }
 }
 
 impl Maddpg {
@@ -240,6 +281,7 @@ impl Maddpg {
         });
         let kind = crate::precision::kind(cfg.precision);
         let bc_weight = cfg.bc_coef;
+        let self_teacher = SelfTeacher::new(&cfg, &layout);
         Self {
             layout,
             cfg,
@@ -255,7 +297,33 @@ impl Maddpg {
             skipped: 0,
             kind,
             bc_weight,
+            self_teacher,
         }
+    }
+
+    /// The cloning targets `[agents, B, 9]` of a batch: QLB's actions `teach` `[B, agents,
+    /// 9]`, except on the rows of a scenario with a `[learn] bc_teacher`, where they are the
+    /// actor's own movement softmax on the same observations `own_obs` `[agents, B, D]` with
+    /// the teacher scenario's one-hot (the message part left 0: cloning compares forces).
+    fn bc_targets(&self, own_obs: &Tensor, teach: &Tensor) -> Tensor {
+        let qlb = teach.permute(&[1, 0, 2]);
+        let Some(t) = &self.self_teacher else {
+            return qlb;
+        };
+        let s = t.map.size()[0];
+        let plain = own_obs.size()[2] - s;
+        let onehot = own_obs.narrow(-1, plain, s);
+        let as_teacher = Tensor::cat(&[own_obs.narrow(-1, 0, plain), onehot.matmul(&t.map)], -1);
+        let taught = tch::no_grad(|| {
+            let logits = self.actor.forward_as(&self.actor_input(&as_teacher), self.kind);
+            let m = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
+            Tensor::cat(
+                &[m, Tensor::zeros_like(&logits.narrow(-1, MOVE_DIM as i64, COMM_DIM as i64))],
+                -1,
+            )
+        });
+        let w = onehot.matmul(&t.cloned).unsqueeze(-1); // [agents, B, 1]
+        &taught * &w + qlb * (-&w + 1.0)
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
@@ -414,7 +482,9 @@ impl Maddpg {
         // Behaviour cloning towards QLB: the squared distance between the forces the policy's
         // movement softmax (its evaluated action) and the teacher's action give, / 25.
         let q_term = match batch.teach.as_ref().filter(|_| self.bc_weight > 0.0) {
-            Some(t) => q_term + bc_distance(&logits, &t.permute(&[1, 0, 2])) * self.bc_weight,
+            Some(t) => {
+                q_term + bc_distance(&logits, &self.bc_targets(&own_obs, t)) * self.bc_weight
+            }
             None => q_term,
         };
         let actor_loss = if self.cfg.entropy_coef > 0.0 {
@@ -1136,6 +1206,50 @@ mod tests {
         // Without the term nothing pulls it there (the rewards are all 0).
         let free = cloned_forces(0.0);
         assert!(free.iter().all(|f| f[0].abs() + f[1].abs() < 0.7), "{free:?}");
+    }
+
+    #[test]
+    fn a_scenario_with_a_bc_teacher_clones_the_actor_under_the_teacher_s_one_hot() {
+        use bodyguard_shared::{N_SCENARIOS, OBS_DIM};
+        let d = OBS_DIM + N_SCENARIOS;
+        let layout = NetLayout { obs_dim: d, ..tiny().0 };
+        let teacher = [("random-landmark".to_string(), "pie-in-the-face".to_string())];
+        let cfg = LearnConfig { bc_teacher: teacher.into_iter().collect(), ..tiny().1 };
+        let m = Maddpg::new(layout, cfg, 3);
+        // Row 0 of Random Landmark (taught by Pie-in-the-Face), row 1 of Shopping Mall (QLB).
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+        let mut obs: Vec<f32> = (0..2 * 4 * d).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for (row, id) in [(0, 0), (1, 1)] {
+            for g in 0..4 {
+                let o = &mut obs[(row * 4 + g) * d..][..d];
+                o[OBS_DIM..].fill(0.0);
+                o[OBS_DIM + id] = 1.0;
+            }
+        }
+        let qlb: Vec<f32> = (0..2 * 4 * 9).map(|k| f32::from(k % 9 == 1 + k % 4)).collect();
+        let t = |v: &[f32], w: usize| Tensor::of_slice(v).reshape(&[2, 4, w as i64]);
+        let got = m.bc_targets(&t(&obs, d).permute(&[1, 0, 2]), &t(&qlb, 9)); // [4, 2, 9]
+        let got = Vec::<f32>::from(got.permute(&[1, 0, 2]).contiguous().view(-1));
+        // Shopping Mall's row: QLB's actions, unchanged.
+        assert_eq!(&got[36..], &qlb[36..]);
+        // Random Landmark's row: the actor's movement softmax on that row's observation with
+        // Pie-in-the-Face's one-hot (what `act` evaluates), its message part 0.
+        let mut as_pf = obs[..4 * d].to_vec();
+        for o in as_pf.chunks_exact_mut(d) {
+            o[OBS_DIM..].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+        }
+        let (mut want, mut own) = ([0f32; 36], [0f32; 36]);
+        m.act(&as_pf, None, &mut want);
+        m.act(&obs[..4 * d], None, &mut own);
+        for g in 0..4 {
+            let (w, o, x) = (&want[g * 9..][..5], &own[g * 9..][..5], &got[g * 9..][..9]);
+            for k in 0..5 {
+                assert!((x[k] - w[k]).abs() < 1e-5, "guard {g}: {x:?} against {w:?}");
+            }
+            assert!(x[5..].iter().all(|&c| c == 0.0), "{x:?}");
+            // The one-hot matters: the scenario's own softmax differs from the teacher's.
+            assert!(w.iter().zip(o).any(|(a, b)| (a - b).abs() > 1e-4), "{w:?} {o:?}");
+        }
     }
 
     #[test]

@@ -518,6 +518,14 @@ pub struct LearnConfig {
     /// The BC weight falls linearly from `bc_coef` to 0 over the run's first this many env
     /// steps (0: it holds for the whole run).
     pub bc_anneal_steps: u64,
+    /// Per scenario, another scenario whose policy is this one's cloning teacher instead of
+    /// QLB (MAUPG only, with `bc_coef > 0`): on a row of scenario `s`, the BC target is the
+    /// movement softmax of the universal actor itself given the same observation with the
+    /// scenario one-hot of `bc_teacher[s]` (no gradient through the teacher), e.g.
+    /// `random-landmark = "pie-in-the-face"`. Scenarios left out clone QLB. Both names must
+    /// be among the run's scenarios. Empty: every scenario clones QLB.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub bc_teacher: BTreeMap<String, String>,
     /// Start from another run's trained networks instead of fresh ones: the actors, critics
     /// and their targets (twin and local critics too, when this run has them) of the latest
     /// checkpoint in this run directory, whose layout must be this run's. Adam's moments,
@@ -575,6 +583,7 @@ impl LearnConfig {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            bc_teacher: BTreeMap::new(),
             init_from: None,
         }
     }
@@ -1051,6 +1060,7 @@ impl TrainConfig {
                 ),
             });
         }
+        self.check_bc_teacher()?;
         if self.algo.on_policy() && self.learn.demo_fraction > 0.0 {
             return Err(ConfigError::Invalid {
                 key: "learn.demo_fraction",
@@ -1084,6 +1094,45 @@ impl TrainConfig {
                 key: "eval_episodes",
                 message: "must be at least 1".into(),
             });
+        }
+        Ok(())
+    }
+
+    /// `[learn] bc_teacher`: scenario names among the run's, none its own teacher, and only
+    /// where the actor sees the scenario one-hot and cloning is on.
+    fn check_bc_teacher(&self) -> Result<(), ConfigError> {
+        let t = &self.learn.bc_teacher;
+        if t.is_empty() {
+            return Ok(());
+        }
+        let invalid = |message: String| ConfigError::Invalid { key: "learn.bc_teacher", message };
+        if !self.algo.onehot() || self.algo.on_policy() {
+            return Err(invalid(format!(
+                "a scenario's policy as the cloning teacher needs the universal off-policy \
+                 actor (algo maupg), got algo {}",
+                self.algo
+            )));
+        }
+        if self.learn.bc_coef <= 0.0 {
+            return Err(invalid(
+                "has no effect with learn.bc_coef = 0: set bc_coef > 0 or drop bc_teacher".into(),
+            ));
+        }
+        let ids = crate::scenario::parse_scenarios(&self.scenarios)
+            .map_err(|e| invalid(e.to_string()))?;
+        for (student, teacher) in t {
+            for name in [student, teacher] {
+                let id = crate::scenario::scenario_id(name).map_err(|e| invalid(e.to_string()))?;
+                if !ids.contains(&id) {
+                    return Err(invalid(format!(
+                        "`{name}` is not among this run's scenarios (`{}`)",
+                        self.scenarios
+                    )));
+                }
+            }
+            if student == teacher {
+                return Err(invalid(format!("`{student}` cannot be its own teacher")));
+            }
         }
         Ok(())
     }
@@ -1205,6 +1254,42 @@ mod train_tests {
         ] {
             let err = bad.validate().unwrap_err().to_string();
             assert!(err.contains("learn.bc_coef") && err.contains("n_step = 1"), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_bc_teacher_is_another_of_the_run_s_scenarios_for_maupg_with_cloning() {
+        let text = "[learn.bc_teacher]\nrandom-landmark = \"pie-in-the-face\"\n";
+        let c: TrainConfig = toml::from_str(text).unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.learn.bc_teacher["random-landmark"], "pie-in-the-face");
+        let back: TrainConfig = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back.learn, c.learn, "round trip");
+        assert!(!TrainConfig::default().to_toml().contains("bc_teacher"), "absent when empty");
+        let with = |algo, scenarios: &str, bc_coef, pairs: &[(&str, &str)]| TrainConfig {
+            algo,
+            scenarios: scenarios.into(),
+            learn: LearnConfig {
+                bc_coef,
+                bc_teacher: pairs.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
+                ..LearnConfig::default()
+            },
+            ..TrainConfig::default()
+        };
+        let rl_pf = [("random-landmark", "pie-in-the-face")];
+        with(Algo::Maupg, "random-landmark,pie-in-the-face", 10.0, &rl_pf).validate().unwrap();
+        for (bad, says) in [
+            (with(Algo::Maddpg, "all", 10.0, &rl_pf), "algo maddpg"),
+            (with(Algo::Maupg, "all", 0.0, &rl_pf), "bc_coef = 0"),
+            (with(Algo::Maupg, "random-landmark,street", 10.0, &rl_pf), "`pie-in-the-face` is not"),
+            (
+                with(Algo::Maupg, "all", 10.0, &[("random-landmark", "mall")]),
+                "unknown scenario `mall`",
+            ),
+            (with(Algo::Maupg, "all", 10.0, &[("street", "street")]), "its own teacher"),
+        ] {
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains("learn.bc_teacher") && err.contains(says), "{says}: {err}");
         }
     }
 
