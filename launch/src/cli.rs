@@ -1,5 +1,6 @@
 //! Subcommands and their arguments.
 
+use crate::experiment::BudgetRule;
 use crate::table;
 use crate::train::launcher;
 use anyhow::{anyhow, bail, Context, Result};
@@ -299,12 +300,17 @@ struct LadderCliArgs {
 
 #[derive(Args)]
 struct PaperArgs {
-    /// Seeds (each trains 4 MADDPG runs and 1 MAUPG run).
+    /// Seeds (each trains 1 MAUPG run, 4 MADDPG runs and 1 universal MAPPO run).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
-    /// Budget of each training run: wall time (5m) or env steps (1M).
+    /// Budget of each training run: wall time (5m) or env steps (1M); under the matched
+    /// budget rule, of the MAUPG and MAPPO runs.
     #[arg(long, default_value = "1M")]
     budget_per_run: String,
+    /// `matched` (each scenario's MADDPG run gets as many env steps of its scenario as the
+    /// same seed's MAUPG run received of it) or `equal` (every run gets --budget-per-run).
+    #[arg(long, default_value = "matched", value_parser = BudgetRule::parse)]
+    budget_rule: BudgetRule,
     /// Output directory (results, report.md, figures).
     #[arg(long, default_value = "experiments/paper")]
     out: PathBuf,
@@ -490,6 +496,7 @@ fn paper(a: PaperArgs) -> Result<()> {
     crate::experiment::paper(crate::experiment::PaperArgs {
         seeds: a.seeds,
         budget_per_run: a.budget_per_run,
+        budget_rule: a.budget_rule,
         out: a.out,
         cfg,
         config_file: a.config,

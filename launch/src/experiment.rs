@@ -32,8 +32,13 @@ pub const EVAL_SEED_BASE: u64 = 1_000_000;
 pub struct Plan {
     /// Seeds 0..seeds.
     pub seeds: u64,
-    /// Budget of every training run (time or env steps).
+    /// Budget of every training run (time or env steps); under the matched rule, of the
+    /// MAUPG and MAPPO runs only.
     pub budget_per_run: String,
+    /// How the scenario-specific MADDPG runs are budgeted (plans from before the rule was
+    /// an option: `equal`).
+    #[serde(default = "BudgetRule::equal")]
+    pub budget_rule: BudgetRule,
     /// Episodes per evaluation cell.
     pub episodes: u64,
     /// The training configuration (TOML of `TrainConfig`), before algo/scenarios/seed/budget.
@@ -43,6 +48,42 @@ pub struct Plan {
     /// The config file's comment lines: why its values differ from SPEC.
     #[serde(default)]
     pub config_notes: Vec<String>,
+}
+
+/// How each scenario-specific MADDPG run of `experiment paper` is budgeted.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum BudgetRule {
+    /// The fair default (issue 12): as many env steps of its scenario as the same seed's MAUPG
+    /// run received of it (MAUPG's `summary.json`, `learner.env_steps_by_scenario`), so both
+    /// methods see the same data of every scenario; MAUPG and MAPPO get `budget_per_run`.
+    Matched,
+    /// Every run gets `budget_per_run` (a MADDPG run then sees four times MAUPG's data of
+    /// its scenario under an env-step budget).
+    Equal,
+}
+
+impl BudgetRule {
+    fn equal() -> Self {
+        BudgetRule::Equal
+    }
+
+    /// `matched` or `equal`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "matched" => Ok(BudgetRule::Matched),
+            "equal" => Ok(BudgetRule::Equal),
+            _ => Err(format!("unknown budget rule `{s}`; valid: matched, equal")),
+        }
+    }
+
+    /// The rule's name, as `--budget-rule` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            BudgetRule::Matched => "matched",
+            BudgetRule::Equal => "equal",
+        }
+    }
 }
 
 /// One finished training run.
@@ -110,18 +151,35 @@ impl RunSpec {
     }
 }
 
-/// Every training run, seed-major: MADDPG per scenario, then MAUPG, then universal MAPPO
-/// (beside the paper's methods: the same budget, config and seeds).
+/// Every training run, seed-major: MAUPG (first: under the matched budget rule its env steps
+/// per scenario set the MADDPG runs' budgets), MADDPG per scenario, then universal MAPPO
+/// (beside the paper's methods: the same config and seeds).
 pub fn runs(seeds: u64) -> Vec<RunSpec> {
     let mut v = Vec::new();
     for seed in 0..seeds {
+        v.push(RunSpec { algo: Algo::Maupg, scenario: None, seed });
         for s in 0..REGISTRY.len() {
             v.push(RunSpec { algo: Algo::Maddpg, scenario: Some(s), seed });
         }
-        v.push(RunSpec { algo: Algo::Maupg, scenario: None, seed });
         v.push(RunSpec { algo: Algo::Mappo, scenario: None, seed });
     }
     v
+}
+
+/// The env steps of scenario `scenario` that the finished MAUPG run `maupg` (a run
+/// directory) received: the matched budget of that scenario's MADDPG run.
+pub fn matched_env_steps(maupg: &Path, scenario: usize) -> Result<u64> {
+    let path = maupg.join("summary.json");
+    let summary: serde_json::Value = read_json(&path)?;
+    let name = REGISTRY[scenario].name;
+    match summary["learner"]["env_steps_by_scenario"][name].as_u64() {
+        Some(n) if n > 0 => Ok(n),
+        _ => bail!(
+            "{} has no env steps of {name} (learner.env_steps_by_scenario): the matched budget \
+             rule needs a finished MAUPG run that trained on every scenario",
+            path.display()
+        ),
+    }
 }
 
 /// Write `bytes` to `path` through a temporary file and a rename.
@@ -152,6 +210,8 @@ pub struct PaperArgs {
     pub seeds: u64,
     /// Budget per training run.
     pub budget_per_run: String,
+    /// How the MADDPG runs are budgeted.
+    pub budget_rule: BudgetRule,
     /// Output directory.
     pub out: PathBuf,
     /// Training configuration (file, with flags applied).
@@ -175,6 +235,13 @@ fn check_plan(dir: &Path, plan: &Plan) -> Result<()> {
     if old.budget_per_run != plan.budget_per_run {
         diffs
             .push(format!("--budget-per-run {} (now {})", old.budget_per_run, plan.budget_per_run));
+    }
+    if old.budget_rule != plan.budget_rule {
+        diffs.push(format!(
+            "--budget-rule {} (now {})",
+            old.budget_rule.name(),
+            plan.budget_rule.name()
+        ));
     }
     if old.episodes != plan.episodes {
         diffs.push(format!("--episodes {} (now {})", old.episodes, plan.episodes));
@@ -207,6 +274,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
     let plan = Plan {
         seeds: a.seeds,
         budget_per_run: a.budget_per_run.clone(),
+        budget_rule: a.budget_rule,
         episodes: a.episodes,
         config: a.cfg.to_toml(),
         config_file: a.config_file.as_ref().map(|p| p.display().to_string()),
@@ -243,7 +311,13 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             None => "all".into(),
         };
         cfg.seed = spec.seed;
-        cfg.budget = Budget::parse(&a.budget_per_run)?;
+        cfg.budget = match (a.budget_rule, spec.scenario) {
+            (BudgetRule::Matched, Some(s)) => {
+                let maupg = RunSpec { algo: Algo::Maupg, scenario: None, seed: spec.seed };
+                Budget::EnvSteps(matched_env_steps(&a.out.join("runs").join(maupg.name()), s)?)
+            }
+            _ => Budget::parse(&a.budget_per_run)?,
+        };
         let resume = dir.join("checkpoints/latest.json").exists();
         if dir.exists() && !resume {
             // An attempt cut short before its first checkpoint: keep it aside, start again.

@@ -320,10 +320,19 @@ impl<'a> Report<'a> {
         )?;
         writeln!(
             md,
-            "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`; {} episodes \
-             per evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same for every \
-             controller.",
-            r.plan.seeds, r.plan.budget_per_run, r.plan.episodes
+            "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`{}; {} \
+             episodes per evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same \
+             for every controller.",
+            r.plan.seeds,
+            r.plan.budget_per_run,
+            match r.plan.budget_rule {
+                crate::experiment::BudgetRule::Matched => {
+                    " (MAUPG and MAPPO; budget rule `matched`: each scenario's MADDPG run gets as \
+                     many env steps of its scenario as the same seed's MAUPG run received of it)"
+                }
+                crate::experiment::BudgetRule::Equal => " (every run; budget rule `equal`)",
+            },
+            r.plan.episodes
         )?;
         writeln!(
             md,

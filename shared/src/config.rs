@@ -1408,6 +1408,15 @@ mod committed_configs {
     }
 
     #[test]
+    fn the_paper_config_is_the_defaults() {
+        // Deliver 5 of issue 12: the winning settings are the defaults and the paper's config.
+        let c = load("paper.toml");
+        assert_eq!(c.learn, TrainConfig::default().learn);
+        assert_eq!(c.sim, TrainConfig::default().sim);
+        assert_eq!(c.to_toml(), TrainConfig::default().to_toml());
+    }
+
+    #[test]
     fn the_reference_config_is_spec_s_reference() {
         let c = load("reference.toml");
         let spec = LearnConfig {

@@ -263,6 +263,20 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     for png in ["confusion.png", "comparison.png", "learning_curves.png", "frames.png"] {
         assert!(out.join(png).exists(), "{png}");
     }
+    // The matched budget rule (the default): each MADDPG run was given as many env steps of
+    // its scenario as the same seed's MAUPG run received of it.
+    assert!(report.contains("budget rule `matched`"), "{report}");
+    let maupg: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("runs/maupg-all-seed0/summary.json")).unwrap(),
+    )
+    .unwrap();
+    for sc in bodyguard_shared::SCENARIO_NAMES {
+        let n = maupg["learner"]["env_steps_by_scenario"][sc].as_u64().unwrap();
+        assert!(n > 0 && n < 1500, "{sc}: {n} of MAUPG's 1500");
+        let run = out.join(format!("runs/maddpg-{sc}-seed0/config.toml"));
+        let c = bodyguard_shared::TrainConfig::load(&run).unwrap();
+        assert_eq!(c.budget, bodyguard_shared::Budget::EnvSteps(n), "{sc}");
+    }
     // 6 runs (4 MADDPG, MAUPG, MAPPO) and 9 controllers x 4 scenarios of cells.
     let cells = std::fs::read_dir(out.join("eval/seed0")).unwrap().count();
     assert_eq!(cells, 36);
@@ -290,6 +304,8 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--budget-per-run 1500"));
+    let (ok, err) = run(&["--budget-rule", "equal"]);
+    assert!(!ok && err.contains("--budget-rule matched (now equal)"), "{err}");
     // The report alone.
     std::fs::remove_file(out.join("report.md")).unwrap();
     run_ok(bin("bodyguard").arg("report").arg(&out));
