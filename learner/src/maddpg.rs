@@ -479,8 +479,9 @@ impl Maddpg {
         };
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
         let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg;
-        // Behaviour cloning towards QLB: the squared distance between the forces the policy's
-        // movement softmax (its evaluated action) and the teacher's action give, / 25.
+        // Behaviour cloning towards QLB (or a scenario's `bc_teacher`): the squared distance
+        // between the forces the policy's movement softmax (its evaluated action) and the
+        // teacher's action give, / 25.
         let q_term = match batch.teach.as_ref().filter(|_| self.bc_weight > 0.0) {
             Some(t) => {
                 q_term + bc_distance(&logits, &self.bc_targets(&own_obs, t)) * self.bc_weight
@@ -1243,9 +1244,8 @@ mod tests {
         m.act(&obs[..4 * d], None, &mut own);
         for g in 0..4 {
             let (w, o, x) = (&want[g * 9..][..5], &own[g * 9..][..5], &got[g * 9..][..9]);
-            for k in 0..5 {
-                assert!((x[k] - w[k]).abs() < 1e-5, "guard {g}: {x:?} against {w:?}");
-            }
+            let err = x[..5].iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            assert!(err < 1e-5, "guard {g}: {x:?} against {w:?}");
             assert!(x[5..].iter().all(|&c| c == 0.0), "{x:?}");
             // The one-hot matters: the scenario's own softmax differs from the teacher's.
             assert!(w.iter().zip(o).any(|(a, b)| (a - b).abs() > 1e-4), "{w:?} {o:?}");
