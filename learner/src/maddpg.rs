@@ -1212,6 +1212,7 @@ mod tests {
     #[test]
     fn a_scenario_with_a_bc_teacher_clones_the_actor_under_the_teacher_s_one_hot() {
         use bodyguard_shared::{N_SCENARIOS, OBS_DIM};
+        use rand::{Rng, SeedableRng};
         let d = OBS_DIM + N_SCENARIOS;
         let layout = NetLayout { obs_dim: d, ..tiny().0 };
         let teacher = [("random-landmark".to_string(), "pie-in-the-face".to_string())];
