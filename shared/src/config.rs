@@ -1445,6 +1445,7 @@ mod committed_configs {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            bc_teacher: BTreeMap::new(),
             init_from: None,
         };
         assert_eq!(LearnConfig::reference(), spec);
