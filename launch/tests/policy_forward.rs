@@ -57,6 +57,16 @@ fn temp_run(tag: &str) -> PathBuf {
     d
 }
 
+/// A fresh MADDPG / MAUPG learner of `cfg` (seeded with its seed), saved as the checkpoint of a
+/// temporary run directory named by `tag`.
+fn saved_maddpg(cfg: TrainConfig, tag: &str) -> (TrainSpec, Maddpg, PathBuf) {
+    let spec = TrainSpec::from_config(&cfg).unwrap();
+    let m = Maddpg::new(spec.layout(), spec.learn.clone(), cfg.seed);
+    let run = temp_run(tag);
+    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    (spec, m, run)
+}
+
 fn venv(scenario: usize, onehot: bool) -> VecEnv {
     let mut v = VecEnv::new(&VecEnvConfig {
         scenario,
@@ -71,10 +81,7 @@ fn venv(scenario: usize, onehot: bool) -> VecEnv {
 
 #[test]
 fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_acts() {
-    let spec = TrainSpec::from_config(&TrainConfig { seed: 3, ..TrainConfig::default() }).unwrap();
-    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 3);
-    let run = temp_run("maupg");
-    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let (spec, m, run) = saved_maddpg(TrainConfig { seed: 3, ..TrainConfig::default() }, "maupg");
     let mut mean = PolicyController::load(&run).unwrap().with_acting(ActingMode::Mean);
     let mut sample = PolicyController::load(&run).unwrap();
     assert_eq!(sample.acting(), ActingMode::Sample, "a policy acts as in training by default");
@@ -136,10 +143,7 @@ fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
 #[test]
 fn a_policy_s_row_does_not_depend_on_the_scenarios_evaluated_before_it() {
     use bodyguard_actor::eval::{evaluate, Evaluee};
-    let spec = TrainSpec::from_config(&TrainConfig { seed: 6, ..TrainConfig::default() }).unwrap();
-    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 6);
-    let run = temp_run("reseed");
-    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let (_, _, run) = saved_maddpg(TrainConfig { seed: 6, ..TrainConfig::default() }, "reseed");
     let sim = bodyguard_shared::SimConfig { max_steps: 40, ..Default::default() };
     let row = |p: &mut PolicyController, scenario: usize, seed: u64| {
         evaluate(scenario, Evaluee::Policy(p), "policy", 4, seed, &sim)
@@ -159,10 +163,8 @@ fn a_policy_s_row_does_not_depend_on_the_scenarios_evaluated_before_it() {
 
 #[test]
 fn a_universal_policy_acts_as_on_another_scenario_with_that_scenario_s_one_hot() {
-    let spec = TrainSpec::from_config(&TrainConfig { seed: 5, ..TrainConfig::default() }).unwrap();
-    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 5);
-    let run = temp_run("as-scenario");
-    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let (spec, m, run) =
+        saved_maddpg(TrainConfig { seed: 5, ..TrainConfig::default() }, "as-scenario");
     let load = || PolicyController::load(&run).unwrap().with_acting(ActingMode::Mean);
     let mut as_pf = load().with_scenario_onehot(3).unwrap();
     assert_eq!(as_pf.as_scenario(), Some(3));
@@ -187,10 +189,7 @@ fn a_universal_policy_acts_as_on_another_scenario_with_that_scenario_s_one_hot()
     std::fs::remove_dir_all(&run).unwrap();
     // A scenario-specific policy has no one-hot to replace.
     let cfg = TrainConfig { algo: Algo::Maddpg, seed: 5, ..TrainConfig::default() };
-    let spec = TrainSpec::from_config(&cfg).unwrap();
-    let m = Maddpg::new(spec.layout(), spec.learn.clone(), 5);
-    let run = temp_run("as-scenario-maddpg");
-    checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
+    let (_, _, run) = saved_maddpg(cfg, "as-scenario-maddpg");
     let err = PolicyController::load(&run).unwrap().with_scenario_onehot(3).err().unwrap();
     assert!(err.contains("without the scenario one-hot"), "{err}");
     std::fs::remove_dir_all(&run).unwrap();
