@@ -305,6 +305,8 @@ impl Maddpg {
     /// 9]`, except on the rows of a scenario with a `[learn] bc_teacher`, where they are the
     /// actor's own movement softmax on the same observations `own_obs` `[agents, B, D]` with
     /// the teacher scenario's one-hot (the message part left 0: cloning compares forces).
+    /// Only the taught rows go through the actor (a row's scenario is the same for every
+    /// guard, so guard 0's one-hot picks them).
     fn bc_targets(&self, own_obs: &Tensor, teach: &Tensor) -> Tensor {
         let qlb = teach.permute(&[1, 0, 2]);
         let Some(t) = &self.self_teacher else {
@@ -312,8 +314,13 @@ impl Maddpg {
         };
         let s = t.map.size()[0];
         let plain = own_obs.size()[2] - s;
-        let onehot = own_obs.narrow(-1, plain, s);
-        let as_teacher = Tensor::cat(&[own_obs.narrow(-1, 0, plain), onehot.matmul(&t.map)], -1);
+        let rows = own_obs.select(0, 0).narrow(-1, plain, s).matmul(&t.cloned).nonzero().view(-1);
+        if rows.size()[0] == 0 {
+            return qlb;
+        }
+        let obs = own_obs.index_select(1, &rows); // [agents, K, D]
+        let onehot = obs.narrow(-1, plain, s);
+        let as_teacher = Tensor::cat(&[obs.narrow(-1, 0, plain), onehot.matmul(&t.map)], -1);
         let taught = tch::no_grad(|| {
             let logits = self.actor.forward_as(&self.actor_input(&as_teacher), self.kind);
             let m = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
@@ -322,8 +329,7 @@ impl Maddpg {
                 -1,
             )
         });
-        let w = onehot.matmul(&t.cloned).unsqueeze(-1); // [agents, B, 1]
-        &taught * &w + qlb * (-&w + 1.0)
+        qlb.index_copy(1, &rows, &taught)
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
@@ -1234,6 +1240,17 @@ mod tests {
         let got = Vec::<f32>::from(got.permute(&[1, 0, 2]).contiguous().view(-1));
         // Shopping Mall's row: QLB's actions, unchanged.
         assert_eq!(&got[36..], &qlb[36..]);
+        // Only the taught rows go through the actor: the rows swapped give the targets
+        // swapped, and a batch of Shopping Mall alone is QLB's actions.
+        let swap = |v: &[f32], w: usize| [&v[4 * w..], &v[..4 * w]].concat();
+        let swapped =
+            m.bc_targets(&t(&swap(&obs, d), d).permute(&[1, 0, 2]), &t(&swap(&qlb, 9), 9));
+        let swapped = Vec::<f32>::from(swapped.permute(&[1, 0, 2]).contiguous().view(-1));
+        assert_eq!(swapped, swap(&got, 9));
+        let one = |v: &[f32], w: usize| Tensor::of_slice(&v[4 * w..]).reshape(&[1, 4, w as i64]);
+        let alone = m.bc_targets(&one(&obs, d).permute(&[1, 0, 2]), &one(&qlb, 9));
+        let alone = Vec::<f32>::from(alone.permute(&[1, 0, 2]).contiguous().view(-1));
+        assert_eq!(&alone[..], &qlb[36..]);
         // Random Landmark's row: the actor's movement softmax on that row's observation with
         // Pie-in-the-Face's one-hot (what `act` evaluates), its message part 0.
         let mut as_pf = obs[..4 * d].to_vec();
