@@ -345,11 +345,7 @@ impl Env {
             }
         }
         debug_assert_eq!(k, OBS_DIM);
-        if out.len() > OBS_DIM {
-            let g = &mut out[OBS_DIM..];
-            g.fill(0.0);
-            g[self.scenario_id] = 1.0;
-        }
+        scenario::write_onehot(out, self.scenario_id);
     }
 
     /// Statistics of the episode that just ended, run by env `env` of its [`VecEnv`].

@@ -425,12 +425,10 @@ impl Controller for PolicyController {
         let obs = match self.as_scenario {
             None => envs.obs(),
             Some(s) => {
-                let plain = bodyguard_shared::OBS_DIM;
                 self.obs.clear();
                 self.obs.extend_from_slice(envs.obs());
                 for o in self.obs.chunks_exact_mut(self.layout.obs_dim) {
-                    o[plain..].fill(0.0);
-                    o[plain + s] = 1.0;
+                    crate::scenario::write_onehot(o, s);
                 }
                 &self.obs
             }

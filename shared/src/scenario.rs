@@ -31,6 +31,17 @@ pub fn scenario_id(name: &str) -> Result<usize, UnknownScenario> {
         .ok_or_else(|| UnknownScenario { name: name.to_string() })
 }
 
+/// Write scenario `id`'s one-hot into the tail of an observation row: the row is
+/// [`crate::OBS_DIM`] plain features, then [`N_SCENARIOS`] one-hot entries when the policy
+/// takes them (MAUPG, MAPPO). A row without the tail is left as it is.
+pub fn write_onehot(row: &mut [f32], id: usize) {
+    if let Some(tail) = row.get_mut(crate::OBS_DIM..).filter(|t| !t.is_empty()) {
+        debug_assert_eq!(tail.len(), N_SCENARIOS, "observation row of {} floats", row.len());
+        tail.fill(0.0);
+        tail[id] = 1.0;
+    }
+}
+
 /// Parse `all` or a comma-separated list of names into ids (in the order given).
 pub fn parse_scenarios(spec: &str) -> Result<Vec<usize>, UnknownScenario> {
     if spec.trim() == "all" {
@@ -56,5 +67,18 @@ mod tests {
         assert_eq!(parse_scenarios("all").unwrap(), vec![0, 1, 2, 3]);
         assert_eq!(parse_scenarios("street, shopping-mall").unwrap(), vec![2, 1]);
         assert!(parse_scenarios("street,nope").is_err());
+    }
+
+    #[test]
+    fn the_one_hot_overwrites_the_tail_and_a_plain_row_is_left_alone() {
+        let mut row = vec![0.5f32; crate::OBS_DIM + N_SCENARIOS];
+        write_onehot(&mut row, 2);
+        assert!(row[..crate::OBS_DIM].iter().all(|&x| x == 0.5));
+        assert_eq!(&row[crate::OBS_DIM..], &[0.0, 0.0, 1.0, 0.0]);
+        write_onehot(&mut row, 0);
+        assert_eq!(&row[crate::OBS_DIM..], &[1.0, 0.0, 0.0, 0.0]);
+        let mut plain = vec![0.5f32; crate::OBS_DIM];
+        write_onehot(&mut plain, 3);
+        assert!(plain.iter().all(|&x| x == 0.5));
     }
 }

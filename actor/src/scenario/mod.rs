@@ -58,7 +58,7 @@ pub const REGISTRY: &[ScenarioEntry] =
     &[random_landmark::ENTRY, shopping_mall::ENTRY, street::ENTRY, pie_in_the_face::ENTRY];
 
 pub use bodyguard_shared::scenario::{
-    parse_scenarios, scenario_id, valid_names, UnknownScenario, N_SCENARIOS,
+    parse_scenarios, scenario_id, valid_names, write_onehot, UnknownScenario, N_SCENARIOS,
 };
 
 // The registry builds the scenarios `shared` names, in its order (a test holds the names).
