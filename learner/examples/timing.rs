@@ -1,4 +1,5 @@
-//! Time one policy forward and one update: `cargo run --release -p bodyguard-learner --example timing`.
+//! Time one policy forward and one update: `cargo run --release -p bodyguard-learner --example timing`
+//! (`UPDATES=N` times N updates instead of 20, e.g. under `perf record`).
 use bodyguard_learner::maddpg::Maddpg;
 use bodyguard_learner::replay::{Replay, Transition};
 use bodyguard_shared::{LearnConfig, NetLayout};
@@ -41,9 +42,10 @@ fn main() {
     }
     println!("sample: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
     let b = r.sample(1024);
+    let n: usize = std::env::var("UPDATES").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
     let t = Instant::now();
-    for _ in 0..20 {
+    for _ in 0..n {
         m.update(&b);
     }
-    println!("update: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / 20.0);
+    println!("update: {:.2} ms", t.elapsed().as_secs_f64() * 1e3 / n as f64);
 }

@@ -50,21 +50,39 @@ pub fn blas() -> Value {
 }
 
 fn filled_replay(layout: NetLayout, n: usize) -> Replay {
-    let mut r = Replay::new(n, N_GUARDS, layout.obs_dim, ACT_DIM, 0);
+    filled(layout, n, false)
+}
+
+/// `n` random transitions; with `cloning`, each row also carries a teacher's action (as QLB's
+/// rides along for `bc_coef`) and the one-hot of scenario `row % 4`, so a `[learn]
+/// bc_teacher` finds a quarter of a batch to teach.
+fn filled(layout: NetLayout, n: usize, cloning: bool) -> Replay {
+    let r = Replay::new(n, N_GUARDS, layout.obs_dim, ACT_DIM, 0);
+    let mut r = if cloning { r.with_teacher() } else { r };
     tch::manual_seed(5);
     let o = N_GUARDS * layout.obs_dim;
-    for _ in 0..n {
-        let obs: Vec<f32> =
+    let mut teach = [0f32; N_GUARDS * ACT_DIM];
+    for a in teach.chunks_exact_mut(ACT_DIM) {
+        a[1] = 1.0;
+    }
+    let teach: &[f32] = if cloning { &teach } else { &[] };
+    for row in 0..n {
+        let mut obs: Vec<f32> =
             Vec::from(&tch::Tensor::rand(&[o as i64], (tch::Kind::Float, tch::Device::Cpu)));
+        if cloning {
+            for g in obs.chunks_exact_mut(layout.obs_dim) {
+                bodyguard_actor::scenario::write_onehot(g, row % bodyguard_actor::N_SCENARIOS);
+            }
+        }
         r.push(&Transition {
             obs: &obs,
             act: &[0.1; N_GUARDS * ACT_DIM],
             rew: &[-0.1; N_GUARDS],
             ind: &[],
-            teach: &[],
+            teach,
             next_obs: &obs,
             terminal: false,
-            scenario: 0,
+            scenario: (row % bodyguard_actor::N_SCENARIOS) as u8,
         });
     }
     r
@@ -159,6 +177,29 @@ pub fn run(o: Opts) -> Result<Part> {
     let mut p = PerAgentMaddpg::from_stacked(&Maddpg::new(layout, cfg, 0));
     let per_agent = time(&mut |b| p.update(b), &big_batches);
 
+    // Behaviour cloning (fp32, the big batch): towards QLB's actions carried in the rows (the
+    // defaults' `bc_coef`), and with Random Landmark's quarter of the rows cloning the actor
+    // under Pie-in-the-Face's one-hot (`[learn.bc_teacher]`). The rows above carry no teacher.
+    let mut cloning = filled(layout, if o.quick { 512 } else { 20_000 }, true);
+    let bs: Vec<Batch> = (0..warm + n).map(|_| cloning.sample(big)).collect();
+    let fp32 =
+        LearnConfig { batch_size: big, precision: Precision::Fp32, ..LearnConfig::default() };
+    let teacher = [("random-landmark".to_string(), "pie-in-the-face".to_string())];
+    let taught = LearnConfig { bc_teacher: teacher.into_iter().collect(), ..fp32.clone() };
+    let mut bc_ms = BTreeMap::new();
+    for (name, cfg) in [("qlb", fp32), ("bc_teacher", taught)] {
+        let mut m = Maddpg::new(layout, cfg, 0);
+        bc_ms.insert(
+            name,
+            1e3 * time(
+                &mut |b| {
+                    m.update(b);
+                },
+                &bs,
+            ),
+        );
+    }
+
     let flops = update_flops(&layout, big);
     let reps = if o.quick { 2 } else { 20 };
     let roof: BTreeMap<&str, f64> = [("fp32", tch::Kind::Float), ("bf16", tch::Kind::BFloat16)]
@@ -207,11 +248,15 @@ pub fn run(o: Opts) -> Result<Part> {
     }
     table += &format!(
         "per-agent loop (fp32, batch {big}): {:.2} ms -> {:.1} updates/s*; stacked / per-agent: {:.2}x\n\
-         sampling a batch of {big}: {:.2} ms (* updates/s include it)\n",
+         sampling a batch of {big}: {:.2} ms (* updates/s include it)\n\
+         cloning (fp32, batch {big}, rows carrying a teacher's action): towards QLB {:.2} ms, \
+         with [learn.bc_teacher] on a quarter of the rows {:.2} ms\n",
         per_agent * 1e3,
         ups(per_agent),
         per_agent / stacked,
         sample_s * 1e3,
+        bc_ms["qlb"],
+        bc_ms["bc_teacher"],
     );
     Ok(Part {
         key: "learner",
@@ -228,6 +273,7 @@ pub fn run(o: Opts) -> Result<Part> {
             "batched_update_ms": stacked * 1e3,
             "per_agent_loop_update_ms": per_agent * 1e3,
             "sample_ms": sample_s * 1e3,
+            "cloning_update_ms": { "qlb": bc_ms["qlb"], "bc_teacher": bc_ms["bc_teacher"] },
             "batched_updates_per_s": ups(stacked),
             "per_agent_loop_updates_per_s": ups(per_agent),
             "batched_sampled_transitions_per_s": ups(stacked) * big as f64,
