@@ -1228,34 +1228,30 @@ mod tests {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
         let mut obs: Vec<f32> = (0..2 * 4 * d).map(|_| rng.random_range(-1.0..1.0)).collect();
         for (row, id) in [(0, 0), (1, 1)] {
-            for g in 0..4 {
-                let o = &mut obs[(row * 4 + g) * d..][..d];
-                o[OBS_DIM..].fill(0.0);
-                o[OBS_DIM + id] = 1.0;
+            for o in obs[row * 4 * d..][..4 * d].chunks_exact_mut(d) {
+                bodyguard_shared::scenario::write_onehot(o, id);
             }
         }
         let qlb: Vec<f32> = (0..2 * 4 * 9).map(|k| f32::from(k % 9 == 1 + k % 4)).collect();
-        let t = |v: &[f32], w: usize| Tensor::of_slice(v).reshape(&[2, 4, w as i64]);
-        let got = m.bc_targets(&t(&obs, d).permute(&[1, 0, 2]), &t(&qlb, 9)); // [4, 2, 9]
-        let got = Vec::<f32>::from(got.permute(&[1, 0, 2]).contiguous().view(-1));
+        // Rows of `[B, 4, w]` in, the targets `[4, B, 9]` back as rows.
+        let t = |v: &[f32], w: usize| Tensor::of_slice(v).reshape(&[-1, 4, w as i64]);
+        let targets = |obs: &[f32], qlb: &[f32]| {
+            let got = m.bc_targets(&t(obs, d).permute(&[1, 0, 2]), &t(qlb, 9));
+            Vec::<f32>::from(got.permute(&[1, 0, 2]).contiguous().view(-1))
+        };
+        let got = targets(&obs, &qlb);
         // Shopping Mall's row: QLB's actions, unchanged.
         assert_eq!(&got[36..], &qlb[36..]);
         // Only the taught rows go through the actor: the rows swapped give the targets
         // swapped, and a batch of Shopping Mall alone is QLB's actions.
         let swap = |v: &[f32], w: usize| [&v[4 * w..], &v[..4 * w]].concat();
-        let swapped =
-            m.bc_targets(&t(&swap(&obs, d), d).permute(&[1, 0, 2]), &t(&swap(&qlb, 9), 9));
-        let swapped = Vec::<f32>::from(swapped.permute(&[1, 0, 2]).contiguous().view(-1));
-        assert_eq!(swapped, swap(&got, 9));
-        let one = |v: &[f32], w: usize| Tensor::of_slice(&v[4 * w..]).reshape(&[1, 4, w as i64]);
-        let alone = m.bc_targets(&one(&obs, d).permute(&[1, 0, 2]), &one(&qlb, 9));
-        let alone = Vec::<f32>::from(alone.permute(&[1, 0, 2]).contiguous().view(-1));
-        assert_eq!(&alone[..], &qlb[36..]);
+        assert_eq!(targets(&swap(&obs, d), &swap(&qlb, 9)), swap(&got, 9));
+        assert_eq!(&targets(&obs[4 * d..], &qlb[36..])[..], &qlb[36..]);
         // Random Landmark's row: the actor's movement softmax on that row's observation with
         // Pie-in-the-Face's one-hot (what `act` evaluates), its message part 0.
         let mut as_pf = obs[..4 * d].to_vec();
         for o in as_pf.chunks_exact_mut(d) {
-            o[OBS_DIM..].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+            bodyguard_shared::scenario::write_onehot(o, 3);
         }
         let (mut want, mut own) = ([0f32; 36], [0f32; 36]);
         m.act(&as_pf, None, &mut want);

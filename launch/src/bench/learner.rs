@@ -49,14 +49,10 @@ pub fn blas() -> Value {
     })
 }
 
-fn filled_replay(layout: NetLayout, n: usize) -> Replay {
-    filled(layout, n, false)
-}
-
 /// `n` random transitions; with `cloning`, each row also carries a teacher's action (as QLB's
 /// rides along for `bc_coef`) and the one-hot of scenario `row % 4`, so a `[learn]
 /// bc_teacher` finds a quarter of a batch to teach.
-fn filled(layout: NetLayout, n: usize, cloning: bool) -> Replay {
+fn filled_replay(layout: NetLayout, n: usize, cloning: bool) -> Replay {
     let r = Replay::new(n, N_GUARDS, layout.obs_dim, ACT_DIM, 0);
     let mut r = if cloning { r.with_teacher() } else { r };
     tch::manual_seed(5);
@@ -134,7 +130,7 @@ pub fn run(o: Opts) -> Result<Part> {
     };
     let (default, why) = resolve(LearnConfig::default().precision);
     let (_, auto_why) = resolve(Precision::Auto);
-    let mut replay = filled_replay(layout, if o.quick { 512 } else { 20_000 });
+    let mut replay = filled_replay(layout, if o.quick { 512 } else { 20_000 }, false);
     let t = Instant::now();
     for _ in 0..20 {
         let _ = replay.sample(big);
@@ -180,7 +176,7 @@ pub fn run(o: Opts) -> Result<Part> {
     // Behaviour cloning (fp32, the big batch): towards QLB's actions carried in the rows (the
     // defaults' `bc_coef`), and with Random Landmark's quarter of the rows cloning the actor
     // under Pie-in-the-Face's one-hot (`[learn.bc_teacher]`). The rows above carry no teacher.
-    let mut cloning = filled(layout, if o.quick { 512 } else { 20_000 }, true);
+    let mut cloning = filled_replay(layout, if o.quick { 512 } else { 20_000 }, true);
     let bs: Vec<Batch> = (0..warm + n).map(|_| cloning.sample(big)).collect();
     let fp32 =
         LearnConfig { batch_size: big, precision: Precision::Fp32, ..LearnConfig::default() };
