@@ -11,6 +11,7 @@
 //! libtorch tensors for a resume.
 
 use crate::maddpg::Maddpg;
+use crate::nets::StackedMlp;
 use crate::ppo::Mappo;
 pub use bodyguard_shared::checkpoint::{
     checkpoint_dir, load_meta, read_actor, read_tensors, CheckpointError, CheckpointMeta,
@@ -265,6 +266,51 @@ pub fn init_from(src: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta,
     Ok(meta)
 }
 
+/// The metadata of a cloning teacher (`[learn.bc_policy]`) in `src`, checked against the
+/// student's layout `student`: the same guards and action size, and observations the
+/// student's rows carry (the same, or, for a teacher trained without the scenario one-hot,
+/// the student's without it). What the learner loads and the launcher checks before a run.
+pub fn teacher_meta(src: &Path, student: NetLayout) -> Result<CheckpointMeta, CheckpointError> {
+    use bodyguard_shared::{scenario::N_SCENARIOS, OBS_DIM};
+    let meta = load_meta(src)?;
+    let t = meta.layout();
+    let reads = t.obs_dim == student.obs_dim
+        || (t.obs_dim == OBS_DIM && student.obs_dim == OBS_DIM + N_SCENARIOS);
+    if t.agents != student.agents || t.act_dim != student.act_dim || !reads {
+        return Err(CheckpointError::Layout(format!(
+            "{} cannot teach this run: its {} actor takes {} floats per observation for {}              guards with {} per action, this run's rows carry {} for {} guards with {}{}",
+            checkpoint_dir(src).display(),
+            meta.algo,
+            t.obs_dim,
+            t.agents,
+            t.act_dim,
+            student.obs_dim,
+            student.agents,
+            student.act_dim,
+            if t.obs_dim == OBS_DIM + N_SCENARIOS && student.obs_dim == OBS_DIM {
+                " (a universal teacher needs the scenario one-hot: train the student as maupg)"
+            } else {
+                ""
+            }
+        )));
+    }
+    Ok(meta)
+}
+
+/// A cloning teacher's frozen actor (`[learn.bc_policy]`): the actor of the latest checkpoint
+/// in `src` ([`teacher_meta`] checks it first), and its layout.
+pub fn load_teacher(
+    src: &Path,
+    student: NetLayout,
+) -> Result<(StackedMlp, CheckpointMeta), CheckpointError> {
+    let meta = teacher_meta(src, student)?;
+    let actor = StackedMlp::new(&meta.layout().actor_tensors());
+    let mut named = Vec::new();
+    add_named(&mut named, "", &actor.names, &actor.params);
+    load_named(src, named, true)?;
+    Ok((actor, meta))
+}
+
 /// Checkpoint metadata for networks `m` trained under `spec`.
 pub fn meta_for(
     spec: &TrainSpec,
@@ -352,7 +398,7 @@ mod tests {
         m.set_counters(40, 2, [40, 40]);
         save(&dir, &m, &meta_for(&spec, &m, 1000, 5.0)).unwrap();
         let mut w = Maddpg::new(spec.layout(), spec.learn.clone(), 2);
-        let flat = |x: &crate::nets::StackedMlp| x.to_flat();
+        let flat = |x: &StackedMlp| x.to_flat();
         assert_ne!(flat(&m.actor), flat(&w.actor), "two seeds, two sets of networks");
         let meta = init_from(&dir, &mut w).unwrap();
         assert_eq!((meta.updates, meta.env_steps), (40, 1000));
@@ -378,6 +424,45 @@ mod tests {
         assert!(err.contains("cannot initialise from") && err.contains("hidden: 32"), "{err}");
         // A directory without a checkpoint says so.
         let err = init_from(&dir.join("nothing"), &mut other).unwrap_err().to_string();
+        assert!(err.contains("nothing"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_cloning_teacher_is_another_run_s_actor_that_reads_the_student_s_observations() {
+        use bodyguard_shared::Algo;
+        let dir = std::env::temp_dir().join(format!("bg-ckpt-teacher-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let spec_of = |algo| {
+            let mut cfg = TrainConfig { algo, ..TrainConfig::default() };
+            cfg.apply_algo_defaults();
+            TrainSpec::from_config(&cfg).unwrap()
+        };
+        let (mappo, maupg, maddpg) =
+            (spec_of(Algo::Mappo), spec_of(Algo::Maupg), spec_of(Algo::Maddpg));
+        let teacher = Mappo::new(mappo.layout(), mappo.ppo.clone(), 7);
+        save(&dir, &teacher, &meta_for(&mappo, &teacher, 500, 1.0)).unwrap();
+        // A universal student takes the universal teacher's actor as saved.
+        let (actor, meta) = load_teacher(&dir, maupg.layout()).unwrap();
+        assert_eq!((meta.algo.as_str(), meta.env_steps), ("mappo", 500));
+        assert_eq!(meta.layout(), mappo.layout());
+        assert_eq!(actor.to_flat(), teacher.actor.to_flat());
+        // A scenario-specific student has no one-hot to give it: refused, saying so.
+        let err = load_teacher(&dir, maddpg.layout()).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            err.contains("cannot teach") && err.contains("needs the scenario one-hot"),
+            "{err}"
+        );
+        // A MADDPG specialist teaches either student (the universal one without its one-hot).
+        let specialist = Maddpg::new(maddpg.layout(), maddpg.learn.clone(), 8);
+        save(&dir, &specialist, &meta_for(&maddpg, &specialist, 900, 1.0)).unwrap();
+        for student in [maupg.layout(), maddpg.layout()] {
+            let (actor, _) = load_teacher(&dir, student).unwrap();
+            assert_eq!(actor.to_flat(), specialist.actor.to_flat());
+        }
+        let err =
+            load_teacher(&dir.join("nothing"), maupg.layout()).map(|_| ()).unwrap_err().to_string();
         assert!(err.contains("nothing"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }

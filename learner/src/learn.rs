@@ -8,7 +8,7 @@ use crate::maddpg::{Maddpg, UpdateStats};
 use crate::nets::StackedMlp;
 use crate::ppo::{act_categorical, Mappo};
 use crate::replay::{Replay, Transition};
-use bodyguard_shared::{NetLayout, Row, RowLayout, TrainSpec, ACT_DIM, N_GUARDS};
+use bodyguard_shared::{LearnConfig, NetLayout, Row, RowLayout, TrainSpec, ACT_DIM, N_GUARDS};
 use rand_pcg::Pcg64;
 use std::path::Path;
 
@@ -205,6 +205,20 @@ impl Learner {
             Learner::OffPolicy { m, .. } => checkpoint::init_from(src, m.as_mut()),
             Learner::OnPolicy(p) => checkpoint::init_from(src, p.as_mut()),
         }
+    }
+
+    /// Load `[learn.bc_policy]`'s teacher, when the config has one: the frozen actor of
+    /// `learn.bc_policy.checkpoint`. Returns its metadata (None without a teacher).
+    pub fn load_bc_policy(
+        &mut self,
+        learn: &LearnConfig,
+    ) -> Result<Option<CheckpointMeta>, CheckpointError> {
+        let (Some(p), Learner::OffPolicy { m, .. }) = (&learn.bc_policy, self) else {
+            return Ok(None);
+        };
+        let (actor, meta) = checkpoint::load_teacher(&p.checkpoint, m.layout)?;
+        m.set_bc_policy(actor, meta.layout());
+        Ok(Some(meta))
     }
 
     /// Should actors stop at what has arrived (no headroom)? MADDPG: while updates are due,

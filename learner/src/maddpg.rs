@@ -214,6 +214,57 @@ pub struct Maddpg {
     /// one-hot to its teacher's (the identity for scenarios that clone QLB), `cloned` `[S]` is
     /// 1 for the scenarios whose teacher is the actor itself.
     self_teacher: Option<SelfTeacher>,
+    /// `[learn.bc_policy]`'s frozen actor, once [`Maddpg::set_bc_policy`] has given it.
+    policy_teacher: Option<PolicyTeacher>,
+}
+
+/// Another run's frozen actor as the cloning teacher of some scenarios (`[learn.bc_policy]`).
+struct PolicyTeacher {
+    actor: StackedMlp,
+    layout: NetLayout,
+    /// `[S]`: 1 for the scenarios that clone it; None when the student's observations carry
+    /// no one-hot (every row then is of a taught scenario: `TrainConfig::validate`).
+    cloned: Option<Tensor>,
+}
+
+impl PolicyTeacher {
+    /// The cloning targets `[agents, K, 9]` of the student's observations `[agents, K, D]`:
+    /// a teacher without the one-hot sees them without it.
+    fn targets(&self, obs: &Tensor) -> Tensor {
+        let d = self.layout.obs_dim as i64;
+        let x = if obs.size()[2] > d { obs.narrow(-1, 0, d) } else { obs.shallow_clone() };
+        movement_target(&self.actor.forward(&with_index(&x, &self.layout)))
+    }
+}
+
+/// A teacher's logits `[.., 9]` as a cloning target: the movement softmax, the message part
+/// 0 (cloning compares forces).
+fn movement_target(logits: &Tensor) -> Tensor {
+    let m = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
+    Tensor::cat(&[m, Tensor::zeros_like(&logits.narrow(-1, MOVE_DIM as i64, COMM_DIM as i64))], -1)
+}
+
+/// `out` `[agents, B, 9]` with the rows whose scenario `mask` `[S]` marks (read from guard
+/// 0's one-hot, the last S floats of `own_obs` `[agents, B, D]`; every row when `mask` is
+/// None) replaced by `teacher` of their observations `[agents, K, D]`. Only those rows go
+/// through the teacher, without gradient.
+fn replace_taught(
+    out: Tensor,
+    own_obs: &Tensor,
+    mask: Option<&Tensor>,
+    teacher: impl FnOnce(&Tensor) -> Tensor,
+) -> Tensor {
+    let Some(mask) = mask else {
+        return tch::no_grad(|| teacher(own_obs));
+    };
+    let s = mask.size()[0];
+    let plain = own_obs.size()[2] - s;
+    let rows = own_obs.select(0, 0).narrow(-1, plain, s).matmul(mask).nonzero().view(-1);
+    if rows.size()[0] == 0 {
+        return out;
+    }
+    let taught = tch::no_grad(|| teacher(&own_obs.index_select(1, &rows)));
+    out.index_copy(1, &rows, &taught)
 }
 
 /// Which scenarios clone the universal actor under another scenario's one-hot
@@ -298,38 +349,49 @@ impl Maddpg {
             kind,
             bc_weight,
             self_teacher,
+            policy_teacher: None,
         }
+    }
+
+    /// Give `[learn.bc_policy]`'s teacher: the frozen `actor` of layout `layout` (loaded by
+    /// `checkpoint::load_teacher`, which checked that it reads this learner's observations).
+    /// Panics without `[learn.bc_policy]` in the config.
+    pub fn set_bc_policy(&mut self, actor: StackedMlp, layout: NetLayout) {
+        use bodyguard_shared::scenario::{scenario_id, N_SCENARIOS};
+        let p = self.cfg.bc_policy.as_ref().expect("[learn.bc_policy] is set");
+        let onehot = self.layout.obs_dim == bodyguard_shared::OBS_DIM + N_SCENARIOS;
+        let cloned = onehot.then(|| {
+            let mut m = vec![0f32; N_SCENARIOS];
+            for name in &p.scenarios {
+                m[scenario_id(name).expect("validated scenario name")] = 1.0;
+            }
+            Tensor::of_slice(&m)
+        });
+        self.policy_teacher = Some(PolicyTeacher { actor, layout, cloned });
     }
 
     /// The cloning targets `[agents, B, 9]` of a batch: QLB's actions `teach` `[B, agents,
     /// 9]`, except on the rows of a scenario with a `[learn] bc_teacher`, where they are the
     /// actor's own movement softmax on the same observations `own_obs` `[agents, B, D]` with
-    /// the teacher scenario's one-hot (the message part left 0: cloning compares forces).
-    /// Only the taught rows go through the actor (a row's scenario is the same for every
-    /// guard, so guard 0's one-hot picks them).
+    /// the teacher scenario's one-hot, and on those of a `[learn.bc_policy]` scenario, where
+    /// they are that frozen actor's movement softmax. Only the taught rows go through a
+    /// teacher (a row's scenario is the same for every guard, so guard 0's one-hot picks
+    /// them).
     fn bc_targets(&self, own_obs: &Tensor, teach: &Tensor) -> Tensor {
-        let qlb = teach.permute(&[1, 0, 2]);
-        let Some(t) = &self.self_teacher else {
-            return qlb;
-        };
-        let s = t.map.size()[0];
-        let plain = own_obs.size()[2] - s;
-        let rows = own_obs.select(0, 0).narrow(-1, plain, s).matmul(&t.cloned).nonzero().view(-1);
-        if rows.size()[0] == 0 {
-            return qlb;
+        let mut out = teach.permute(&[1, 0, 2]);
+        if let Some(t) = &self.self_teacher {
+            out = replace_taught(out, own_obs, Some(&t.cloned), |obs| {
+                let s = t.map.size()[0];
+                let plain = obs.size()[2] - s;
+                let onehot = obs.narrow(-1, plain, s).matmul(&t.map);
+                let as_teacher = Tensor::cat(&[obs.narrow(-1, 0, plain), onehot], -1);
+                movement_target(&self.actor.forward_as(&self.actor_input(&as_teacher), self.kind))
+            });
         }
-        let obs = own_obs.index_select(1, &rows); // [agents, K, D]
-        let onehot = obs.narrow(-1, plain, s);
-        let as_teacher = Tensor::cat(&[obs.narrow(-1, 0, plain), onehot.matmul(&t.map)], -1);
-        let taught = tch::no_grad(|| {
-            let logits = self.actor.forward_as(&self.actor_input(&as_teacher), self.kind);
-            let m = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
-            Tensor::cat(
-                &[m, Tensor::zeros_like(&logits.narrow(-1, MOVE_DIM as i64, COMM_DIM as i64))],
-                -1,
-            )
-        });
-        qlb.index_copy(1, &rows, &taught)
+        if let Some(p) = &self.policy_teacher {
+            out = replace_taught(out, own_obs, p.cloned.as_ref(), |obs| p.targets(obs));
+        }
+        out
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
@@ -1263,6 +1325,59 @@ mod tests {
             assert!(x[5..].iter().all(|&c| c == 0.0), "{x:?}");
             // The one-hot matters: the scenario's own softmax differs from the teacher's.
             assert!(w.iter().zip(o).any(|(a, b)| (a - b).abs() > 1e-4), "{w:?} {o:?}");
+        }
+    }
+
+    #[test]
+    fn a_bc_policy_teaches_its_scenarios_rows_with_its_own_movement_softmax() {
+        use bodyguard_shared::{BcPolicy, Critic, PpoConfig, N_SCENARIOS, OBS_DIM};
+        use rand::{Rng, SeedableRng};
+        let d = OBS_DIM + N_SCENARIOS;
+        let student = NetLayout { obs_dim: d, ..tiny().0 };
+        let cfg = LearnConfig {
+            bc_policy: Some(BcPolicy {
+                checkpoint: "unused".into(),
+                scenarios: vec!["street".into()],
+            }),
+            ..tiny().1
+        };
+        // Rows of `[B, 4, w]` in, the targets `[4, B, 9]` back as rows. Row 0 is Street's
+        // (taught), row 1 Shopping Mall's (QLB).
+        let t = |v: &[f32], w: usize| Tensor::of_slice(v).reshape(&[-1, 4, w as i64]);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
+        let mut obs: Vec<f32> = (0..2 * 4 * d).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for (row, id) in [(0, 2), (1, 1)] {
+            for o in obs[row * 4 * d..][..4 * d].chunks_exact_mut(d) {
+                bodyguard_shared::scenario::write_onehot(o, id);
+            }
+        }
+        let qlb: Vec<f32> = (0..2 * 4 * 9).map(|k| f32::from(k % 9 == 1 + k % 4)).collect();
+        let street = t(&obs[..4 * d], d).permute(&[1, 0, 2]); // [4, 1, d]
+                                                              // A universal MAPPO teacher (one shared actor on observation + one-hot + guard index)
+                                                              // and a MADDPG specialist, which sees the observation without the one-hot.
+        let mappo_layout = NetLayout { shared: true, critic: Critic::CentralV, ..student };
+        let mappo = crate::ppo::Mappo::new(mappo_layout, PpoConfig::default(), 5);
+        let plain = NetLayout { obs_dim: OBS_DIM, ..tiny().0 };
+        let maddpg = Maddpg::new(plain, tiny().1, 6);
+        let plain_obs = street.narrow(-1, 0, OBS_DIM as i64);
+        let mappo_want = mappo.actor.forward(&with_index(&street, &mappo_layout));
+        let maddpg_want = maddpg.actor.forward(&plain_obs);
+        for (actor, layout, want) in
+            [(&mappo.actor, mappo_layout, mappo_want), (&maddpg.actor, plain, maddpg_want)]
+        {
+            let mut m = Maddpg::new(student, cfg.clone(), 3);
+            m.set_bc_policy(actor.deep_clone(), layout);
+            let got = m.bc_targets(&t(&obs, d).permute(&[1, 0, 2]), &t(&qlb, 9));
+            let got = Vec::<f32>::from(got.permute(&[1, 0, 2]).contiguous().view(-1));
+            assert_eq!(&got[36..], &qlb[36..], "Shopping Mall's row clones QLB");
+            let want = movement_target(&want); // [4, 1, 9]
+            let want = Vec::<f32>::from(want.squeeze_dim(1).contiguous().view(-1));
+            for g in 0..4 {
+                let (x, w) = (&got[g * 9..][..9], &want[g * 9..][..9]);
+                let err = x.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+                assert!(err < 1e-5, "guard {g}: {x:?} against the teacher's {w:?}");
+                assert!(x[5..].iter().all(|&c| c == 0.0) && x[..5] != qlb[g * 9..][..5]);
+            }
         }
     }
 

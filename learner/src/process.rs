@@ -327,6 +327,18 @@ impl LearnerProc {
                 from.env_steps
             );
         }
+        if let Some(t) = m.load_bc_policy(&spec.learn)? {
+            tracing::info!(
+                "learner: cloning teacher of {:?}: the {} actor of {} ({} env steps)",
+                spec.learn.bc_policy.as_ref().map(|p| &p.scenarios),
+                t.algo,
+                spec.learn
+                    .bc_policy
+                    .as_ref()
+                    .map_or(String::new(), |p| p.checkpoint.display().to_string()),
+                t.env_steps
+            );
+        }
         let budget_steps = match cfg.budget {
             Budget::EnvSteps(n) => n,
             Budget::Seconds(_) => u64::MAX,

@@ -436,6 +436,17 @@ pub enum Precision {
     Auto,
 }
 
+/// `[learn.bc_policy]`: a frozen actor of another run, the cloning teacher of `scenarios`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcPolicy {
+    /// The teacher's run directory (its latest checkpoint's actor is loaded; the run's
+    /// config.toml records the absolute path).
+    pub checkpoint: std::path::PathBuf,
+    /// The scenarios whose rows clone it (among this run's, none also in `bc_teacher`).
+    pub scenarios: Vec<String>,
+}
+
 /// MADDPG / MAUPG hyper-parameters. Defaults are the reference implementation's
 /// (openai/maddpg) as SPEC section 6 lists them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -526,6 +537,14 @@ pub struct LearnConfig {
     /// be among the run's scenarios. Empty: every scenario clones QLB.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub bc_teacher: BTreeMap<String, String>,
+    /// Another run's trained actor as the cloning teacher of some scenarios instead of QLB
+    /// (`[learn.bc_policy]`, MADDPG and MAUPG with `bc_coef > 0`): on a row of one of its
+    /// `scenarios`, the BC target is the movement softmax of the frozen actor in the
+    /// `checkpoint` run directory (any algorithm: a MAPPO or a MAUPG team, or a MADDPG
+    /// specialist, whose actor then sees the observation without the one-hot). None: QLB
+    /// (or `bc_teacher`) everywhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bc_policy: Option<BcPolicy>,
     /// Start from another run's trained networks instead of fresh ones: the actors, critics
     /// and their targets (twin and local critics too, when this run has them) of the latest
     /// checkpoint in this run directory, whose layout must be this run's. Adam's moments,
@@ -584,6 +603,7 @@ impl LearnConfig {
             bc_coef: 0.0,
             bc_anneal_steps: 0,
             bc_teacher: BTreeMap::new(),
+            bc_policy: None,
             init_from: None,
         }
     }
@@ -1061,6 +1081,7 @@ impl TrainConfig {
             });
         }
         self.check_bc_teacher()?;
+        self.check_bc_policy()?;
         if self.algo.on_policy() && self.learn.demo_fraction > 0.0 {
             return Err(ConfigError::Invalid {
                 key: "learn.demo_fraction",
@@ -1132,6 +1153,54 @@ impl TrainConfig {
             }
             if student == teacher {
                 return Err(invalid(format!("`{student}` cannot be its own teacher")));
+            }
+        }
+        Ok(())
+    }
+
+    /// `[learn.bc_policy]`: scenario names among the run's, none cloning a `bc_teacher` too,
+    /// for an off-policy learner with cloning on. (Whether the checkpoint is there and fits
+    /// is the launcher's check, before anything starts.)
+    fn check_bc_policy(&self) -> Result<(), ConfigError> {
+        let Some(p) = &self.learn.bc_policy else {
+            return Ok(());
+        };
+        let invalid = |message: String| ConfigError::Invalid { key: "learn.bc_policy", message };
+        if self.algo.on_policy() {
+            return Err(invalid(format!(
+                "a cloning teacher is for the off-policy MADDPG and MAUPG, got algo {}",
+                self.algo
+            )));
+        }
+        if self.learn.bc_coef <= 0.0 {
+            return Err(invalid(
+                "has no effect with learn.bc_coef = 0: set bc_coef > 0 or drop bc_policy".into(),
+            ));
+        }
+        if p.scenarios.is_empty() {
+            return Err(invalid("`scenarios` is empty: name the scenarios that clone it".into()));
+        }
+        let ids = crate::scenario::parse_scenarios(&self.scenarios)
+            .map_err(|e| invalid(e.to_string()))?;
+        if !self.algo.onehot() && p.scenarios.len() < ids.len() {
+            return Err(invalid(format!(
+                "algo {} sees no scenario one-hot, so its rows cannot be told apart: name every \
+                 scenario of the run (`{}`) or train maupg",
+                self.algo, self.scenarios
+            )));
+        }
+        for name in &p.scenarios {
+            let id = crate::scenario::scenario_id(name).map_err(|e| invalid(e.to_string()))?;
+            if !ids.contains(&id) {
+                return Err(invalid(format!(
+                    "`{name}` is not among this run's scenarios (`{}`)",
+                    self.scenarios
+                )));
+            }
+            if self.learn.bc_teacher.contains_key(name) {
+                return Err(invalid(format!(
+                    "`{name}` already has a teacher in learn.bc_teacher: one teacher per scenario"
+                )));
             }
         }
         Ok(())
@@ -1294,6 +1363,56 @@ mod train_tests {
     }
 
     #[test]
+    fn a_bc_policy_names_the_run_s_scenarios_for_an_off_policy_learner_with_cloning() {
+        let text = "[learn.bc_policy]\ncheckpoint = \"runs/mappo\"\nscenarios = [\"street\"]\n";
+        let c: TrainConfig = toml::from_str(text).unwrap();
+        c.validate().unwrap();
+        let p = c.learn.bc_policy.as_ref().unwrap();
+        assert_eq!(
+            (p.checkpoint.to_str(), &p.scenarios[..]),
+            (Some("runs/mappo"), &["street".to_string()][..])
+        );
+        let back: TrainConfig = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back.learn, c.learn, "round trip");
+        assert!(!TrainConfig::default().to_toml().contains("bc_policy"), "absent when unset");
+        assert!(toml::from_str::<TrainConfig>("[learn.bc_policy]\ncheckpoint = \"x\"\n").is_err());
+        let with = |algo, scenarios: &str, bc_coef, names: &[&str], teacher: &[(&str, &str)]| {
+            TrainConfig {
+                algo,
+                scenarios: scenarios.into(),
+                learn: LearnConfig {
+                    bc_coef,
+                    bc_policy: Some(BcPolicy {
+                        checkpoint: "runs/mappo".into(),
+                        scenarios: names.iter().map(|s| s.to_string()).collect(),
+                    }),
+                    bc_teacher: teacher
+                        .iter()
+                        .map(|(a, b)| (a.to_string(), b.to_string()))
+                        .collect(),
+                    ..LearnConfig::default()
+                },
+                ..TrainConfig::default()
+            }
+        };
+        with(Algo::Maddpg, "street", 10.0, &["street"], &[]).validate().unwrap();
+        let rl_pf = [("random-landmark", "pie-in-the-face")];
+        with(Algo::Maupg, "all", 10.0, &["street"], &rl_pf).validate().unwrap();
+        for (bad, says) in [
+            (with(Algo::Mappo, "all", 0.0, &["street"], &[]), "algo mappo"),
+            (with(Algo::Maupg, "all", 0.0, &["street"], &[]), "bc_coef = 0"),
+            (with(Algo::Maupg, "all", 10.0, &[], &[]), "is empty"),
+            (with(Algo::Maddpg, "random-landmark", 10.0, &["street"], &[]), "`street` is not"),
+            (with(Algo::Maupg, "all", 10.0, &["mall"], &[]), "unknown scenario `mall`"),
+            (with(Algo::Maupg, "all", 10.0, &["random-landmark"], &rl_pf), "one teacher per"),
+            (with(Algo::Maddpg, "street,shopping-mall", 10.0, &["street"], &[]), "every scenario"),
+        ] {
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains("learn.bc_policy") && err.contains(says), "{says}: {err}");
+        }
+    }
+
+    #[test]
     fn decomposed_critics_are_for_one_step_off_policy_learners() {
         let l = LearnConfig { decomposed_critics: true, ..LearnConfig::default() };
         let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
@@ -1446,6 +1565,7 @@ mod committed_configs {
             bc_coef: 0.0,
             bc_anneal_steps: 0,
             bc_teacher: BTreeMap::new(),
+            bc_policy: None,
             init_from: None,
         };
         assert_eq!(LearnConfig::reference(), spec);

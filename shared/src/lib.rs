@@ -17,8 +17,8 @@ pub mod scenario;
 pub mod spec;
 
 pub use config::{
-    Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig, Precision,
-    QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig, TrainConfig,
+    BcPolicy, Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig,
+    Precision, QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
 pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};

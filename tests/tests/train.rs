@@ -507,6 +507,55 @@ fn a_warm_start_begins_from_the_source_run_s_networks() {
 }
 
 #[test]
+fn a_cloning_teacher_is_another_run_s_actor_loaded_by_the_learner() {
+    // `[learn.bc_policy]`: the learner process loads the frozen actor of another run as the
+    // cloning teacher of the scenarios named; the run's config.toml records its absolute
+    // path; a teacher that is not a run is refused before anything starts.
+    use bodyguard_shared::checkpoint::read_actor;
+    let dir = temp_dir("e2e-teacher");
+    let cfg = tiny_config(&dir, "policy");
+    let teacher = dir.join("teacher");
+    let train = |cfg: &Path, run: &Path| {
+        bin("bodyguard")
+            .arg("train")
+            .arg("--config")
+            .arg(cfg)
+            .args(["--scenarios", "street,shopping-mall", "--actors", "2", "--budget", "3000"])
+            .args(["--quiet", "--no-eval", "--run-dir"])
+            .arg(run)
+            .output()
+            .unwrap()
+    };
+    assert!(train(&cfg, &teacher).status.success());
+    let with_teacher = |name: &str, from: &Path| {
+        let p = dir.join(name);
+        let text = std::fs::read_to_string(&cfg).unwrap()
+            + &format!(
+                "[learn.bc_policy]\ncheckpoint = \"{}\"\nscenarios = [\"street\"]\n",
+                from.display()
+            );
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let student = dir.join("student");
+    let out = train(&with_teacher("student.toml", &teacher), &student);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (meta, _) = read_actor(&student).unwrap();
+    assert!(meta.updates > 0, "the student trained with its teacher");
+    let log = std::fs::read_to_string(student.join("logs").join("learner.log")).unwrap();
+    assert!(log.contains("cloning teacher of Some([\"street\"])"), "{log}");
+    let recorded = std::fs::read_to_string(student.join("config.toml")).unwrap();
+    let abs = teacher.canonicalize().unwrap().display().to_string();
+    assert!(recorded.contains(&format!("checkpoint = \"{abs}\"")), "{recorded}");
+    let refused = dir.join("refused");
+    let out = train(&with_teacher("missing.toml", &dir.join("nothing")), &refused);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("[learn.bc_policy] checkpoint"), "{err}");
+    assert!(err.contains("no checkpoint in"), "{err}");
+    assert!(!refused.exists(), "nothing made");
+}
+
+#[test]
 fn bad_training_input_is_refused_with_a_clear_error() {
     let dir = temp_dir("e2e-bad");
     let fail = |args: &[&str], needle: &str| {

@@ -197,6 +197,16 @@ fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
     Ok(src.canonicalize()?)
 }
 
+/// Check a cloning teacher (`[learn.bc_policy]`) before anything starts: a checkpoint there
+/// (missing or corrupt: its error) whose actor reads this run's observations. Returns its
+/// absolute path, which the run's config.toml records.
+fn teacher_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
+    let want = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?.layout();
+    bodyguard_learner::checkpoint::teacher_meta(src, want)
+        .with_context(|| format!("[learn.bc_policy] checkpoint = {}", src.display()))?;
+    Ok(src.canonicalize()?)
+}
+
 /// The training phase alone: set up the run directory, train until the budget is spent or an
 /// interrupt, leave the checkpoint, metrics and learning curve.
 pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
@@ -237,6 +247,13 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
             Some(src) => Some(warm_start_source(src, cfg)?),
             None => None,
         };
+        let bc_policy = match &cfg.learn.bc_policy {
+            Some(p) => Some(bodyguard_shared::BcPolicy {
+                checkpoint: teacher_source(&p.checkpoint, cfg)?,
+                ..p.clone()
+            }),
+            None => None,
+        };
         std::fs::create_dir_all(run.dir.join("logs"))
             .with_context(|| format!("cannot create run directory {}", run.dir.display()))?;
         // The run's config records what `auto` chose on this machine, so a resumed run (or
@@ -245,6 +262,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         let (p, why) = bodyguard_learner::precision::resolve(cfg.learn.precision);
         resolved.learn.precision = p;
         resolved.learn.init_from = init_from;
+        resolved.learn.bc_policy = bc_policy;
         if !quiet {
             tracing::info!("learner precision: {why}");
         }
@@ -302,6 +320,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     if let Some(src) = &cfg.learn.init_from {
         t.learner.init_from(src)?;
     }
+    t.learner.load_bc_policy(&cfg.learn)?;
     let mut metrics = metrics::Metrics::open(&run.dir, false)?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
 
