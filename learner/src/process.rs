@@ -327,15 +327,12 @@ impl LearnerProc {
                 from.env_steps
             );
         }
-        if let Some(t) = m.load_bc_policy(&spec.learn)? {
+        if let (Some(t), Some(p)) = (m.load_bc_policy(&spec.learn)?, &spec.learn.bc_policy) {
             tracing::info!(
                 "learner: cloning teacher of {:?}: the {} actor of {} ({} env steps)",
-                spec.learn.bc_policy.as_ref().map(|p| &p.scenarios),
+                p.scenarios,
                 t.algo,
-                spec.learn
-                    .bc_policy
-                    .as_ref()
-                    .map_or(String::new(), |p| p.checkpoint.display().to_string()),
+                p.checkpoint.display(),
                 t.env_steps
             );
         }

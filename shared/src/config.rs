@@ -1139,17 +1139,9 @@ impl TrainConfig {
                 "has no effect with learn.bc_coef = 0: set bc_coef > 0 or drop bc_teacher".into(),
             ));
         }
-        let ids = crate::scenario::parse_scenarios(&self.scenarios)
-            .map_err(|e| invalid(e.to_string()))?;
         for (student, teacher) in t {
             for name in [student, teacher] {
-                let id = crate::scenario::scenario_id(name).map_err(|e| invalid(e.to_string()))?;
-                if !ids.contains(&id) {
-                    return Err(invalid(format!(
-                        "`{name}` is not among this run's scenarios (`{}`)",
-                        self.scenarios
-                    )));
-                }
+                self.run_scenario(name).map_err(invalid)?;
             }
             if student == teacher {
                 return Err(invalid(format!("`{student}` cannot be its own teacher")));
@@ -1180,30 +1172,38 @@ impl TrainConfig {
         if p.scenarios.is_empty() {
             return Err(invalid("`scenarios` is empty: name the scenarios that clone it".into()));
         }
-        let ids = crate::scenario::parse_scenarios(&self.scenarios)
-            .map_err(|e| invalid(e.to_string()))?;
-        if !self.algo.onehot() && p.scenarios.len() < ids.len() {
-            return Err(invalid(format!(
-                "algo {} sees no scenario one-hot, so its rows cannot be told apart: name every \
-                 scenario of the run (`{}`) or train maupg",
-                self.algo, self.scenarios
-            )));
-        }
+        let mut taught = Vec::new();
         for name in &p.scenarios {
-            let id = crate::scenario::scenario_id(name).map_err(|e| invalid(e.to_string()))?;
-            if !ids.contains(&id) {
-                return Err(invalid(format!(
-                    "`{name}` is not among this run's scenarios (`{}`)",
-                    self.scenarios
-                )));
-            }
+            taught.push(self.run_scenario(name).map_err(invalid)?);
             if self.learn.bc_teacher.contains_key(name) {
                 return Err(invalid(format!(
                     "`{name}` already has a teacher in learn.bc_teacher: one teacher per scenario"
                 )));
             }
         }
+        let ids = crate::scenario::parse_scenarios(&self.scenarios)
+            .map_err(|e| invalid(e.to_string()))?;
+        if !self.algo.onehot() && !ids.iter().all(|id| taught.contains(id)) {
+            return Err(invalid(format!(
+                "algo {} sees no scenario one-hot, so its rows cannot be told apart: name every \
+                 scenario of the run (`{}`) or train maupg",
+                self.algo, self.scenarios
+            )));
+        }
         Ok(())
+    }
+
+    /// The id of scenario `name`, which must be among the run's (the message otherwise).
+    fn run_scenario(&self, name: &str) -> Result<usize, String> {
+        let ids = crate::scenario::parse_scenarios(&self.scenarios).map_err(|e| e.to_string())?;
+        let id = crate::scenario::scenario_id(name).map_err(|e| e.to_string())?;
+        if !ids.contains(&id) {
+            return Err(format!(
+                "`{name}` is not among this run's scenarios (`{}`)",
+                self.scenarios
+            ));
+        }
+        Ok(id)
     }
 
     /// The resolved configuration as TOML (what the run directory keeps).
@@ -1406,6 +1406,10 @@ mod train_tests {
             (with(Algo::Maupg, "all", 10.0, &["mall"], &[]), "unknown scenario `mall`"),
             (with(Algo::Maupg, "all", 10.0, &["random-landmark"], &rl_pf), "one teacher per"),
             (with(Algo::Maddpg, "street,shopping-mall", 10.0, &["street"], &[]), "every scenario"),
+            (
+                with(Algo::Maddpg, "street,shopping-mall", 10.0, &["street", "street"], &[]),
+                "every scenario",
+            ),
         ] {
             let err = bad.validate().unwrap_err().to_string();
             assert!(err.contains("learn.bc_policy") && err.contains(says), "{says}: {err}");

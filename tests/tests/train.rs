@@ -543,7 +543,7 @@ fn a_cloning_teacher_is_another_run_s_actor_loaded_by_the_learner() {
     let (meta, _) = read_actor(&student).unwrap();
     assert!(meta.updates > 0, "the student trained with its teacher");
     let log = std::fs::read_to_string(student.join("logs").join("learner.log")).unwrap();
-    assert!(log.contains("cloning teacher of Some([\"street\"])"), "{log}");
+    assert!(log.contains("cloning teacher of [\"street\"]"), "{log}");
     let recorded = std::fs::read_to_string(student.join("config.toml")).unwrap();
     let abs = teacher.canonicalize().unwrap().display().to_string();
     assert!(recorded.contains(&format!("checkpoint = \"{abs}\"")), "{recorded}");
