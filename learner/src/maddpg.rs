@@ -123,11 +123,17 @@ fn unit_force(act: &Tensor) -> Tensor {
 /// the force limit) of the actors' `logits` `[A, B, 9]` and the teacher's actions `[A, B,
 /// 9]`, differentiable (the behaviour-cloning term).
 pub fn bc_distance(logits: &Tensor, teach: &Tensor) -> Tensor {
+    row_bc_distance(logits, teach).mean_dim(&[1][..], false, Kind::Float)
+}
+
+/// `|f(softmax(m)) - f(teacher)|^2` per agent and row, `[A, B]` (see [`bc_distance`]).
+fn row_bc_distance(logits: &Tensor, teach: &Tensor) -> Tensor {
     let s = logits.narrow(-1, 0, MOVE_DIM as i64).softmax(-1, Kind::Float);
-    (unit_force(&s) - unit_force(teach))
-        .pow_tensor_scalar(2)
-        .sum_dim_intlist(&[-1][..], false, Kind::Float)
-        .mean_dim(&[1][..], false, Kind::Float)
+    (unit_force(&s) - unit_force(teach)).pow_tensor_scalar(2).sum_dim_intlist(
+        &[-1][..],
+        false,
+        Kind::Float,
+    )
 }
 
 /// Per agent, the mean over the batch of H(movement) + H(message) of `logits` `[A, B, 9]`,
@@ -216,6 +222,9 @@ pub struct Maddpg {
     self_teacher: Option<SelfTeacher>,
     /// `[learn.bc_policy]`'s frozen actor, once [`Maddpg::set_bc_policy`] has given it.
     policy_teacher: Option<PolicyTeacher>,
+    /// `[learn.bc_coef_by_scenario]` as a tensor `[S]`, when set: the factor on `bc_weight`
+    /// of each scenario's rows (`LearnConfig::bc_scale`).
+    bc_scale: Option<Tensor>,
 }
 
 /// Another run's frozen actor as the cloning teacher of some scenarios (`[learn.bc_policy]`).
@@ -265,6 +274,23 @@ fn replace_taught(
     }
     let taught = tch::no_grad(|| teacher(&own_obs.index_select(1, &rows)));
     out.index_copy(1, &rows, &taught)
+}
+
+/// `[learn.bc_coef_by_scenario]` as the factors `[S]` on the cloning weight of each
+/// scenario's rows; `None` when the table is empty. Panics on a layout without the one-hot
+/// (`TrainConfig::validate` refuses it first).
+fn scenario_bc_scale(cfg: &LearnConfig, layout: &NetLayout) -> Option<Tensor> {
+    use bodyguard_shared::scenario::{N_SCENARIOS, SCENARIO_NAMES};
+    if cfg.bc_coef_by_scenario.is_empty() {
+        return None;
+    }
+    assert_eq!(
+        layout.obs_dim,
+        bodyguard_shared::OBS_DIM + N_SCENARIOS,
+        "[learn.bc_coef_by_scenario] needs the scenario one-hot"
+    );
+    let scale: Vec<f32> = SCENARIO_NAMES.iter().map(|s| cfg.bc_scale(s) as f32).collect();
+    Some(Tensor::of_slice(&scale))
 }
 
 /// Which scenarios clone the universal actor under another scenario's one-hot
@@ -333,6 +359,7 @@ impl Maddpg {
         let kind = crate::precision::kind(cfg.precision);
         let bc_weight = cfg.bc_coef;
         let self_teacher = SelfTeacher::new(&cfg, &layout);
+        let bc_scale = scenario_bc_scale(&cfg, &layout);
         Self {
             layout,
             cfg,
@@ -350,6 +377,7 @@ impl Maddpg {
             bc_weight,
             self_teacher,
             policy_teacher: None,
+            bc_scale,
         }
     }
 
@@ -392,6 +420,21 @@ impl Maddpg {
             out = replace_taught(out, own_obs, p.cloned.as_ref(), |obs| p.targets(obs));
         }
         out
+    }
+
+    /// Per agent `[A]`, the cloning term of the actor loss before `bc_weight`: the mean over
+    /// the batch of each row's distance to its target ([`bc_distance`]), a row of scenario
+    /// `s` weighted by `[learn.bc_coef_by_scenario]`'s factor (read from guard 0's one-hot,
+    /// as in [`replace_taught`]).
+    fn bc_loss(&self, logits: &Tensor, own_obs: &Tensor, teach: &Tensor) -> Tensor {
+        let targets = self.bc_targets(own_obs, teach);
+        let Some(scale) = &self.bc_scale else {
+            return bc_distance(logits, &targets);
+        };
+        let s = scale.size()[0];
+        let plain = own_obs.size()[2] - s;
+        let w = own_obs.select(0, 0).narrow(-1, plain, s).matmul(scale); // [B]
+        (row_bc_distance(logits, &targets) * w).mean_dim(&[1][..], false, Kind::Float)
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
@@ -551,9 +594,7 @@ impl Maddpg {
         // between the forces the policy's movement softmax (its evaluated action) and the
         // teacher's action give, / 25.
         let q_term = match batch.teach.as_ref().filter(|_| self.bc_weight > 0.0) {
-            Some(t) => {
-                q_term + bc_distance(&logits, &self.bc_targets(&own_obs, t)) * self.bc_weight
-            }
+            Some(t) => q_term + self.bc_loss(&logits, &own_obs, t) * self.bc_weight,
             None => q_term,
         };
         let actor_loss = if self.cfg.entropy_coef > 0.0 {
@@ -1325,6 +1366,43 @@ mod tests {
             assert!(x[5..].iter().all(|&c| c == 0.0), "{x:?}");
             // The one-hot matters: the scenario's own softmax differs from the teacher's.
             assert!(w.iter().zip(o).any(|(a, b)| (a - b).abs() > 1e-4), "{w:?} {o:?}");
+        }
+    }
+
+    #[test]
+    fn a_cloning_weight_per_scenario_weights_each_row_by_its_scenario_s_factor() {
+        use bodyguard_shared::{N_SCENARIOS, OBS_DIM};
+        use rand::{Rng, SeedableRng};
+        let d = OBS_DIM + N_SCENARIOS;
+        let layout = NetLayout { obs_dim: d, ..tiny().0 };
+        let table = [("random-landmark".to_string(), 20.0), ("street".to_string(), 0.0)];
+        let cfg = LearnConfig { bc_coef: 10.0, ..tiny().1 };
+        let scaled =
+            LearnConfig { bc_coef_by_scenario: table.into_iter().collect(), ..cfg.clone() };
+        let (plain, m) = (Maddpg::new(layout, cfg, 3), Maddpg::new(layout, scaled, 3));
+        // Rows of Random Landmark (x2), Shopping Mall (x1, unnamed) and Street (x0).
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let mut obs: Vec<f32> = (0..3 * 4 * d).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for (row, id) in [(0, 0), (1, 1), (2, 2)] {
+            for o in obs[row * 4 * d..][..4 * d].chunks_exact_mut(d) {
+                bodyguard_shared::scenario::write_onehot(o, id);
+            }
+        }
+        let qlb: Vec<f32> = (0..3 * 4 * 9).map(|k| f32::from(k % 9 == 1 + k % 4)).collect();
+        let t = |v: &[f32], w: usize| Tensor::of_slice(v).reshape(&[-1, 4, w as i64]);
+        let own_obs = t(&obs, d).permute(&[1, 0, 2]); // [4, 3, d]
+        let teach = t(&qlb, 9);
+        let logits = tch::no_grad(|| m.actor.forward(&m.actor_input(&own_obs))); // same seed: same actors
+        let rows = Vec::<f32>::from(row_bc_distance(&logits, &teach.permute(&[1, 0, 2])).view(-1));
+        let got = Vec::<f32>::from(m.bc_loss(&logits, &own_obs, &teach));
+        let unscaled = Vec::<f32>::from(plain.bc_loss(&logits, &own_obs, &teach));
+        for g in 0..4 {
+            let r = &rows[g * 3..][..3];
+            assert!(r.iter().all(|&x| x > 1e-4), "guard {g}: every row is off its target");
+            let want = (2.0 * r[0] + r[1] + 0.0 * r[2]) / 3.0;
+            assert!((got[g] - want).abs() < 1e-6, "guard {g}: {} against {want}", got[g]);
+            let mean = r.iter().sum::<f32>() / 3.0;
+            assert!((unscaled[g] - mean).abs() < 1e-6, "no table: the plain mean");
         }
     }
 

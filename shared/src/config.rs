@@ -529,6 +529,13 @@ pub struct LearnConfig {
     /// The BC weight falls linearly from `bc_coef` to 0 over the run's first this many env
     /// steps (0: it holds for the whole run).
     pub bc_anneal_steps: u64,
+    /// Per scenario, the cloning weight of that scenario's rows instead of `bc_coef`
+    /// (`[learn.bc_coef_by_scenario]`, MAUPG with `bc_coef > 0`), e.g. `random-landmark =
+    /// 20.0`: a row of scenario `s` adds `bc_weight(t) * coef_s / bc_coef` times its cloning
+    /// distance, so the annealing applies to every scenario alike. Scenarios left out keep
+    /// `bc_coef`. Empty: `bc_coef` everywhere.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub bc_coef_by_scenario: BTreeMap<String, f64>,
     /// Per scenario, another scenario whose policy is this one's cloning teacher instead of
     /// QLB (MAUPG only, with `bc_coef > 0`): on a row of scenario `s`, the BC target is the
     /// movement softmax of the universal actor itself given the same observation with the
@@ -602,6 +609,7 @@ impl LearnConfig {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            bc_coef_by_scenario: BTreeMap::new(),
             bc_teacher: BTreeMap::new(),
             bc_policy: None,
             init_from: None,
@@ -616,6 +624,15 @@ impl LearnConfig {
         }
         let f = (env_steps as f64 / self.bc_anneal_steps as f64).min(1.0);
         self.bc_coef * (1.0 - f)
+    }
+
+    /// The factor on `bc_weight` of scenario `name`'s rows: `bc_coef_by_scenario[name] /
+    /// bc_coef` where the table names it (and `bc_coef > 0`), 1 otherwise.
+    pub fn bc_scale(&self, name: &str) -> f64 {
+        match self.bc_coef_by_scenario.get(name) {
+            Some(c) if self.bc_coef > 0.0 => c / self.bc_coef,
+            _ => 1.0,
+        }
     }
 
     /// How many of K envs act by QLB (demonstrate) after `env_steps` env steps of the run.
@@ -689,6 +706,14 @@ impl LearnConfig {
                 key: "learn.bc_coef",
                 message: format!("must be >= 0, got {}", self.bc_coef),
             });
+        }
+        for (name, c) in &self.bc_coef_by_scenario {
+            if !(c.is_finite() && *c >= 0.0) {
+                return Err(ConfigError::Invalid {
+                    key: "learn.bc_coef_by_scenario",
+                    message: format!("`{name}` must be >= 0, got {c}"),
+                });
+            }
         }
         if !(self.entropy_coef.is_finite() && self.entropy_coef >= 0.0) {
             return Err(ConfigError::Invalid {
@@ -1082,6 +1107,7 @@ impl TrainConfig {
         }
         self.check_bc_teacher()?;
         self.check_bc_policy()?;
+        self.check_bc_coef_by_scenario()?;
         if self.algo.on_policy() && self.learn.demo_fraction > 0.0 {
             return Err(ConfigError::Invalid {
                 key: "learn.demo_fraction",
@@ -1146,6 +1172,36 @@ impl TrainConfig {
             if student == teacher {
                 return Err(invalid(format!("`{student}` cannot be its own teacher")));
             }
+        }
+        Ok(())
+    }
+
+    /// `[learn.bc_coef_by_scenario]`: scenario names among the run's, for the universal
+    /// off-policy actor (whose rows carry the one-hot that picks the weight) with cloning on.
+    fn check_bc_coef_by_scenario(&self) -> Result<(), ConfigError> {
+        let t = &self.learn.bc_coef_by_scenario;
+        if t.is_empty() {
+            return Ok(());
+        }
+        let invalid =
+            |message: String| ConfigError::Invalid { key: "learn.bc_coef_by_scenario", message };
+        if !self.algo.onehot() || self.algo.on_policy() {
+            return Err(invalid(format!(
+                "a cloning weight per scenario needs the universal off-policy actor (algo \
+                 maupg), whose rows carry the scenario one-hot, got algo {}; a single-scenario \
+                 run sets learn.bc_coef",
+                self.algo
+            )));
+        }
+        if self.learn.bc_coef <= 0.0 {
+            return Err(invalid(
+                "has no effect with learn.bc_coef = 0 (cloning is off): set bc_coef > 0 or \
+                 drop bc_coef_by_scenario"
+                    .into(),
+            ));
+        }
+        for name in t.keys() {
+            self.run_scenario(name).map_err(invalid)?;
         }
         Ok(())
     }
@@ -1363,6 +1419,49 @@ mod train_tests {
     }
 
     #[test]
+    fn a_cloning_weight_per_scenario_scales_bc_coef_on_the_run_s_scenarios_for_maupg() {
+        let text = "[learn]\nbc_coef = 10.0\n[learn.bc_coef_by_scenario]\n\
+                    random-landmark = 20.0\npie-in-the-face = 5.0\n";
+        let c: TrainConfig = toml::from_str(text).unwrap();
+        c.validate().unwrap();
+        let scales = ["random-landmark", "shopping-mall", "street", "pie-in-the-face"]
+            .map(|s| c.learn.bc_scale(s));
+        assert_eq!(scales, [2.0, 1.0, 1.0, 0.5], "coef_s / bc_coef, 1 where unnamed");
+        let back: TrainConfig = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back.learn, c.learn, "round trip");
+        assert!(!TrainConfig::default().to_toml().contains("bc_coef_by_scenario"), "absent");
+        assert_eq!(LearnConfig::default().bc_scale("street"), 1.0, "empty: bc_coef everywhere");
+        let with = |algo, scenarios: &str, bc_coef, pairs: &[(&str, f64)]| TrainConfig {
+            algo,
+            scenarios: scenarios.into(),
+            learn: LearnConfig {
+                bc_coef,
+                bc_coef_by_scenario: pairs.iter().map(|(a, c)| (a.to_string(), *c)).collect(),
+                ..LearnConfig::default()
+            },
+            ..TrainConfig::default()
+        };
+        let rl = [("random-landmark", 20.0)];
+        with(Algo::Maupg, "random-landmark,street", 10.0, &rl).validate().unwrap();
+        with(Algo::Maupg, "all", 10.0, &[("street", 0.0)]).validate().unwrap();
+        for (bad, says) in [
+            (with(Algo::Maddpg, "random-landmark", 10.0, &rl), "algo maddpg"),
+            (with(Algo::Mappo, "all", 0.0, &rl), "algo mappo"),
+            (with(Algo::Maupg, "all", 0.0, &rl), "bc_coef = 0"),
+            (with(Algo::Maupg, "street", 10.0, &rl), "`random-landmark` is not"),
+            (with(Algo::Maupg, "all", 10.0, &[("mall", 5.0)]), "unknown scenario `mall`"),
+            (with(Algo::Maupg, "all", 10.0, &[("street", -1.0)]), "`street` must be >= 0"),
+            (with(Algo::Maupg, "all", 10.0, &[("street", f64::NAN)]), "must be >= 0"),
+        ] {
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(
+                err.contains("learn.bc_coef_by_scenario") && err.contains(says),
+                "{says}: {err}"
+            );
+        }
+    }
+
+    #[test]
     fn a_bc_policy_names_the_run_s_scenarios_for_an_off_policy_learner_with_cloning() {
         let text = "[learn.bc_policy]\ncheckpoint = \"runs/mappo\"\nscenarios = [\"street\"]\n";
         let c: TrainConfig = toml::from_str(text).unwrap();
@@ -1568,6 +1667,7 @@ mod committed_configs {
             demo_anneal_steps: 0,
             bc_coef: 0.0,
             bc_anneal_steps: 0,
+            bc_coef_by_scenario: BTreeMap::new(),
             bc_teacher: BTreeMap::new(),
             bc_policy: None,
             init_from: None,
