@@ -65,7 +65,9 @@ pub fn peer(a: PeerArgs) -> Result<()> {
     let node = wire::run_node(&a.run_id, &format!("peer-{}-{}", a.role, a.id))
         .map_err(anyhow::Error::msg)?;
     let sizing = wire::Sizing { actors: a.publishers };
-    let end = Instant::now() + Duration::from_secs_f64(a.seconds);
+    // Each role's clock starts once its port is open: on a loaded machine opening the
+    // service can take longer than a quick run's whole window.
+    let window = Duration::from_secs_f64(a.seconds);
     match a.role.as_str() {
         "publisher" => {
             let svc = wire::transitions(&node, &a.run_id, sizing).map_err(anyhow::Error::msg)?;
@@ -79,7 +81,9 @@ pub fn peer(a: PeerArgs) -> Result<()> {
             let period =
                 if a.rate > 0.0 { Duration::from_secs_f64(1.0 / a.rate) } else { Duration::ZERO };
             let mut next = Instant::now();
-            while Instant::now() < end {
+            let end = next + window;
+            // At least two batches, so the receiver always has an interval to time.
+            while sent < 2 || Instant::now() < end {
                 let mut s = p.loan_slice(ROWS * row()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
                 s.payload_mut().fill(0.5);
                 *s.user_header_mut() = TransitionHeader {
@@ -104,6 +108,7 @@ pub fn peer(a: PeerArgs) -> Result<()> {
         "weights-subscriber" => {
             let svc = wire::weights(&node, &a.run_id, sizing).map_err(anyhow::Error::msg)?;
             let s = svc.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let end = Instant::now() + window;
             let started = monotonic_ns();
             let mut lat = Vec::new();
             while Instant::now() < end {
