@@ -253,6 +253,20 @@ fn movement_target(logits: &Tensor) -> Tensor {
     Tensor::cat(&[m, Tensor::zeros_like(&logits.narrow(-1, MOVE_DIM as i64, COMM_DIM as i64))], -1)
 }
 
+/// Whether observations of `layout` end in the scenario one-hot (MAUPG, universal MAPPO).
+fn has_onehot(layout: &NetLayout) -> bool {
+    layout.obs_dim == bodyguard_shared::OBS_DIM + bodyguard_shared::scenario::N_SCENARIOS
+}
+
+/// Per row of `own_obs` `[agents, B, D]`, the entry of `per_scenario` `[S]` for the row's
+/// scenario, `[B]`: read from guard 0's one-hot, the last S floats (a row's scenario is the
+/// same for every guard).
+fn by_row_scenario(own_obs: &Tensor, per_scenario: &Tensor) -> Tensor {
+    let s = per_scenario.size()[0];
+    let plain = own_obs.size()[2] - s;
+    own_obs.select(0, 0).narrow(-1, plain, s).matmul(per_scenario)
+}
+
 /// `out` `[agents, B, 9]` with the rows whose scenario `mask` `[S]` marks (read from guard
 /// 0's one-hot, the last S floats of `own_obs` `[agents, B, D]`; every row when `mask` is
 /// None) replaced by `teacher` of their observations `[agents, K, D]`. Only those rows go
@@ -266,9 +280,7 @@ fn replace_taught(
     let Some(mask) = mask else {
         return tch::no_grad(|| teacher(own_obs));
     };
-    let s = mask.size()[0];
-    let plain = own_obs.size()[2] - s;
-    let rows = own_obs.select(0, 0).narrow(-1, plain, s).matmul(mask).nonzero().view(-1);
+    let rows = by_row_scenario(own_obs, mask).nonzero().view(-1);
     if rows.size()[0] == 0 {
         return out;
     }
@@ -280,15 +292,11 @@ fn replace_taught(
 /// scenario's rows; `None` when the table is empty. Panics on a layout without the one-hot
 /// (`TrainConfig::validate` refuses it first).
 fn scenario_bc_scale(cfg: &LearnConfig, layout: &NetLayout) -> Option<Tensor> {
-    use bodyguard_shared::scenario::{N_SCENARIOS, SCENARIO_NAMES};
+    use bodyguard_shared::scenario::SCENARIO_NAMES;
     if cfg.bc_coef_by_scenario.is_empty() {
         return None;
     }
-    assert_eq!(
-        layout.obs_dim,
-        bodyguard_shared::OBS_DIM + N_SCENARIOS,
-        "[learn.bc_coef_by_scenario] needs the scenario one-hot"
-    );
+    assert!(has_onehot(layout), "[learn.bc_coef_by_scenario] needs the scenario one-hot");
     let scale: Vec<f32> = SCENARIO_NAMES.iter().map(|s| cfg.bc_scale(s) as f32).collect();
     Some(Tensor::of_slice(&scale))
 }
@@ -308,11 +316,7 @@ impl SelfTeacher {
         if cfg.bc_teacher.is_empty() {
             return None;
         }
-        assert_eq!(
-            layout.obs_dim,
-            bodyguard_shared::OBS_DIM + N_SCENARIOS,
-            "[learn] bc_teacher needs the scenario one-hot"
-        );
+        assert!(has_onehot(layout), "[learn] bc_teacher needs the scenario one-hot");
         let n = N_SCENARIOS;
         let mut map: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
         let mut cloned = vec![0f32; n];
@@ -387,8 +391,7 @@ impl Maddpg {
     pub fn set_bc_policy(&mut self, actor: StackedMlp, layout: NetLayout) {
         use bodyguard_shared::scenario::{scenario_id, N_SCENARIOS};
         let p = self.cfg.bc_policy.as_ref().expect("[learn.bc_policy] is set");
-        let onehot = self.layout.obs_dim == bodyguard_shared::OBS_DIM + N_SCENARIOS;
-        let cloned = onehot.then(|| {
+        let cloned = has_onehot(&self.layout).then(|| {
             let mut m = vec![0f32; N_SCENARIOS];
             for name in &p.scenarios {
                 m[scenario_id(name).expect("validated scenario name")] = 1.0;
@@ -431,10 +434,11 @@ impl Maddpg {
         let Some(scale) = &self.bc_scale else {
             return bc_distance(logits, &targets);
         };
-        let s = scale.size()[0];
-        let plain = own_obs.size()[2] - s;
-        let w = own_obs.select(0, 0).narrow(-1, plain, s).matmul(scale); // [B]
-        (row_bc_distance(logits, &targets) * w).mean_dim(&[1][..], false, Kind::Float)
+        (row_bc_distance(logits, &targets) * by_row_scenario(own_obs, scale)).mean_dim(
+            &[1][..],
+            false,
+            Kind::Float,
+        )
     }
 
     /// Actions for `n` teams: `obs` is `[n][agents][obs_dim]`, `out` `[n][agents][act_dim]`.
