@@ -267,15 +267,24 @@ pub fn init_from(src: &Path, m: &mut dyn Checkpointed) -> Result<CheckpointMeta,
 }
 
 /// The metadata of a cloning teacher (`[learn.bc_policy]`) in `src`, checked against the
-/// student's layout `student`: the same guards and action size, and observations the
-/// student's rows carry (the same, or, for a teacher trained without the scenario one-hot,
-/// the student's without it). What the learner loads and the launcher checks before a run.
-pub fn teacher_meta(src: &Path, student: NetLayout) -> Result<CheckpointMeta, CheckpointError> {
+/// student's layout `student` and the number of scenarios of its run: the same guards and
+/// action size, and observations the student's rows carry (the same; for a teacher trained
+/// without the scenario one-hot, the student's without it; for a universal teacher of a
+/// student without the one-hot, the student's with its one scenario's, so only for a run of
+/// one scenario). What the learner loads and the launcher checks before a run.
+pub fn teacher_meta(
+    src: &Path,
+    student: NetLayout,
+    student_scenarios: usize,
+) -> Result<CheckpointMeta, CheckpointError> {
     use bodyguard_shared::{scenario::N_SCENARIOS, OBS_DIM};
     let meta = load_meta(src)?;
     let t = meta.layout();
     let reads = t.obs_dim == student.obs_dim
-        || (t.obs_dim == OBS_DIM && student.obs_dim == OBS_DIM + N_SCENARIOS);
+        || (t.obs_dim == OBS_DIM && student.obs_dim == OBS_DIM + N_SCENARIOS)
+        || (t.obs_dim == OBS_DIM + N_SCENARIOS
+            && student.obs_dim == OBS_DIM
+            && student_scenarios == 1);
     if t.agents != student.agents || t.act_dim != student.act_dim || !reads {
         return Err(CheckpointError::Layout(format!(
             "{} cannot teach this run: its {} actor takes {} floats per observation for {}              guards with {} per action, this run's rows carry {} for {} guards with {}{}",
@@ -288,7 +297,8 @@ pub fn teacher_meta(src: &Path, student: NetLayout) -> Result<CheckpointMeta, Ch
             student.agents,
             student.act_dim,
             if t.obs_dim == OBS_DIM + N_SCENARIOS && student.obs_dim == OBS_DIM {
-                " (a universal teacher needs the scenario one-hot: train the student as maupg)"
+                " (a universal teacher needs the scenario one-hot: train the student as maupg, \
+                 or on one scenario)"
             } else {
                 ""
             }
@@ -302,8 +312,9 @@ pub fn teacher_meta(src: &Path, student: NetLayout) -> Result<CheckpointMeta, Ch
 pub fn load_teacher(
     src: &Path,
     student: NetLayout,
+    student_scenarios: usize,
 ) -> Result<(StackedMlp, CheckpointMeta), CheckpointError> {
-    let meta = teacher_meta(src, student)?;
+    let meta = teacher_meta(src, student, student_scenarios)?;
     let actor = StackedMlp::new(&meta.layout().actor_tensors());
     let mut named = Vec::new();
     add_named(&mut named, "", &actor.names, &actor.params);
@@ -444,12 +455,15 @@ mod tests {
         let teacher = Mappo::new(mappo.layout(), mappo.ppo.clone(), 7);
         save(&dir, &teacher, &meta_for(&mappo, &teacher, 500, 1.0)).unwrap();
         // A universal student takes the universal teacher's actor as saved.
-        let (actor, meta) = load_teacher(&dir, maupg.layout()).unwrap();
+        let (actor, meta) = load_teacher(&dir, maupg.layout(), 4).unwrap();
         assert_eq!((meta.algo.as_str(), meta.env_steps), ("mappo", 500));
         assert_eq!(meta.layout(), mappo.layout());
         assert_eq!(actor.to_flat(), teacher.actor.to_flat());
-        // A scenario-specific student has no one-hot to give it: refused, saying so.
-        let err = load_teacher(&dir, maddpg.layout()).map(|_| ()).unwrap_err().to_string();
+        // So does a scenario-specific student of one scenario (the learner gives the teacher
+        // that scenario's one-hot); one of two scenarios has no one-hot to give: refused.
+        let (actor, _) = load_teacher(&dir, maddpg.layout(), 1).unwrap();
+        assert_eq!(actor.to_flat(), teacher.actor.to_flat());
+        let err = load_teacher(&dir, maddpg.layout(), 2).map(|_| ()).unwrap_err().to_string();
         assert!(
             err.contains("cannot teach") && err.contains("needs the scenario one-hot"),
             "{err}"
@@ -457,12 +471,14 @@ mod tests {
         // A MADDPG specialist teaches either student (the universal one without its one-hot).
         let specialist = Maddpg::new(maddpg.layout(), maddpg.learn.clone(), 8);
         save(&dir, &specialist, &meta_for(&maddpg, &specialist, 900, 1.0)).unwrap();
-        for student in [maupg.layout(), maddpg.layout()] {
-            let (actor, _) = load_teacher(&dir, student).unwrap();
+        for (student, scenarios) in [(maupg.layout(), 4), (maddpg.layout(), 1)] {
+            let (actor, _) = load_teacher(&dir, student, scenarios).unwrap();
             assert_eq!(actor.to_flat(), specialist.actor.to_flat());
         }
-        let err =
-            load_teacher(&dir.join("nothing"), maupg.layout()).map(|_| ()).unwrap_err().to_string();
+        let err = load_teacher(&dir.join("nothing"), maupg.layout(), 4)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("nothing"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }

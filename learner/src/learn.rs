@@ -208,15 +208,17 @@ impl Learner {
     }
 
     /// Load `[learn.bc_policy]`'s teacher, when the config has one: the frozen actor of
-    /// `learn.bc_policy.checkpoint`. Returns its metadata (None without a teacher).
+    /// `learn.bc_policy.checkpoint`, for a run of `scenarios` scenarios. Returns its metadata
+    /// (None without a teacher).
     pub fn load_bc_policy(
         &mut self,
         learn: &LearnConfig,
+        scenarios: usize,
     ) -> Result<Option<CheckpointMeta>, CheckpointError> {
         let (Some(p), Learner::OffPolicy { m, .. }) = (&learn.bc_policy, self) else {
             return Ok(None);
         };
-        let (actor, meta) = checkpoint::load_teacher(&p.checkpoint, m.layout)?;
+        let (actor, meta) = checkpoint::load_teacher(&p.checkpoint, m.layout, scenarios)?;
         m.set_bc_policy(actor, meta.layout());
         Ok(Some(meta))
     }

@@ -234,14 +234,28 @@ struct PolicyTeacher {
     /// `[S]`: 1 for the scenarios that clone it; None when the student's observations carry
     /// no one-hot (every row then is of a taught scenario: `TrainConfig::validate`).
     cloned: Option<Tensor>,
+    /// `[S]`: the one-hot a universal teacher is given with a scenario-specific student's
+    /// observations (that run's one scenario); None when the student's rows carry it.
+    onehot: Option<Tensor>,
 }
 
 impl PolicyTeacher {
     /// The cloning targets `[agents, K, 9]` of the student's observations `[agents, K, D]`:
-    /// a teacher without the one-hot sees them without it.
+    /// a teacher without the one-hot sees them without it, a universal teacher of a
+    /// scenario-specific student sees them with that scenario's.
     fn targets(&self, obs: &Tensor) -> Tensor {
         let d = self.layout.obs_dim as i64;
-        let x = if obs.size()[2] > d { obs.narrow(-1, 0, d) } else { obs.shallow_clone() };
+        let x = match &self.onehot {
+            Some(g) => {
+                let (a, k) = (obs.size()[0], obs.size()[1]);
+                Tensor::cat(
+                    &[obs.shallow_clone(), g.view([1, 1, -1]).expand(&[a, k, -1], false)],
+                    -1,
+                )
+            }
+            None if obs.size()[2] > d => obs.narrow(-1, 0, d),
+            None => obs.shallow_clone(),
+        };
         movement_target(&self.actor.forward(&with_index(&x, &self.layout)))
     }
 }
@@ -386,19 +400,26 @@ impl Maddpg {
     }
 
     /// Give `[learn.bc_policy]`'s teacher: the frozen `actor` of layout `layout` (loaded by
-    /// `checkpoint::load_teacher`, which checked that it reads this learner's observations).
-    /// Panics without `[learn.bc_policy]` in the config.
+    /// `checkpoint::load_teacher`, which checked that it reads this learner's observations:
+    /// a universal teacher of a student without the one-hot only when the student's run has
+    /// one scenario, which `[learn.bc_policy] scenarios` then names). Panics without
+    /// `[learn.bc_policy]` in the config.
     pub fn set_bc_policy(&mut self, actor: StackedMlp, layout: NetLayout) {
         use bodyguard_shared::scenario::{scenario_id, N_SCENARIOS};
         let p = self.cfg.bc_policy.as_ref().expect("[learn.bc_policy] is set");
-        let cloned = has_onehot(&self.layout).then(|| {
+        let ids: Vec<usize> =
+            p.scenarios.iter().map(|n| scenario_id(n).expect("validated scenario name")).collect();
+        let mask = |ids: &[usize]| {
             let mut m = vec![0f32; N_SCENARIOS];
-            for name in &p.scenarios {
-                m[scenario_id(name).expect("validated scenario name")] = 1.0;
-            }
+            ids.iter().for_each(|&i| m[i] = 1.0);
             Tensor::of_slice(&m)
+        };
+        let cloned = has_onehot(&self.layout).then(|| mask(&ids));
+        let onehot = (!has_onehot(&self.layout) && has_onehot(&layout)).then(|| {
+            assert!(ids.iter().all(|&i| i == ids[0]), "one scenario for a universal teacher");
+            mask(&ids[..1])
         });
-        self.policy_teacher = Some(PolicyTeacher { actor, layout, cloned });
+        self.policy_teacher = Some(PolicyTeacher { actor, layout, cloned, onehot });
     }
 
     /// The cloning targets `[agents, B, 9]` of a batch: QLB's actions `teach` `[B, agents,
@@ -1461,6 +1482,17 @@ mod tests {
                 assert!(x[5..].iter().all(|&c| c == 0.0) && x[..5] != qlb[g * 9..][..5]);
             }
         }
+        // A Street specialist (no one-hot in its rows) cloning the universal teacher: the
+        // teacher sees the specialist's observations with Street's one-hot.
+        let mut m = Maddpg::new(plain, cfg.clone(), 3);
+        m.set_bc_policy(mappo.actor.deep_clone(), mappo_layout);
+        let got = m.bc_targets(&plain_obs, &t(&qlb[..36], 9));
+        let got = Vec::<f32>::from(got.squeeze_dim(1).contiguous().view(-1));
+        let want = movement_target(&mappo.actor.forward(&with_index(&street, &mappo_layout)));
+        let want = Vec::<f32>::from(want.squeeze_dim(1).contiguous().view(-1));
+        let err = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(err < 1e-5, "{got:?} against the teacher's {want:?}");
+        assert_ne!(&got[..5], &qlb[..5]);
     }
 
     #[test]

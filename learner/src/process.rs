@@ -327,7 +327,9 @@ impl LearnerProc {
                 from.env_steps
             );
         }
-        if let (Some(t), Some(p)) = (m.load_bc_policy(&spec.learn)?, &spec.learn.bc_policy) {
+        if let (Some(t), Some(p)) =
+            (m.load_bc_policy(&spec.learn, spec.scenarios.len())?, &spec.learn.bc_policy)
+        {
             tracing::info!(
                 "learner: cloning teacher of {:?}: the {} actor of {} ({} env steps)",
                 p.scenarios,

@@ -201,8 +201,8 @@ fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
 /// (missing or corrupt: its error) whose actor reads this run's observations. Returns its
 /// absolute path, which the run's config.toml records.
 fn teacher_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
-    let want = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?.layout();
-    bodyguard_learner::checkpoint::teacher_meta(src, want)
+    let spec = TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;
+    bodyguard_learner::checkpoint::teacher_meta(src, spec.layout(), spec.scenarios.len())
         .with_context(|| format!("[learn.bc_policy] checkpoint = {}", src.display()))?;
     Ok(src.canonicalize()?)
 }
@@ -320,7 +320,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     if let Some(src) = &cfg.learn.init_from {
         t.learner.init_from(src)?;
     }
-    t.learner.load_bc_policy(&cfg.learn)?;
+    t.learner.load_bc_policy(&cfg.learn, scenarios.len())?;
     let mut metrics = metrics::Metrics::open(&run.dir, false)?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
 
