@@ -32,8 +32,32 @@ sys.exit(json.load(open(sys.argv[1]))["learner"]["env_steps_received"] < int(sys
         continue
     fi
     rm -rf "$run"
+    # The MAUPG run's per-scenario cloning settings, as one scenario's run takes them: a
+    # `[learn.bc_policy]` teacher of this scenario (its `scenarios` narrowed to it; dropped if
+    # it taught others only), and this scenario's `[learn.bc_coef_by_scenario]` weight as
+    # `bc_coef` (the table is MAUPG's).
+    python3 - "$src/config.toml" "$sc" >"$run.toml" <<'PY'
+import re, sys, tomllib
+text, sc = open(sys.argv[1]).read(), sys.argv[2]
+learn = tomllib.loads(text).get("learn", {})
+sections = re.split(r"(?m)^(?=\[)", text)
+out = []
+for sec in sections:
+    head = sec.split("\n", 1)[0].strip()
+    if head == "[learn.bc_policy]":
+        p = learn["bc_policy"]
+        if sc in p["scenarios"]:
+            out.append(f'[learn.bc_policy]\ncheckpoint = "{p["checkpoint"]}"\nscenarios = ["{sc}"]\n\n')
+        continue
+    if head == "[learn.bc_coef_by_scenario]":
+        continue
+    if head == "[learn]" and sc in learn.get("bc_coef_by_scenario", {}):
+        sec = re.sub(r"(?m)^bc_coef = .*$", f"bc_coef = {learn['bc_coef_by_scenario'][sc]}", sec)
+    out.append(sec)
+print("".join(out), end="")
+PY
     echo "$(date -u +%FT%TZ) start $run ($steps env steps)"
-    ./target/release/bodyguard train --config "$src/config.toml" --algo maddpg \
+    ./target/release/bodyguard train --config "$run.toml" --algo maddpg \
         --scenarios "$sc" --budget "$steps" --seed "$seed" --eval-episodes 100 \
         --run-dir "$run" "$@" >"$run.log" 2>&1
     echo "$(date -u +%FT%TZ) end $run"
