@@ -365,8 +365,8 @@ impl<'r> Launch<'r> {
         std::thread::sleep(Duration::from_millis(100));
         // The learner runs the updates still owed (at most 2 s of them) and writes the final
         // checkpoint. The deadline is generous: `reap` returns as soon as it exits, and on a
-        // loaded machine (a CI run beside a training run) 4 s was once too short, so a
-        // learner that was still writing was killed and the run reported a stale checkpoint.
+        // loaded machine (a CI run beside a training run) 4 s was once too short: the
+        // learner had written its checkpoint but not exited, and the run ended in an error.
         let is_learner = |k: &Role| *k == Role::Learner;
         self.sup.signal(is_learner, libc::SIGTERM);
         let learner_clean = self.sup.reap(is_learner, Duration::from_secs(20)) == 0;
