@@ -13,19 +13,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 pairs=$1 teacher_steps=${2:-40000000} student_steps=${3:-2570000}
+. docs/experiments/eval_lib.sh
 out=experiments/long
 mkdir -p "$out"
-export OPENBLAS_NUM_THREADS=1
-# Finished: a final table and the whole env-step budget received.
-finished() {
-    [ -f "$1/eval/table.md" ] && python3 -c 'import json, sys
-sys.exit(json.load(open(sys.argv[1]))["learner"]["env_steps_received"] < int(sys.argv[2]))' \
-        "$1/summary.json" "$2" 2>/dev/null
-}
 for pair in $pairs; do
     t=${pair%%:*} s=${pair##*:}
     teacher="$out/mappo-teacher-seed$t"
-    if finished "$teacher" "$teacher_steps"; then
+    if run_finished "$teacher" "$teacher_steps"; then
         echo "skip $teacher (finished)"
     else
         rm -rf "$teacher"
@@ -34,7 +28,7 @@ for pair in $pairs; do
             --eval-episodes 100 --run-dir "$teacher" >"$teacher.log" 2>&1
     fi
     student="$out/maupg-distill-t$t-seed$s"
-    if finished "$student" "$student_steps"; then
+    if run_finished "$student" "$student_steps"; then
         echo "skip $student (finished)"
         continue
     fi

@@ -23,11 +23,7 @@ for sc in $scenarios; do
 print(json.load(open(sys.argv[1]))["learner"]["env_steps_by_scenario"][sys.argv[2]])' \
         "$src/summary.json" "$sc")
     run="$out/maddpg-matched-$sc-seed$seed"
-    # Finished: its final table exists and it received its whole budget (a run stopped early,
-    # by a signal or the end of a session, also writes a final table, of a shorter run).
-    if [ -f "$run/eval/table.md" ] && python3 -c 'import json, sys
-sys.exit(json.load(open(sys.argv[1]))["learner"]["env_steps_received"] < int(sys.argv[2]))' \
-        "$run/summary.json" "$steps" 2>/dev/null; then
+    if run_finished "$run" "$steps"; then
         echo "skip $run (finished)"
         continue
     fi
