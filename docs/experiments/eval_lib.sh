@@ -1,7 +1,8 @@
 # Sourced by the evaluation scripts (heldout_eval.sh, fixed_eval.sh, own_eval.sh,
 # cross_eval.sh), matched_maddpg.sh and distill.sh, from the repository root: a finished
-# run's seed and scenarios from its config.toml, whether a run finished its budget, and one `bodyguard eval` of its policy beside QLB and random
-# on the same episodes, written to RUN/SUBDIR/table.md. Each evaluation owns both cores while it runs.
+# run's seed and scenarios from its config.toml, whether a run finished its budget, and one
+# `bodyguard eval` of its policy beside QLB and random on the same episodes, written to
+# RUN/SUBDIR/table.md. Each evaluation owns both cores while it runs.
 export OPENBLAS_NUM_THREADS=1
 
 # The run's seed (`seed = N` in RUN/config.toml).
