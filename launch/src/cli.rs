@@ -9,7 +9,7 @@ use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::{ActingMode, PolicyController};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::{Algo, Budget, SimConfig, SCENARIO_NAMES};
+use bodyguard_shared::{Algo, Budget, SimConfig, TeacherAlgo, SCENARIO_NAMES};
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -174,12 +174,20 @@ struct TrainArgs {
     /// Actor processes (scenarios assigned round-robin).
     #[arg(long)]
     actors: Option<usize>,
+    /// The teacher stage (`[teacher] algo`): `auto` (a universal MAPPO teacher first, where
+    /// the teacher's share of the budget is long enough), `mappo` (always) or `none` (clone QLB).
+    #[arg(long, value_parser = TeacherAlgo::parse)]
+    teacher: Option<TeacherAlgo>,
+    /// The teacher's own budget (`[teacher] budget`); the student then gets all of --budget.
+    /// Unset: `[teacher] share` (0.75) of --budget.
+    #[arg(long, value_parser = Budget::parse)]
+    teacher_budget: Option<Budget>,
     /// Serial mode: simulation and learning in this one process, no IPC.
     #[arg(long)]
     serial: bool,
     /// Continue the stopped run in RUN_DIR from its latest checkpoint (weights, optimiser
     /// state, targets, counters) with its own config.toml; `--budget` may extend it.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "algo", "scenarios", "envs_per_actor", "seed", "run_dir", "actors", "serial", "init_from"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "algo", "scenarios", "envs_per_actor", "seed", "run_dir", "actors", "serial", "init_from", "teacher", "teacher_budget"])]
     resume: Option<PathBuf>,
     /// Warm start: begin from the trained networks (actors, critics, targets) of the run in
     /// RUN_DIR, same layout, with a fresh optimiser, counters and replay (`[learn] init_from`).
@@ -452,6 +460,12 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     if let Some(v) = a.init_from {
         cfg.learn.init_from = Some(v);
+    }
+    if let Some(v) = a.teacher {
+        cfg.teacher.algo = v;
+    }
+    if let Some(v) = a.teacher_budget {
+        cfg.teacher.budget = Some(v);
     }
     cfg.apply_algo_defaults();
     let dir = a.run_dir.unwrap_or_else(|| crate::train::default_run_dir(Path::new("runs"), &cfg));

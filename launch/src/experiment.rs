@@ -18,7 +18,7 @@ use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{self, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::REGISTRY;
-use bodyguard_shared::{Algo, Budget, TrainConfig};
+use bodyguard_shared::{Algo, BcPolicy, Budget, TeacherAlgo, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -182,6 +182,33 @@ pub fn matched_env_steps(maupg: &Path, scenario: usize) -> Result<u64> {
     }
 }
 
+/// A scenario-specific MADDPG run of `scenario` takes the same seed's MAUPG teacher (in
+/// `maupg`, a finished run directory) rather than training its own: it clones it where the
+/// MAUPG run did (that scenario's one-hot), at the same weight, and under the `equal` budget
+/// rule gets the MAUPG student's budget (the teacher's share is the teacher's). Without a
+/// MAUPG teacher it trains none either.
+pub fn specialist_teacher(
+    cfg: &mut TrainConfig,
+    maupg: &Path,
+    scenario: usize,
+    rule: BudgetRule,
+) -> Result<()> {
+    cfg.teacher.algo = TeacherAlgo::None;
+    let Some((dir, pick)) = crate::train::teacher::finished_teacher(maupg) else {
+        return Ok(());
+    };
+    if rule == BudgetRule::Equal {
+        cfg.budget = TrainConfig::load(&maupg.join("config.toml"))?.budget;
+    }
+    let name = REGISTRY[scenario].name;
+    if pick.cloned.iter().any(|c| c == name) {
+        cfg.learn.bc_coef = cfg.teacher.bc_coef;
+        let checkpoint = dir.canonicalize().with_context(|| format!("{}", dir.display()))?;
+        cfg.learn.bc_policy = Some(BcPolicy { checkpoint, scenarios: vec![name.into()] });
+    }
+    Ok(())
+}
+
 /// Write `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
@@ -311,14 +338,21 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             None => "all".into(),
         };
         cfg.seed = spec.seed;
+        let maupg = RunSpec { algo: Algo::Maupg, scenario: None, seed: spec.seed };
+        let maupg_dir = a.out.join("runs").join(maupg.name());
         cfg.budget = match (a.budget_rule, spec.scenario) {
-            (BudgetRule::Matched, Some(s)) => {
-                let maupg = RunSpec { algo: Algo::Maupg, scenario: None, seed: spec.seed };
-                Budget::EnvSteps(matched_env_steps(&a.out.join("runs").join(maupg.name()), s)?)
-            }
+            (BudgetRule::Matched, Some(s)) => Budget::EnvSteps(matched_env_steps(&maupg_dir, s)?),
             _ => Budget::parse(&a.budget_per_run)?,
         };
-        let resume = dir.join("checkpoints/latest.json").exists();
+        if let Some(s) = spec.scenario {
+            specialist_teacher(&mut cfg, &maupg_dir, s, a.budget_rule)?;
+        }
+        // A run's own checkpoint, or its teacher stage's ([`crate::train::teacher`]).
+        let resume = dir.join("checkpoints/latest.json").exists()
+            || dir
+                .join(crate::train::teacher::TEACHER_DIR)
+                .join("checkpoints/latest.json")
+                .exists();
         if dir.exists() && !resume {
             // An attempt cut short before its first checkpoint: keep it aside, start again.
             let aside = dir.with_extension(format!("interrupted-{}", unix_time()));

@@ -890,6 +890,117 @@ pub enum Behaviour {
     Random,
 }
 
+/// Which team the first stage of an off-policy run trains as its cloning teacher (`[teacher]
+/// algo`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TeacherAlgo {
+    /// A universal MAPPO teacher where the teacher's budget is long enough to beat QLB
+    /// (at least [`TEACHER_AUTO_MIN_SECONDS`] of wall time or [`TEACHER_AUTO_MIN_ENV_STEPS`]
+    /// env steps), for a MADDPG or MAUPG run that clones (`bc_coef > 0`) with no teacher named
+    /// in `[learn.bc_policy]`, on this host alone; none otherwise.
+    Auto,
+    /// Always a universal MAPPO teacher (an error where one cannot be trained).
+    Mappo,
+    /// No teacher stage: clone QLB (and `[learn.bc_policy]`, if named).
+    None,
+}
+
+impl TeacherAlgo {
+    /// `auto`, `mappo` or `none` (`train --teacher`).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(TeacherAlgo::Auto),
+            "mappo" => Ok(TeacherAlgo::Mappo),
+            "none" => Ok(TeacherAlgo::None),
+            _ => Err(format!("unknown teacher `{s}`; valid: auto, mappo, none")),
+        }
+    }
+}
+
+/// `[teacher]`: the first stage of a MADDPG or MAUPG run. A universal MAPPO team (its own
+/// defaults, this run's scenarios, seed, actors and `[sim]`) trains into `RUN/teacher/`; it is
+/// then evaluated beside QLB on `pick_episodes` episodes per scenario (episode seeds
+/// [`TEACHER_PICK_SEED_BASE`] + seed, never an evaluation's), and the run (the student) clones
+/// its frozen actor (`[learn.bc_policy]`, weight `bc_coef`) on the scenarios where it protects
+/// better than QLB, QLB elsewhere. Issue 12, session 27: MAUPG cloning a 40M-env-step MAPPO team
+/// on all four scenarios at `bc_coef = 20` is below QLB with CIs apart on all four.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TeacherConfig {
+    /// `auto` (the default), `mappo` or `none`.
+    pub algo: TeacherAlgo,
+    /// The teacher's share of the run's budget (0 < share < 1; wall time or env steps, as the
+    /// budget is); the student gets the rest. Unused where `budget` is set.
+    pub share: f64,
+    /// The teacher's own budget; the student then gets the run's whole `budget`. Unset: `share`.
+    pub budget: Option<Budget>,
+    /// The student's cloning weight on the scenarios that clone the teacher (`learn.bc_coef`
+    /// stays the weight of those that clone QLB).
+    pub bc_coef: f64,
+    /// Clone the teacher only on the scenarios where its mean RT is below QLB's on the pick
+    /// episodes; `false`: on every scenario of the run.
+    pub pick: bool,
+    /// Episodes per scenario and controller of that comparison (with `pick = false` it is only
+    /// reported; 0 skips it).
+    pub pick_episodes: u64,
+}
+
+impl Default for TeacherConfig {
+    fn default() -> Self {
+        Self {
+            algo: TeacherAlgo::Auto,
+            share: 0.75,
+            budget: None,
+            bc_coef: 20.0,
+            pick: true,
+            pick_episodes: 50,
+        }
+    }
+}
+
+/// `[teacher] algo = "auto"` trains a teacher from this much wall time of the teacher's budget
+/// on (its share of a 30-minute run; universal MAPPO stays above QLB on Pie-in-the-Face for its
+/// first ~25M env steps, docs/results/mappo-60min, and a short teacher only takes the
+/// student's time).
+pub const TEACHER_AUTO_MIN_SECONDS: f64 = 1350.0;
+
+/// Likewise for an env-step budget (its share of a 20M-env-step run).
+pub const TEACHER_AUTO_MIN_ENV_STEPS: u64 = 15_000_000;
+
+/// Episode seeds of the teacher-versus-QLB comparison: this plus the run's seed (evaluations
+/// use the run's seed + 1, `experiment paper` 1,000,000 + seed, the held-out tables 9101-9103).
+pub const TEACHER_PICK_SEED_BASE: u64 = 7_000_000;
+
+/// The two budgets of a run with a teacher stage ([`TrainConfig::teacher_plan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeacherPlan {
+    /// The MAPPO teacher's.
+    pub teacher: Budget,
+    /// The student's (the run's own training).
+    pub student: Budget,
+}
+
+impl TeacherConfig {
+    /// Reject values no run can use.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key, message| Err(ConfigError::Invalid { key, message });
+        if !(self.share > 0.0 && self.share < 1.0) {
+            return invalid("teacher.share", format!("must be in (0, 1), got {}", self.share));
+        }
+        if !(self.bc_coef.is_finite() && self.bc_coef > 0.0) {
+            return invalid("teacher.bc_coef", format!("must be > 0, got {}", self.bc_coef));
+        }
+        if self.pick && self.pick_episodes == 0 {
+            return invalid(
+                "teacher.pick_episodes",
+                "must be at least 1 with pick = true (0: no comparison, with pick = false)".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// A training run's configuration file (`bodyguard train --config FILE`); command-line flags
 /// override it. The run directory gets the resolved copy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -923,6 +1034,8 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Simulator parameters.
     pub sim: SimConfig,
+    /// The teacher stage of a MADDPG or MAUPG run (`[teacher]`).
+    pub teacher: TeacherConfig,
     /// The `[sim]` keys the file this came from set ([`TrainConfig::load`]): the keys whose
     /// per-algorithm defaults ([`TrainConfig::apply_algo_defaults`]) it overrides.
     #[serde(skip)]
@@ -948,6 +1061,7 @@ impl Default for TrainConfig {
             learn: LearnConfig::default(),
             ppo: PpoConfig::default(),
             sim: SimConfig::default(),
+            teacher: TeacherConfig::default(),
             sim_keys_set: Vec::new(),
             learn_keys_set: Vec::new(),
         }
@@ -1069,11 +1183,136 @@ impl TrainConfig {
         }
     }
 
+    /// The budgets of the teacher stage (`[teacher]`), where the run has one: `None` for
+    /// `algo = "none"`, an on-policy run, a run that names its teacher in `[learn.bc_policy]`,
+    /// and, under `auto`, a run that does not clone (`bc_coef = 0`), a scripted `behaviour`, a
+    /// multi-host run (`multi_host`) or a teacher budget below the auto minimum. With
+    /// `algo = "mappo"`, a run that cannot train one (on-policy, scripted, multi-host) is an
+    /// error naming why.
+    pub fn teacher_plan(&self, multi_host: bool) -> Result<Option<TeacherPlan>, ConfigError> {
+        let t = &self.teacher;
+        let auto = match t.algo {
+            TeacherAlgo::None => return Ok(None),
+            TeacherAlgo::Auto => true,
+            TeacherAlgo::Mappo => false,
+        };
+        if self.learn.bc_policy.is_some() {
+            return Ok(None);
+        }
+        let cannot = if self.algo.on_policy() {
+            Some(format!("algo {} is on-policy and clones nothing", self.algo))
+        } else if self.behaviour != Behaviour::Policy {
+            Some(format!("behaviour = {:?} acts scripted", self.behaviour).to_lowercase())
+        } else if multi_host {
+            Some(
+                "a multi-host run (--hosts) trains on several hosts: train the teacher there \
+                 first (`train --algo mappo --hosts ...`) and name it in [learn.bc_policy]"
+                    .into(),
+            )
+        } else {
+            None
+        };
+        match (cannot, auto) {
+            (Some(_), true) => return Ok(None),
+            (Some(why), false) => {
+                return Err(ConfigError::Invalid {
+                    key: "teacher.algo",
+                    message: format!(
+                        "\"mappo\": no teacher stage here: {why}; set [teacher] algo = \"none\""
+                    ),
+                })
+            }
+            (None, _) => {}
+        }
+        if auto && self.learn.bc_coef <= 0.0 {
+            return Ok(None);
+        }
+        let (teacher, student) = match t.budget {
+            Some(b) => (b, self.budget),
+            None => match self.budget {
+                Budget::Seconds(s) => {
+                    (Budget::Seconds(s * t.share), Budget::Seconds(s * (1.0 - t.share)))
+                }
+                Budget::EnvSteps(n) => {
+                    let k =
+                        ((n as f64 * t.share).round() as u64).clamp(1, n.saturating_sub(1).max(1));
+                    (Budget::EnvSteps(k), Budget::EnvSteps(n.saturating_sub(k).max(1)))
+                }
+            },
+        };
+        let long_enough = match teacher {
+            Budget::Seconds(s) => s >= TEACHER_AUTO_MIN_SECONDS,
+            Budget::EnvSteps(n) => n >= TEACHER_AUTO_MIN_ENV_STEPS,
+        };
+        if auto && !long_enough {
+            return Ok(None);
+        }
+        Ok(Some(TeacherPlan { teacher, student }))
+    }
+
+    /// The teacher's configuration: universal MAPPO with its own defaults (its `[learn]`
+    /// the defaults, no cloning) on this run's scenarios, seed, actors, `[ppo]` and `[sim]`
+    /// (where this run's file left a `[sim]` key unset, MAPPO's default), trained on `budget`.
+    pub fn teacher_config(&self, budget: Budget) -> TrainConfig {
+        let mut t = TrainConfig {
+            algo: Algo::Mappo,
+            scenarios: self.scenarios.clone(),
+            actors: self.actors,
+            envs_per_actor: self.envs_per_actor,
+            publish_every: self.publish_every,
+            budget,
+            seed: self.seed,
+            checkpoint_every_s: self.checkpoint_every_s,
+            eval_episodes: self.eval_episodes,
+            ppo: self.ppo.clone(),
+            sim: self.sim.clone(),
+            teacher: TeacherConfig { algo: TeacherAlgo::None, ..TeacherConfig::default() },
+            sim_keys_set: self.sim_keys_set.clone(),
+            ..TrainConfig::default()
+        };
+        t.learn.precision = self.learn.precision;
+        t.apply_algo_defaults();
+        t
+    }
+
+    /// The student's configuration once the teacher in `checkpoint` has been compared with
+    /// QLB: this run on `plan.student`, with the plan written into `[teacher]` (so a resumed
+    /// run keeps it) and, where `cloned` names scenarios, `[learn.bc_policy]` on them at
+    /// `teacher.bc_coef` (every other scenario keeps `learn.bc_coef` towards QLB, through
+    /// `[learn.bc_coef_by_scenario]`, unless that already names it).
+    pub fn with_teacher(
+        &self,
+        checkpoint: std::path::PathBuf,
+        cloned: &[String],
+        plan: TeacherPlan,
+    ) -> TrainConfig {
+        let mut c = self.clone();
+        c.budget = plan.student;
+        c.teacher.algo = TeacherAlgo::Mappo;
+        c.teacher.budget = Some(plan.teacher);
+        if cloned.is_empty() {
+            return c;
+        }
+        let qlb_coef = c.learn.bc_coef;
+        c.learn.bc_coef = c.teacher.bc_coef;
+        if let Ok(ids) = crate::scenario::parse_scenarios(&c.scenarios) {
+            for id in ids {
+                let name = crate::scenario::SCENARIO_NAMES[id].to_string();
+                if !cloned.contains(&name) {
+                    c.learn.bc_coef_by_scenario.entry(name).or_insert(qlb_coef);
+                }
+            }
+        }
+        c.learn.bc_policy = Some(BcPolicy { checkpoint, scenarios: cloned.to_vec() });
+        c
+    }
+
     /// Reject values no run can use.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.sim.validate()?;
         self.learn.validate()?;
         self.ppo.validate()?;
+        self.teacher.validate()?;
         if self.algo.on_policy() && self.learn.n_step != 1 {
             return Err(ConfigError::Invalid {
                 key: "learn.n_step",
@@ -1327,6 +1566,106 @@ mod train_tests {
         // 2 samples per received step: 5000 steps allow 10000 samples = 100 batches.
         assert!(l.update_due(9900, 5000, 5000));
         assert!(!l.update_due(10_000, 5000, 5000));
+    }
+
+    #[test]
+    fn a_long_off_policy_run_gets_a_teacher_stage_with_its_share_of_the_budget() {
+        let run = |algo, budget: &str| TrainConfig {
+            algo,
+            budget: Budget::parse(budget).unwrap(),
+            ..TrainConfig::default()
+        };
+        let plan = |c: &TrainConfig| c.teacher_plan(false).unwrap();
+        // auto: from a 30-minute (20M-env-step) run on, three quarters to the teacher.
+        let p = plan(&run(Algo::Maupg, "1h")).unwrap();
+        assert_eq!((p.teacher, p.student), (Budget::Seconds(2700.0), Budget::Seconds(900.0)));
+        let p = plan(&run(Algo::Maddpg, "20M")).unwrap();
+        assert_eq!(p.teacher, Budget::EnvSteps(15_000_000));
+        assert_eq!(p.student, Budget::EnvSteps(5_000_000));
+        for short in ["3m", "29m", "10M"] {
+            assert_eq!(plan(&run(Algo::Maupg, short)), None, "{short}");
+        }
+        // The teacher's own budget: the student gets the run's.
+        let mut c = run(Algo::Maupg, "2570000");
+        c.teacher.budget = Some(Budget::EnvSteps(40_000_000));
+        let p = plan(&c).unwrap();
+        assert_eq!((p.teacher, p.student), (Budget::EnvSteps(40_000_000), c.budget));
+        // No stage: on-policy, cloning off, a named teacher, `none`, scripted, multi-host.
+        assert_eq!(plan(&run(Algo::Mappo, "1h")), None);
+        let mut off = run(Algo::Maupg, "1h");
+        off.learn.bc_coef = 0.0;
+        assert_eq!(plan(&off), None);
+        let mut named = run(Algo::Maupg, "1h");
+        named.learn.bc_policy =
+            Some(BcPolicy { checkpoint: "t".into(), scenarios: vec!["street".into()] });
+        assert_eq!(plan(&named), None);
+        let mut none = run(Algo::Maupg, "1h");
+        none.teacher.algo = TeacherAlgo::None;
+        assert_eq!(plan(&none), None);
+        let mut qlb = run(Algo::Maupg, "1h");
+        qlb.behaviour = Behaviour::Qlb;
+        assert_eq!(plan(&qlb), None);
+        assert_eq!(run(Algo::Maupg, "1h").teacher_plan(true).unwrap(), None);
+        // `mappo` always trains one, or says why it cannot.
+        let mut short = run(Algo::Maupg, "3m");
+        short.teacher.algo = TeacherAlgo::Mappo;
+        assert_eq!(plan(&short).unwrap().teacher, Budget::Seconds(135.0));
+        let err = short.teacher_plan(true).unwrap_err().to_string();
+        assert!(err.contains("teacher.algo") && err.contains("--hosts"), "{err}");
+        short.algo = Algo::Mappo;
+        assert!(short.teacher_plan(false).unwrap_err().to_string().contains("on-policy"));
+        // Bad values name their key.
+        for (t, key) in [
+            (TeacherConfig { share: 1.0, ..TeacherConfig::default() }, "teacher.share"),
+            (TeacherConfig { bc_coef: 0.0, ..TeacherConfig::default() }, "teacher.bc_coef"),
+            (TeacherConfig { pick_episodes: 0, ..TeacherConfig::default() }, "pick_episodes"),
+        ] {
+            let c = TrainConfig { teacher: t, ..TrainConfig::default() };
+            assert!(c.validate().unwrap_err().to_string().contains(key), "{key}");
+        }
+        let text = "[teacher]\nalgo = \"mappo\"\nbudget = \"40M\"\n";
+        let c: TrainConfig = toml::from_str(text).unwrap();
+        assert_eq!(c.teacher.budget, Some(Budget::EnvSteps(40_000_000)));
+        assert!(toml::from_str::<TrainConfig>("[teacher]\nalgo = \"ppo\"\n").is_err());
+    }
+
+    #[test]
+    fn the_student_clones_its_teacher_on_the_picked_scenarios_and_qlb_elsewhere() {
+        let plan =
+            TeacherPlan { teacher: Budget::Seconds(2700.0), student: Budget::Seconds(900.0) };
+        let c = TrainConfig { budget: Budget::Seconds(3600.0), ..TrainConfig::default() };
+        let s = c.with_teacher("/runs/t".into(), &["street".into()], plan);
+        assert_eq!(s.budget, plan.student);
+        assert_eq!((s.teacher.algo, s.teacher.budget), (TeacherAlgo::Mappo, Some(plan.teacher)));
+        let p = s.learn.bc_policy.as_ref().unwrap();
+        assert_eq!(
+            (p.checkpoint.to_str(), &p.scenarios[..]),
+            (Some("/runs/t"), &["street".into()][..])
+        );
+        // Street at the teacher's weight, the other three towards QLB at the run's.
+        assert_eq!(s.learn.bc_coef, 20.0);
+        assert_eq!(s.learn.bc_scale("street"), 1.0);
+        assert_eq!(s.learn.bc_scale("pie-in-the-face"), 0.5);
+        s.validate().unwrap();
+        // The plan is kept: planned again, the same budgets.
+        assert_eq!(s.teacher_plan(false).unwrap(), None, "it names its teacher now");
+        let none = c.with_teacher("/runs/t".into(), &[], plan);
+        assert_eq!(none.teacher_plan(false).unwrap(), Some(plan));
+        assert_eq!((none.learn.bc_policy.is_none(), none.learn.bc_coef), (true, 10.0));
+        // All four: one weight, no table.
+        let all: Vec<String> =
+            crate::scenario::SCENARIO_NAMES.iter().map(|n| n.to_string()).collect();
+        let s = c.with_teacher("/runs/t".into(), &all, plan);
+        assert!(s.learn.bc_coef_by_scenario.is_empty() && s.learn.bc_coef == 20.0);
+        // The teacher: MAPPO's own defaults, the run's scenarios, seed and sim choices.
+        let mut c = TrainConfig { seed: 7, scenarios: "street".into(), ..TrainConfig::default() };
+        c.sim.max_steps = 123;
+        c.sim_keys_set = vec!["max_steps".into()];
+        let t = c.teacher_config(plan.teacher);
+        assert_eq!((t.algo, t.seed, t.scenarios.as_str()), (Algo::Mappo, 7, "street"));
+        assert_eq!((t.learn.bc_coef, t.sim.credit, t.sim.max_steps), (0.0, 0.0, 123));
+        assert_eq!(t.teacher.algo, TeacherAlgo::None);
+        t.validate().unwrap();
     }
 
     #[test]

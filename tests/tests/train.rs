@@ -556,6 +556,78 @@ fn a_cloning_teacher_is_another_run_s_actor_loaded_by_the_learner() {
 }
 
 #[test]
+fn a_teacher_stage_trains_mappo_first_and_the_student_clones_it_and_resumes() {
+    // `[teacher]`: one `train` trains a universal MAPPO team into RUN/teacher/, compares it
+    // with QLB (pick.json), then the run itself clones it; `--resume` continues the student
+    // without training the teacher again.
+    use bodyguard_shared::checkpoint::read_actor;
+    let dir = temp_dir("e2e-pipeline");
+    let cfg = tiny_config(&dir, "policy");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let extra = "[ppo]\nrollout = 64\nepochs = 2\n[teacher]\npick = false\npick_episodes = 2\n";
+    std::fs::write(&cfg, text + extra).unwrap();
+    let run = dir.join("run");
+    let out = bin("bodyguard")
+        .args(["train", "--config"])
+        .arg(&cfg)
+        .args(["--scenarios", "street,shopping-mall", "--actors", "2", "--budget", "3000"])
+        .args(["--teacher", "mappo", "--teacher-budget", "2000", "--no-eval", "--run-dir"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let teacher = run.join("teacher");
+    let (tmeta, _) = read_actor(&teacher).unwrap();
+    assert_eq!(tmeta.algo, "mappo");
+    assert!(tmeta.updates > 0, "the teacher trained");
+    let t = summary(&teacher);
+    assert!(t["learner"]["env_steps_received"].as_u64().unwrap() >= 2000, "{t}");
+    // Compared with QLB on both scenarios, reported, and (pick = false) cloned on both.
+    let pick: Value =
+        serde_json::from_str(&std::fs::read_to_string(teacher.join("pick.json")).unwrap()).unwrap();
+    assert_eq!(pick["rows"].as_array().unwrap().len(), 2, "{pick}");
+    assert!(pick["rows"][0]["qlb_rt"].as_f64().unwrap() >= 0.0, "{pick}");
+    assert_eq!(pick["cloned"], serde_json::json!(["street", "shopping-mall"]), "{pick}");
+    assert!(err.contains("clones the teacher"), "{err}");
+    // The student: MAUPG on its own budget, cloning the teacher's actor.
+    let (smeta, _) = read_actor(&run).unwrap();
+    assert_eq!(smeta.algo, "maupg");
+    assert!(smeta.updates > 0, "the student trained");
+    let recorded = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let abs = teacher.canonicalize().unwrap().display().to_string();
+    assert!(recorded.contains(&format!("checkpoint = \"{abs}\"")), "{recorded}");
+    assert!(recorded.contains("budget = \"2k\""), "the plan is recorded: {recorded}");
+    let log = std::fs::read_to_string(run.join("logs").join("learner.log")).unwrap();
+    assert!(log.contains("cloning teacher of"), "{log}");
+    let steps = |d: &Path| summary(d)["learner"]["env_steps_received"].as_u64().unwrap();
+    assert!(steps(&run) >= 3000);
+    // Resumed with a longer budget: the student continues; the teacher is not touched.
+    let teacher_steps = steps(&teacher);
+    let out = bin("bodyguard")
+        .args(["train", "--resume"])
+        .arg(&run)
+        .args(["--budget", "5000", "--quiet", "--no-eval"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(steps(&run) >= 5000);
+    assert_eq!(steps(&teacher), teacher_steps);
+    // A teacher stage cannot run serially; refused before anything is made.
+    let serial = dir.join("serial");
+    let out = bin("bodyguard")
+        .args(["train", "--config"])
+        .arg(&cfg)
+        .args(["--teacher", "mappo", "--budget", "3000", "--serial", "--run-dir"])
+        .arg(&serial)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("drop --serial"), "{err}");
+    assert!(!serial.exists());
+}
+
+#[test]
 fn bad_training_input_is_refused_with_a_clear_error() {
     let dir = temp_dir("e2e-bad");
     let fail = |args: &[&str], needle: &str| {

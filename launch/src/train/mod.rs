@@ -17,6 +17,7 @@ pub mod metrics;
 pub mod remote;
 pub mod serial;
 pub mod supervisor;
+pub mod teacher;
 
 /// The resolved inputs of one run.
 pub struct Run {
@@ -166,7 +167,15 @@ pub struct Fit {
 /// Train (distributed unless `serial`), checkpoint, evaluate. Returns the evaluation rows.
 pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     let scenarios = parse_scenarios(&run.cfg.scenarios)?;
-    fit(run, serial, quiet)?;
+    let fit = fit(run, serial, quiet)?;
+    if fit.interrupted && !run.dir.join("checkpoints").join("latest.json").exists() {
+        bail!(
+            "interrupted in the teacher stage; its checkpoint is in {}: continue the run with \
+             `bodyguard train --resume {}`",
+            run.dir.join(teacher::TEACHER_DIR).display(),
+            run.dir.display()
+        );
+    }
     let rows =
         evaluate_against_baselines(&run.dir, &scenarios, run.cfg.eval_episodes, run.cfg.seed + 1)?;
     std::fs::create_dir_all(run.dir.join("eval"))?;
@@ -208,8 +217,67 @@ fn teacher_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
 }
 
 /// The training phase alone: set up the run directory, train until the budget is spent or an
-/// interrupt, leave the checkpoint, metrics and learning curve.
+/// interrupt, leave the checkpoint, metrics and learning curve. A run with a teacher stage
+/// ([`TrainConfig::teacher_plan`]) first trains its teacher into `RUN/teacher/` (or continues
+/// it), then itself, the student, cloning it; `Fit` covers both.
 pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
+    let student_started = run.dir.join("checkpoints").join("latest.json").exists();
+    let plan = match (run.resume && student_started, run.cfg.validate()) {
+        (true, _) => None,
+        (false, Err(e)) => return Err(e.into()),
+        (false, Ok(())) => run.cfg.teacher_plan(run.hosts.is_some())?,
+    };
+    // `auto` leaves a serial run without a teacher; `mappo` says why it cannot have one.
+    let auto = run.cfg.teacher.algo == bodyguard_shared::TeacherAlgo::Auto;
+    let Some(plan) = plan.filter(|_| !(serial && auto)) else {
+        return fit_one(run, serial, quiet);
+    };
+    if !run.resume && run.dir.join("checkpoints").exists() {
+        bail!(
+            "{} already holds a run (checkpoints/); continue it with --resume {0} or choose \
+             another --run-dir",
+            run.dir.display()
+        );
+    }
+    if serial {
+        bail!(
+            "a teacher stage ([teacher], {}) runs distributed: drop --serial, or set [teacher] \
+             algo = \"none\"",
+            plan.teacher
+        );
+    }
+    // SAFETY: umask(2) has no preconditions (as in `fit_one`: the run's files are owner-only).
+    unsafe { libc::umask(0o077) };
+    let teacher_dir = run.dir.join(teacher::TEACHER_DIR);
+    std::fs::create_dir_all(&teacher_dir)
+        .with_context(|| format!("cannot create run directory {}", teacher_dir.display()))?;
+    // The teacher's configuration first: a resumed run's own config.toml sets every key, so
+    // the teacher's defaults could not be told from this run's choices there.
+    if !teacher_dir.join("config.toml").exists() {
+        let cfg = run.cfg.teacher_config(plan.teacher);
+        std::fs::write(teacher_dir.join("config.toml"), cfg.to_toml())?;
+    }
+    // The plan in absolute budgets, so that `--resume` continues either stage from here; the
+    // student's own start rewrites it with its teacher.
+    let mut planned = run.cfg.clone();
+    planned.budget = plan.student;
+    planned.teacher.algo = bodyguard_shared::TeacherAlgo::Mappo;
+    planned.teacher.budget = Some(plan.teacher);
+    std::fs::write(run.dir.join("config.toml"), planned.to_toml())?;
+    let start = Instant::now();
+    let Some(cfg) = teacher::stage(run, plan, serial, quiet)? else {
+        return Ok(Fit { interrupted: true, wall_s: start.elapsed().as_secs_f64() });
+    };
+    if !quiet {
+        eprintln!("student: {} on {}, {}", cfg.algo, cfg.scenarios, cfg.budget);
+    }
+    let student = Run { cfg, dir: run.dir.clone(), resume: false, hosts: None };
+    let fit = fit_one(&student, serial, quiet)?;
+    Ok(Fit { interrupted: fit.interrupted, wall_s: start.elapsed().as_secs_f64() })
+}
+
+/// One run's training phase (no teacher stage).
+fn fit_one(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
     // A run's files hold its weights (checkpoints) and configuration: owner-only, for this
