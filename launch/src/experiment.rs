@@ -95,6 +95,19 @@ pub struct RunDone {
     pub env_steps: u64,
     /// Updates done.
     pub updates: u64,
+    /// The run's teacher stage ([`crate::train::teacher`]), if it had one: its training wall
+    /// time (also in `wall_s`) and env steps (not in `env_steps`, the student's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<TeacherDone>,
+}
+
+/// The teacher stage of a finished run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TeacherDone {
+    /// Training wall time, seconds.
+    pub wall_s: f64,
+    /// Env steps its learner received.
+    pub env_steps: u64,
 }
 
 /// One evaluation cell: a controller on a scenario for one seed.
@@ -379,10 +392,18 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             );
         }
         let summary: serde_json::Value = read_json(&dir.join("summary.json"))?;
+        let teacher = crate::train::teacher::finished_teacher(&dir)
+            .and_then(|(t, _)| read_json::<serde_json::Value>(&t.join("summary.json")).ok())
+            .map(|t| TeacherDone {
+                wall_s: t["training_wall_s"].as_f64().unwrap_or(0.0),
+                env_steps: t["learner"]["env_steps_received"].as_u64().unwrap_or(0),
+            });
         let done = RunDone {
-            wall_s: summary["training_wall_s"].as_f64().unwrap_or(fit.wall_s),
+            wall_s: summary["training_wall_s"].as_f64().unwrap_or(fit.wall_s)
+                + teacher.as_ref().map_or(0.0, |t| t.wall_s),
             env_steps: summary["learner"]["env_steps_received"].as_u64().unwrap_or(0),
             updates: summary["learner"]["updates"].as_u64().unwrap_or(0),
+            teacher,
         };
         eprintln!(
             "      done in {:.0}s: {} env steps, {} updates",
@@ -454,4 +475,48 @@ fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_dir::TestDir;
+    use crate::train::teacher::{Pick, TEACHER_DIR};
+
+    #[test]
+    fn a_specialist_clones_its_seed_s_maupg_teacher_where_maupg_did() {
+        let d = TestDir::new("specialist-teacher");
+        let maupg = d.join("maupg-all-seed0");
+        let mut cfg = TrainConfig { budget: Budget::EnvSteps(600_000), ..TrainConfig::default() };
+        // No MAUPG teacher: none for the specialist either, whatever its budget.
+        specialist_teacher(&mut cfg, &maupg, 2, BudgetRule::Matched).unwrap();
+        assert_eq!((cfg.teacher.algo, cfg.learn.bc_policy.is_none()), (TeacherAlgo::None, true));
+        std::fs::create_dir_all(maupg.join(TEACHER_DIR)).unwrap();
+        let student = TrainConfig { budget: Budget::Seconds(900.0), ..TrainConfig::default() };
+        std::fs::write(maupg.join("config.toml"), student.to_toml()).unwrap();
+        let pick = Pick {
+            episodes: 50,
+            episode_seed: 7_000_000,
+            picked: true,
+            rows: Vec::new(),
+            cloned: vec!["street".into()],
+            note: None,
+        };
+        let path = maupg.join(TEACHER_DIR).join("pick.json");
+        std::fs::write(path, serde_json::to_string(&pick).unwrap()).unwrap();
+        // Street (id 2) was cloned: the specialist clones the same teacher, at its weight.
+        let mut street = TrainConfig::default();
+        specialist_teacher(&mut street, &maupg, 2, BudgetRule::Matched).unwrap();
+        let p = street.learn.bc_policy.as_ref().unwrap();
+        assert_eq!(p.checkpoint, maupg.join(TEACHER_DIR).canonicalize().unwrap());
+        assert_eq!((p.scenarios.clone(), street.learn.bc_coef), (vec!["street".into()], 20.0));
+        // Pie-in-the-Face (3) was not: QLB, at the run's weight.
+        let mut pf = TrainConfig::default();
+        specialist_teacher(&mut pf, &maupg, 3, BudgetRule::Matched).unwrap();
+        assert_eq!((pf.learn.bc_policy.is_none(), pf.learn.bc_coef), (true, 10.0));
+        // Under the equal rule: the MAUPG student's budget, not the pipeline's.
+        let mut eq = TrainConfig { budget: Budget::Seconds(3600.0), ..TrainConfig::default() };
+        specialist_teacher(&mut eq, &maupg, 3, BudgetRule::Equal).unwrap();
+        assert_eq!(eq.budget, Budget::Seconds(900.0));
+    }
 }

@@ -564,10 +564,13 @@ impl<'a> Report<'a> {
         }
         writeln!(
             md,
-            "## Training runs\n\n| run | wall s | env steps | updates |\n|---|---|---|---|"
+            "## Training runs\n\nWall time includes a run's teacher stage; env steps and \
+             updates are the run's own.\n\n| run | wall s | env steps | updates | teacher (env \
+             steps) |\n|---|---|---|---|---|"
         )?;
         for (name, d) in &self.r.runs {
-            writeln!(md, "| {name} | {:.0} | {} | {} |", d.wall_s, d.env_steps, d.updates)?;
+            let t = d.teacher.as_ref().map_or("-".into(), |t| format!("mappo ({})", t.env_steps));
+            writeln!(md, "| {name} | {:.0} | {} | {} | {t} |", d.wall_s, d.env_steps, d.updates)?;
         }
         Ok(())
     }

@@ -2026,5 +2026,9 @@ mod committed_configs {
             ..SimConfig::default()
         };
         assert_eq!(c.sim, sim);
+        // Trained on its own, whatever the budget: no teacher stage.
+        assert_eq!(c.teacher.algo, TeacherAlgo::None);
+        let long = TrainConfig { budget: Budget::Seconds(3600.0), ..c };
+        assert_eq!(long.teacher_plan(false).unwrap(), None);
     }
 }
