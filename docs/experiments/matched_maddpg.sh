@@ -53,7 +53,9 @@ for sec in sections:
 print("".join(out), end="")
 PY
     echo "$(date -u +%FT%TZ) start $run ($steps env steps)"
-    ./target/release/bodyguard train --config "$run.toml" --algo maddpg \
+    # No teacher stage of its own: the MAUPG run's teacher (above) or QLB, as `experiment
+    # paper` does.
+    ./target/release/bodyguard train --config "$run.toml" --algo maddpg --teacher none \
         --scenarios "$sc" --budget "$steps" --seed "$seed" --eval-episodes 100 \
         --run-dir "$run" "$@" >"$run.log" 2>&1
     echo "$(date -u +%FT%TZ) end $run"
