@@ -6,7 +6,8 @@
 # config.toml otherwise (same seed, reward and learner settings; algo maddpg, one scenario).
 # Its final table is on the same episodes as the MAUPG run's row of that scenario (episode
 # seed = run seed + 1, scenes independent of the other scenarios evaluated). Runs go to
-# experiments/long/maddpg-matched-<scenario>-seed<S>/, one log each; a finished one
+# experiments/long/maddpg-matched-<scenario>-seed<S>/ (OUT=DIR: DIR/ instead, for a second
+# MAUPG run of the same seed), one log each; a finished one
 # (eval/table.md exists and its summary.json shows the whole budget received) is skipped.
 # One run at a time: each owns both cores.
 set -euo pipefail
@@ -16,7 +17,7 @@ scenarios=${2:-"random-landmark shopping-mall street pie-in-the-face"}
 shift $(($# >= 2 ? 2 : 1))
 . docs/experiments/eval_lib.sh
 seed=$(run_seed "$src")
-out=experiments/long
+out=${OUT:-experiments/long}
 mkdir -p "$out"
 for sc in $scenarios; do
     steps=$(python3 -c 'import json, sys
