@@ -1275,21 +1275,27 @@ impl TrainConfig {
         t
     }
 
+    /// This run with `plan` written in absolute budgets: `budget` the student's, `[teacher]
+    /// budget` the teacher's (so that planned again, or resumed, it gives the same plan).
+    pub fn with_plan(&self, plan: TeacherPlan) -> TrainConfig {
+        let mut c = self.clone();
+        c.budget = plan.student;
+        c.teacher.algo = TeacherAlgo::Mappo;
+        c.teacher.budget = Some(plan.teacher);
+        c
+    }
+
     /// The student's configuration once the teacher in `checkpoint` has been compared with
-    /// QLB: this run on `plan.student`, with the plan written into `[teacher]` (so a resumed
-    /// run keeps it) and, where `cloned` names scenarios, `[learn.bc_policy]` on them at
-    /// `teacher.bc_coef` (every other scenario keeps `learn.bc_coef` towards QLB, through
-    /// `[learn.bc_coef_by_scenario]`, unless that already names it).
+    /// QLB: [`TrainConfig::with_plan`] and, where `cloned` names scenarios, `[learn.bc_policy]`
+    /// on them at `teacher.bc_coef` (every other scenario keeps `learn.bc_coef` towards QLB,
+    /// through `[learn.bc_coef_by_scenario]`, unless that already names it).
     pub fn with_teacher(
         &self,
         checkpoint: std::path::PathBuf,
         cloned: &[String],
         plan: TeacherPlan,
     ) -> TrainConfig {
-        let mut c = self.clone();
-        c.budget = plan.student;
-        c.teacher.algo = TeacherAlgo::Mappo;
-        c.teacher.budget = Some(plan.teacher);
+        let mut c = self.with_plan(plan);
         if cloned.is_empty() {
             return c;
         }

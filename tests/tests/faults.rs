@@ -174,7 +174,10 @@ fn mappo_survives_a_killed_learner_and_a_killed_actor() {
     let dir = temp_dir("fault-mappo");
     let run = dir.join("run");
     let cfg = config(&dir, "algo = \"mappo\"\n[ppo]\nrollout = 128\nepochs = 2");
-    let child = spawn_train(&cfg, &run, &["--budget", "30k"]);
+    // Long enough that the kill lands mid-run: on a 2-core AMD EPYC this MAPPO takes 30k env
+    // steps in about a second, and a learner killed after its final checkpoint has nothing
+    // left to resume (the run ended before the restart could log).
+    let child = spawn_train(&cfg, &run, &["--budget", "200k"]);
     wait_for("a checkpoint with rounds", Duration::from_secs(30), || ckpt_updates(&run) > 10);
     kill(pids(&run)["learner"].as_i64().unwrap(), libc::SIGKILL);
     wait_for("the learner's restart", Duration::from_secs(30), || {
@@ -194,7 +197,7 @@ fn mappo_survives_a_killed_learner_and_a_killed_actor() {
     let resumed_at: u64 = resumed_update(line);
     assert!(resumed_at > 10, "restarted from the checkpoint, not from scratch: {line}");
     // The budget is exact whatever was lost; the rounds went on after both restarts.
-    assert_eq!(s["learner"]["env_steps_received"], 30_000, "{s}");
+    assert_eq!(s["learner"]["env_steps_received"], 200_000, "{s}");
     assert!(s["learner"]["updates"].as_u64().unwrap() > resumed_at + 10, "{s}");
     assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
     let meta = json(&run.join("checkpoints/latest.json"));

@@ -259,11 +259,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     }
     // The plan in absolute budgets, so that `--resume` continues either stage from here; the
     // student's own start rewrites it with its teacher.
-    let mut planned = run.cfg.clone();
-    planned.budget = plan.student;
-    planned.teacher.algo = bodyguard_shared::TeacherAlgo::Mappo;
-    planned.teacher.budget = Some(plan.teacher);
-    std::fs::write(run.dir.join("config.toml"), planned.to_toml())?;
+    std::fs::write(run.dir.join("config.toml"), run.cfg.with_plan(plan).to_toml())?;
     let start = Instant::now();
     let Some(cfg) = teacher::stage(run, plan, serial, quiet)? else {
         return Ok(Fit { interrupted: true, wall_s: start.elapsed().as_secs_f64() });
