@@ -972,6 +972,17 @@ pub const TEACHER_AUTO_MIN_ENV_STEPS: u64 = 15_000_000;
 /// use the run's seed + 1, `experiment paper` 1,000,000 + seed, the held-out tables 9101-9103).
 pub const TEACHER_PICK_SEED_BASE: u64 = 7_000_000;
 
+/// Where a run trains, as far as its teacher stage cares ([`TrainConfig::teacher_plan`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// A learner and actor processes on this host.
+    Distributed,
+    /// `train --serial`: everything in one process.
+    Serial,
+    /// `train --hosts`: actors on other hosts too.
+    MultiHost,
+}
+
 /// The two budgets of a run with a teacher stage ([`TrainConfig::teacher_plan`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeacherPlan {
@@ -1186,10 +1197,10 @@ impl TrainConfig {
     /// The budgets of the teacher stage (`[teacher]`), where the run has one: `None` for
     /// `algo = "none"`, an on-policy run, a run that names its teacher in `[learn.bc_policy]`,
     /// and, under `auto`, a run that does not clone (`bc_coef = 0`), a scripted `behaviour`, a
-    /// multi-host run (`multi_host`) or a teacher budget below the auto minimum. With
-    /// `algo = "mappo"`, a run that cannot train one (on-policy, scripted, multi-host) is an
-    /// error naming why.
-    pub fn teacher_plan(&self, multi_host: bool) -> Result<Option<TeacherPlan>, ConfigError> {
+    /// serial or multi-host run (`placement`) or a teacher budget below the auto minimum. With
+    /// `algo = "mappo"`, a run that cannot train one (on-policy, scripted, serial, multi-host)
+    /// is an error naming why.
+    pub fn teacher_plan(&self, placement: Placement) -> Result<Option<TeacherPlan>, ConfigError> {
         let t = &self.teacher;
         let auto = match t.algo {
             TeacherAlgo::None => return Ok(None),
@@ -1203,12 +1214,14 @@ impl TrainConfig {
             Some(format!("algo {} is on-policy and clones nothing", self.algo))
         } else if self.behaviour != Behaviour::Policy {
             Some(format!("behaviour = {:?} acts scripted", self.behaviour).to_lowercase())
-        } else if multi_host {
+        } else if placement == Placement::MultiHost {
             Some(
                 "a multi-host run (--hosts) trains on several hosts: train the teacher there \
                  first (`train --algo mappo --hosts ...`) and name it in [learn.bc_policy]"
                     .into(),
             )
+        } else if placement == Placement::Serial {
+            Some("a teacher stage runs distributed: drop --serial".into())
         } else {
             None
         };
@@ -1581,7 +1594,7 @@ mod train_tests {
             budget: Budget::parse(budget).unwrap(),
             ..TrainConfig::default()
         };
-        let plan = |c: &TrainConfig| c.teacher_plan(false).unwrap();
+        let plan = |c: &TrainConfig| c.teacher_plan(Placement::Distributed).unwrap();
         // auto: from a 30-minute (20M-env-step) run on, three quarters to the teacher.
         let p = plan(&run(Algo::Maupg, "1h")).unwrap();
         assert_eq!((p.teacher, p.student), (Budget::Seconds(2700.0), Budget::Seconds(900.0)));
@@ -1611,15 +1624,22 @@ mod train_tests {
         let mut qlb = run(Algo::Maupg, "1h");
         qlb.behaviour = Behaviour::Qlb;
         assert_eq!(plan(&qlb), None);
-        assert_eq!(run(Algo::Maupg, "1h").teacher_plan(true).unwrap(), None);
+        assert_eq!(run(Algo::Maupg, "1h").teacher_plan(Placement::MultiHost).unwrap(), None);
+        assert_eq!(run(Algo::Maupg, "1h").teacher_plan(Placement::Serial).unwrap(), None);
         // `mappo` always trains one, or says why it cannot.
         let mut short = run(Algo::Maupg, "3m");
         short.teacher.algo = TeacherAlgo::Mappo;
         assert_eq!(plan(&short).unwrap().teacher, Budget::Seconds(135.0));
-        let err = short.teacher_plan(true).unwrap_err().to_string();
+        let err = short.teacher_plan(Placement::MultiHost).unwrap_err().to_string();
         assert!(err.contains("teacher.algo") && err.contains("--hosts"), "{err}");
+        let err = short.teacher_plan(Placement::Serial).unwrap_err().to_string();
+        assert!(err.contains("drop --serial"), "{err}");
         short.algo = Algo::Mappo;
-        assert!(short.teacher_plan(false).unwrap_err().to_string().contains("on-policy"));
+        assert!(short
+            .teacher_plan(Placement::Distributed)
+            .unwrap_err()
+            .to_string()
+            .contains("on-policy"));
         // Bad values name their key.
         for (t, key) in [
             (TeacherConfig { share: 1.0, ..TeacherConfig::default() }, "teacher.share"),
@@ -1654,9 +1674,13 @@ mod train_tests {
         assert_eq!(s.learn.bc_scale("pie-in-the-face"), 0.5);
         s.validate().unwrap();
         // The plan is kept: planned again, the same budgets.
-        assert_eq!(s.teacher_plan(false).unwrap(), None, "it names its teacher now");
+        assert_eq!(
+            s.teacher_plan(Placement::Distributed).unwrap(),
+            None,
+            "it names its teacher now"
+        );
         let none = c.with_teacher("/runs/t".into(), &[], plan);
-        assert_eq!(none.teacher_plan(false).unwrap(), Some(plan));
+        assert_eq!(none.teacher_plan(Placement::Distributed).unwrap(), Some(plan));
         assert_eq!((none.learn.bc_policy.is_none(), none.learn.bc_coef), (true, 10.0));
         // All four: one weight, no table.
         let all: Vec<String> =
@@ -2035,6 +2059,6 @@ mod committed_configs {
         // Trained on its own, whatever the budget: no teacher stage.
         assert_eq!(c.teacher.algo, TeacherAlgo::None);
         let long = TrainConfig { budget: Budget::Seconds(3600.0), ..c };
-        assert_eq!(long.teacher_plan(false).unwrap(), None);
+        assert_eq!(long.teacher_plan(Placement::Distributed).unwrap(), None);
     }
 }

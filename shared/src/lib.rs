@@ -17,9 +17,9 @@ pub mod scenario;
 pub mod spec;
 
 pub use config::{
-    BcPolicy, Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, PpoConfig,
-    Precision, QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig, TeacherAlgo,
-    TeacherConfig, TeacherPlan, TrainConfig,
+    BcPolicy, Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Placement,
+    PpoConfig, Precision, QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig,
+    TeacherAlgo, TeacherConfig, TeacherPlan, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
 pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};

@@ -221,33 +221,29 @@ fn teacher_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
 /// ([`TrainConfig::teacher_plan`]) first trains its teacher into `RUN/teacher/` (or continues
 /// it), then itself, the student, cloning it; `Fit` covers both.
 pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
-    let student_started = run.dir.join("checkpoints").join("latest.json").exists();
-    let plan = match (run.resume && student_started, run.cfg.validate()) {
-        (true, _) => None,
-        (false, Err(e)) => return Err(e.into()),
-        (false, Ok(())) => run.cfg.teacher_plan(run.hosts.is_some())?,
+    // A run's files hold its weights (checkpoints) and configuration: owner-only, for this
+    // process and every process it spawns (they inherit the mask).
+    // SAFETY: umask(2) has no preconditions.
+    unsafe { libc::umask(0o077) };
+    // A resumed run whose student has started continues as any run (its config.toml names
+    // its teacher); otherwise the plan says whether a teacher stage comes first.
+    let plan = if run.resume && run.dir.join("checkpoints").join("latest.json").exists() {
+        None
+    } else {
+        run.cfg.validate()?;
+        let placement = match (serial, run.hosts.is_some()) {
+            (true, _) => bodyguard_shared::Placement::Serial,
+            (false, true) => bodyguard_shared::Placement::MultiHost,
+            (false, false) => bodyguard_shared::Placement::Distributed,
+        };
+        run.cfg.teacher_plan(placement)?
     };
-    // `auto` leaves a serial run without a teacher; `mappo` says why it cannot have one.
-    let auto = run.cfg.teacher.algo == bodyguard_shared::TeacherAlgo::Auto;
-    let Some(plan) = plan.filter(|_| !(serial && auto)) else {
+    let Some(plan) = plan else {
         return fit_one(run, serial, quiet);
     };
-    if !run.resume && run.dir.join("checkpoints").exists() {
-        bail!(
-            "{} already holds a run (checkpoints/); continue it with --resume {0} or choose \
-             another --run-dir",
-            run.dir.display()
-        );
+    if !run.resume {
+        refuse_existing(&run.dir)?;
     }
-    if serial {
-        bail!(
-            "a teacher stage ([teacher], {}) runs distributed: drop --serial, or set [teacher] \
-             algo = \"none\"",
-            plan.teacher
-        );
-    }
-    // SAFETY: umask(2) has no preconditions (as in `fit_one`: the run's files are owner-only).
-    unsafe { libc::umask(0o077) };
     let teacher_dir = run.dir.join(teacher::TEACHER_DIR);
     std::fs::create_dir_all(&teacher_dir)
         .with_context(|| format!("cannot create run directory {}", teacher_dir.display()))?;
@@ -272,14 +268,22 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     Ok(Fit { interrupted: fit.interrupted, wall_s: start.elapsed().as_secs_f64() })
 }
 
-/// One run's training phase (no teacher stage).
+/// A fresh run may not start in a directory that holds one.
+fn refuse_existing(dir: &Path) -> Result<()> {
+    if dir.join("checkpoints").exists() {
+        bail!(
+            "{} already holds a run (checkpoints/); continue it with --resume {0} or choose \
+             another --run-dir",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// One run's training phase (no teacher stage; [`fit`] has set the umask).
 fn fit_one(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
-    // A run's files hold its weights (checkpoints) and configuration: owner-only, for this
-    // process and every process it spawns (they inherit the mask).
-    // SAFETY: umask(2) has no preconditions.
-    unsafe { libc::umask(0o077) };
     let scenarios = parse_scenarios(&cfg.scenarios)?;
     if run.resume {
         if serial {
@@ -299,13 +303,7 @@ fn fit_one(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
         // A budget given on the command line extends (or shortens) the run.
         std::fs::write(run.dir.join("config.toml"), cfg.to_toml())?;
     } else {
-        if run.dir.join("checkpoints").exists() {
-            bail!(
-                "{} already holds a run (checkpoints/); continue it with --resume {0} or choose \
-                 another --run-dir",
-                run.dir.display()
-            );
-        }
+        refuse_existing(&run.dir)?;
         // Checked before the run directory is made.
         let init_from = match &cfg.learn.init_from {
             Some(src) => Some(warm_start_source(src, cfg)?),
