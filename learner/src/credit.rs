@@ -42,7 +42,9 @@ impl Credit {
         let i = actor as usize;
         if i < MAX_ACTORS {
             self.grant.generation[i] = generation;
-            self.next_seq[i] = seq + 1;
+            // Saturates: u64::MAX is "nothing received", so a batch numbered u64::MAX - 1 or
+            // above leaves its actor unlimited rather than wrapping the count.
+            self.next_seq[i] = seq.saturating_add(1);
         }
     }
 
@@ -53,7 +55,7 @@ impl Credit {
             *allow = match next {
                 u64::MAX => u64::MAX,
                 n if behind => n,
-                n => n + self.headroom,
+                n => n.saturating_add(self.headroom),
             };
         }
         self.grant

@@ -13,7 +13,7 @@ use anyhow::{bail, Context, Result};
 use bodyguard_shared::ipc::{
     self as wire, CreditMsg, LearnerStatus, TransitionHeader, WeightsHeader,
 };
-use bodyguard_shared::{Budget, RowLayout, TrainConfig, TrainSpec};
+use bodyguard_shared::{Budget, RowLayout, TrainConfig, TrainSpec, N_SCENARIOS};
 use clap::Parser;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +63,10 @@ pub enum Reject {
     Shape,
     /// NaN or infinity in the payload.
     NonFinite,
+    /// An actor id at or past [`wire::MAX_ACTORS`].
+    ActorId,
+    /// A scenario id that does not exist.
+    Scenario,
 }
 
 /// Check one batch against the learner's layout: the header must carry the same layout hash
@@ -91,14 +95,68 @@ pub fn scenarios_per_actor(scenarios: usize, actors: usize) -> usize {
     scenarios.div_ceil(actors).max(1)
 }
 
-/// Batches of this sender lost before `h` (a gap in its sequence numbers); records `h`. The
-/// first batch seen from a sender sets its baseline: what it sent before this learner
-/// subscribed had no receiver and is counted as dropped by the actor itself.
-fn seq_gap(next_seq: &mut HashMap<(u32, u32), u64>, h: &TransitionHeader) -> u64 {
-    let expected = next_seq.entry((h.actor_id, h.generation)).or_insert(h.seq);
-    let gap = h.seq.saturating_sub(*expected);
-    *expected = h.seq + 1;
-    gap
+/// What the learner keeps of one actor id: its newest generation's next sequence number,
+/// the batches of that generation lost so far, and each scenario stream's lost count at its
+/// last batch (a stream's batch continues its previous one when no batch was lost since).
+#[derive(Debug, Clone, Copy)]
+struct Sender {
+    generation: u32,
+    next_seq: u64,
+    lost: u64,
+    stream_lost: [Option<u64>; N_SCENARIOS],
+}
+
+/// Every actor's [`Sender`], one slot per actor id: fixed at [`wire::MAX_ACTORS`] slots, so
+/// nothing a batch claims (any actor id, generation or sequence number) grows it. Only an
+/// actor's newest generation is tracked: a restarted actor (a higher generation) starts
+/// afresh, and late batches of an older one count no gap and continue no stream.
+struct Senders(Box<[Option<Sender>; wire::MAX_ACTORS]>);
+
+/// How one batch continues its sender's sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Seen {
+    /// Batches of this sender lost just before it.
+    gap: u64,
+    /// Lost batches of its actor generation so far, `None` for an older generation's batch.
+    lost: Option<u64>,
+}
+
+impl Senders {
+    fn new() -> Self {
+        Self(Box::new([None; wire::MAX_ACTORS]))
+    }
+
+    /// Record batch `h` (its actor id below [`wire::MAX_ACTORS`], else `None`). The first
+    /// batch seen of a generation sets its baseline: what it sent before this learner
+    /// subscribed had no receiver and is counted as dropped by the actor itself. A batch from
+    /// the past (reordered) is no gap. Sequence numbers saturate at `u64::MAX`.
+    fn see(&mut self, h: &TransitionHeader) -> Option<Seen> {
+        let slot = self.0.get_mut(h.actor_id as usize)?;
+        let fresh = Sender {
+            generation: h.generation,
+            next_seq: h.seq,
+            lost: 0,
+            stream_lost: [None; N_SCENARIOS],
+        };
+        let s = match slot {
+            Some(s) if s.generation > h.generation => return Some(Seen { gap: 0, lost: None }),
+            Some(s) if s.generation == h.generation => s,
+            _ => slot.insert(fresh),
+        };
+        let gap = h.seq.saturating_sub(s.next_seq);
+        s.next_seq = s.next_seq.max(h.seq.saturating_add(1));
+        s.lost = s.lost.saturating_add(gap);
+        Some(Seen { gap, lost: Some(s.lost) })
+    }
+
+    /// Whether the batch of `h` (just [`Senders::see`]n, lost count `lost`) continues its
+    /// scenario stream's previous batch; records it as that stream's last.
+    fn continues(&mut self, h: &TransitionHeader, lost: u64) -> bool {
+        let slot = self.0.get_mut(h.actor_id as usize).and_then(|s| s.as_mut());
+        let Some(s) = slot.filter(|s| s.generation == h.generation) else { return false };
+        let Some(last) = s.stream_lost.get_mut(h.scenario as usize) else { return false };
+        last.replace(lost) == Some(lost)
+    }
 }
 
 /// One step of work (an update on a sampled batch, or one minibatch step of a MAPPO round);
@@ -191,14 +249,13 @@ impl Ports {
 }
 
 /// The learner's view of every actor's batches: sequence gaps (lost batches) per actor
-/// generation, whether a stream's batch continues its previous one, and the rejections.
+/// generation, whether a stream's batch continues its previous one, and the rejections. Its
+/// memory is fixed: one slot per actor id and one counter per reason.
 struct Intake {
     hash: u64,
     row: usize,
     obs_dim: usize,
-    next_seq: HashMap<(u32, u32), u64>,
-    lost_of: HashMap<(u32, u32), u64>,
-    stream_lost: HashMap<u64, u64>,
+    senders: Senders,
     /// Rejected batches by reason (the first few of each are logged).
     rejections: HashMap<Reject, u64>,
 }
@@ -212,55 +269,54 @@ struct Admitted {
 
 impl Intake {
     fn new(hash: u64, row: usize, obs_dim: usize) -> Self {
-        Self {
-            hash,
-            row,
-            obs_dim,
-            next_seq: HashMap::new(),
-            lost_of: HashMap::new(),
-            stream_lost: HashMap::new(),
-            rejections: HashMap::new(),
-        }
+        Self { hash, row, obs_dim, senders: Senders::new(), rejections: HashMap::new() }
     }
 
     /// Account for one received batch (its sequence gap goes into `st.lost`) and check it;
-    /// `None` when it is refused (counted in `st.rejected`).
+    /// `None` when it is refused (counted in `st.rejected`). A batch whose actor id or
+    /// scenario is out of range is refused before anything is recorded of it.
     fn admit(
         &mut self,
         h: &TransitionHeader,
         p: &[f32],
         st: &mut LearnerStatus,
     ) -> Option<Admitted> {
-        let gap = seq_gap(&mut self.next_seq, h);
-        st.lost += gap;
-        // Lost batches of an actor so far; a stream's batch continues its previous one when
-        // none was lost since (an actor steps its scenarios in turn, so one stream's batches
-        // are not consecutive in the actor's sequence).
-        let lost = self.lost_of.entry((h.actor_id, h.generation)).or_insert(0u64);
-        *lost += gap;
-        let lost = *lost;
-        if let Err(why) = check_batch(h, p, self.hash, self.row, self.obs_dim) {
-            st.rejected += 1;
-            let seen = self.rejections.entry(why).or_insert(0u64);
-            *seen += 1;
-            if *seen <= 3 {
-                tracing::warn!(
-                    "learner: rejected batch {} of actor {} generation {}: {why:?} \
-                     (layout {:016x}, ours {:016x}; {} rows of {} floats, payload {})",
-                    h.seq,
-                    h.actor_id,
-                    h.generation,
-                    h.layout_hash,
-                    self.hash,
-                    h.rows,
-                    h.row_len,
-                    p.len()
-                );
+        let checked = if h.scenario as usize >= N_SCENARIOS {
+            Err(Reject::Scenario)
+        } else {
+            self.senders.see(h).ok_or(Reject::ActorId)
+        };
+        let seen = checked.and_then(|seen| {
+            st.lost = st.lost.saturating_add(seen.gap);
+            check_batch(h, p, self.hash, self.row, self.obs_dim).map(|()| seen)
+        });
+        let seen = match seen {
+            Ok(seen) => seen,
+            Err(why) => {
+                st.rejected = st.rejected.saturating_add(1);
+                let n = self.rejections.entry(why).or_insert(0u64);
+                *n = n.saturating_add(1);
+                if *n <= 3 {
+                    tracing::warn!(
+                        "learner: rejected batch {} of actor {} generation {}: {why:?} \
+                         (layout {:016x}, ours {:016x}; scenario {}; {} rows of {} floats, \
+                         payload {})",
+                        h.seq,
+                        h.actor_id,
+                        h.generation,
+                        h.layout_hash,
+                        self.hash,
+                        h.scenario,
+                        h.rows,
+                        h.row_len,
+                        p.len()
+                    );
+                }
+                return None;
             }
-            return None;
-        }
+        };
         let stream = stream_key(h.actor_id, h.generation, h.scenario);
-        let contiguous = self.stream_lost.insert(stream, lost) == Some(lost);
+        let contiguous = seen.lost.is_some_and(|lost| self.senders.continues(h, lost));
         Some(Admitted { stream, contiguous })
     }
 }
@@ -515,7 +571,8 @@ impl LearnerProc {
     fn finish(&mut self) -> Result<()> {
         while let Ok(Some(sample)) = self.ports.transitions.receive() {
             self.st.batches += 1;
-            self.st.lost += seq_gap(&mut self.intake.next_seq, sample.user_header());
+            let gap = self.intake.senders.see(sample.user_header()).map_or(0, |s| s.gap);
+            self.st.lost = self.st.lost.saturating_add(gap);
             self.st.over_budget += sample.user_header().rows as u64;
         }
         // The updates the env steps received are owed (a bounded few: credit keeps actors
@@ -569,24 +626,71 @@ mod tests {
 
     #[test]
     fn sequence_gaps_count_per_actor_generation_from_its_first_batch() {
-        let mut next = HashMap::new();
+        let mut senders = Senders::new();
         let h = |actor_id, generation, seq| TransitionHeader {
             actor_id,
             generation,
             seq,
             ..Default::default()
         };
+        let mut gap = |hd: TransitionHeader| senders.see(&hd).map(|s| s.gap);
         // The first batch seen sets the baseline, whatever its number.
-        assert_eq!(seq_gap(&mut next, &h(0, 0, 5)), 0);
-        assert_eq!(seq_gap(&mut next, &h(0, 0, 6)), 0);
-        assert_eq!(seq_gap(&mut next, &h(0, 0, 9)), 2, "7 and 8 lost");
+        assert_eq!(gap(h(0, 0, 5)), Some(0));
+        assert_eq!(gap(h(0, 0, 6)), Some(0));
+        assert_eq!(gap(h(0, 0, 9)), Some(2), "7 and 8 lost");
+        // A batch from the past (reordered) is no gap, and does not rewind the count.
+        assert_eq!(gap(h(0, 0, 4)), Some(0));
+        assert_eq!(gap(h(0, 0, 10)), Some(0));
         // Another actor, and a restarted generation of the first, count on their own.
-        assert_eq!(seq_gap(&mut next, &h(1, 0, 0)), 0);
-        assert_eq!(seq_gap(&mut next, &h(0, 1, 0)), 0);
-        assert_eq!(seq_gap(&mut next, &h(0, 1, 3)), 2);
-        assert_eq!(seq_gap(&mut next, &h(0, 0, 10)), 0);
-        // A batch from the past (reordered) is no gap.
-        assert_eq!(seq_gap(&mut next, &h(0, 0, 4)), 0);
+        assert_eq!(gap(h(1, 0, 0)), Some(0));
+        assert_eq!(gap(h(0, 1, 0)), Some(0));
+        assert_eq!(gap(h(0, 1, 3)), Some(2));
+        // A late batch of the older generation counts nothing.
+        assert_eq!(gap(h(0, 0, 100)), Some(0));
+        assert_eq!(gap(h(0, 1, 4)), Some(0));
+        // Ids past the table are not recorded at all.
+        assert_eq!(gap(h(wire::MAX_ACTORS as u32, 0, 0)), None);
+        // Sequence numbers at the top of the range saturate instead of overflowing.
+        assert_eq!(gap(h(2, 0, u64::MAX - 1)), Some(0));
+        assert_eq!(gap(h(2, 0, u64::MAX)), Some(0));
+        assert_eq!(gap(h(2, 0, u64::MAX)), Some(0));
+    }
+
+    #[test]
+    fn a_million_batches_of_distinct_senders_and_extreme_numbers_leave_the_intake_bounded() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(48);
+        let mut intake = Intake::new(7, 5, 2);
+        let mut st = LearnerStatus::default();
+        let ok = vec![0.5f32; 10];
+        let extremes = [0, 1, u64::MAX / 2, u64::MAX - 1, u64::MAX];
+        for i in 0..1_000_000u32 {
+            // Distinct (actor id, generation) pairs: ids inside and past the table.
+            let h = TransitionHeader {
+                actor_id: i % (2 * wire::MAX_ACTORS as u32),
+                generation: i,
+                seq: if i % 2 == 0 { extremes[(i / 2) as usize % 5] } else { rng.random() },
+                scenario: rng.random_range(0..2 * N_SCENARIOS as u32),
+                layout_hash: if i % 7 == 0 { 8 } else { 7 },
+                ..header(2)
+            };
+            let _ = intake.admit(&h, &ok, &mut st);
+            let _ = intake.senders.see(&h);
+        }
+        // Every table at its bound: one slot per actor id, one counter per reason.
+        assert_eq!(intake.senders.0.len(), wire::MAX_ACTORS);
+        assert!(intake.senders.0.iter().all(|s| s.is_some()));
+        assert!(intake.rejections.len() <= 5);
+        assert!(
+            intake.rejections[&Reject::ActorId] > 0 && intake.rejections[&Reject::Scenario] > 0
+        );
+        assert!(st.rejected > 0 && st.rejected < 1_000_000);
+        // Counters saturate rather than wrap.
+        let mut c = Credit::new(0, wire::MAX_ACTORS, u64::MAX);
+        c.received(0, 0, u64::MAX);
+        c.received(1, 0, u64::MAX - 1);
+        let g = c.grant(false);
+        assert_eq!((g.allow[0], g.allow[1]), (u64::MAX, u64::MAX));
     }
 
     #[test]
@@ -614,6 +718,14 @@ mod tests {
         assert_eq!((st.rejected, st.lost), (2, 2));
         assert_eq!(intake.rejections[&Reject::Layout], 1);
         assert_eq!(intake.rejections[&Reject::Shape], 1);
+        // An actor id past the table or a scenario that does not exist: refused, and nothing
+        // recorded (no gap counted).
+        let far = TransitionHeader { actor_id: wire::MAX_ACTORS as u32, ..h(100, 1) };
+        assert!(intake.admit(&far, &ok, &mut st).is_none());
+        assert!(intake.admit(&h(100, N_SCENARIOS as u32), &ok, &mut st).is_none());
+        assert_eq!((st.rejected, st.lost), (4, 2));
+        assert_eq!(intake.rejections[&Reject::ActorId], 1);
+        assert_eq!(intake.rejections[&Reject::Scenario], 1);
     }
 
     #[test]
