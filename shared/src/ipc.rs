@@ -343,7 +343,7 @@ pub fn row_len(agents: usize, obs_dim: usize, act_dim: usize) -> usize {
 
 /// Why an iceoryx2 node or service could not be had. iceoryx2's own error is kept as its
 /// debug text (its error types differ per builder and call).
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum IpcError {
     /// A run id or role that makes no valid iceoryx2 name.
     #[error("invalid iceoryx2 {kind} name `{name}`: {detail}")]
@@ -371,6 +371,76 @@ pub enum IpcError {
         /// What iceoryx2 said.
         detail: String,
     },
+    /// iceoryx2's root directory is not this user's own.
+    #[error("iceoryx2's root directory {path}: {detail}")]
+    Root {
+        /// The directory.
+        path: String,
+        /// What is wrong with it.
+        detail: String,
+    },
+}
+
+/// iceoryx2's root directory of the user with id `uid`: its nodes' and services' files.
+pub fn root_dir(uid: u32) -> std::path::PathBuf {
+    std::path::PathBuf::from(format!("/tmp/iceoryx2-{uid}"))
+}
+
+/// Make `dir` the private root of user `uid`, or refuse it: created owner-only (0700) if
+/// missing; an existing one must be a directory (not a symlink) owned by `uid` with no
+/// group or other permissions, else another user could read, replace or pre-create this
+/// user's services.
+pub fn claim_root(dir: &std::path::Path, uid: u32) -> Result<(), IpcError> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let err = |detail: String| IpcError::Root { path: dir.display().to_string(), detail };
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(err(format!("cannot create it: {e}"))),
+    }
+    let m = std::fs::symlink_metadata(dir).map_err(|e| err(format!("cannot read it: {e}")))?;
+    if m.file_type().is_symlink() || !m.is_dir() {
+        return Err(err("is not a directory (a symlink or a file); remove it".into()));
+    }
+    if m.uid() != uid {
+        return Err(err(format!(
+            "belongs to user {}, not to this user ({uid}); remove it, or run as its owner",
+            m.uid()
+        )));
+    }
+    let mode = m.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(err(format!(
+            "has mode {mode:o}; it must be owner-only (chmod 700 it, or remove it)"
+        )));
+    }
+    Ok(())
+}
+
+/// The iceoryx2 configuration every process of this user shares: iceoryx2's defaults (or the
+/// user's config file) with the root directory [`root_dir`] of this user, claimed by
+/// [`claim_root`], and shared-memory names prefixed with the user's id, so two users of one
+/// machine never meet through iceoryx2. Checked once per process.
+pub fn config() -> Result<&'static Config, IpcError> {
+    static CONFIG: std::sync::OnceLock<Result<Config, IpcError>> = std::sync::OnceLock::new();
+    let made = CONFIG.get_or_init(|| {
+        // SAFETY: geteuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::geteuid() };
+        let dir = root_dir(uid);
+        claim_root(&dir, uid)?;
+        let bad = |what: &str, detail: String| IpcError::Root {
+            path: dir.display().to_string(),
+            detail: format!("{what}: {detail}"),
+        };
+        let mut c = Config::global_config().clone();
+        let path = Path::new(format!("{}/", dir.display()).as_bytes())
+            .map_err(|e| bad("not an iceoryx2 path", format!("{e:?}")))?;
+        c.global.set_root_path(&path);
+        c.global.prefix = FileName::new(format!("iox2_{uid}_").as_bytes())
+            .map_err(|e| bad("no valid iceoryx2 prefix", format!("{e:?}")))?;
+        Ok(c)
+    });
+    made.as_ref().map_err(Clone::clone)
 }
 
 fn service_error(service: &str, e: impl std::fmt::Debug) -> IpcError {
@@ -400,6 +470,7 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
         detail: format!("{e:?}"),
     })?;
     NodeBuilder::new()
+        .config(config()?)
         .name(&n)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
@@ -416,10 +487,11 @@ pub fn run_node(run_id: &str, role: &str) -> Result<Node<ipc::Service>, IpcError
 /// service names. Empty once every process of the run exited cleanly or was cleaned up.
 pub fn leftovers(run_id: &str) -> (Vec<String>, Vec<String>) {
     quiet_logs();
+    let Ok(config) = config() else { return (Vec::new(), Vec::new()) };
     let node_prefix = format!("{run_id}/");
     let service_prefix = format!("{PREFIX}/{run_id}/");
     let mut nodes = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config, |state| {
         let details = match &state {
             NodeState::<ipc::Service>::Alive(v) => iceoryx2::node::NodeView::details(v).clone(),
             NodeState::<ipc::Service>::Dead(v) => iceoryx2::node::NodeView::details(v).clone(),
@@ -434,7 +506,7 @@ pub fn leftovers(run_id: &str) -> (Vec<String>, Vec<String>) {
         CallbackProgression::Continue
     });
     let mut services = Vec::new();
-    let _ = ipc::Service::list(Config::global_config(), |s| {
+    let _ = ipc::Service::list(config, |s| {
         let name = s.static_details.name().to_string();
         if name.starts_with(&service_prefix) {
             services.push(name);
@@ -448,7 +520,8 @@ pub fn leftovers(run_id: &str) -> (Vec<String>, Vec<String>) {
 /// Returns how many dead nodes were cleaned.
 pub fn clean_dead_nodes() -> usize {
     let mut n = 0;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let Ok(config) = config() else { return 0 };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::<ipc::Service>::Dead(view) = state {
             if view.try_remove_stale_resources().is_ok() {
                 n += 1;
@@ -625,6 +698,30 @@ mod tests {
         assert_eq!(size_of::<ActorStatus>(), 4 * 4 + 10 * 8);
         let diag = size_of::<LearnDiag>();
         assert_eq!(size_of::<LearnerStatus>(), 2 * 4 + 8 * 8 + 8 * 8 + 4 * 8 + diag);
+    }
+
+    #[test]
+    fn the_root_directory_must_be_this_users_own_and_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let t = tempfile::tempdir().unwrap();
+        // SAFETY: geteuid has no preconditions.
+        let me = unsafe { libc::geteuid() };
+        let root = t.path().join("iox");
+        claim_root(&root, me).unwrap();
+        let mode = std::fs::metadata(&root).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700, "made owner-only");
+        claim_root(&root, me).unwrap();
+        // Another user's (as far as this check can tell: owned by another uid).
+        let e = claim_root(&root, me + 1).unwrap_err().to_string();
+        assert!(e.contains("belongs to user") && e.contains("iox"), "{e}");
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let e = claim_root(&root, me).unwrap_err().to_string();
+        assert!(e.contains("mode 755") && e.contains("owner-only"), "{e}");
+        let link = t.path().join("link");
+        std::os::unix::fs::symlink(&root, &link).unwrap();
+        let e = claim_root(&link, me).unwrap_err().to_string();
+        assert!(e.contains("not a directory"), "{e}");
+        assert_eq!(root_dir(1000), std::path::PathBuf::from("/tmp/iceoryx2-1000"));
     }
 
     #[test]
