@@ -582,10 +582,12 @@ mod tests {
     use super::*;
     use std::os::unix::fs::PermissionsExt;
 
-    fn tmp(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("bg-certs-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
+    /// A fresh directory (removed with the guard) and a path inside it that does not exist
+    /// yet, for the CA.
+    fn tmp(tag: &str) -> (crate::test_dir::TestDir, PathBuf) {
+        let d = crate::test_dir::TestDir::new(&format!("certs-{tag}"));
+        let p = d.join("ca");
+        (d, p)
     }
 
     fn files(d: &Path, host: &str) -> TlsFiles {
@@ -602,7 +604,7 @@ mod tests {
 
     #[test]
     fn a_ca_issues_certificates_that_check_and_every_wrong_one_is_named() {
-        let d = tmp("ca");
+        let (_g1, d) = tmp("ca");
         let fp = init(&d, "test", 30).unwrap();
         assert_eq!(fp.len(), 32 * 3 - 1, "{fp}");
         assert_eq!(mode(&d.join("ca.key")), 0o600);
@@ -622,7 +624,7 @@ mod tests {
 
         let err = |f: &TlsFiles, r: Role| format!("{:#}", check_identity(f, r).unwrap_err());
         assert!(err(&files(&d, "b"), Role::Learner).contains("role actors"));
-        let d2 = tmp("ca2");
+        let (_g2, d2) = tmp("ca2");
         init(&d2, "other", 30).unwrap();
         let foreign = TlsFiles { ca: Some(d2.join("ca.pem")), ..files(&d, "b") };
         assert!(err(&foreign, Role::Actors).contains("was not issued by the CA"));
@@ -653,7 +655,6 @@ mod tests {
         assert!(out.contains("in 10 days") || out.contains("in 9 days"), "{out}");
         let out = show(&d.join("b.pem"), Some(&d2.join("ca.pem"))).unwrap();
         assert!(out.contains("signed by CA NO"), "{out}");
-        let _ = (std::fs::remove_dir_all(&d), std::fs::remove_dir_all(&d2));
     }
 
     #[test]

@@ -1,28 +1,20 @@
 //! The unit tests' temporary directory: fresh and empty when made, removed when dropped.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// A directory under the system's temp dir, unique to this test process and `tag`.
-pub(crate) struct TestDir(PathBuf);
+/// A directory under the system's temp dir, named after `tag` with a random suffix
+/// (`tempfile`), owner-only.
+pub(crate) struct TestDir(tempfile::TempDir);
 
 impl TestDir {
     pub(crate) fn new(tag: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("bg-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).expect("test dir");
-        Self(d)
+        Self(tempfile::Builder::new().prefix(&format!("bg-{tag}-")).tempdir().expect("test dir"))
     }
 }
 
 impl std::ops::Deref for TestDir {
     type Target = Path;
     fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TestDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path()
     }
 }

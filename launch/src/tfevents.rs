@@ -180,8 +180,8 @@ mod tests {
 
     #[test]
     fn a_file_is_a_version_record_then_one_record_per_call() {
-        let dir = std::env::temp_dir().join(format!("tfevents-unit-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let tmp = crate::test_dir::TestDir::new("tfevents");
+        let dir = tmp.join("events");
         let mut w = EventWriter::create(&dir).unwrap();
         w.scalars(1000, [("learner/q_mean", -3.5f32), ("episode/rt/street", 0.25)]).unwrap();
         w.scalars(2000, [("learner/q_mean", -4.0f32)]).unwrap();
@@ -194,6 +194,5 @@ mod tests {
         assert!(r[1].windows(4).any(|s| s == (-3.5f32).to_le_bytes()));
         assert!(r[1].windows(17).any(|s| s == b"episode/rt/street"));
         assert!(!r[2].windows(17).any(|s| s == b"episode/rt/street"));
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

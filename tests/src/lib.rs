@@ -32,43 +32,48 @@ pub fn bin(name: &str) -> Command {
 
 /// A test's own directory: fresh and empty at the start, removed when the test passes, kept
 /// (and named on stderr) when it fails, so its logs and run files can be read.
-pub struct TempDir(PathBuf);
+pub struct TempDir(Option<tempfile::TempDir>);
+
+impl TempDir {
+    fn path(&self) -> &Path {
+        self.0.as_ref().expect("temp dir").path()
+    }
+}
 
 impl std::ops::Deref for TempDir {
     type Target = Path;
     fn deref(&self) -> &Path {
-        &self.0
+        self.path()
     }
 }
 
 impl AsRef<Path> for TempDir {
     fn as_ref(&self) -> &Path {
-        &self.0
+        self.path()
     }
 }
 
 impl AsRef<std::ffi::OsStr> for TempDir {
     fn as_ref(&self) -> &std::ffi::OsStr {
-        self.0.as_os_str()
+        self.path().as_os_str()
     }
 }
 
 impl Drop for TempDir {
     fn drop(&mut self) {
         if std::thread::panicking() {
-            eprintln!("kept {} for inspection (the test failed)", self.0.display());
-        } else {
-            let _ = std::fs::remove_dir_all(&self.0);
+            if let Some(d) = self.0.take() {
+                eprintln!("kept {} for inspection (the test failed)", d.keep().display());
+            }
         }
     }
 }
 
-/// A fresh, empty directory for one test (see [`TempDir`]).
+/// A fresh, empty directory for one test (see [`TempDir`]): an unpredictable name under the
+/// system's temp dir (`tempfile`), owner-only.
 pub fn temp_dir(tag: &str) -> TempDir {
-    let d = std::env::temp_dir().join(format!("bodyguard-test-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    TempDir(d)
+    let d = tempfile::Builder::new().prefix(&format!("bodyguard-test-{tag}-")).tempdir();
+    TempDir(Some(d.expect("temp dir")))
 }
 
 /// Whether process `pid` exists (a zombie counts until its parent reaps it).

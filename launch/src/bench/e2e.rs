@@ -131,9 +131,9 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
 
 /// The e2e part.
 pub fn run(o: Opts) -> Result<Part> {
-    let dir = std::env::temp_dir().join(format!("bodyguard-bench-e2e-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir)?;
+    // Unpredictable and owner-only, removed when the bench ends.
+    let tmp = tempfile::Builder::new().prefix("bodyguard-bench-e2e-").tempdir()?;
+    let dir = tmp.path().to_path_buf();
     let mut cfg = TrainConfig {
         eval_episodes: 1,
         checkpoint_every_s: 1e9,
@@ -160,7 +160,6 @@ pub fn run(o: Opts) -> Result<Part> {
     let mut mappo_cfg = TrainConfig { algo: Algo::Mappo, ..cfg.clone() };
     mappo_cfg.apply_algo_defaults();
     let mappo = measure(&dir, &mappo_cfg, Some(TrainConfig::default().actors), budget)?;
-    let _ = std::fs::remove_dir_all(&dir);
     let maupg_same = rows
         .iter()
         .find(|r| r["actors"].as_u64() == Some(TrainConfig::default().actors as u64))
