@@ -225,6 +225,9 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     // process and every process it spawns (they inherit the mask).
     // SAFETY: umask(2) has no preconditions.
     unsafe { libc::umask(0o077) };
+    if !run.resume {
+        refuse_occupied(&run.dir)?;
+    }
     // A resumed run whose student has started continues as any run (its config.toml names
     // its teacher); otherwise the plan says whether a teacher stage comes first.
     let plan = if run.resume && run.dir.join("checkpoints").join("latest.json").exists() {
@@ -266,6 +269,37 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let student = Run { cfg, dir: run.dir.clone(), resume: false, hosts: None };
     let fit = fit_one(&student, serial, quiet)?;
     Ok(Fit { interrupted: fit.interrupted, wall_s: start.elapsed().as_secs_f64() })
+}
+
+/// A fresh run starts in a directory that does not exist yet or is empty, and is not a
+/// symlink: it never writes into what holds anything else (another run, a file of the user's)
+/// or, through a link, somewhere else. `--resume` is the way to continue a run.
+pub fn refuse_occupied(dir: &Path) -> Result<()> {
+    let meta = match std::fs::symlink_metadata(dir) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", dir.display())),
+    };
+    if meta.file_type().is_symlink() {
+        bail!(
+            "the run directory {} is a symlink; give the directory it points to, or another \
+             --run-dir",
+            dir.display()
+        );
+    }
+    if !meta.is_dir() {
+        bail!("the run directory {} exists and is not a directory", dir.display());
+    }
+    let mut entries =
+        std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    if entries.next().is_some() {
+        bail!(
+            "the run directory {} exists and is not empty; continue a run in it with --resume \
+             {0}, or choose another --run-dir",
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 /// A fresh run may not start in a directory that holds one.
@@ -503,5 +537,28 @@ mod hosts_tests {
         assert!(err(&OK.replace("actors = 4", "actors = 400"), false).contains("at most 64"));
         assert!(err(&OK.replace("local_actors", "locale_actors"), false).contains("unknown field"));
         assert!(err(&OK.replace("exp1", "exp 1"), false).contains("run_id"));
+    }
+}
+
+#[cfg(test)]
+mod run_dir_tests {
+    use super::refuse_occupied;
+
+    #[test]
+    fn a_fresh_run_takes_only_a_missing_or_empty_directory_and_never_a_symlink() {
+        let d = crate::test_dir::TestDir::new("run-dir");
+        assert!(refuse_occupied(&d.join("new")).is_ok(), "missing: made by the run");
+        assert!(refuse_occupied(&d).is_ok(), "empty");
+        std::fs::write(d.join("notes.txt"), "mine").unwrap();
+        let e = format!("{:#}", refuse_occupied(&d).unwrap_err());
+        assert!(e.contains("is not empty") && e.contains("--resume"), "{e}");
+        assert_eq!(std::fs::read_to_string(d.join("notes.txt")).unwrap(), "mine", "kept");
+        let empty = d.join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        std::os::unix::fs::symlink(&empty, d.join("link")).unwrap();
+        let e = format!("{:#}", refuse_occupied(&d.join("link")).unwrap_err());
+        assert!(e.contains("is a symlink"), "{e}");
+        let e = format!("{:#}", refuse_occupied(&d.join("notes.txt")).unwrap_err());
+        assert!(e.contains("not a directory"), "{e}");
     }
 }
