@@ -8,12 +8,34 @@
 //! caller builds for the new generation, and stops them at the end. What an exit *means* (a
 //! learner that reported an error, a bridge whose counters must be kept) stays with the caller:
 //! [`Supervisor::poll`] reports every exit with the policy's verdict.
+//!
+//! Restarts back off: a worker that dies within [`STABLE`] of its start waits before its next
+//! start, twice as long each time from [`BACKOFF_FIRST`] up to [`BACKOFF_MAX`] (an expired
+//! certificate or a port taken would otherwise restart it many times a second); one that
+//! lived longer is restarted at once.
 
 use anyhow::{Context, Result};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
+
+/// The first wait before restarting a worker that died soon after its start.
+pub const BACKOFF_FIRST: Duration = Duration::from_millis(100);
+/// The longest wait before a restart.
+pub const BACKOFF_MAX: Duration = Duration::from_secs(10);
+/// An incarnation that lived this long restarts at once, and its back-off starts over.
+pub const STABLE: Duration = Duration::from_secs(30);
+
+/// The wait before the next start of a worker whose last wait was `prev` and whose last
+/// incarnation lived `lived`.
+pub fn next_backoff(prev: Duration, lived: Duration) -> Duration {
+    if lived >= STABLE {
+        Duration::ZERO
+    } else {
+        (prev * 2).clamp(BACKOFF_FIRST, BACKOFF_MAX)
+    }
+}
 
 /// When a worker that exited is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,12 +141,23 @@ pub struct Worker<K> {
     policy: Restart,
     /// Still being supervised: false once it exited and was not restarted.
     pub running: bool,
+    /// When the current incarnation started.
+    started: Instant,
+    /// The wait before its last start ([`next_backoff`]).
+    pub backoff: Duration,
+    /// A restart waiting out its back-off: when, and with which arguments.
+    pending: Option<(Instant, Vec<String>)>,
 }
 
 impl<K> Worker<K> {
-    /// The current incarnation's pid.
+    /// The current incarnation's pid (the last one's while a restart waits).
     pub fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// Whether its restart is waiting out a back-off.
+    pub fn waiting(&self) -> bool {
+        self.pending.is_some()
     }
 }
 
@@ -191,16 +224,41 @@ impl<K> Supervisor<K> {
             generation: 0,
             policy,
             running: true,
+            started: Instant::now(),
+            backoff: Duration::ZERO,
+            pending: None,
         });
         Ok(self.workers.len() - 1)
     }
 
     /// Every running worker that exited since the last call, with its policy's verdict.
     /// Workers the policy does not restart are marked not running.
+    /// Restarts whose back-off is over are started here.
     pub fn poll(&mut self) -> Vec<Exited> {
+        let now = Instant::now();
+        for index in 0..self.workers.len() {
+            let w = &self.workers[index];
+            let due = matches!(&w.pending, Some((at, _)) if *at <= now) && w.running;
+            if !due {
+                continue;
+            }
+            let (_, args) = self.workers[index].pending.take().expect("pending");
+            let (exe, log) = (self.workers[index].exe.clone(), self.workers[index].log.clone());
+            match self.spawn(&exe, &log, &args) {
+                Ok(child) => {
+                    let w = &mut self.workers[index];
+                    w.child = child;
+                    w.started = Instant::now();
+                }
+                Err(e) => {
+                    tracing::error!("restarting {log}: {e:#}; it is not supervised any more");
+                    self.workers[index].running = false;
+                }
+            }
+        }
         let mut out = Vec::new();
         for (index, w) in self.workers.iter_mut().enumerate() {
-            if !w.running {
+            if !w.running || w.pending.is_some() {
                 continue;
             }
             if let Ok(Some(status)) = w.child.try_wait() {
@@ -213,7 +271,9 @@ impl<K> Supervisor<K> {
     }
 
     /// Start worker `index` again as its next generation, with the arguments `args` builds
-    /// (it sees the worker with its generation already advanced).
+    /// (it sees the worker with its generation already advanced): at once when its last
+    /// incarnation lived [`STABLE`] or longer, else after its back-off ([`next_backoff`]),
+    /// started by a later [`Supervisor::poll`].
     pub fn respawn(
         &mut self,
         index: usize,
@@ -221,12 +281,18 @@ impl<K> Supervisor<K> {
     ) -> Result<()> {
         let w = &mut self.workers[index];
         w.generation += 1;
+        w.backoff = next_backoff(w.backoff, w.started.elapsed());
         let args = args(w);
+        w.running = true;
+        if w.backoff > Duration::ZERO {
+            w.pending = Some((Instant::now() + w.backoff, args));
+            return Ok(());
+        }
         let (exe, log) = (w.exe.clone(), w.log.clone());
         let child = self.spawn(&exe, &log, &args)?;
         let w = &mut self.workers[index];
         w.child = child;
-        w.running = true;
+        w.started = Instant::now();
         Ok(())
     }
 
@@ -247,7 +313,9 @@ impl<K> Supervisor<K> {
 
     /// Send `sig` to every running worker that `which` picks.
     pub fn signal(&self, which: impl Fn(&K) -> bool, sig: i32) {
-        for w in self.workers.iter().filter(|w| w.running && which(&w.kind)) {
+        // A worker waiting out its back-off has no process (its last pid may be reused).
+        for w in self.workers.iter().filter(|w| w.running && w.pending.is_none() && which(&w.kind))
+        {
             signal(&w.child, sig);
         }
     }
@@ -260,6 +328,10 @@ impl<K> Supervisor<K> {
         let start = Instant::now();
         let mut killed = 0;
         for w in self.workers.iter_mut().filter(|w| w.running && which(&w.kind)) {
+            if w.pending.take().is_some() {
+                w.running = false;
+                continue;
+            }
             let left = within.saturating_sub(start.elapsed()).max(Duration::from_millis(50));
             if !reap(&mut w.child, left) {
                 killed += 1;
@@ -301,6 +373,53 @@ mod tests {
         assert!(!learner.wants(&exit(1), 0), "an error it reported ends the run");
         assert!(learner.wants(&killed(libc::SIGSEGV), 4));
         assert!(!learner.wants(&killed(libc::SIGSEGV), 5), "at most five restarts");
+    }
+
+    #[test]
+    fn quick_deaths_back_off_doubling_up_to_a_cap_and_a_long_life_starts_over() {
+        let quick = Duration::from_millis(5);
+        let mut b = Duration::ZERO;
+        let mut waits = Vec::new();
+        for _ in 0..12 {
+            b = next_backoff(b, quick);
+            waits.push(b.as_millis());
+        }
+        assert_eq!(&waits[..5], [100, 200, 400, 800, 1600]);
+        assert_eq!(*waits.last().unwrap(), BACKOFF_MAX.as_millis(), "capped");
+        assert_eq!(next_backoff(BACKOFF_MAX, STABLE), Duration::ZERO, "a stable run resets it");
+    }
+
+    #[test]
+    fn a_restart_waits_out_its_back_off_and_a_waiting_worker_is_never_signalled() {
+        let dir = crate::test_dir::TestDir::new("sup-backoff");
+        let mut s = Supervisor::new(dir.join("logs")).unwrap();
+        let sh = Path::new("/bin/sh");
+        let i = s.start("w", "w", sh, &["-c".into(), "exit 3".into()], Restart::Always).unwrap();
+        for round in 0..3u32 {
+            let e = wait_exits(&mut s);
+            assert_eq!((e.len(), e[0].restart), (1, true), "round {round}");
+            let t = Instant::now();
+            s.respawn(i, |_| vec!["-c".into(), "exit 3".into()]).unwrap();
+            let want = BACKOFF_FIRST * 2u32.pow(round);
+            assert_eq!(s.worker(i).backoff, want);
+            assert!(s.worker(i).waiting() && s.worker(i).running);
+            // Not started before its time: nothing exits while it waits.
+            while t.elapsed() < want.saturating_sub(Duration::from_millis(30)) {
+                assert!(s.poll().is_empty() && s.worker(i).waiting());
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        // Stopping a waiting worker signals no process and drops its restart.
+        let _ = wait_exits(&mut s);
+        s.respawn(i, |_| vec!["-c".into(), "exit 3".into()]).unwrap();
+        assert!(s.worker(i).waiting());
+        s.signal(|_| true, libc::SIGKILL);
+        assert_eq!(s.reap(|_| true, Duration::from_secs(1)), 0);
+        assert!(!s.worker(i).running && !s.worker(i).waiting());
+        std::thread::sleep(BACKOFF_MAX.min(Duration::from_secs(2)));
+        assert!(s.poll().is_empty(), "a dropped restart never starts");
+        let log = std::fs::read_to_string(dir.join("logs/w.log")).unwrap_or_default();
+        assert!(log.is_empty(), "{log}");
     }
 
     fn wait_exits(s: &mut Supervisor<&'static str>) -> Vec<Exited> {
