@@ -27,9 +27,13 @@
 //! - The bridge's own checks on every message from outside: the sending host (from the key)
 //!   is in hosts.toml, the message fits the size limit and the host's rate limit, its length
 //!   is exactly what its header says, and the actor ids, scenario and role it claims belong
-//!   to that host. An actor host forwards weights, credit and control only while its one link
-//!   is to a peer with a learner certificate of its CA. Every refused message is counted by
-//!   reason (`refused`) and logged once per peer and reason.
+//!   to that host. Every refused message is counted by reason (`refused`) and logged once per
+//!   peer and reason.
+//!
+//! An actor host listens nowhere (`listen/endpoints = []`, TLS the only protocol) and carries
+//! an access control of its own (`actor_acl`): only the learner host's certificate
+//! (`--learner`, which `bodyguard actors` takes from the link that served the config) may
+//! send it anything or receive anything from it, checked by Zenoh per message.
 //!
 //! Messages are the `#[repr(C)]` headers' bytes followed by the payload, so the learner's
 //! layout-hash, geometry and finiteness checks apply to remote batches exactly as to local
@@ -60,6 +64,70 @@ pub const MAX_PEERS: usize = 256;
 
 /// Largest config.toml an actor host accepts from the learner host.
 pub const MAX_CONFIG_BYTES: usize = 1 << 20;
+
+/// A run's nonce: random at the run's start and kept with it (`RUN/run_nonce`), so that a
+/// new run with an earlier one's run id and layout takes nothing from the earlier run's
+/// actor hosts, nor they from it. Every Zenoh message between hosts starts with its 8 bytes
+/// (little-endian); the config reply carries it as its attachment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Nonce(pub u64);
+
+impl Nonce {
+    /// Bytes it takes at the front of a message.
+    pub const LEN: usize = 8;
+
+    /// A fresh one, from the operating system's randomness.
+    pub fn random() -> Self {
+        use rand::Rng;
+        Nonce(rand::rng().random())
+    }
+
+    /// 16 hex digits.
+    pub fn parse(s: &str) -> Result<Self> {
+        let s = s.trim();
+        if s.len() != 16 {
+            bail!("a run nonce is 16 hex digits, not `{s}`");
+        }
+        u64::from_str_radix(s, 16).map(Nonce).with_context(|| format!("run nonce `{s}`"))
+    }
+
+    /// As 16 hex digits.
+    pub fn hex(self) -> String {
+        format!("{:016x}", self.0)
+    }
+
+    /// The nonce, then `bytes`.
+    pub fn seal(self, bytes: &[u8]) -> Vec<u8> {
+        let mut v = Vec::with_capacity(Self::LEN + bytes.len());
+        v.extend_from_slice(&self.0.to_le_bytes());
+        v.extend_from_slice(bytes);
+        v
+    }
+
+    /// What follows this nonce in `b`; refused when `b` is shorter than a nonce or starts with
+    /// another.
+    pub fn open(self, b: &[u8]) -> Result<&[u8], Refusal> {
+        let (head, rest) = b.split_at_checked(Self::LEN).ok_or(Refusal::Length)?;
+        if head != self.0.to_le_bytes() {
+            return Err(Refusal::OtherRun);
+        }
+        Ok(rest)
+    }
+}
+
+/// The run nonce kept in `run_dir` (`run_nonce`, owner-only), made on first use.
+pub fn run_nonce(run_dir: &std::path::Path) -> Result<Nonce> {
+    let p = run_dir.join("run_nonce");
+    match std::fs::read_to_string(&p) {
+        Ok(s) => Nonce::parse(&s).with_context(|| format!("{} is corrupt", p.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let n = Nonce::random();
+            crate::certs::write_private(&p, format!("{}\n", n.hex()).as_bytes())?;
+            Ok(n)
+        }
+        Err(e) => Err(e).with_context(|| format!("reading {}", p.display())),
+    }
+}
 
 /// `bridge` command line.
 #[derive(clap::Args, Debug, Clone)]
@@ -97,6 +165,16 @@ pub struct BridgeArgs {
     /// the learner host accepts only that one).
     #[arg(long)]
     pub name: Option<String>,
+    /// Actor host over TLS: the learner host's name, the host of its certificate
+    /// (`learner@NAME`); only that certificate may send to this host or receive from it.
+    /// `bodyguard actors` fills it in from the link that served the config.
+    #[arg(long, value_name = "NAME")]
+    pub learner: Option<String>,
+    /// The run's nonce (16 hex digits, `RUN/run_nonce`): every message between hosts starts
+    /// with it, and one of another run (the same run id, an earlier run) is refused. The
+    /// launcher and `bodyguard actors` fill it in.
+    #[arg(long, value_name = "HEX")]
+    pub nonce: String,
     #[command(flatten)]
     pub tls: TlsFiles,
     /// Plain TCP, no authentication, no encryption (warns at every start).
@@ -106,24 +184,66 @@ pub struct BridgeArgs {
     pub limits: Limits,
 }
 
+/// Messages per second one actor may send by default: about twice what one actor core can
+/// step at all (87K env steps/s at 8 envs, `bench actor`: 11K batches/s) is far more than any
+/// learner takes in, so this is a few times the rate of the fastest real run (MAPPO's
+/// learner takes 16K env steps/s from all actors together: 2K batches/s), per actor.
+pub const MSGS_PER_S_PER_ACTOR: f64 = 4_000.0;
+/// Bytes per second one actor may send by default (4,000 batches of 8 rows of the MAUPG
+/// layout, 11.8 KB each, are 47 MB/s).
+pub const BYTES_PER_S_PER_ACTOR: f64 = 64e6;
+/// Largest message without a run config to size it by.
+pub const MAX_MSG_BYTES: usize = 16 << 20;
+/// Bytes one host's queue of one service may hold (its messages beyond are dropped, oldest
+/// first), at least [`MIN_QUEUE`] messages.
+pub const QUEUE_BYTES: usize = 32 << 20;
+/// The fewest messages a host's queue holds.
+pub const MIN_QUEUE: usize = 16;
+/// Messages of one host's queue taken in one turn of the learner host's loop, before the next
+/// host's: every listed host is served in turn, however much one of them sends.
+pub const FAIR_SHARE: usize = 64;
+
 /// Per-peer limits of the learner host's bridge.
 #[derive(clap::Args, Debug, Clone, Copy)]
 pub struct Limits {
-    /// Largest message accepted, bytes (also Zenoh's reassembly limit).
-    #[arg(long, default_value_t = 16 << 20)]
-    pub max_msg_bytes: usize,
-    /// Messages per second one actor host may send (bursts up to one second's worth).
-    #[arg(long, default_value_t = 50_000.0)]
-    pub max_msgs_per_s: f64,
-    /// Bytes per second one actor host may send.
-    #[arg(long, default_value_t = 1e9)]
-    pub max_bytes_per_s: f64,
+    /// Largest message accepted, bytes (also Zenoh's reassembly limit). Default: the run's
+    /// largest transition batch (header and envs_per_actor x n_step rows, from --config),
+    /// else 16 MiB.
+    #[arg(long)]
+    pub max_msg_bytes: Option<usize>,
+    /// Messages per second each actor of an actor host may send: a host may send its actors'
+    /// count times this (bursts up to one second's worth).
+    #[arg(long, default_value_t = MSGS_PER_S_PER_ACTOR)]
+    pub max_msgs_per_s_per_actor: f64,
+    /// Bytes per second each actor of an actor host may send.
+    #[arg(long, default_value_t = BYTES_PER_S_PER_ACTOR)]
+    pub max_bytes_per_s_per_actor: f64,
 }
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { max_msg_bytes: 16 << 20, max_msgs_per_s: 50_000.0, max_bytes_per_s: 1e9 }
+        Limits {
+            max_msg_bytes: None,
+            max_msgs_per_s_per_actor: MSGS_PER_S_PER_ACTOR,
+            max_bytes_per_s_per_actor: BYTES_PER_S_PER_ACTOR,
+        }
     }
+}
+
+/// The largest message an actor host of the run `cfg` sends: a transition batch's header and
+/// its most rows (envs_per_actor, times n_step with n-step windows), or a fixed message.
+pub fn largest_message(cfg: &bodyguard_shared::TrainConfig) -> Result<usize> {
+    let spec = bodyguard_shared::TrainSpec::from_config(cfg).map_err(anyhow::Error::msg)?;
+    let rl = spec.rows();
+    let windows = bodyguard_actor::nstep::NStep::for_run(rl, &cfg.learn, cfg.envs_per_actor);
+    let rows = bodyguard_actor::nstep::NStep::step_capacity(windows.as_ref(), cfg.envs_per_actor);
+    let batch = size_of::<TransitionHeader>() + 4 * rows * rl.len();
+    Ok(Nonce::LEN + batch.max(size_of::<EpisodeMsg>()).max(size_of::<ActorStatus>()))
+}
+
+/// Messages one queue of a host holds when messages are at most `max_msg_bytes`.
+pub fn queue_len(max_msg_bytes: usize) -> usize {
+    (QUEUE_BYTES / max_msg_bytes.max(1)).max(MIN_QUEUE)
 }
 
 /// How a host's links are protected.
@@ -253,6 +373,33 @@ pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
            "subjects": subjects, "policies": policies})
 }
 
+/// An actor host's Zenoh access control: the learner host (the peer whose certificate's
+/// common name is `learner_cn`) may send and receive everything of the run; every other peer
+/// nothing. Zenoh checks it per message and per link, so weights, credit, control and the
+/// learner's status are taken only from the learner's certificate, and transitions, episodes
+/// and statuses go only to it.
+pub fn actor_acl(run: &str, learner_cn: &str) -> serde_json::Value {
+    let all = json!([
+        "put",
+        "delete",
+        "declare_subscriber",
+        "query",
+        "declare_queryable",
+        "reply",
+        "liveliness_token",
+        "declare_liveliness_subscriber",
+        "liveliness_query"
+    ]);
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [{"id": "run", "messages": all, "flows": ["egress", "ingress"],
+                   "permission": "allow", "key_exprs": [format!("bodyguard/{run}/**")]}],
+        "subjects": [{"id": "learner", "cert_common_names": [learner_cn]}],
+        "policies": [{"id": "learner", "rules": ["run"], "subjects": ["learner"]}],
+    })
+}
+
 /// A Zenoh session for `connect` / `listen`, peer to peer, with multicast and gossip
 /// scouting off so traffic goes only where it is pointed; mutual TLS unless `Insecure`.
 pub fn session(
@@ -293,27 +440,34 @@ pub fn session(
         set(&mut c, "connect/timeout_ms", "-1")?;
         set(&mut c, "connect/exit_on_failure", "false")?;
     }
-    if let Some(ep) = listen {
-        set(&mut c, "listen/endpoints", &serde_json::json!([ep]).to_string())?;
-    }
+    // Closed by default: a session listens only where it is told to (Zenoh's peer default
+    // is tcp/[::]:0, every interface), and speaks only the one protocol of its endpoints.
+    let listen = match listen {
+        Some(ep) => serde_json::json!([ep]),
+        None => serde_json::json!([]),
+    };
+    set(&mut c, "listen/endpoints", &listen.to_string())?;
+    let proto = if matches!(auth, Auth::Mtls(..)) { "tls" } else { "tcp" };
+    set(&mut c, "transport/link/protocols", &serde_json::json!([proto]).to_string())?;
     zenoh::open(c).wait().map_err(|e| anyhow::anyhow!("opening a zenoh session: {e}"))
 }
 
-/// Whether this session's peers are all learner hosts of its CA (an actor host has one link,
-/// to the learner host). `true` without TLS: there is nothing to check.
-pub fn peers_are_learners(z: &zenoh::Session, auth: &Auth) -> bool {
-    if matches!(auth, Auth::Insecure) {
-        return true;
-    }
-    let mut any = false;
-    for l in z.info().links().wait() {
-        any = true;
-        match l.auth_identifier().and_then(parse_common_name) {
-            Some((Role::Learner, _)) => {}
-            _ => return false,
+/// The learner host this session is linked to: the common name and Zenoh id of its one
+/// link when that link's certificate is a learner's of this host's CA (an actor host
+/// listens nowhere and connects to one address, so it has at most one link). `None` with no
+/// link, with several, or with one that is not a learner's. Without TLS there is nothing to
+/// check: any one peer is taken as the learner host.
+pub fn learner_link(z: &zenoh::Session, auth: &Auth) -> Option<(String, zenoh::session::ZenohId)> {
+    let links: Vec<_> = z.info().links().wait().collect();
+    let [l] = links.as_slice() else { return None };
+    match auth {
+        Auth::Insecure => Some(("(insecure)".to_string(), *l.zid())),
+        Auth::Mtls(..) => {
+            let cn = l.auth_identifier()?;
+            matches!(parse_common_name(cn), Some((Role::Learner, _)))
+                .then(|| (cn.to_string(), *l.zid()))
         }
     }
-    any
 }
 
 /// Why a message from outside was refused.
@@ -336,8 +490,12 @@ pub enum Refusal {
     Scenario,
     /// A control message of an unknown kind.
     ControlKind,
-    /// Weights, credit or control while the peer is not a learner host of this CA.
+    /// An episode's or a status's statistics not finite (NaN or infinity).
+    NonFinite,
+    /// A reply to the config query from a peer that is not the learner host of this CA.
     NotLearner,
+    /// A message of another run: its nonce is not this run's.
+    OtherRun,
 }
 
 impl Refusal {
@@ -352,7 +510,9 @@ impl Refusal {
             Refusal::ActorId => "actor_id",
             Refusal::Scenario => "scenario",
             Refusal::ControlKind => "control_kind",
+            Refusal::NonFinite => "non_finite",
             Refusal::NotLearner => "not_learner",
+            Refusal::OtherRun => "other_run",
         }
     }
 }
@@ -421,13 +581,17 @@ pub fn decode_weights(b: &[u8]) -> Result<(WeightsHeader, &[u8]), Refusal> {
     Ok((h, rest))
 }
 
-/// An episode of one of `ids`' actors.
+/// An episode of one of `ids`' actors, its statistics finite.
 pub fn check_episode(m: &EpisodeMsg, ids: &Range<u32>, scenarios: u32) -> Result<(), Refusal> {
     if !ids.contains(&m.actor_id) {
         return Err(Refusal::ActorId);
     }
     if m.scenario >= scenarios {
         return Err(Refusal::Scenario);
+    }
+    let stats = [m.avg_rt, m.avg_tt, m.team_return, m.ring_frac, m.cover_frac, m.mean_guard_dist];
+    if !stats.iter().all(|x| x.is_finite()) {
+        return Err(Refusal::NonFinite);
     }
     Ok(())
 }
@@ -437,6 +601,9 @@ pub fn check_episode(m: &EpisodeMsg, ids: &Range<u32>, scenarios: u32) -> Result
 pub fn check_status(m: &ActorStatus, ids: &Range<u32>) -> Result<(), Refusal> {
     if !ids.contains(&m.id) {
         return Err(Refusal::ActorId);
+    }
+    if !m.uptime_s.is_finite() {
+        return Err(Refusal::NonFinite);
     }
     Ok(())
 }
@@ -453,9 +620,18 @@ fn copy_floats(dst: &mut [f32], src: &[u8]) {
     }
 }
 
-/// Header bytes + f32 payload bytes.
+/// Header bytes + f32 payload bytes (no nonce).
+#[cfg(test)]
 fn encode<H: Copy>(h: &H, payload: &[f32]) -> Vec<u8> {
-    let mut v = Vec::with_capacity(size_of::<H>() + 4 * payload.len());
+    encode_sealed(None, h, payload)
+}
+
+/// The nonce (when given), header bytes and f32 payload bytes, in one allocation.
+fn encode_sealed<H: Copy>(nonce: Option<Nonce>, h: &H, payload: &[f32]) -> Vec<u8> {
+    let mut v = Vec::with_capacity(Nonce::LEN + size_of::<H>() + 4 * payload.len());
+    if let Some(n) = nonce {
+        v.extend_from_slice(&n.0.to_le_bytes());
+    }
     v.extend_from_slice(bytes_of(h));
     for x in payload {
         v.extend_from_slice(&x.to_le_bytes());
@@ -544,8 +720,10 @@ impl Refusals {
         } else {
             "(others)"
         };
-        *self.by_reason.entry(why).or_default() += 1;
-        *self.by_peer.entry(peer.to_string()).or_default() += 1;
+        let n = self.by_reason.entry(why).or_default();
+        *n = n.saturating_add(1);
+        let n = self.by_peer.entry(peer.to_string()).or_default();
+        *n = n.saturating_add(1);
         if self.logged.insert((peer.to_string(), why)) {
             tracing::warn!(
                 "bridge: refused a message of {peer}: {} (further ones are only counted)",
@@ -600,23 +778,37 @@ fn audit_links(z: &zenoh::Session, hosts: &BTreeMap<String, HostState>, r: &mut 
 type ZPub = zenoh::pubsub::Publisher<'static>;
 /// A Zenoh subscriber of the bridge, queueing samples for `try_recv`.
 type ZSub = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+/// A subscriber with a bounded queue that drops its oldest sample when full: one per listed
+/// host and service on the learner host, so no host's messages wait behind another's and a
+/// flood costs at most its own queue.
+type ZRing = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+
+/// One listed actor host's queues on the learner host.
+struct HostQueues {
+    transitions: ZRing,
+    episodes: ZRing,
+    status: ZRing,
+}
 
 /// The learner host's admission of actor-host messages: the host (from the key) listed in
 /// hosts.toml, the message within the size limit and the host's rate limits.
 struct Gate {
     refusals: Refusals,
     hosts: BTreeMap<String, HostState>,
-    limits: Limits,
+    max_msg_bytes: usize,
 }
 
 impl Gate {
-    fn new(allowed: &[AllowedHost], limits: Limits) -> Self {
+    /// Each host's rates are its actors' count times the per-actor limits (episodes and
+    /// statuses, a few per second, count in the same budget).
+    fn new(allowed: &[AllowedHost], limits: Limits, max_msg_bytes: usize) -> Self {
         let hosts = (allowed.iter())
             .map(|h| {
+                let n = h.ids.len().max(1) as f64;
                 let st = HostState {
                     ids: h.ids.clone(),
-                    msgs: Bucket::new(limits.max_msgs_per_s),
-                    bytes: Bucket::new(limits.max_bytes_per_s),
+                    msgs: Bucket::new(n * limits.max_msgs_per_s_per_actor),
+                    bytes: Bucket::new(n * limits.max_bytes_per_s_per_actor),
                     forwarded: 0,
                     refused: 0,
                     bytes_in: 0,
@@ -624,7 +816,7 @@ impl Gate {
                 (h.name.clone(), st)
             })
             .collect();
-        Self { refusals: Refusals::default(), hosts, limits }
+        Self { refusals: Refusals::default(), hosts, max_msg_bytes }
     }
 
     /// A message of `len` bytes on `key` (of `service`): its host and that host's actor ids
@@ -645,7 +837,7 @@ impl Gate {
             return None;
         };
         let now = Instant::now();
-        let why = if len > self.limits.max_msg_bytes {
+        let why = if len > self.max_msg_bytes {
             Some(Refusal::TooBig)
         } else if !st.msgs.take(1.0, now) || !st.bytes.take(len as f64, now) {
             Some(Refusal::RateLimited)
@@ -653,25 +845,25 @@ impl Gate {
             None
         };
         if let Some(why) = why {
-            st.refused += 1;
+            st.refused = st.refused.saturating_add(1);
             self.refusals.refuse(host, why);
             return None;
         }
-        st.bytes_in += len as u64;
+        st.bytes_in = st.bytes_in.saturating_add(len as u64);
         Some((host.to_string(), st.ids.clone()))
     }
 
     /// An admitted message of `host` that its checks refused.
     fn refuse_admitted(&mut self, host: &str, why: Refusal) {
         if let Some(st) = self.hosts.get_mut(host) {
-            st.refused += 1;
+            st.refused = st.refused.saturating_add(1);
         }
         self.refusals.refuse(host, why);
     }
 
     fn forwarded(&mut self, host: &str) {
         if let Some(st) = self.hosts.get_mut(host) {
-            st.forwarded += 1;
+            st.forwarded = st.forwarded.saturating_add(1);
         }
     }
 }
@@ -705,9 +897,11 @@ impl StatsFile<'_> {
                 "ca_fingerprint": auth.identity().map(|i| i.ca_fingerprint.clone()),
                 "cert_not_after_unix": auth.identity().map(|i| i.not_after),
                 "limits": {
-                    "max_msg_bytes": a.limits.max_msg_bytes,
-                    "max_msgs_per_s": a.limits.max_msgs_per_s,
-                    "max_bytes_per_s": a.limits.max_bytes_per_s,
+                    "max_msg_bytes": c.gate.max_msg_bytes,
+                    "max_msgs_per_s_per_actor": a.limits.max_msgs_per_s_per_actor,
+                    "max_bytes_per_s_per_actor": a.limits.max_bytes_per_s_per_actor,
+                    "queue_len": queue_len(c.gate.max_msg_bytes),
+                    "fair_share": FAIR_SHARE,
                 },
                 "refusals": c.gate.refusals.json(),
             },
@@ -739,12 +933,19 @@ struct Ends<'a> {
     counts: Counts,
     /// Scenario ids a remote message may name.
     scenarios: u32,
+    /// The run's nonce: at the front of every message out, checked on every message in.
+    nonce: Nonce,
 }
 
 impl Ends<'_> {
     fn zput(&self, k: String, cc: CongestionControl) -> Result<ZPub> {
         (self.z.declare_publisher(k).congestion_control(cc).wait())
             .map_err(|err| anyhow::anyhow!("zenoh publisher: {err}"))
+    }
+
+    fn zring(&self, k: String, len: usize) -> Result<ZRing> {
+        (self.z.declare_subscriber(k).with(zenoh::handlers::RingChannel::new(len)).wait())
+            .map_err(|err| anyhow::anyhow!("zenoh subscriber: {err}"))
     }
 
     fn zsub(&self, k: String) -> Result<ZSub> {
@@ -779,7 +980,7 @@ impl Ends<'_> {
             f.dropped += 1;
             return;
         };
-        match decode_transitions(&b, &ids, scenarios) {
+        match self.nonce.open(&b).and_then(|m| decode_transitions(m, &ids, scenarios)) {
             Ok((h, payload)) => match p.loan_slice(payload.len() / 4) {
                 Ok(mut smp) => {
                     *smp.user_header_mut() = h;
@@ -812,12 +1013,14 @@ impl Ends<'_> {
         let b = s.payload().to_bytes();
         let run = &self.a.run;
         let c = &mut self.counts;
+        let nonce = self.nonce;
         let f = c.flows.entry(flow).or_default();
         let Some((host, ids)) = c.gate.admit(run, s.key_expr().as_str(), service, b.len()) else {
             f.dropped += 1;
             return;
         };
-        let m = decode_fixed::<T>(&b).and_then(|m| check(&m, &ids).map(|_| m));
+        let m =
+            (nonce.open(&b)).and_then(decode_fixed::<T>).and_then(|m| check(&m, &ids).map(|_| m));
         forward_fixed(m, p, f, b.len(), &host, &mut c.gate.refusals);
     }
 
@@ -827,10 +1030,19 @@ impl Ends<'_> {
     fn serve_learner_host(&mut self) -> Result<()> {
         let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
         let run = self.a.run.clone();
-        // Remote -> local: every host's keys, checked against hosts.toml per message.
-        let z_tx = self.zsub(host_key(&run, "*", "transitions"))?;
-        let z_ep = self.zsub(host_key(&run, "*", "episodes"))?;
-        let z_st = self.zsub(host_key(&run, "*", "status"))?;
+        // Remote -> local: each listed host's own keys into its own bounded queues (nothing
+        // else is subscribed to, so nothing else is queued), every message checked.
+        let len = queue_len(self.counts.gate.max_msg_bytes);
+        let names: Vec<String> = self.counts.gate.hosts.keys().cloned().collect();
+        let queues = (names.iter())
+            .map(|h| {
+                Ok(HostQueues {
+                    transitions: self.zring(host_key(&run, h, "transitions"), len)?,
+                    episodes: self.zring(host_key(&run, h, "episodes"), MIN_QUEUE * 4)?,
+                    status: self.zring(host_key(&run, h, "status"), MIN_QUEUE * 4)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let p_tx = (self.service(wire::transitions)?)
             .publisher_builder()
             .initial_max_slice_len(1)
@@ -866,10 +1078,11 @@ impl Ends<'_> {
             None => String::new(),
         };
         let cfg_key = learner_key(&run, "config");
+        let nonce = self.nonce.0.to_le_bytes();
         let _q = (self.z)
             .declare_queryable(cfg_key.clone())
             .callback(move |q| {
-                let _ = q.reply(cfg_key.clone(), config.clone()).wait();
+                let _ = q.reply(cfg_key.clone(), config.clone()).attachment(&nonce[..]).wait();
             })
             .wait()
             .map_err(|err| anyhow::anyhow!("zenoh queryable: {err}"))?;
@@ -878,33 +1091,55 @@ impl Ends<'_> {
         let mut last_stats = Instant::now();
         let mut last_audit = Instant::now() - Duration::from_secs(10);
         while self.node.wait(Duration::from_micros(200)).is_ok() {
-            while let Ok(Some(s)) = z_tx.try_recv() {
-                self.transitions_in(&s, &p_tx);
-            }
-            while let Ok(Some(s)) = z_ep.try_recv() {
-                self.fixed_in(&s, "episodes", "episodes_in", &p_ep, |m: &EpisodeMsg, ids| {
-                    check_episode(m, ids, scenarios)
-                });
-            }
-            while let Ok(Some(s)) = z_st.try_recv() {
-                self.fixed_in(&s, "status", "status_in", &p_st, check_status);
+            // Fair service: each host in turn, at most FAIR_SHARE of its messages a turn,
+            // until every queue is empty.
+            loop {
+                let mut took = 0;
+                for q in &queues {
+                    for _ in 0..FAIR_SHARE {
+                        let Ok(Some(s)) = q.transitions.try_recv() else { break };
+                        self.transitions_in(&s, &p_tx);
+                        took += 1;
+                    }
+                    for _ in 0..FAIR_SHARE {
+                        let Ok(Some(s)) = q.episodes.try_recv() else { break };
+                        self.fixed_in(
+                            &s,
+                            "episodes",
+                            "episodes_in",
+                            &p_ep,
+                            |m: &EpisodeMsg, ids| check_episode(m, ids, scenarios),
+                        );
+                        took += 1;
+                    }
+                    for _ in 0..FAIR_SHARE {
+                        let Ok(Some(s)) = q.status.try_recv() else { break };
+                        self.fixed_in(&s, "status", "status_in", &p_st, check_status);
+                        took += 1;
+                    }
+                }
+                if took == 0 {
+                    break;
+                }
             }
             // The learner's own status goes out too (its last one stops the actor hosts).
             while let Ok(Some(s)) = s_lst.receive() {
-                let _ = z_lst.put(bytes_of(s.payload()).to_vec()).wait();
+                let _ = z_lst.put(self.nonce.seal(bytes_of(s.payload()))).wait();
             }
             let mut newest = None;
             while let Ok(Some(s)) = s_w.receive() {
                 newest = Some(s);
             }
             if let Some(s) = newest {
-                slice_out(s.user_header(), s.payload(), &z_w, self.flow("weights_out"));
+                let n = self.nonce;
+                slice_out(n, s.user_header(), s.payload(), &z_w, self.flow("weights_out"));
             }
-            fixed_out::<CreditMsg>(&s_cr, &z_cr, self.flow("credit_out"));
+            fixed_out::<CreditMsg>(self.nonce, &s_cr, &z_cr, self.flow("credit_out"));
+            let n = self.nonce;
             let f = self.flow("control_out");
             while let Ok(Some(m)) = s_ctl.receive() {
                 let m = *m.payload();
-                put_control(&m, &z_ctl, f);
+                put_control(n, &m, &z_ctl, f);
                 if m.control() == Some(Control::Stop) {
                     stop = Some((m, Instant::now()));
                 }
@@ -914,7 +1149,7 @@ impl Ends<'_> {
             // once was seen lost after a link cut). Actors exit on the first.
             if let Some((m, at)) = stop.as_mut() {
                 if at.elapsed() >= Duration::from_millis(200) {
-                    put_control(m, &z_ctl, f);
+                    put_control(n, m, &z_ctl, f);
                     *at = Instant::now();
                 }
             }
@@ -955,7 +1190,8 @@ impl Ends<'_> {
     }
 
     /// An actor host: its actors' transitions, episodes and status out; the learner's
-    /// weights, credit and control in, only while the peer is a learner host of this CA.
+    /// weights, credit and control in. Zenoh's access control (`actor_acl`) admits them only
+    /// from the learner's certificate and sends the actors' messages only to it.
     fn serve_actor_host(&mut self) -> Result<()> {
         let e = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
         let name = self.actor_host_name()?;
@@ -984,22 +1220,16 @@ impl Ends<'_> {
             .map_err(|x| e(&x))?;
         let p_cr = self.service(wire::credit)?.publisher_builder().create().map_err(|x| e(&x))?;
         let p_ctl = self.service(wire::control)?.publisher_builder().create().map_err(|x| e(&x))?;
-        let mut learner = LearnerPeer {
-            z: self.z,
-            auth: self.auth,
-            verified: false,
-            last_check: Instant::now() - Duration::from_secs(10),
-        };
         let mut stopped = false;
         let mut last_stats = Instant::now();
         while self.node.wait(Duration::from_micros(200)).is_ok() {
             while let Ok(Some(s)) = s_tx.receive() {
-                slice_out(s.user_header(), s.payload(), &z_tx, self.flow("transitions_out"));
+                let n = self.nonce;
+                slice_out(n, s.user_header(), s.payload(), &z_tx, self.flow("transitions_out"));
             }
-            fixed_out::<EpisodeMsg>(&s_ep, &z_ep, self.flow("episodes_out"));
-            fixed_out::<ActorStatus>(&s_st, &z_st, self.flow("status_out"));
-            let ok = learner.ok(false);
-            let c = &mut self.counts;
+            fixed_out::<EpisodeMsg>(self.nonce, &s_ep, &z_ep, self.flow("episodes_out"));
+            fixed_out::<ActorStatus>(self.nonce, &s_st, &z_st, self.flow("status_out"));
+            let (c, n) = (&mut self.counts, self.nonce);
             let mut newest = None;
             while let Ok(Some(s)) = z_w.try_recv() {
                 newest = Some(s);
@@ -1007,54 +1237,47 @@ impl Ends<'_> {
             if let Some(s) = newest {
                 let b = s.payload().to_bytes();
                 let f = c.flows.entry("weights_in").or_default();
-                if !(ok || learner.ok(true)) {
-                    f.dropped += 1;
-                    c.gate.refusals.refuse(peer, Refusal::NotLearner);
-                } else {
-                    match decode_weights(&b) {
-                        Ok((h, payload)) => match p_w.loan_slice(payload.len() / 4) {
-                            Ok(mut smp) => {
-                                *smp.user_header_mut() = h;
-                                copy_floats(smp.payload_mut(), payload);
-                                let _ = smp.send();
-                                f.forwarded += 1;
-                                f.bytes += b.len() as u64;
-                            }
-                            Err(_) => f.dropped += 1,
-                        },
-                        Err(why) => {
-                            f.dropped += 1;
-                            c.gate.refusals.refuse(peer, why);
+                match n.open(&b).and_then(decode_weights) {
+                    Ok((h, payload)) => match p_w.loan_slice(payload.len() / 4) {
+                        Ok(mut smp) => {
+                            *smp.user_header_mut() = h;
+                            copy_floats(smp.payload_mut(), payload);
+                            let _ = smp.send();
+                            f.forwarded += 1;
+                            f.bytes += b.len() as u64;
                         }
+                        Err(_) => f.dropped += 1,
+                    },
+                    Err(why) => {
+                        f.dropped += 1;
+                        c.gate.refusals.refuse(peer, why);
                     }
                 }
             }
             while let Ok(Some(s)) = z_cr.try_recv() {
                 let b = s.payload().to_bytes();
                 let f = c.flows.entry("credit_in").or_default();
-                let m = if ok || learner.ok(true) {
-                    decode_fixed::<CreditMsg>(&b)
-                } else {
-                    Err(Refusal::NotLearner)
-                };
+                let m = n.open(&b).and_then(decode_fixed::<CreditMsg>);
                 forward_fixed(m, &p_cr, f, b.len(), peer, &mut c.gate.refusals);
             }
             while let Ok(Some(s)) = z_ctl.try_recv() {
                 let b = s.payload().to_bytes();
                 let f = c.flows.entry("control_in").or_default();
-                let m = if ok || learner.ok(true) {
-                    decode_fixed::<ControlMsg>(&b).and_then(|m| check_control(&m).map(|_| m))
-                } else {
-                    Err(Refusal::NotLearner)
-                };
+                let m = (n.open(&b))
+                    .and_then(decode_fixed::<ControlMsg>)
+                    .and_then(|m| check_control(&m).map(|_| m));
                 forward_fixed(m, &p_ctl, f, b.len(), peer, &mut c.gate.refusals);
             }
             // The learner's last status (sent when the run stops) also stops this host's
             // actors: a second path beside the STOP control message.
             while let Ok(Some(s)) = z_lst.try_recv() {
                 let b = s.payload().to_bytes();
-                let last = decode_fixed::<LearnerStatus>(&b).is_ok_and(|m| m.final_msg == 1);
-                if last && !stopped && (ok || learner.ok(true)) {
+                let m = n.open(&b).and_then(decode_fixed::<LearnerStatus>);
+                if let Err(why) = m {
+                    c.gate.refusals.refuse(peer, why);
+                }
+                let last = m.is_ok_and(|m| m.final_msg == 1);
+                if last && !stopped {
                     let stop = ControlMsg::new(wire::ALL_ACTORS, Control::Stop);
                     let f = c.flows.entry("stop_from_learner_status").or_default();
                     forward_fixed(Ok(stop), &p_ctl, f, b.len(), peer, &mut c.gate.refusals);
@@ -1067,29 +1290,6 @@ impl Ends<'_> {
             }
         }
         Ok(())
-    }
-}
-
-/// An actor host's check that its peer is a learner host of this CA, re-done every 500 ms
-/// and whenever a message arrives while it was not.
-struct LearnerPeer<'a> {
-    z: &'a zenoh::Session,
-    auth: &'a Auth,
-    verified: bool,
-    last_check: Instant,
-}
-
-impl LearnerPeer<'_> {
-    fn ok(&mut self, force: bool) -> bool {
-        if force || self.last_check.elapsed() >= Duration::from_millis(500) {
-            let now_ok = peers_are_learners(self.z, self.auth);
-            if self.verified && !now_ok {
-                tracing::warn!("bridge: the peer is not (or no longer) a learner host of this CA");
-            }
-            self.verified = now_ok;
-            self.last_check = Instant::now();
-        }
-        self.verified
     }
 }
 
@@ -1111,6 +1311,7 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     unsafe { libc::umask(0o077) };
     let want = if learner_host { Role::Learner } else { Role::Actors };
     let auth = Auth::resolve(&a.tls, a.insecure, &endpoint, want)?;
+    let nonce = Nonce::parse(&a.nonce).context("--nonce")?;
     let local = a.local_run_id.clone().unwrap_or_else(|| a.run.clone());
     let allowed: Vec<AllowedHost> =
         a.remote.iter().map(|s| parse_remote(s)).collect::<Result<_>>()?;
@@ -1119,15 +1320,31 @@ pub fn run(a: BridgeArgs) -> Result<()> {
     }
     let acl = match (&auth, learner_host) {
         (Auth::Mtls(..), true) => Some(learner_acl(&a.run, &allowed)),
-        _ => None,
+        (Auth::Mtls(..), false) => {
+            let Some(l) = &a.learner else {
+                bail!(
+                    "an actor host over TLS needs --learner NAME, the host of the learner \
+                     host's certificate (`bodyguard certs show` prints it): only that \
+                     certificate may send to this host"
+                )
+            };
+            crate::certs::check_host(l).context("--learner")?;
+            Some(actor_acl(&a.run, &crate::certs::common_name(Role::Learner, l)))
+        }
+        (Auth::Insecure, _) => None,
     };
-    let z = session(
-        a.connect.as_deref(),
-        a.listen.as_deref(),
-        &auth,
-        acl.as_ref(),
-        a.limits.max_msg_bytes,
-    )?;
+    // The learner host takes messages no larger than the run's largest batch (Zenoh drops
+    // larger ones as it reassembles them); an actor host takes weights, up to 16 MiB.
+    let max_msg_bytes = match (a.limits.max_msg_bytes, learner_host, &a.config) {
+        (Some(n), _, _) => n,
+        (None, true, Some(p)) => {
+            let cfg = bodyguard_shared::TrainConfig::load(p)
+                .with_context(|| format!("reading the run's config {}", p.display()))?;
+            largest_message(&cfg)?
+        }
+        (None, _, _) => MAX_MSG_BYTES,
+    };
+    let z = session(a.connect.as_deref(), a.listen.as_deref(), &auth, acl.as_ref(), max_msg_bytes)?;
     let node = wire::run_node(&local, "bridge").map_err(anyhow::Error::msg)?;
     let mut ends = Ends {
         a: &a,
@@ -1137,8 +1354,12 @@ pub fn run(a: BridgeArgs) -> Result<()> {
         local: &local,
         sizing: wire::Sizing { actors: a.actors },
         stats: StatsFile { a: &a, auth: &auth, started: Instant::now() },
-        counts: Counts { flows: BTreeMap::new(), gate: Gate::new(&allowed, a.limits) },
+        counts: Counts {
+            flows: BTreeMap::new(),
+            gate: Gate::new(&allowed, a.limits, max_msg_bytes),
+        },
         scenarios: bodyguard_actor::scenario::REGISTRY.len() as u32,
+        nonce,
     };
     if learner_host {
         ends.serve_learner_host()?;
@@ -1171,9 +1392,15 @@ fn forward_fixed<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
 }
 
 /// One iceoryx2 slice sample (header + payload) out as one Zenoh message.
-fn slice_out<H: Copy>(h: &H, payload: &[f32], z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
+fn slice_out<H: Copy>(
+    n: Nonce,
+    h: &H,
+    payload: &[f32],
+    z: &zenoh::pubsub::Publisher<'static>,
+    f: &mut Flow,
+) {
     let t = Instant::now();
-    let msg = encode(h, payload);
+    let msg = encode_sealed(Some(n), h, payload);
     f.bytes += msg.len() as u64;
     match z.put(msg).wait() {
         Ok(()) => f.forwarded += 1,
@@ -1183,12 +1410,13 @@ fn slice_out<H: Copy>(h: &H, payload: &[f32], z: &zenoh::pubsub::Publisher<'stat
 }
 
 fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    n: Nonce,
     s: &IoxSub<T>,
     z: &zenoh::pubsub::Publisher<'static>,
     f: &mut Flow,
 ) {
     while let Ok(Some(m)) = s.receive() {
-        let b = bytes_of(m.payload()).to_vec();
+        let b = n.seal(bytes_of(m.payload()));
         f.bytes += b.len() as u64;
         match z.put(b).wait() {
             Ok(()) => f.forwarded += 1,
@@ -1197,36 +1425,52 @@ fn fixed_out<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
     }
 }
 
-fn put_control(m: &ControlMsg, z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
-    f.bytes += size_of::<ControlMsg>() as u64;
-    match z.put(bytes_of(m).to_vec()).wait() {
+fn put_control(n: Nonce, m: &ControlMsg, z: &zenoh::pubsub::Publisher<'static>, f: &mut Flow) {
+    f.bytes += (Nonce::LEN + size_of::<ControlMsg>()) as u64;
+    match z.put(n.seal(bytes_of(m))).wait() {
         Ok(()) => f.forwarded += 1,
         Err(_) => f.dropped += 1,
     }
 }
 
+/// The run's config.toml as the learner host served it, and who served it.
+#[derive(Debug, Clone)]
+pub struct Fetched {
+    /// The config's text.
+    pub text: String,
+    /// The learner host's name (the host of its certificate); `None` without TLS.
+    pub learner: Option<String>,
+    /// The run's nonce, from the reply's attachment.
+    pub nonce: Nonce,
+}
+
 /// Fetch the run's config.toml from the learner host, retrying until `timeout`. With TLS,
-/// only from a peer with a learner certificate of this host's CA.
+/// only from the peer with a learner certificate of this host's CA: a reply is taken only
+/// when its replier is that link's peer.
 pub fn fetch_config(
     z: &zenoh::Session,
     run: &str,
     timeout: Duration,
     auth: &Auth,
-) -> Result<String> {
+) -> Result<Fetched> {
     let start = Instant::now();
     let k = learner_key(run, "config");
     let mut warned = false;
     while start.elapsed() < timeout {
-        if !peers_are_learners(z, auth) {
+        let Some((cn, zid)) = learner_link(z, auth) else {
             if !warned && z.info().links().wait().next().is_some() {
                 tracing::warn!("connected, but the peer is not a learner host of this CA; waiting");
                 warned = true;
             }
             std::thread::sleep(Duration::from_millis(500));
             continue;
-        }
+        };
         if let Ok(replies) = z.get(&k).timeout(Duration::from_secs(2)).wait() {
             while let Ok(r) = replies.recv() {
+                if r.replier_id().map(|id| id.zid()) != Some(zid) {
+                    tracing::warn!("a config reply not from {cn} ignored");
+                    continue;
+                }
                 if let Ok(s) = r.result() {
                     let b = s.payload().to_bytes();
                     if b.len() > MAX_CONFIG_BYTES {
@@ -1237,8 +1481,20 @@ pub fn fetch_config(
                     }
                     let text = std::str::from_utf8(&b)
                         .context("the learner host sent a config that is not UTF-8")?;
+                    let nonce = s.attachment().map(|a| a.to_bytes());
+                    let nonce = match nonce.as_deref().map(<[u8; Nonce::LEN]>::try_from) {
+                        Some(Ok(n)) => Nonce(u64::from_le_bytes(n)),
+                        _ => bail!(
+                            "the learner host's config came without a run nonce: it runs another \
+                             version of bodyguard; run the same version on every host"
+                        ),
+                    };
                     if !text.is_empty() {
-                        return Ok(text.to_string());
+                        let learner = match auth {
+                            Auth::Mtls(..) => parse_common_name(&cn).map(|(_, h)| h.to_string()),
+                            Auth::Insecure => None,
+                        };
+                        return Ok(Fetched { text: text.to_string(), learner, nonce });
                     }
                 }
             }
@@ -1313,6 +1569,16 @@ mod tests {
         assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::ActorId);
         let ep = EpisodeMsg { actor_id: 1, scenario: 9, ..Default::default() };
         assert_eq!(check_episode(&ep, &(0..2), 4).unwrap_err(), Refusal::Scenario);
+        let ep = EpisodeMsg { actor_id: 1, scenario: 1, ..Default::default() };
+        assert!(check_episode(&ep, &(0..2), 4).is_ok());
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let ep = EpisodeMsg { avg_rt: bad, ..ep };
+            assert_eq!(check_episode(&ep, &(0..2), 4).unwrap_err(), Refusal::NonFinite);
+            let ep = EpisodeMsg { cover_frac: bad, ..ep };
+            assert_eq!(check_episode(&ep, &(0..2), 4).unwrap_err(), Refusal::NonFinite);
+        }
+        let st = ActorStatus { id: 1, uptime_s: f64::NAN, ..Default::default() };
+        assert_eq!(check_status(&st, &(0..2)).unwrap_err(), Refusal::NonFinite);
     }
 
     #[test]
@@ -1358,6 +1624,71 @@ mod tests {
         // Zenoh itself accepts it.
         let mut c = zenoh::Config::default();
         c.insert_json5("access_control", &acl.to_string()).unwrap();
+    }
+
+    #[test]
+    fn an_actor_host_takes_everything_from_the_learner_certificate_and_nothing_else() {
+        let acl = actor_acl("r1", "learner@a");
+        assert_eq!(acl["default_permission"], "deny");
+        assert_eq!(acl["subjects"].as_array().map(|v| v.len()), Some(1));
+        assert_eq!(acl["subjects"][0]["cert_common_names"], json!(["learner@a"]));
+        assert_eq!(acl["rules"][0]["key_exprs"], json!(["bodyguard/r1/**"]));
+        assert_eq!(acl["rules"][0]["flows"], json!(["egress", "ingress"]));
+        assert_eq!(acl["policies"][0]["subjects"], json!(["learner"]));
+        let mut c = zenoh::Config::default();
+        c.insert_json5("access_control", &acl.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_session_without_listen_listens_nowhere_and_speaks_one_protocol() {
+        // An insecure session (no certificate files needed) that only connects: it opens, and
+        // Zenoh reports no locator it listens on.
+        let z = session(Some("tcp/127.0.0.1:9"), None, &Auth::Insecure, None, 1 << 20).unwrap();
+        let locators = z.info().locators().wait();
+        assert!(locators.is_empty(), "listening on {locators:?}");
+        z.close().wait().unwrap();
+    }
+
+    #[test]
+    fn a_message_of_another_run_or_without_a_nonce_is_refused() {
+        let (ours, theirs) = (Nonce(0x0123_4567_89ab_cdef), Nonce(7));
+        let sealed = ours.seal(b"batch");
+        assert_eq!(sealed.len(), Nonce::LEN + 5);
+        assert_eq!(ours.open(&sealed), Ok(&b"batch"[..]));
+        assert_eq!(theirs.open(&sealed), Err(Refusal::OtherRun));
+        assert_eq!(ours.open(&sealed[..7]), Err(Refusal::Length));
+        assert_eq!(ours.open(&[]), Err(Refusal::Length));
+        assert_eq!(Nonce::parse(&ours.hex()).unwrap(), ours);
+        assert_eq!(ours.hex(), "0123456789abcdef");
+        for bad in ["", "123", "0123456789abcdeg", "0123456789abcdef0"] {
+            assert!(Nonce::parse(bad).is_err(), "{bad}");
+        }
+        let h = header(2, 3, 1, 0);
+        let m = encode_sealed(Some(ours), &h, &[1.0; 6]);
+        let (got, rest) = decode_transitions(ours.open(&m).unwrap(), &(0..2), 4).unwrap();
+        assert_eq!((got.rows, rest.len()), (2, 24));
+        // A run's nonce is made once and kept: the same on every later read.
+        let d = crate::test_dir::TestDir::new("nonce");
+        let n = run_nonce(&d).unwrap();
+        assert_eq!(run_nonce(&d).unwrap(), n);
+        let other = crate::test_dir::TestDir::new("nonce2");
+        assert_ne!(run_nonce(&other).unwrap(), n, "another run, another nonce");
+        std::fs::write(d.join("run_nonce"), "junk").unwrap();
+        assert!(format!("{:#}", run_nonce(&d).unwrap_err()).contains("is corrupt"));
+    }
+
+    #[test]
+    fn the_learner_host_takes_messages_no_larger_than_the_runs_largest_batch() {
+        let mut cfg = bodyguard_shared::TrainConfig::default();
+        let one = largest_message(&cfg).unwrap();
+        let rl = bodyguard_shared::TrainSpec::from_config(&cfg).unwrap().rows();
+        let want = Nonce::LEN + size_of::<TransitionHeader>() + 4 * cfg.envs_per_actor * rl.len();
+        assert_eq!(one, want);
+        cfg.envs_per_actor *= 4;
+        assert!(largest_message(&cfg).unwrap() > 3 * one);
+        // Queues hold QUEUE_BYTES of such messages, and never fewer than MIN_QUEUE.
+        assert_eq!(queue_len(one), QUEUE_BYTES / one);
+        assert_eq!(queue_len(MAX_MSG_BYTES * 4), MIN_QUEUE);
     }
 
     #[test]

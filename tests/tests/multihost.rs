@@ -256,6 +256,11 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
         ss.lines().any(|l| l.contains("ESTAB") && l.contains(&addr_a) && l.contains(&addr_b)),
         "no connection between {addr_a} and {addr_b}:\n{ss}"
     );
+    // The actor host listens nowhere: in its namespace no socket is listening (Zenoh's peer
+    // default would listen on every interface).
+    let ss = Command::new("ip").args(["netns", "exec", nb, "ss", "-ltnpH"]).output().unwrap();
+    let listening = String::from_utf8_lossy(&ss.stdout);
+    assert!(ss.status.success() && listening.trim().is_empty(), "B listens:\n{listening}");
     let bridge_a = run.join("bridge.json");
     let sec = json(&bridge_a)["security"].clone();
     assert_eq!(sec["mode"], "mtls", "{sec}");
@@ -303,6 +308,7 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
             .arg(&exe)
             .args(["bridge", "--run", &run_id, "--role", "actor-host", "--connect", &connect_c])
             .args(["--ca", &ca_pem, "--cert", &c_pem, "--key", &c_key, "--name", "b"])
+            .args(["--learner", "a", "--nonce", "0123456789abcdef"])
             .args(["--local-run-id", &c_local, "--actors", "2", "--stats"])
             .arg(&c_stats)
             .stdout(Stdio::null())
@@ -335,6 +341,75 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
     });
     let intruder_sent = flow(&c_stats, "transitions_out");
     drop(intruders);
+    // A stranger with a certificate of the deployment's CA (the actors role), linked to the
+    // learner host, impersonates the learner: STOP to every actor, then weights, then an
+    // unlimited grant. None of it reaches B, whose actors go on stepping.
+    // A stale actor host of an earlier run with the same run id (B's own certificate, its
+    // name and ids; another nonce): nothing of it is taken, and it takes nothing.
+    let stale_local = format!("{run_id}-stale");
+    let stale_stats = dir.join("stale-bridge.json");
+    let mut stale = Killer(Vec::new());
+    stale.0.push(
+        Command::new("ip")
+            .args(["netns", "exec", nb])
+            .arg(&exe)
+            .args(["bridge", "--run", &run_id, "--role", "actor-host", "--connect", &connect_b])
+            .args(["--ca", &ca_pem, "--cert", &b_pem, "--key", &b_key, "--learner", "a"])
+            .args(["--nonce", "00000000000000aa", "--local-run-id", &stale_local])
+            .args(["--actors", "2", "--stats"])
+            .arg(&stale_stats)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    stale.0.push(
+        Command::new("ip")
+            .args(["netns", "exec", nb])
+            .arg(exe.with_file_name("actor"))
+            .args(["--run-id", &stale_local, "--config"])
+            .arg(&cfg)
+            .args(["--actor-id", "1", "--scenarios", "street", "--generation", "0"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let other_run = |p: &Path| json(p)["security"]["refusals"]["refused"]["other_run"].as_u64();
+    wait_for(
+        "the learner host to refuse the stale host's batches",
+        Duration::from_secs(30),
+        || other_run(&bridge_a).unwrap_or(0) > 10,
+    );
+    wait_for("the stale host to refuse the run's weights", Duration::from_secs(30), || {
+        other_run(&stale_stats).unwrap_or(0) > 0
+    });
+    assert_eq!(flow(&stale_stats, "weights_in"), 0, "the stale host loaded this run's weights");
+    drop(stale);
+    let control_before = flow(&remote.join("bridge.json"), "control_in");
+    for service in ["control", "weights", "credit"] {
+        let out = Command::new("ip")
+            .args(["netns", "exec", nc])
+            .arg(&exe)
+            .args(["bench", "flood", "--run", &run_id, "--connect", &connect_c, "--host", "c"])
+            .args(["--ca", &ca_pem, "--cert", &c_pem, "--key", &c_key, "--service", service])
+            .args(["--bytes", "4096", "--rate", "200", "--secs", "2", "--wait-s", "10"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "the {service} stranger: {err}");
+        let sent: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(sent["sent"].as_u64().unwrap() > 100, "the {service} stranger sent: {sent}");
+    }
+    let after_flood = env_steps(&run);
+    wait_for("B's actors to go on after the stranger's STOPs", Duration::from_secs(20), || {
+        env_steps(&run) > after_flood + 2000
+    });
+    assert_eq!(
+        flow(&remote.join("bridge.json"), "control_in"),
+        control_before,
+        "a control message reached the actor host"
+    );
     // The other CA's peer never got a link: A's bridge lists only B and the valid-cert C.
     let peers = json(&bridge_a)["security"]["refusals"]["peers"].clone();
     assert_eq!(peers.as_array().map(|v| v.len()), Some(1), "authorised peers: {peers}");

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use super::counters::Counters;
 use super::supervisor::{describe, Restart, Supervisor};
 use super::Run;
+use crate::bridge::Nonce;
 
 /// The run id (service namespace) of a run directory: its name, made safe, plus a suffix
 /// unique to this launch.
@@ -66,7 +67,7 @@ fn learner_args(run: &Run, run_id: &str, epoch: u64, resume: bool) -> Vec<String
 
 /// The learner host's Zenoh bridge: listens on the hosts file's endpoint with its
 /// certificate files (or `--insecure`), and lets only the listed actor hosts publish.
-fn bridge_args(run: &Run, run_id: &str, h: &super::Hosts) -> Vec<String> {
+fn bridge_args(run: &Run, run_id: &str, h: &super::Hosts, nonce: Nonce) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "bridge".into(),
         "--run".into(),
@@ -81,6 +82,8 @@ fn bridge_args(run: &Run, run_id: &str, h: &super::Hosts) -> Vec<String> {
         run.dir.join("config.toml").display().to_string(),
         "--stats".into(),
         run.dir.join("bridge.json").display().to_string(),
+        "--nonce".into(),
+        nonce.hex(),
     ];
     args.extend(crate::train::remote::tls_args(h.tls.as_ref(), h.insecure));
     for (name, first, n) in h.remote_ids() {
@@ -176,6 +179,8 @@ struct Launch<'r> {
     /// The stats of bridges that died (and were restarted), oldest first: one entry per
     /// restart, null where the dead bridge had written none.
     bridge_earlier: Vec<serde_json::Value>,
+    /// The run's nonce (`RUN/run_nonce`), with `--hosts`.
+    nonce: Option<Nonce>,
 }
 
 impl<'r> Launch<'r> {
@@ -188,9 +193,10 @@ impl<'r> Launch<'r> {
         let mut sup = Supervisor::new(run.dir.join("logs"))?;
         let args = learner_args(run, &run_id, epoch, run.resume);
         let learner = sup.start(Role::Learner, "learner", &learner_exe, &args, LEARNER_RESTART)?;
-        if let Some(h) = &run.hosts {
+        let nonce = run.hosts.as_ref().map(|_| crate::bridge::run_nonce(&run.dir)).transpose()?;
+        if let (Some(h), Some(nonce)) = (&run.hosts, nonce) {
             let exe = std::env::current_exe().context("locating the bodyguard executable")?;
-            let args = bridge_args(run, &run_id, h);
+            let args = bridge_args(run, &run_id, h, nonce);
             sup.start(Role::Bridge, "bridge", &exe, &args, Restart::Always)?;
             for (name, first, n) in h.remote_ids() {
                 let port = h.listen.rsplit(':').next().unwrap_or("7447");
@@ -224,6 +230,7 @@ impl<'r> Launch<'r> {
             recent: vec![Recent::default(); REGISTRY.len()],
             dead_cleaned: 0,
             bridge_earlier: Vec::new(),
+            nonce,
         };
         l.write_pids()?;
         Ok(l)
@@ -284,7 +291,7 @@ impl<'r> Launch<'r> {
                     self.sup.respawn(ex.index, |_| learner_args(run, run_id, epoch, resume))?;
                 }
                 Role::Bridge => {
-                    let Some(h) = &self.run.hosts else { continue };
+                    let (Some(h), Some(nonce)) = (&self.run.hosts, self.nonce) else { continue };
                     tracing::warn!("the bridge {}; restarting it", describe(&ex.status));
                     self.dead_cleaned += wire::clean_dead_nodes();
                     // The new bridge counts from zero: what the dead one counted (refused
@@ -295,7 +302,7 @@ impl<'r> Launch<'r> {
                     self.bridge_earlier.push(read_json(&stats).unwrap_or(serde_json::Value::Null));
                     let _ = std::fs::remove_file(&stats);
                     let (run, run_id) = (self.run, &self.run_id);
-                    self.sup.respawn(ex.index, |_| bridge_args(run, run_id, h))?;
+                    self.sup.respawn(ex.index, |_| bridge_args(run, run_id, h, nonce))?;
                 }
                 Role::Actor { id, scenarios } => {
                     // Whatever the dead actor reported is still queued in its publisher's

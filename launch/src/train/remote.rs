@@ -85,16 +85,13 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
     if a.insecure && a.name.is_none() {
         bail!("--insecure actor hosts need --name NAME (their name in the hosts file)");
     }
-    let z = crate::bridge::session(
-        Some(&a.connect),
-        None,
-        &auth,
-        None,
-        crate::bridge::Limits::default().max_msg_bytes,
-    )?;
+    let z =
+        crate::bridge::session(Some(&a.connect), None, &auth, None, crate::bridge::MAX_MSG_BYTES)?;
     tracing::info!("asking {} for run {} ...", a.connect, a.run);
-    let text = crate::bridge::fetch_config(&z, &a.run, Duration::from_secs_f64(a.wait_s), &auth)?;
+    let fetched =
+        crate::bridge::fetch_config(&z, &a.run, Duration::from_secs_f64(a.wait_s), &auth)?;
     drop(z);
+    let text = fetched.text;
     let cfg: TrainConfig =
         toml::from_str(&text).context("the learner host sent an invalid config")?;
     cfg.validate()?;
@@ -135,6 +132,13 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         if let Some(n) = &a.name {
             v.push("--name".into());
             v.push(n.clone());
+        }
+        v.push("--nonce".into());
+        v.push(fetched.nonce.hex());
+        // Only the certificate that served the config may send to this host's bridge.
+        if let Some(l) = &fetched.learner {
+            v.push("--learner".into());
+            v.push(l.clone());
         }
         v
     };
