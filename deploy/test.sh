@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The test command: set-up, the format gate, then one debug build of the workspace that is
+# The test command: set-up, the format gate, the dependency checks, then one debug build of the workspace that is
 # also the lint gate, the Python package from that build, and every test. `--locked`: the
 # committed Cargo.lock is what is built and tested. Run from anywhere inside the repository.
 # Each phase's wall time goes to stderr, so a slow CI log says where its time went.
@@ -17,6 +17,9 @@ phase() {
 # System packages and the test venv; the Python extension comes from the build below.
 phase set-up env BODYGUARD_PY_PACKAGE=skip ./deploy/setup.sh
 phase fmt cargo fmt --check
+# Licences, sources, bans and known advisories of Cargo.lock, offline (deny.toml; installs the
+# pinned cargo-deny if missing).
+phase deps ./deploy/deps.sh
 
 # Clippy is the workspace crates' compiler for the build and the tests, set up as `cargo
 # clippy` sets it up for `cargo check`: the lints and `-D warnings` of `cargo clippy
