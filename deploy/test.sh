@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The test command: set-up, the format gate, the dependency checks, then one debug build of the workspace that is
-# also the lint gate, the Python package from that build, and every test. `--locked`: the
-# committed Cargo.lock is what is built and tested. Run from anywhere inside the repository.
+# The test command: set-up, the format gate, the dependency checks, then one debug build of
+# the workspace that is also the lint gate, the Python package from that build, and every
+# test. `--locked`: the committed Cargo.lock is what is built and tested. Run from anywhere
+# inside the repository.
 # Each phase's wall time goes to stderr, so a slow CI log says where its time went.
 set -euo pipefail
 cd "$(dirname "$0")/.."
