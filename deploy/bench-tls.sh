@@ -13,9 +13,9 @@
 #
 # With --flood, the two modes are instead tls and tls with a hostile peer (`bodyguard bench
 # flood`, host c, a certificate of the same CA) publishing bad transition batches as fast as
-# it can for the whole run: `listed` names c in hosts.toml (its batches reach the bridge's
-# rate limit and checks), `unlisted` does not (Zenoh's access control denies them at
-# ingress). The ratio is then what the authorised actors keep under the flood. --flood-rate
+# it can for the whole run: `listed` names c in hosts.toml and gives it the run's nonce (its
+# batches reach the bridge's rate limit and checks), `unlisted` does not (Zenoh's access
+# control denies them at ingress). The ratio is then what the authorised actors keep under the flood. --flood-rate
 # paces the flooder (default 0: as fast as it can, which on one machine also takes a core
 # from the hosts it attacks).
 #
@@ -101,9 +101,16 @@ for r in $(seq 1 "$rounds"); do
         remote=$!
         flooder=
         if [ "$mode" = flood ]; then
+            # A listed flooder knows the run's nonce, so its batches reach every check.
+            nonce=()
+            if [ "$flood" = listed ]; then
+                for _ in $(seq 100); do [ -s "$run/run_nonce" ] && break; sleep 0.1; done
+                nonce=(--nonce "$(cat "$run/run_nonce")")
+            fi
             "$bin" bench flood --run "benchtls$mode$r$$" --connect "tls/127.0.0.1:$port" \
                 --host c --ca "$work/ca/ca.pem" --cert "$work/ca/c.pem" --key "$work/ca/c.key" \
-                --secs "${budget%s}" --rate "$flood_rate" >"$work/flood-$r.json" 2>"$work/flood-$r.log" &
+                "${nonce[@]}" --secs "${budget%s}" --rate "$flood_rate" \
+                >"$work/flood-$r.json" 2>"$work/flood-$r.log" &
             flooder=$!
         fi
         wait "$learner"

@@ -471,66 +471,104 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
 }
 
 /// A learner host and an actor host with 2 actors on loopback over mutual TLS (no namespaces,
-/// no root): `train --hosts` with `cfg` and `budget`, `bodyguard actors` beside it. Both must
-/// exit cleanly; returns the learner host's summary.json, its run directory, the actor host's
-/// directory, and the test directory that holds both (removed when dropped).
-fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, PathBuf, TempDir) {
-    let dir = temp_dir(&format!("multihost-{tag}"));
-    let exe = PathBuf::from(bin("bodyguard").get_program().to_owned());
-    let ca = dir.join("ca");
-    let s = |p: &Path| p.display().to_string();
-    let certs = |args: &[&str]| {
-        run_ok(Command::new(&exe).arg("certs").args(args));
-    };
-    certs(&["init", &s(&ca)]);
-    certs(&["issue", &s(&ca), "--host", "a", "--role", "learner", "--san", "127.0.0.1"]);
-    certs(&["issue", &s(&ca), "--host", "b", "--role", "actors"]);
-    let run_id = format!("mh{tag}{}", std::process::id());
-    // A free port of its own (the namespace test listens on 7447 inside its namespace).
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let hosts = dir.join("hosts.toml");
-    std::fs::write(
-        &hosts,
-        format!(
-            "run_id = \"{run_id}\"\nlisten = \"tls/127.0.0.1:{port}\"\nlocal_actors = 0\n\
-             [tls]\nca = \"ca/ca.pem\"\ncert = \"ca/a.pem\"\nkey = \"ca/a.key\"\n\
-             [[remote]]\nname = \"b\"\nactors = 2\n"
-        ),
-    )
-    .unwrap();
-    let cfg_path = dir.join("train.toml");
-    std::fs::write(&cfg_path, cfg).unwrap();
-    let run = dir.join("run");
-    let remote = dir.join("remote");
-    let learner_host = Command::new(&exe)
-        .args(["train", "--quiet", "--no-eval", "--budget", budget, "--hosts"])
-        .arg(&hosts)
-        .arg("--config")
-        .arg(&cfg_path)
-        .arg("--run-dir")
-        .arg(&run)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
+/// no root), running: `train --hosts` with `cfg` and `budget`, `bodyguard actors` beside it.
+/// hosts.toml also lists each of `extra` (name, actors) with a certificate of the CA, for
+/// whatever the test runs as that host.
+struct Loopback {
+    dir: TempDir,
+    exe: PathBuf,
+    ca: PathBuf,
+    run_id: String,
+    connect: String,
+    run: PathBuf,
+    remote: PathBuf,
+    learner_host: Killer,
+    actor_host: Killer,
+}
+
+impl Loopback {
+    fn start(tag: &str, cfg: &str, budget: &str, extra: &[(&str, usize)]) -> Self {
+        let dir = temp_dir(&format!("multihost-{tag}"));
+        let exe = PathBuf::from(bin("bodyguard").get_program().to_owned());
+        let ca = dir.join("ca");
+        let s = |p: &Path| p.display().to_string();
+        let certs = |args: &[&str]| {
+            run_ok(Command::new(&exe).arg("certs").args(args));
+        };
+        certs(&["init", &s(&ca)]);
+        certs(&["issue", &s(&ca), "--host", "a", "--role", "learner", "--san", "127.0.0.1"]);
+        certs(&["issue", &s(&ca), "--host", "b", "--role", "actors"]);
+        let mut listed = String::from("[[remote]]\nname = \"b\"\nactors = 2\n");
+        for (name, n) in extra {
+            certs(&["issue", &s(&ca), "--host", name, "--role", "actors"]);
+            listed += &format!("[[remote]]\nname = \"{name}\"\nactors = {n}\n");
+        }
+        let run_id = format!("mh{tag}{}", std::process::id());
+        // A free port of its own (the namespace test listens on 7447 inside its namespace).
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let hosts = dir.join("hosts.toml");
+        std::fs::write(
+            &hosts,
+            format!(
+                "run_id = \"{run_id}\"\nlisten = \"tls/127.0.0.1:{port}\"\nlocal_actors = 0\n\
+                 [tls]\nca = \"ca/ca.pem\"\ncert = \"ca/a.pem\"\nkey = \"ca/a.key\"\n{listed}"
+            ),
+        )
         .unwrap();
-    let mut learner_host = Killer(vec![learner_host]);
-    let connect = format!("tls/127.0.0.1:{port}");
-    let mut actor_host = Killer(vec![Command::new(&exe)
-        .args(["actors", "--run", &run_id, "--connect", &connect])
-        .args(["--ca", &s(&ca.join("ca.pem")), "--cert", &s(&ca.join("b.pem"))])
-        .args(["--key", &s(&ca.join("b.key")), "--first-id", "0", "--count", "2"])
-        .args(["--wait-s", "60", "--dir"])
-        .arg(&remote)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()]);
-    let out = exit_within(learner_host.0.pop().unwrap(), Duration::from_secs(120));
-    assert!(out.status.success(), "learner host: {}", String::from_utf8_lossy(&out.stderr));
-    let out = exit_within(actor_host.0.pop().unwrap(), Duration::from_secs(30));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
-    (json(&run.join("summary.json")), run, remote, dir)
+        let cfg_path = dir.join("train.toml");
+        std::fs::write(&cfg_path, cfg).unwrap();
+        let run = dir.join("run");
+        let remote = dir.join("remote");
+        let learner_host = Command::new(&exe)
+            .args(["train", "--quiet", "--no-eval", "--budget", budget, "--hosts"])
+            .arg(&hosts)
+            .arg("--config")
+            .arg(&cfg_path)
+            .arg("--run-dir")
+            .arg(&run)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let connect = format!("tls/127.0.0.1:{port}");
+        let actor_host = Command::new(&exe)
+            .args(["actors", "--run", &run_id, "--connect", &connect])
+            .args(["--ca", &s(&ca.join("ca.pem")), "--cert", &s(&ca.join("b.pem"))])
+            .args(["--key", &s(&ca.join("b.key")), "--first-id", "0", "--count", "2"])
+            .args(["--wait-s", "60", "--dir"])
+            .arg(&remote)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        Loopback {
+            dir,
+            exe,
+            ca,
+            run_id,
+            connect,
+            run,
+            remote,
+            learner_host: Killer(vec![learner_host]),
+            actor_host: Killer(vec![actor_host]),
+        }
+    }
+
+    /// Both hosts must exit cleanly: the learner host's summary.json, its run directory, the
+    /// actor host's directory, and the test directory that holds both (removed when dropped).
+    fn finish(mut self) -> (Value, PathBuf, PathBuf, TempDir) {
+        let out = exit_within(self.learner_host.0.pop().unwrap(), Duration::from_secs(120));
+        assert!(out.status.success(), "learner host: {}", String::from_utf8_lossy(&out.stderr));
+        let out = exit_within(self.actor_host.0.pop().unwrap(), Duration::from_secs(30));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success() && err.contains("stopped the run"), "actor host: {err}");
+        (json(&self.run.join("summary.json")), self.run, self.remote, self.dir)
+    }
+}
+
+/// [`Loopback`] with no extra host, run to its end.
+fn loopback_tls_run(tag: &str, cfg: &str, budget: &str) -> (Value, PathBuf, PathBuf, TempDir) {
+    Loopback::start(tag, cfg, budget, &[]).finish()
 }
 
 /// Universal MAPPO across the bridge (loopback, mutual TLS): trajectory rows with their
@@ -588,4 +626,105 @@ fn a_fully_loaded_mutual_tls_link_keeps_both_bridges_up() {
     assert_eq!(s["bridge"]["restarts"], 0, "the learner host's bridge died: {s}");
     let procs = json(&remote.join("processes.json"));
     assert_eq!(procs["bridge_restarts"], 0, "the actor host's bridge died: {procs}");
+}
+
+/// Resident memory (MiB) of process `pid` and every process below it, and each one's by its
+/// command's name.
+fn tree_rss_mib(pid: u32) -> (f64, Vec<(String, f64)>) {
+    let mut each = Vec::new();
+    let mut todo = vec![pid];
+    while let Some(p) = todo.pop() {
+        let status = std::fs::read_to_string(format!("/proc/{p}/status")).unwrap_or_default();
+        let kb = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok());
+        let name = status.lines().find_map(|l| l.strip_prefix("Name:")).unwrap_or("?");
+        each.push((format!("{}[{p}]", name.trim()), kb.unwrap_or(0.0) / 1024.0));
+        for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+            let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+            // pid (comm) state ppid ...: the comm may hold spaces, so split after its ')'.
+            let ppid = stat.rsplit_once(')').and_then(|(_, r)| r.split_whitespace().nth(1));
+            if ppid.and_then(|x| x.parse::<u32>().ok()) == Some(p) {
+                todo.push(child);
+            }
+        }
+    }
+    (each.iter().map(|(_, m)| m).sum(), each)
+}
+
+/// A listed actor host (c, one actor id) floods the learner host with everything it may
+/// send, at full speed, with this run's nonce so its batches reach every check: batches of a
+/// real batch's size, batches of the largest size the learner host takes, and batches past
+/// it. The learner host's resident memory stays under 1 GiB, its bridge is never restarted,
+/// the flood is refused with counted reasons, and the authorised host's batches keep
+/// arriving. (What share of their delivery they keep under a flood at a given rate is
+/// measured by `deploy/bench-tls.sh --flood listed`, not asserted here.)
+#[test]
+fn a_listed_host_flooding_at_full_speed_leaves_the_learner_host_bounded() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let l = Loopback::start(
+        "flood",
+        // A replay of 20K transitions (about 30 MB): the learner's own memory is then small,
+        // and what the floods add shows.
+        "envs_per_actor = 8\n[learn]\nlearning_starts = 1000000000\nreplay_capacity = 20000\n",
+        "60s",
+        &[("c", 1)],
+    );
+    let (run, stats) = (l.run.clone(), l.run.join("bridge.json"));
+    wait_for("transitions at the learner", Duration::from_secs(60), || env_steps(&run) > 2000);
+    let launcher = l.learner_host.0[0].id();
+    let nonce = std::fs::read_to_string(run.join("run_nonce")).unwrap();
+    wait_for("the bridge's counters", Duration::from_secs(10), || {
+        json(&stats)["security"]["limits"]["max_msg_bytes"].is_u64()
+    });
+    let limits = json(&stats)["security"]["limits"].clone();
+    let max = limits["max_msg_bytes"].as_u64().unwrap() as usize;
+    assert!(max < 64 << 10, "the run's largest batch sizes the limit, not 16 MiB: {limits}");
+    let s = |p: PathBuf| p.display().to_string();
+    let (mut peak, mut at_peak) = tree_rss_mib(launcher);
+    eprintln!("learner host before the floods: {peak:.0} MiB: {at_peak:?}");
+    // Bytes per message before the nonce: a real batch, the largest taken, four times that.
+    for bytes in [11_808, max - 8, 4 * max] {
+        let before = env_steps(&run);
+        let mut flooder = Killer(vec![Command::new(&l.exe)
+            .args(["bench", "flood", "--run", &l.run_id, "--connect", &l.connect, "--host", "c"])
+            .args(["--ca", &s(l.ca.join("ca.pem")), "--cert", &s(l.ca.join("c.pem"))])
+            .args(["--key", &s(l.ca.join("c.key")), "--nonce", nonce.trim()])
+            .args(["--bytes", &bytes.to_string(), "--secs", "8", "--wait-s", "20"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()]);
+        let child = flooder.0.pop().unwrap();
+        let t = std::time::Instant::now();
+        while t.elapsed() < Duration::from_secs(9) {
+            let (now, each) = tree_rss_mib(launcher);
+            if now > peak {
+                (peak, at_peak) = (now, each);
+            }
+            std::thread::sleep(Duration::from_millis(250));
+        }
+        let out = exit_within(child, Duration::from_secs(30));
+        let sent: Value = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
+        let delivered = env_steps(&run) - before;
+        eprintln!(
+            "flood of {bytes}-byte messages: {sent}; {delivered} env steps of b delivered meanwhile; \
+             learner host's peak RSS so far {peak:.0} MiB"
+        );
+        assert!(out.status.success(), "flooder: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(sent["sent"].as_u64().unwrap_or(0) > 100, "the flooder sent: {sent}");
+        assert!(delivered > 1000, "b's batches stopped arriving under the flood: {delivered}");
+    }
+    let refused = json(&stats)["security"]["refusals"].clone();
+    let host_c = json(&stats)["hosts"]["c"].clone();
+    let (s, _, _, _dir) = l.finish();
+    eprintln!("learner host's peak RSS: {peak:.0} MiB ({at_peak:?}); refused: {refused}");
+    assert!(peak < 1024.0, "the learner host's resident memory reached {peak:.0} MiB");
+    assert_eq!(s["bridge"]["restarts"], 0, "the learner host's bridge died: {s}");
+    assert!(host_c["refused"].as_u64().unwrap() > 100, "c's flood refused: {host_c}");
+    assert_eq!(host_c["forwarded"], 0, "a random batch of c passed every check: {host_c}");
+    assert_eq!(s["learner"]["batches_rejected"], 0, "{s}");
+    assert!(s["bridge"]["hosts"]["b"]["forwarded"].as_u64().unwrap() > 0, "{s}");
 }
