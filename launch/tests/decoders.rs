@@ -42,8 +42,8 @@ const HOSTS: &str = "run_id = \"exp1\"\nlisten = \"tls/10.0.0.1:7447\"\nlocal_ac
 fn checkpoint_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("bg-decoders-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir =
+            tempfile::Builder::new().prefix("bg-decoders-").tempdir().unwrap().keep().join("run");
         let mut cfg = TrainConfig::default();
         cfg.learn.hidden = 8;
         let s = TrainSpec::from_config(&cfg).unwrap();
@@ -73,7 +73,8 @@ fn the_unmutated_checkpoint_loads() {
 
 #[test]
 fn a_checkpoint_naming_a_file_outside_its_folder_or_a_giant_network_is_refused() {
-    let dir = std::env::temp_dir().join(format!("bg-decoders-names-{}", std::process::id()));
+    let dir =
+        tempfile::Builder::new().prefix("bg-decoders-names-").tempdir().unwrap().keep().join("run");
     let (json, _) = copy_checkpoint(&dir);
     let good: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     for (key, value) in [
@@ -164,8 +165,7 @@ proptest! {
         which in 0usize..2,
         (flips, cut, extra) in mutations(),
     ) {
-        let dir = std::env::temp_dir()
-            .join(format!("bg-decoders-m-{}-{:?}", std::process::id(), std::thread::current().id()));
+        let dir = tempfile::Builder::new().prefix("bg-decoders-m-").tempdir().unwrap().keep().join("run");
         let (json, tensors) = copy_checkpoint(&dir);
         let target = if which == 0 { json } else { tensors };
         let b = mutate(std::fs::read(&target).unwrap(), &flips, cut, &extra);

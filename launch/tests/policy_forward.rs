@@ -51,10 +51,7 @@ fn the_plain_rust_forward_equals_the_learner_s_networks_on_random_inputs() {
 }
 
 fn temp_run(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bodyguard-forward-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    tempfile::Builder::new().prefix(&format!("bodyguard-forward-{tag}-")).tempdir().unwrap().keep()
 }
 
 /// A fresh MADDPG / MAUPG learner of `cfg` (seeded with its seed), saved as the checkpoint of a

@@ -365,9 +365,7 @@ mod tests {
 
     #[test]
     fn local_critics_are_saved_and_resumed_and_a_checkpoint_without_them_is_refused() {
-        let dir = std::env::temp_dir().join(format!("bg-ckpt-local-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new().prefix("bg-ckpt-local-").tempdir().unwrap().keep();
         let cfg = TrainConfig {
             learn: LearnConfig { decomposed_critics: true, ..LearnConfig::default() },
             ..TrainConfig::default()
@@ -395,9 +393,7 @@ mod tests {
 
     #[test]
     fn a_warm_start_takes_the_networks_and_leaves_the_optimiser_and_counters_fresh() {
-        let dir = std::env::temp_dir().join(format!("bg-ckpt-init-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new().prefix("bg-ckpt-init-").tempdir().unwrap().keep();
         let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
         let mut m = Maddpg::new(spec.layout(), spec.learn.clone(), 1);
         // A trained source: moments and counters that a warm start must not take.
@@ -442,9 +438,7 @@ mod tests {
     #[test]
     fn a_cloning_teacher_is_another_run_s_actor_that_reads_the_student_s_observations() {
         use bodyguard_shared::Algo;
-        let dir = std::env::temp_dir().join(format!("bg-ckpt-teacher-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new().prefix("bg-ckpt-teacher-").tempdir().unwrap().keep();
         let spec_of = |algo| {
             let mut cfg = TrainConfig { algo, ..TrainConfig::default() };
             cfg.apply_algo_defaults();

@@ -1112,8 +1112,8 @@ mod tests {
     #[test]
     fn a_checkpoint_holds_the_twin_critics_and_a_twinless_one_is_refused() {
         use crate::checkpoint::{self, CheckpointMeta, Checkpointed, FORMAT_VERSION};
-        let dir = std::env::temp_dir().join(format!("bg-twin-ckpt-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir =
+            tempfile::Builder::new().prefix("bg-twin-ckpt-").tempdir().unwrap().keep().join("ckpt");
         let mut m = twin(2);
         m.updates = 7;
         let meta = |m: &Maddpg| CheckpointMeta {

@@ -64,9 +64,7 @@ fn check_whole(dir: &Path) -> u64 {
 
 #[test]
 fn kill_during_save_leaves_a_whole_checkpoint() {
-    let dir = std::env::temp_dir().join(format!("bg-ckpt-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempfile::Builder::new().prefix("bg-ckpt-kill-").tempdir().unwrap().keep();
     let exe = std::env::current_exe().unwrap();
     let mut last = 0;
     for round in 0..12u64 {

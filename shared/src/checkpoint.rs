@@ -296,9 +296,9 @@ mod tests {
     }
 
     fn temp(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("bodyguard-ckpt-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
+        // A path that does not exist yet, in a fresh owner-only directory.
+        let d = tempfile::Builder::new().prefix(&format!("bodyguard-ckpt-{tag}-")).tempdir();
+        d.unwrap().keep().join("ckpt")
     }
 
     #[test]

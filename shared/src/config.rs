@@ -1968,8 +1968,7 @@ mod committed_configs {
         assert_eq!((m.sim.credit, m.sim.soft_cover), (1.0, 0.02), "MAUPG keeps its defaults");
         assert_eq!((m.sim.ring_inner, m.learn.bc_coef), (DEFAULT_RING_INNER, DEFAULT_BC_COEF));
         assert_eq!(m.sim.alpha, None);
-        let dir = std::env::temp_dir().join(format!("bg-cfg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new().prefix("bg-cfg-").tempdir().unwrap().keep();
         let p = dir.join("c.toml");
         std::fs::write(&p, "algo = \"mappo\"\n[sim]\ncredit = 0.5\nalpha = 3.0\n").unwrap();
         let mut f = TrainConfig::load(&p).unwrap();
