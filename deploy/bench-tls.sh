@@ -9,7 +9,11 @@
 # twice out of the same budget (a pessimistic measure for two real hosts).
 #
 #   deploy/bench-tls.sh [--budget 60s] [--actors 2] [--rounds 2] [--warmup 15] [--no-build]
-#                       [--flood listed|unlisted] [--flood-rate MSGS_PER_S]
+#                       [--flood listed|unlisted] [--flood-rate MSGS_PER_S] [--train]
+#
+# With --train the learner trains with the defaults (MAUPG) instead, so credit paces the
+# actors to what the learner takes in: the delivered rate is then a real run's, and
+# --flood-rate can be set to a multiple of the actor host's real message rate.
 #
 # With --flood, the two modes are instead tls and tls with a hostile peer (`bodyguard bench
 # flood`, host c, a certificate of the same CA) publishing bad transition batches as fast as
@@ -24,7 +28,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-budget=60s actors=2 rounds=2 warmup=15 build=1 flood=none flood_rate=0
+budget=60s actors=2 rounds=2 warmup=15 build=1 flood=none flood_rate=0 train=0
 while [ $# -gt 0 ]; do
     case "$1" in
         --budget) budget=$2; shift 2 ;;
@@ -34,6 +38,7 @@ while [ $# -gt 0 ]; do
         --no-build) build=0; shift ;;
         --flood) flood=$2; shift 2 ;;
         --flood-rate) flood_rate=$2; shift 2 ;;
+        --train) train=1; shift ;;
         *) echo "unknown argument $1" >&2; exit 2 ;;
     esac
 done
@@ -52,11 +57,15 @@ case "$flood" in
     listed|unlisted) modes="tls flood" ;;
     *) echo "--flood takes listed or unlisted, not $flood" >&2; exit 2 ;;
 esac
-cat >"$work/train.toml" <<EOF
+if [ "$train" = 1 ]; then
+    : >"$work/train.toml" # the defaults
+else
+    cat >"$work/train.toml" <<EOF
 # Transport only: no updates, so the learner never throttles the actors.
 [learn]
 learning_starts = 1000000000
 EOF
+fi
 
 # Env steps/s from a run's metrics.csv, from the first row at or after the warm-up.
 rate() {
@@ -120,10 +129,13 @@ for r in $(seq 1 "$rounds"); do
         results[$mode]="${results[$mode]:-} $v"
         restarts=$(python3 -c 'import json, sys
 s = json.load(open(sys.argv[1])); p = json.load(open(sys.argv[2]))
-print((s.get("bridge") or {}).get("restarts", "?"), p.get("bridge_restarts", "?"))' \
-            "$run/summary.json" "$work/remote-$mode-$r/processes.json" 2>/dev/null || echo "? ?")
+b = s.get("bridge") or {}
+print(b.get("restarts", "?"), p.get("bridge_restarts", "?"), round(b.get("cpu_s") or 0, 1))' \
+            "$run/summary.json" "$work/remote-$mode-$r/processes.json" 2>/dev/null || echo "? ? ?")
+        read -r r_learner r_actor bridge_cpu <<<"$restarts"
         echo "round $r $mode: $v env steps/s delivered (actors $actors, after ${warmup}s;" \
-            "bridge restarts: learner host ${restarts% *}, actor host ${restarts#* })"
+            "bridge restarts: learner host $r_learner, actor host $r_actor;" \
+            "learner host's bridge CPU ${bridge_cpu} s)"
         if [ "$mode" = flood ]; then
             python3 -c 'import json, sys
 s = json.load(open(sys.argv[1])); r = ((s.get("bridge") or {}).get("security") or {}).get("refusals") or {}

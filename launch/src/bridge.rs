@@ -35,9 +35,9 @@
 //! (`--learner`, which `bodyguard actors` takes from the link that served the config) may
 //! send it anything or receive anything from it, checked by Zenoh per message.
 //!
-//! Messages are the `#[repr(C)]` headers' bytes followed by the payload, so the learner's
-//! layout-hash, geometry and finiteness checks apply to remote batches exactly as to local
-//! ones. Nothing is allocated from a length a message claims: a payload is copied into an
+//! Messages are the run's nonce ([`Nonce`]), then the `#[repr(C)]` headers' bytes followed by
+//! the payload, so the learner's layout-hash, geometry and finiteness checks apply to remote
+//! batches exactly as to local ones. Nothing is allocated from a length a message claims: a payload is copied into an
 //! iceoryx2 sample sized by the bytes that arrived (at most the size limit, which Zenoh also
 //! enforces when it reassembles fragments). Zenoh's congestion control is used as it is: data
 //! is dropped when the link is congested (a newer one follows), control blocks until
@@ -184,10 +184,10 @@ pub struct BridgeArgs {
     pub limits: Limits,
 }
 
-/// Messages per second one actor may send by default: about twice what one actor core can
-/// step at all (87K env steps/s at 8 envs, `bench actor`: 11K batches/s) is far more than any
-/// learner takes in, so this is a few times the rate of the fastest real run (MAPPO's
-/// learner takes 16K env steps/s from all actors together: 2K batches/s), per actor.
+/// Messages per second one actor may send by default. One actor core steps at most 87K env
+/// steps/s at 8 envs (`bench actor`: 11K batches/s), but credit holds actors to what the
+/// learner takes in: the fastest real run (universal MAPPO, 16K env steps/s from all actors
+/// together) is 2K batches/s in all, so this is twice that for every actor.
 pub const MSGS_PER_S_PER_ACTOR: f64 = 4_000.0;
 /// Bytes per second one actor may send by default (4,000 batches of 8 rows of the MAUPG
 /// layout, 11.8 KB each, are 47 MB/s).
@@ -337,11 +337,9 @@ pub fn host_of_key<'a>(run: &str, key: &'a str, service: &str) -> Option<&'a str
     (svc == service && !host.is_empty()).then_some(host)
 }
 
-/// The learner host's Zenoh access control: each listed actor host may publish under its own
-/// `host/<name>/` and subscribe to and query `learner/`; the learner host sends only to
-/// them; everyone else may do nothing.
-pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
-    let all = json!([
+/// Every kind of message Zenoh's access control names.
+fn acl_messages() -> serde_json::Value {
+    json!([
         "put",
         "delete",
         "declare_subscriber",
@@ -351,7 +349,14 @@ pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
         "liveliness_token",
         "declare_liveliness_subscriber",
         "liveliness_query"
-    ]);
+    ])
+}
+
+/// The learner host's Zenoh access control: each listed actor host may publish under its own
+/// `host/<name>/` and subscribe to and query `learner/`; the learner host sends only to
+/// them; everyone else may do nothing.
+pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
+    let all = acl_messages();
     let mut rules = vec![
         json!({"id": "out", "messages": all, "flows": ["egress"], "permission": "allow",
                "key_exprs": [format!("bodyguard/{run}/**")]}),
@@ -379,17 +384,7 @@ pub fn learner_acl(run: &str, hosts: &[AllowedHost]) -> serde_json::Value {
 /// learner's status are taken only from the learner's certificate, and transitions, episodes
 /// and statuses go only to it.
 pub fn actor_acl(run: &str, learner_cn: &str) -> serde_json::Value {
-    let all = json!([
-        "put",
-        "delete",
-        "declare_subscriber",
-        "query",
-        "declare_queryable",
-        "reply",
-        "liveliness_token",
-        "declare_liveliness_subscriber",
-        "liveliness_query"
-    ]);
+    let all = acl_messages();
     json!({
         "enabled": true,
         "default_permission": "deny",
@@ -753,6 +748,18 @@ impl Refusals {
     }
 }
 
+/// User and system CPU seconds of this process so far (all its threads).
+pub fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes one rusage struct into the zeroed one given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a rusage; RUSAGE_SELF has no other precondition.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
 /// The learner host's view of its links: which peers are listed actor hosts. Logs each
 /// refused peer once.
 fn audit_links(z: &zenoh::Session, hosts: &BTreeMap<String, HostState>, r: &mut Refusals, t: f64) {
@@ -890,6 +897,7 @@ impl StatsFile<'_> {
             "role": a.role,
             "run": a.run,
             "uptime_s": self.started.elapsed().as_secs_f64(),
+            "cpu_s": cpu_seconds(),
             "flows": c.flows.iter().map(|(k, f)| (k.to_string(), f.json())).collect::<serde_json::Map<_, _>>(),
             "security": {
                 "mode": if matches!(auth, Auth::Insecure) { "insecure" } else { "mtls" },

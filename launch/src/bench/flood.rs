@@ -7,7 +7,7 @@
 //! and checks and are refused with a counted reason. With `--service control|weights|credit`
 //! it impersonates the learner instead: well-formed STOP messages, weights or grants under the
 //! learner's keys, which no actor host may take from anyone but the learner's certificate.
-//! Prints one JSON line: what it sent.
+//! Prints one JSON line: what it sent, and the CPU it took.
 
 use crate::bridge::{host_key, learner_key, session, Auth, Nonce};
 use crate::certs::{Role, TlsFiles};
@@ -152,9 +152,12 @@ pub fn run(a: FloodArgs) -> Result<()> {
         }
     }
     let secs = start.elapsed().as_secs_f64();
+    // What the flood cost this process (on one machine, CPU taken from the hosts it attacks).
+    let cpu_s = crate::bridge::cpu_seconds();
     println!(
         "{}",
-        json!({"sent": sent, "secs": secs, "msgs_per_s": sent as f64 / secs, "bytes_per_msg": a.bytes})
+        json!({"sent": sent, "secs": secs, "msgs_per_s": sent as f64 / secs,
+               "bytes_per_msg": a.bytes, "cpu_s": cpu_s, "cpu_share": cpu_s / secs})
     );
     Ok(())
 }
