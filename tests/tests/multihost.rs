@@ -342,8 +342,8 @@ fn actors_in_another_network_namespace_train_over_mutual_tls_and_intruders_get_n
     let intruder_sent = flow(&c_stats, "transitions_out");
     drop(intruders);
     // A stranger with a certificate of the deployment's CA (the actors role), linked to the
-    // learner host, impersonates the learner: STOP to every actor, then weights, then an
-    // unlimited grant. None of it reaches B, whose actors go on stepping.
+    // learner host, impersonates the learner: STOP and SWAP to every actor, then weights, then
+    // an unlimited grant. None of it reaches B, whose actors go on stepping.
     // A stale actor host of an earlier run with the same run id (B's own certificate, its
     // name and ids; another nonce): nothing of it is taken, and it takes nothing.
     let stale_local = format!("{run_id}-stale");

@@ -5,8 +5,8 @@
 //! `--rate`. What the learner host does with them is its business: an unlisted host's are
 //! denied by Zenoh's access control at ingress, a listed host's reach the bridge's rate limit
 //! and checks and are refused with a counted reason. With `--service control|weights|credit`
-//! it impersonates the learner instead: well-formed STOP messages, weights or grants under the
-//! learner's keys, which no actor host may take from anyone but the learner's certificate.
+//! it impersonates the learner instead: well-formed STOP and SWAP messages, weights or grants
+//! under the learner's keys, which no actor host may take from anyone but the learner's certificate.
 //! Prints one JSON line: what it sent, and the CPU it took.
 
 use crate::bridge::{host_key, learner_key, session, Auth, Nonce};
@@ -31,7 +31,7 @@ pub struct FloodArgs {
     #[arg(long)]
     pub host: String,
     /// What to send: bad `transitions` under the host's key, or well-formed learner messages
-    /// (`control`: STOP to every actor; `weights`; `credit`) under the learner's keys.
+    /// (`control`: STOP and SWAP to every actor; `weights`; `credit`) under the learner's keys.
     #[arg(long, value_enum, default_value_t = Service::Transitions)]
     pub service: Service,
     #[command(flatten)]
@@ -62,7 +62,7 @@ pub struct FloodArgs {
 pub enum Service {
     /// Random bytes of `--bytes` as an actor host's transition batches.
     Transitions,
-    /// STOP to every actor, as the learner's control messages.
+    /// STOP and SWAP to every actor in turn, as the learner's control messages.
     Control,
     /// A weight broadcast of `--bytes` (header and zeros).
     Weights,
@@ -84,7 +84,10 @@ fn messages(a: &FloodArgs, rng: &mut impl Rng) -> (String, Vec<Vec<u8>>) {
         ),
         Service::Control => (
             learner_key(&a.run, "control"),
-            vec![bytes(&ControlMsg::new(ALL_ACTORS, Control::Stop))],
+            vec![
+                bytes(&ControlMsg::new(ALL_ACTORS, Control::Stop)),
+                bytes(&ControlMsg::new(ALL_ACTORS, Control::Swap(0))),
+            ],
         ),
         Service::Weights => {
             let floats = (a.bytes.saturating_sub(size_of::<WeightsHeader>()) / 4).max(1);
