@@ -66,4 +66,7 @@ if [ ! -d "$DB/.git" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     printf '%s\n' "$want" >"$stamp"
 fi
 say "advisory database: snapshot of $date from $SRC"
+# Offline means the advisory database; the crates of Cargo.lock (every platform's, which
+# cargo-deny's `cargo metadata` reads) come from the registry as the build's do.
+cargo fetch --locked --quiet
 cargo deny --locked --offline check
