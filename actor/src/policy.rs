@@ -413,20 +413,36 @@ impl PolicyController {
     pub fn onehot(&self) -> bool {
         self.meta.onehot
     }
+
+    /// Its controller name in an evaluation table: `policy (ALGO)`, with `, mean` when it
+    /// acts with the softmax and `, as SCENARIO` under [`Self::with_scenario_onehot`].
+    pub fn label(&self) -> String {
+        let mean = if self.acting == ActingMode::Mean { ", mean" } else { "" };
+        let of = self.as_scenario.map(|s| format!(", as {}", crate::scenario::REGISTRY[s].name));
+        format!("policy ({}{mean}{})", self.meta.algo, of.unwrap_or_default())
+    }
 }
 
-impl Controller for PolicyController {
-    fn act(&mut self, envs: &VecEnv, actions: &mut [f32]) {
-        assert_eq!(
-            envs.obs_dim(),
-            self.layout.obs_dim,
-            "observation width differs from the policy's"
-        );
+impl PolicyController {
+    /// The observation width the policy reads (the simulator's, plus the one-hot if trained
+    /// with it).
+    pub fn obs_dim(&self) -> usize {
+        self.layout.obs_dim
+    }
+
+    /// Actions for `obs`: rows of [`Self::obs_dim`] floats, one per bodyguard, in groups of
+    /// the layout's agents (a `[K, agents, obs_dim]` array flattened); `actions` gets `[K,
+    /// agents, act_dim]`. What [`Controller::act`] does with a VecEnv's observations, for
+    /// observations from anywhere (the Python `Policy.act`).
+    pub fn act_on(&mut self, obs: &[f32], actions: &mut [f32]) {
+        let (d, a) = (self.layout.obs_dim, self.layout.act_dim);
+        assert_eq!(obs.len() % (d * self.layout.agents), 0, "observations of whole teams");
+        assert_eq!(obs.len() / d * a, actions.len(), "one action row per observation row");
         let obs = match self.as_scenario {
-            None => envs.obs(),
+            None => obs,
             Some(s) => {
                 self.obs.clear();
-                self.obs.extend_from_slice(envs.obs());
+                self.obs.extend_from_slice(obs);
                 for o in self.obs.chunks_exact_mut(self.layout.obs_dim) {
                     crate::scenario::write_onehot(o, s);
                 }
@@ -454,6 +470,17 @@ impl Controller for PolicyController {
                 softmax_parts(actions);
             }
         }
+    }
+}
+
+impl Controller for PolicyController {
+    fn act(&mut self, envs: &VecEnv, actions: &mut [f32]) {
+        assert_eq!(
+            envs.obs_dim(),
+            self.layout.obs_dim,
+            "observation width differs from the policy's"
+        );
+        self.act_on(envs.obs(), actions);
     }
 }
 

@@ -10,8 +10,16 @@ the four scenarios, QLB), behind two APIs:
 
 Seeding is the Rust CLI's: episode ``e`` of seed ``S`` is the scene ``bodyguard eval --seed
 S`` plays as its episode ``e``. ``qlb_actions`` and ``RandomController`` are the baselines of
-``bodyguard eval --controller qlb|random``. Errors carry the Rust messages:
-``UnknownScenario`` and ``ConfigError`` (both ``ValueError``).
+``bodyguard eval --controller qlb|random``.
+
+A trained team: ``Policy.load(run_dir)`` reads a run's latest checkpoint and runs its actor
+with the actors' own plain-Rust forward (no libtorch); ``policy.act(obs)`` gives the team's
+actions and ``evaluate(scenario, policy)`` the row of ``bodyguard eval --controller policy
+--checkpoint run_dir``. ``GymVecEnv`` is the VecEnv as a ``gymnasium.vector.VectorEnv`` (the
+team as one agent, its reward the mean of the guards').
+
+Errors carry the Rust messages: ``UnknownScenario``, ``ConfigError`` and ``CheckpointError``
+(all ``ValueError``).
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from ._core import (
     N_GUARDS,
     N_SCENARIOS,
     OBS_DIM,
+    CheckpointError,
     ConfigError,
     Env,
     UnknownScenario,
@@ -50,8 +59,11 @@ __all__ = [
     "N_SCENARIOS",
     "OBS_DIM",
     "BodyguardParallelEnv",
+    "CheckpointError",
     "ConfigError",
     "Env",
+    "GymVecEnv",
+    "Policy",
     "RandomController",
     "UnknownScenario",
     "VecEnv",
@@ -299,6 +311,131 @@ class RandomController:
         return _per_agent(base, self._c.act(base._env))
 
 
+class Policy:
+    """A trained team: the latest checkpoint of a run directory, acting as ``bodyguard eval
+    --controller policy --checkpoint RUN_DIR`` has it act.
+
+    ``Policy.load(run_dir, acting="sample", as_scenario=None)``; ``acting="mean"`` is
+    ``--acting mean`` (the noise-free softmax), ``as_scenario`` is ``--as-scenario``. The
+    environments it plays need its simulator and its observation width::
+
+        policy = bodyguard_env.Policy.load("runs/my-run")
+        venv = bodyguard_env.VecEnv("street", 8, config=policy.sim, onehot=policy.onehot)
+        obs = venv.reset()
+        obs, rewards, terminated, truncated, info = venv.step(policy.act(obs, seed=1))
+
+    ``act`` takes a VecEnv's ``[K, 4, obs_dim]``, one ``Env``'s ``[4, obs_dim]`` or a
+    ``parallel_env``'s ``{agent: obs}`` and answers in the same form.
+    """
+
+    def __init__(self, core: Any):
+        self._p = core
+
+    @classmethod
+    def load(cls, run_dir: Any, acting: str = "sample", as_scenario: str | None = None):
+        """The latest checkpoint of ``run_dir``; ``CheckpointError`` if it has none or a
+        corrupt one."""
+        return cls(_core.Policy.load(run_dir, acting, as_scenario))
+
+    def act(self, obs: Any, seed: int | None = None):
+        """The team's actions for ``obs`` (``[K, 4, 9]``, ``[4, 9]`` or ``{agent: 9 floats}``).
+        With ``seed`` the policy's draws restart from it first; without, they continue."""
+        if isinstance(obs, dict):
+            missing = [a for a in AGENTS if a not in obs]
+            if missing:
+                raise ValueError(f"observations of every bodyguard needed; missing {missing}")
+            rows = self._p.act(np.stack([obs[a] for a in AGENTS]), seed)
+            return {a: rows[i] for i, a in enumerate(AGENTS)}
+        return self._p.act(obs, seed)
+
+    def __call__(self, obs: Any, env_: Any = None):
+        """``act(obs)``: a policy is also the callable ``evaluate`` takes."""
+        return self.act(obs)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the draws from ``seed``."""
+        self._p.reseed(seed)
+
+    label = property(lambda self: self._p.label, doc="Its row label in ``bodyguard eval``.")
+    algo = property(lambda self: self._p.algo, doc="maddpg, maupg, mappo or ippo.")
+    scenarios = property(lambda self: self._p.scenarios, doc="The scenarios trained on.")
+    onehot = property(lambda self: self._p.onehot, doc="Does it read the scenario one-hot?")
+    acting = property(lambda self: self._p.acting, doc='"sample" or "mean".')
+    obs_dim = property(lambda self: self._p.obs_dim, doc="The observation width it reads.")
+    seed = property(lambda self: self._p.seed, doc="The run's seed.")
+    env_steps = property(lambda self: self._p.env_steps, doc="Env steps trained.")
+    sim = property(
+        lambda self: self._p.sim, doc="The simulator it was trained in, as a config dict."
+    )
+
+    def __repr__(self) -> str:
+        return repr(self._p)
+
+
+class GymVecEnv(gymnasium.vector.VectorEnv):
+    """``num_envs`` scenes of one scenario as a ``gymnasium.vector.VectorEnv``: the team of
+    four bodyguards as one agent.
+
+    ``GymVecEnv(scenario, num_envs, seed=0, config=None, onehot=False)``. An observation is the
+    team's ``[4, obs_dim]`` floats, an action its ``[4, 9]`` (``single_observation_space``,
+    ``single_action_space``; batched ``[num_envs, ...]``), the reward the mean of the four
+    guards' rewards (the team return of ``bodyguard eval`` is its sum over an episode).
+    Autoreset is gymnasium's ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``): an
+    env whose episode ends at a step is reset in that step, the observation returned is the
+    new episode's first, and ``infos["final_obs"]`` (an object array, ``None`` where nothing
+    ended) and ``infos["final_info"]`` (the ended episodes' statistics as
+    ``bodyguard eval`` counts them) hold the ended one's, with the masks ``_final_obs`` and
+    ``_final_info``. Every step's ``infos`` also carry ``rt``, ``tt`` and ``cover``.
+
+    Seeding is the episode schedule's: ``reset(seed=S)`` starts episodes ``0, 1, ...`` of
+    ``S`` (envs ``0..K`` start episodes ``0..K``, each later episode goes to the env that
+    finishes first); ``reset()`` restarts the seed given last. ``options={"max_episodes":
+    N}`` plays only episodes ``0..N`` (envs left without one go inactive,
+    ``infos["active"]``). The same scenes as ``VecEnv`` and ``bodyguard eval --seed S``.
+    """
+
+    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
+
+    def __init__(
+        self,
+        scenario: str = "random-landmark",
+        num_envs: int = 8,
+        seed: int = 0,
+        config: dict | str | None = None,
+        onehot: bool = False,
+    ):
+        self.vecenv = VecEnv(scenario, num_envs, seed=seed, config=config, onehot=onehot)
+        self.num_envs = num_envs
+        self.scenario = self.vecenv.scenario
+        d = self.vecenv.obs_dim
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (N_GUARDS, d), np.float32)
+        self.single_action_space = spaces.Box(0.0, 1.0, (N_GUARDS, ACT_DIM), np.float32)
+        batch = gymnasium.vector.utils.batch_space
+        self.observation_space = batch(self.single_observation_space, num_envs)
+        self.action_space = batch(self.single_action_space, num_envs)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise ValueError(
+                "seed is one int: it seeds the whole episode schedule (episode e of seed S is "
+                "the same scene whichever env plays it)"
+            )
+        super().reset(seed=seed)
+        n = (options or {}).get("max_episodes")
+        obs = self.vecenv.reset(seed=None if seed is None else int(seed), max_episodes=n)
+        return obs, {"active": self.vecenv.active}
+
+    def step(self, actions: Any):
+        obs, rewards, terminated, truncated, info = self.vecenv.step(actions)
+        infos: dict[str, Any] = {k: info[k] for k in ("rt", "tt", "cover", "active")}
+        for ep in info["episodes"]:
+            k = ep["env"]
+            infos = self._add_info(
+                infos, {"final_obs": info["final_obs"][k], "final_info": ep}, k
+            )
+        return obs, rewards.mean(axis=1, dtype=np.float64), terminated, truncated, infos
+
+
 #: Environments ``bodyguard eval`` steps together (``EVAL_ENVS`` in actor/src/eval.rs).
 EVAL_ENVS = 16
 
@@ -343,6 +480,12 @@ def _unit_means(done: list[dict], layouts: int):
     return means
 
 
+def _controller_seed(seed: int, scenario_id: int) -> int:
+    """The seed of a controller's own draws on a scenario (actor/src/eval.rs's
+    ``controller_seed``)."""
+    return seed ^ (0xA5A5_0000 + scenario_id)
+
+
 def evaluate(
     scenario: str,
     controller: Any = "qlb",
@@ -351,24 +494,40 @@ def evaluate(
     config: dict | str | None = None,
     onehot: bool = False,
     num_envs: int | None = None,
+    policy: Policy | None = None,
 ) -> dict[str, Any]:
     """Play episodes ``0..episodes`` of ``seed`` and summarise them as one row of
     ``bodyguard eval --json`` (the same keys, the same figures).
 
-    ``controller``: ``"qlb"``, ``"random"``, ``"none"`` (no bodyguards in the scene), or a
-    callable ``policy(obs, vecenv) -> actions`` taking ``[K, 4, obs_dim]`` observations and
-    returning ``[K, 4, 9]`` floats (or ``[K, 4]`` discrete indices). ``"random"`` is seeded as
-    ``bodyguard eval`` seeds it, and like it steps ``min(episodes, 16)`` envs (``num_envs``
-    changes that, and with it the random stream; it changes nothing else)."""
+    ``controller``: ``"qlb"``, ``"random"``, ``"none"`` (no bodyguards in the scene), a
+    trained team (a ``Policy``; or ``policy=``), or a callable ``policy(obs, vecenv) ->
+    actions`` taking ``[K, 4, obs_dim]`` observations and returning ``[K, 4, 9]`` floats (or
+    ``[K, 4]`` discrete indices). ``"random"`` and a ``Policy`` are seeded as ``bodyguard
+    eval`` seeds them, and like it step ``min(episodes, 16)`` envs (``num_envs`` changes that,
+    and with it their streams; it changes nothing else). A ``Policy`` plays in the simulator
+    it was trained in unless ``config`` says otherwise, with its one-hot if it reads one,
+    and its row is ``bodyguard eval --controller policy --checkpoint RUN_DIR``'s."""
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
+    if policy is not None:
+        if not (isinstance(controller, str) and controller == "qlb") and controller is not policy:
+            raise ValueError("give a Policy as controller or as policy=, not both")
+        controller = policy
     k = num_envs or max(1, min(episodes, EVAL_ENVS))
-    name = controller if isinstance(controller, str) else "policy"
-    if name not in ("qlb", "random", "none", "policy"):
-        raise ValueError(f"unknown controller `{name}`; valid controllers: none, random, qlb")
+    team = controller if isinstance(controller, Policy) else None
+    if team is not None:
+        name = team.label
+        onehot = team.onehot
+        config = team.sim if config is None else config
+    else:
+        name = controller if isinstance(controller, str) else "policy"
+        if name not in ("qlb", "random", "none", "policy"):
+            raise ValueError(f"unknown controller `{name}`; valid controllers: none, random, qlb")
     v = VecEnv(scenario, k, seed=seed, config=config, onehot=onehot, with_guards=name != "none")
     obs = v.reset(max_episodes=episodes)
-    rand = RandomController(seed ^ (0xA5A5_0000 + v.scenario_id)) if name == "random" else None
+    rand = RandomController(_controller_seed(seed, v.scenario_id)) if name == "random" else None
+    if team is not None:
+        team.reseed(_controller_seed(seed, v.scenario_id))
     none = np.zeros((k, 0, ACT_DIM), np.float32)
     done: list[dict] = []
     while len(done) < episodes:
@@ -378,6 +537,8 @@ def evaluate(
             a = rand.act(v)
         elif name == "none":
             a = none
+        elif team is not None:
+            a = team.act(obs)
         else:
             a = controller(obs, v)
         obs, _, _, _, info = v.step(a)

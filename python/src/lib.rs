@@ -8,9 +8,13 @@
 //! - [`PyEnv`] is one [`Env`] that stops at the end of its episode, stepped exactly as
 //!   `VecEnv::step` steps each env; the PettingZoo `ParallelEnv` in `bodyguard_env` wraps it.
 //!
+//! [`PyPolicy`] is a trained team: a run's latest checkpoint in the actors' own
+//! [`PolicyController`] (plain-Rust forward, no libtorch), acting on observation arrays.
+//!
 //! Errors keep the Rust messages: an unknown scenario raises `UnknownScenario` with
-//! `UnknownScenario`'s text, a bad configuration `ConfigError` with `ConfigError`'s (both
-//! subclasses of `ValueError`).
+//! `UnknownScenario`'s text, a bad configuration `ConfigError` with `ConfigError`'s, a missing
+//! or corrupt checkpoint `CheckpointError` with `CheckpointError`'s (all subclasses of
+//! `ValueError`).
 //!
 //! A `#[pyclass]` must be `Sync`; the simulator's scenarios are only `Send`, so each class
 //! keeps its state in a `Mutex` and reaches it through `get_mut` (PyO3's borrow flag already
@@ -18,6 +22,7 @@
 
 use bodyguard_actor::control::{action_from_force, Controller, QlbController, RandomController};
 use bodyguard_actor::env::{Ending, Env, EpisodeStats, VecEnv, VecEnvConfig};
+use bodyguard_actor::policy::{ActingMode, PolicyController};
 use bodyguard_actor::scenario::{self, N_SCENARIOS, REGISTRY};
 use bodyguard_actor::scene::GUARD_MAX_FORCE;
 use bodyguard_actor::{qlb, render};
@@ -44,6 +49,14 @@ create_exception!(
     PyValueError,
     "A simulator configuration that cannot be used: an unreadable file, an unknown key, a \
      value of the wrong type or out of range."
+);
+
+create_exception!(
+    bodyguard_env,
+    CheckpointError,
+    PyValueError,
+    "A run directory without a readable checkpoint: none there, a corrupt file, another format \
+     version."
 );
 
 /// Discrete actions: movement x message, index `COMM_DIM * move + message`.
@@ -739,6 +752,185 @@ impl PyRandom {
     }
 }
 
+/// A TOML value (a resolved configuration's) as a Python value: tables as dicts.
+fn py_of_toml<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match v {
+        toml::Value::String(s) => PyString::new(py, s).into_any(),
+        toml::Value::Integer(i) => i.into_pyobject(py)?.into_any(),
+        toml::Value::Float(f) => f.into_pyobject(py)?.into_any(),
+        toml::Value::Boolean(b) => PyBool::new(py, *b).to_owned().into_any(),
+        toml::Value::Datetime(d) => PyString::new(py, &d.to_string()).into_any(),
+        toml::Value::Array(a) => {
+            let l = PyList::empty(py);
+            for x in a {
+                l.append(py_of_toml(py, x)?)?;
+            }
+            l.into_any()
+        }
+        toml::Value::Table(t) => {
+            let d = PyDict::new(py);
+            for (k, x) in t {
+                d.set_item(k, py_of_toml(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+/// A trained team: a run directory's latest checkpoint, its actor run by the actors' own
+/// plain-Rust forward (`PolicyController`: safetensors, no libtorch). `bodyguard_env.Policy`
+/// wraps it.
+#[pyclass(module = "bodyguard_env._core", name = "Policy")]
+pub struct PyPolicy {
+    inner: Mutex<(PolicyController, Vec<f32>)>,
+    /// Observation and action widths, agents per team.
+    d: usize,
+    a: usize,
+    agents: usize,
+}
+
+#[pymethods]
+impl PyPolicy {
+    /// Load the latest checkpoint of `run_dir`. `acting`: `"sample"` (the draws it was trained
+    /// to act with; the default of `bodyguard eval`) or `"mean"` (the noise-free softmax).
+    /// `as_scenario`: act everywhere with that scenario's one-hot (`eval --as-scenario`).
+    /// Raises `CheckpointError` for a missing or corrupt checkpoint.
+    #[staticmethod]
+    #[pyo3(signature = (run_dir, acting = "sample", as_scenario = None))]
+    fn load(run_dir: PathBuf, acting: &str, as_scenario: Option<&str>) -> PyResult<Self> {
+        let acting = ActingMode::parse(acting).map_err(PyValueError::new_err)?;
+        let mut p = PolicyController::load(&run_dir)
+            .map_err(|e| CheckpointError::new_err(e.to_string()))?
+            .with_acting(acting);
+        if let Some(name) = as_scenario {
+            let id = scenario::scenario_id(name).map_err(unknown_scenario)?;
+            p = p
+                .with_scenario_onehot(id)
+                .map_err(|e| PyValueError::new_err(format!("as_scenario={name}: {e}")))?;
+        }
+        let (d, a, agents) = (p.obs_dim(), p.meta.act_dim, p.meta.agents);
+        Ok(Self { inner: Mutex::new((p, Vec::new())), d, a, agents })
+    }
+
+    /// Actions for `obs`: floats `[K, 4, obs_dim]` give `[K, 4, 9]`, `[4, obs_dim]` give `[4,
+    /// 9]` (movement then message, as `VecEnv.step` and `Env.step` take them). With `seed`, the
+    /// draws restart from it first (`reseed`); without, they go on from the last call.
+    #[pyo3(signature = (obs, seed = None))]
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (d, a, agents) = (self.d, self.a, self.agents);
+        let np = py.import("numpy")?;
+        let arr = np.call_method1("ascontiguousarray", (obs, "float32"))?;
+        let arr = arr.cast::<PyArrayDyn<f32>>()?.readonly();
+        let shape = arr.shape().to_vec();
+        let ok = match shape.as_slice() {
+            [_, g, w] | [g, w] => *g == agents && *w == d,
+            _ => false,
+        };
+        if !ok {
+            return Err(PyValueError::new_err(format!(
+                "observations must be floats shaped [K, {agents}, {d}] or [{agents}, {d}] (the \
+                 policy's width{}); got shape {shape:?}",
+                if d == OBS_DIM { "" } else { ", the scenario one-hot included" }
+            )));
+        }
+        let (p, out) = lock(&mut self.inner)?;
+        let x = arr.as_slice().expect("contiguous");
+        out.resize(x.len() / d * a, 0.0);
+        if let Some(s) = seed {
+            p.reseed(s);
+        }
+        py.detach(|| p.act_on(x, out));
+        Ok(match shape.as_slice() {
+            [k, g, _] => array(py, out, [*k, *g, a]).into_any(),
+            _ => array(py, out, [agents, a]).into_any(),
+        })
+    }
+
+    /// Restart the draws from `seed` (`bodyguard eval` restarts them per scenario from
+    /// `seed ^ (0xA5A5_0000 + scenario_id)`).
+    fn reseed(&mut self, seed: u64) -> PyResult<()> {
+        lock(&mut self.inner)?.0.reseed(seed);
+        Ok(())
+    }
+
+    /// Its row label in `bodyguard eval`: `policy (ALGO)`, `policy (ALGO, mean)`, ...
+    #[getter]
+    fn label(&self) -> PyResult<String> {
+        Ok(locked(&self.inner)?.0.label())
+    }
+
+    /// `maddpg`, `maupg`, `mappo` or `ippo`.
+    #[getter]
+    fn algo(&self) -> PyResult<String> {
+        Ok(locked(&self.inner)?.0.meta.algo.clone())
+    }
+
+    /// The scenarios it was trained on.
+    #[getter]
+    fn scenarios(&self) -> PyResult<Vec<String>> {
+        Ok(locked(&self.inner)?.0.meta.scenarios.clone())
+    }
+
+    /// Does it read the scenario one-hot (a VecEnv or Env for it needs `onehot=True`)?
+    #[getter]
+    fn onehot(&self) -> PyResult<bool> {
+        Ok(locked(&self.inner)?.0.onehot())
+    }
+
+    /// `"sample"` or `"mean"`.
+    #[getter]
+    fn acting(&self) -> PyResult<&'static str> {
+        Ok(match locked(&self.inner)?.0.acting() {
+            ActingMode::Sample => "sample",
+            ActingMode::Mean => "mean",
+        })
+    }
+
+    /// Observation width it reads.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.d
+    }
+
+    /// The run's seed.
+    #[getter]
+    fn seed(&self) -> PyResult<u64> {
+        Ok(locked(&self.inner)?.0.meta.seed)
+    }
+
+    /// Env steps it was trained for.
+    #[getter]
+    fn env_steps(&self) -> PyResult<u64> {
+        Ok(locked(&self.inner)?.0.meta.env_steps)
+    }
+
+    /// The simulator it was trained in, as a config dict (`VecEnv(..., config=policy.sim)`).
+    #[getter]
+    fn sim<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let sim = locked(&self.inner)?.0.meta.sim.clone();
+        let v = toml::Value::try_from(&sim)
+            .map_err(|e| PyRuntimeError::new_err(format!("simulator config as TOML: {e}")))?;
+        py_of_toml(py, &v)
+    }
+
+    fn __repr__(&self) -> PyResult<String> {
+        let g = locked(&self.inner)?;
+        let p = &g.0;
+        Ok(format!(
+            "Policy(algo={:?}, scenarios={:?}, env_steps={}, acting={:?})",
+            p.meta.algo,
+            p.meta.scenarios,
+            p.meta.env_steps,
+            if p.acting() == ActingMode::Mean { "mean" } else { "sample" }
+        ))
+    }
+}
+
 /// Seconds the Rust loop of `bodyguard bench sim` takes for `steps` steps of a VecEnv of
 /// `num_envs` envs (QLB choosing the actions, or `controller="fixed"`: one fixed action
 /// array), after `steps / 10` warm-up steps; all in Rust, GIL released. The benchmark's
@@ -811,12 +1003,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
     m.add_class::<PyEnv>()?;
     m.add_class::<PyRandom>()?;
+    m.add_class::<PyPolicy>()?;
     m.add_function(wrap_pyfunction!(qlb_actions, m)?)?;
     m.add_function(wrap_pyfunction!(rust_loop_seconds, m)?)?;
     m.add_function(wrap_pyfunction!(episode_seed, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add("UnknownScenario", py.get_type::<UnknownScenario>())?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;
+    m.add("CheckpointError", py.get_type::<CheckpointError>())?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("ACT_DIM", ACT_DIM)?;
     m.add("MOVE_DIM", MOVE_DIM)?;

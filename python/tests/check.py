@@ -197,6 +197,54 @@ def check_vecenv_shapes_autoreset_and_final_obs():
             raise AssertionError(f"accepted actions shaped {bad.shape}")
 
 
+def check_gym_vecenv_is_the_vecenv_under_gymnasiums_same_step_autoreset():
+    import gymnasium
+
+    k, steps = 3, 25
+    g = be.GymVecEnv("street", k, seed=4, config={"max_steps": 12})
+    v = be.VecEnv("street", k, seed=4, config={"max_steps": 12})
+    assert isinstance(g, gymnasium.vector.VectorEnv) and g.num_envs == k
+    assert g.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
+    assert g.single_observation_space.shape == (4, 37)
+    assert g.observation_space.shape == (k, 4, 37) and g.action_space.shape == (k, 4, 9)
+    obs, info = g.reset(seed=4)
+    assert np.array_equal(obs, v.reset(seed=4)) and g.observation_space.contains(obs)
+    assert info["active"].all()
+    rng = np.random.default_rng(1)
+    ended = 0
+    for t in range(steps):
+        a = g.action_space.sample() if t % 2 else rng.random((k, 4, 9), dtype=np.float32)
+        o1, r1, te1, tr1, i1 = g.step(a)
+        o2, r2, te2, tr2, i2 = v.step(a)
+        assert np.array_equal(o1, o2) and np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+        assert r1.shape == (k,) and np.allclose(r1, r2.astype(np.float64).mean(axis=1))
+        assert np.array_equal(i1["rt"], i2["rt"])
+        done = te1 | tr1
+        if not done.any():
+            assert "final_obs" not in i1 and "final_info" not in i1
+            continue
+        # Same step: the new episode's first observation is returned, the ended one's last
+        # is in final_obs (an object array, None elsewhere) with its mask.
+        assert np.array_equal(i1["_final_obs"], done) and np.array_equal(i1["_final_info"], done)
+        for ep in i2["episodes"]:
+            e = ep["env"]
+            assert np.array_equal(i1["final_obs"][e], i2["final_obs"][e])
+            assert i1["final_info"]["episode"][e] == ep["episode"]
+            assert i1["final_info"]["avg_rt"][e] == ep["avg_rt"]
+            ended += 1
+        assert all(i1["final_obs"][e] is None for e in np.flatnonzero(~done))
+    assert ended == 2 * k, f"{ended} episodes ended in {steps} steps of 12-step episodes"
+    # max_episodes through options; a list of seeds is refused (one schedule seed).
+    obs, info = g.reset(seed=4, options={"max_episodes": 2})
+    assert info["active"].tolist() == [True, True, False]
+    try:
+        g.reset(seed=[1, 2, 3])
+    except ValueError as err:
+        assert "one int" in str(err), err
+    else:
+        raise AssertionError("a list of seeds was accepted")
+
+
 def check_max_episodes_and_inactive_envs():
     v = be.VecEnv("street", 4, seed=0, config={"max_steps": 10})
     v.reset(max_episodes=6)

@@ -98,6 +98,58 @@ fn python_evaluation_gives_bodyguard_evals_figures_exactly() {
     assert!(out.contains("16 passed, 0 failed"), "{out}");
 }
 
+/// A trained team loaded in Python (`Policy.load`, the same plain-Rust forward as the actors)
+/// plays as `bodyguard eval --controller policy` plays it: a MAPPO team and a MAUPG team
+/// (with the scenario one-hot, in a simulator of its own), each trained for a few thousand env
+/// steps here, with their training draws and with the softmax, and MAUPG as another scenario.
+#[test]
+fn a_trained_team_loaded_in_python_gives_bodyguard_evals_rows() {
+    let dir = temp_dir("py-policy");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "envs_per_actor = 4\n[learn]\nbatch_size = 64\nlearning_starts = 256\nhidden = 16\n\
+         [ppo]\nrollout = 128\nepochs = 2\nminibatches = 2\n[sim]\nmax_steps = 40\n\
+         ring_inner = 0.15\n",
+    )
+    .expect("write");
+    let cases: &[(&str, &[&[&str]])] =
+        &[("mappo", &[&[], &["mean"]]), ("maupg", &[&[], &["mean"], &["sample", "street"]])];
+    for &(algo, actings) in cases {
+        let run = dir.join(algo);
+        run_ok(
+            bin("bodyguard")
+                .args(["train", "--serial", "--quiet", "--no-eval", "--teacher", "none"])
+                .args(["--algo", algo, "--budget", "3k", "--seed", "4", "--config"])
+                .arg(&cfg)
+                .arg("--run-dir")
+                .arg(&run),
+        );
+        let meta = std::fs::read_to_string(run.join("checkpoints/latest.json")).expect("meta");
+        let meta: serde_json::Value = serde_json::from_str(&meta).expect("meta JSON");
+        assert!(meta["updates"].as_u64().unwrap() > 0, "{algo}: no update trained: {meta}");
+        for acting in actings {
+            let mut eval = bin("bodyguard");
+            eval.args(["eval", "--controller", "policy", "--checkpoint"]).arg(&run);
+            eval.args(["--scenario", "all", "--episodes", "10", "--seed", "6", "--json"]);
+            if let Some(a) = acting.first() {
+                eval.args(["--acting", a]);
+            }
+            if let Some(s) = acting.get(1) {
+                eval.args(["--as-scenario", s]);
+            }
+            let rows = run_ok(&mut eval);
+            let path = dir.join(format!("{algo}-{}.json", acting.join("-")));
+            std::fs::write(&path, &rows).expect("write rows");
+            let mut py = python();
+            py.arg("python/tests/match_policy.py").arg(&path).arg("6").arg(&run).args(*acting);
+            let out = run_script(&mut py);
+            println!("{out}");
+            assert!(out.contains("10 passed, 0 failed"), "{algo} {acting:?}: {out}");
+        }
+    }
+}
+
 /// An unknown scenario and bad config keys or values raise Python exceptions whose
 /// messages are the ones the CLI prints.
 #[test]
