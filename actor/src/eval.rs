@@ -15,7 +15,7 @@ use bodyguard_shared::{SimConfig, ACT_DIM};
 pub const EVAL_ENVS: usize = 16;
 
 /// One row of an evaluation table.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct EvalRow {
     /// Scenario name.
     pub scenario: String,

@@ -9,7 +9,7 @@ use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::{ActingMode, PolicyController};
 use bodyguard_actor::render::render_episode;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::{Algo, Budget, SimConfig, TeacherAlgo, SCENARIO_NAMES};
+use bodyguard_shared::{Algo, Budget, SimConfig, TeacherAlgo};
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -48,6 +48,15 @@ enum Command {
         #[command(subcommand)]
         what: ExperimentCommand,
     },
+    /// A grid of config overrides x seeds under one budget: one ordinary run per point and
+    /// seed, each evaluated on the sweep's own held-out episodes beside QLB, ranked by RT / QLB
+    /// with 95% CIs over seeds. Resumable: rerun the same command to continue.
+    Sweep(SweepCliArgs),
+    /// Compare methods (each a set of runs, one per seed) on the same held-out episodes with
+    /// rliable's statistics: per-cell CIs over seeds and episodes, baseline-normalised scores,
+    /// IQM / mean / median with stratified bootstrap CIs, performance profiles, probability of
+    /// improvement; JSON in marl-eval's layout with --out.
+    Compare(CompareCliArgs),
     /// Regenerate an experiment's report.md and figures from its saved results.
     Report {
         /// The experiment directory (`--out` of `experiment paper`).
@@ -58,6 +67,71 @@ enum Command {
         #[command(subcommand)]
         what: BenchCommand,
     },
+}
+
+#[derive(Args)]
+struct SweepCliArgs {
+    /// A sweep file (TOML: budget, seeds, episodes, eval_seed, parallel, config, a [grid] of
+    /// keys with their values, [[points]] with name and set); the flags below override it.
+    #[arg(long, value_name = "FILE")]
+    file: Option<PathBuf>,
+    /// A grid axis: a dotted config key and its values, `learn.bc_coef=5,10,20` (values are
+    /// TOML: quote a string holding a comma). Repeat for more axes; the points are the product.
+    #[arg(long = "set", value_name = "KEY=V1,V2")]
+    set: Vec<String>,
+    /// Training seeds: `1-3`, `1,4,7` (default 1-3).
+    #[arg(long)]
+    seeds: Option<String>,
+    /// Every run's budget: wall time (10m) or env steps (500k) (default 10m).
+    #[arg(long)]
+    budget: Option<String>,
+    /// Base training configuration (TrainConfig TOML) the points' keys are set in.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Evaluation episodes per scenario trained on (default 100).
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Episode seed of the evaluation: the same episodes for every run and QLB, apart from
+    /// every training seed (default 3000000).
+    #[arg(long)]
+    eval_seed: Option<u64>,
+    /// Runs at a time (default 1: a run owns the machine's cores).
+    #[arg(long)]
+    parallel: Option<usize>,
+    /// Output directory (runs/, configs/, logs/, eval/, sweep.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the ranking as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct CompareCliArgs {
+    /// Methods: `NAME=RUN_DIR[,RUN_DIR...]` (its runs, one per seed), or a bare run directory.
+    #[arg(required = true, value_name = "METHOD")]
+    methods: Vec<String>,
+    /// The reference at score 1 (no bodyguards is 0): qlb or random.
+    #[arg(long, default_value = "qlb")]
+    baseline: String,
+    /// `all` or a comma-separated list of scenario names: the tasks.
+    #[arg(long, default_value = "all")]
+    scenario: String,
+    /// Episodes per run and scenario.
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+    /// Their episode seed (default: the sweep's, apart from every training seed).
+    #[arg(long, default_value_t = crate::sweep::SWEEP_EVAL_SEED)]
+    eval_seed: u64,
+    /// Bootstrap replications (rliable's default: 50000).
+    #[arg(long, default_value_t = 50_000)]
+    reps: usize,
+    /// Write compare.md, compare.json, marl_eval.json and profile.png into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print compare.json's content instead of the tables.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -401,11 +475,88 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Experiment { what: ExperimentCommand::Probe(a) } => probe(a),
+        Command::Sweep(a) => sweep(a),
+        Command::Compare(a) => compare(a),
         Command::Report { dir } => crate::report::write(&dir),
         Command::Bench { what: BenchCommand::IpcPeer(a) } => crate::bench::ipc::peer(a),
         Command::Bench { what: BenchCommand::Flood(a) } => crate::bench::flood::run(a),
         Command::Bench { what } => bench(what),
     }
+}
+
+fn sweep(a: SweepCliArgs) -> Result<()> {
+    use crate::sweep::{self, SweepFile};
+    let (file, file_dir) = match &a.file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read sweep file {}", p.display()))?;
+            let f: SweepFile = toml::from_str(&text)
+                .with_context(|| format!("invalid sweep file {}", p.display()))?;
+            (f, p.parent().map(Path::to_path_buf).unwrap_or_default())
+        }
+        None => (SweepFile::default(), PathBuf::new()),
+    };
+    let mut grid: Vec<(String, Vec<toml::Value>)> = Vec::new();
+    for (k, v) in file.grid {
+        let values = match v {
+            toml::Value::Array(a) => a,
+            one => vec![one],
+        };
+        grid.push((k, values));
+    }
+    for s in &a.set {
+        let (k, v) = sweep::parse_set(s)?;
+        grid.retain(|(g, _)| *g != k);
+        grid.push((k, v));
+    }
+    let points = sweep::points(&grid, file.points)?;
+    let seeds = match (&a.seeds, &file.seeds) {
+        (Some(s), _) => sweep::parse_seeds(s)?,
+        (None, Some(v)) => sweep::seeds_of(v)?,
+        (None, None) => vec![1, 2, 3],
+    };
+    let config = a.config.clone().or(file.config.map(|c| file_dir.join(c)));
+    let base = match &config {
+        Some(p) => std::fs::read_to_string(p)
+            .with_context(|| format!("cannot read base configuration {}", p.display()))?,
+        None => String::new(),
+    };
+    let plan = sweep::Plan {
+        points,
+        seeds,
+        budget: a.budget.or(file.budget).unwrap_or_else(|| "10m".into()),
+        episodes: a.episodes.or(file.episodes).unwrap_or(100),
+        eval_seed: a.eval_seed.or(file.eval_seed).unwrap_or(sweep::SWEEP_EVAL_SEED),
+        base,
+    };
+    let exe = std::env::current_exe().context("cannot find the bodyguard binary")?;
+    let parallel = a.parallel.or(file.parallel).unwrap_or(1);
+    sweep::sweep(sweep::SweepArgs { out: a.out, plan, parallel, exe, json: a.json })
+}
+
+fn compare(a: CompareCliArgs) -> Result<()> {
+    use crate::compare as c;
+    let baseline = match controller_kind(&a.baseline)? {
+        k @ (ControllerKind::Qlb | ControllerKind::Random) => k,
+        k => bail!("--baseline {k}: the reference must be qlb or random (none is the zero)"),
+    };
+    let methods = a.methods.iter().map(|m| c::parse_method(m)).collect::<Result<Vec<_>>>()?;
+    let args = c::CompareArgs {
+        methods,
+        scenarios: parse_scenarios(&a.scenario)?,
+        baseline,
+        episodes: a.episodes,
+        eval_seed: a.eval_seed,
+        reps: a.reps,
+        out: a.out,
+    };
+    let result = c::compare(&args)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print!("{}", c::tables(&result));
+    }
+    Ok(())
 }
 
 fn controller_kind(s: &str) -> Result<ControllerKind> {
@@ -601,13 +752,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut rows: Vec<EvalRow> = Vec::new();
     for &id in &scenarios {
         if let Some(p) = policy.as_mut() {
-            let mut label = match p.acting() {
-                ActingMode::Sample => format!("policy ({})", p.meta.algo),
-                ActingMode::Mean => format!("policy ({}, mean)", p.meta.algo),
-            };
-            if let Some(s) = p.as_scenario() {
-                label = label.replace(')', &format!(", as {})", SCENARIO_NAMES[s]));
-            }
+            let label = p.label();
             rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
         }
         for &kind in &kinds {

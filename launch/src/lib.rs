@@ -7,11 +7,13 @@ pub mod bench;
 pub mod bridge;
 pub mod certs;
 pub mod cli;
+pub mod compare;
 pub mod experiment;
 pub mod figures;
 pub mod ladder;
 pub mod probe;
 pub mod report;
+pub mod sweep;
 pub mod table;
 #[cfg(test)]
 mod test_dir;

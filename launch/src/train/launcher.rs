@@ -445,6 +445,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let mut last_report = Instant::now();
     let (mut last_steps, mut last_updates) = (0u64, 0u64);
     let mut interrupted = false;
+    let mut spent = false;
     let mut failure: Option<String> = None;
     loop {
         if node.wait(Duration::from_millis(100)).is_err() {
@@ -486,6 +487,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             last_report = Instant::now();
         }
         if done {
+            spent = true;
             break;
         }
     }
@@ -510,6 +512,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         o.insert("stop_s".into(), json!(stop.elapsed().as_secs_f64()));
         let leftovers = json!({ "nodes": nodes_left, "services": services_left });
         o.insert("iceoryx2_leftovers".into(), leftovers);
+        // Whether this run trained its whole budget (what `bodyguard sweep` skips a run on):
+        // not interrupted, no failure, the learner stopped cleanly.
+        o.insert("budget".into(), json!(cfg.budget.to_string()));
+        o.insert("budget_spent".into(), json!(spent && failure.is_none() && learner_clean));
     }
     write_summary(run, &run_id, &l.counters, &l.sup, start.elapsed().as_secs_f64(), extra)?;
     // The learner's last message (sent after the stop, with its final counters and the
