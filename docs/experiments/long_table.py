@@ -1,6 +1,10 @@
 #!/usr/bin/env python3
 """One table of several seeds' runs against QLB and random, from each run's eval/table.md.
 
+For run directories, `bodyguard compare NAME=RUN,RUN ...` does this on fresh held-out
+episodes with rliable's statistics; this script stays for the committed CSV records of
+docs/results (which outlive their run directories) and the tables the notebook made with it.
+
     python3 docs/experiments/long_table.py [--table SUBDIR] experiments/long/mappo-60m-seed{1,2,3}
     python3 docs/experiments/long_table.py [--table SUBDIR] docs/results/mappo-60min/seeds.csv
     python3 docs/experiments/long_table.py --csv NAME RUN_DIR   # RUN_DIR's tables as CSV rows

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Superseded by `bodyguard sweep --file SWEEP.toml` ([[points]] with name and set, `--config`
+# the base): this script is kept for the serial screens the notebook records.
 # Usage: [ALGO=maupg] screen.sh OUTDIR SCENARIOS BUDGET SEEDS "name|toml" ...  (serial screens;
 # ALGO defaults to maddpg)
 # Each config is the fast base (batch 256, replay ratio 4, learning_starts 5000) plus its toml.

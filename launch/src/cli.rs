@@ -1,6 +1,7 @@
 //! Subcommands and their arguments.
 
 use crate::experiment::BudgetRule;
+use crate::progress::{Progress, Unit};
 use crate::table;
 use crate::train::launcher;
 use anyhow::{anyhow, bail, Context, Result};
@@ -750,7 +751,10 @@ fn eval(a: EvalArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let mut rows: Vec<EvalRow> = Vec::new();
+    let per = (kinds.len() + usize::from(policy.is_some())) as u64;
+    let progress = Progress::bar_only(scenarios.len() as u64 * per, Unit::Items);
     for &id in &scenarios {
+        progress.update(rows.len() as u64, &format!("eval: {}", REGISTRY[id].name));
         if let Some(p) = policy.as_mut() {
             let label = p.label();
             rows.push(evaluate(id, Evaluee::Policy(p), &label, a.episodes, a.seed, &sim));
@@ -760,6 +764,7 @@ fn eval(a: EvalArgs) -> Result<()> {
             rows.push(evaluate(id, Evaluee::Scripted(kind), &label, a.episodes, a.seed, &sim));
         }
     }
+    progress.finish();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&rows_json(&rows))?);
     } else {

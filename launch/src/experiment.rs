@@ -12,6 +12,7 @@
 //! - `report.md`, `confusion.png`, `comparison.png`, `learning_curves.png`: made by
 //!   [`crate::report::write`] from the files above (`bodyguard report DIR` redoes only that).
 
+use crate::progress::{Progress, Unit};
 use crate::train::{Fit, Run};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::ControllerKind;
@@ -338,6 +339,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
     )?;
 
     let all = runs(a.seeds);
+    let progress = Progress::new(all.len() as u64, Unit::Items, false);
     for (n, spec) in all.iter().enumerate() {
         let dir = a.out.join("runs").join(spec.name());
         if dir.join("done.json").exists() {
@@ -373,15 +375,18 @@ pub fn paper(a: PaperArgs) -> Result<()> {
                 .with_context(|| format!("moving {} aside", dir.display()))?;
             eprintln!("kept the unfinished attempt as {}", aside.display());
         }
-        eprintln!(
-            "[{}/{}] {} seed {}: {} on {} (budget {})",
-            n + 1,
-            all.len(),
-            spec.algo,
-            spec.seed,
-            if resume { "continuing from its checkpoint" } else { "training" },
-            cfg.scenarios,
-            cfg.budget
+        progress.update(
+            n as u64,
+            &format!(
+                "[{}/{}] {} seed {}: {} on {} (budget {})",
+                n + 1,
+                all.len(),
+                spec.algo,
+                spec.seed,
+                if resume { "continuing from its checkpoint" } else { "training" },
+                cfg.scenarios,
+                cfg.budget
+            ),
         );
         let fit: Fit =
             crate::train::fit(&Run { cfg, dir: dir.clone(), resume, hosts: None }, false, true)?;
@@ -405,13 +410,18 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             updates: summary["learner"]["updates"].as_u64().unwrap_or(0),
             teacher,
         };
-        eprintln!(
-            "      done in {:.0}s: {} env steps, {} updates",
-            done.wall_s, done.env_steps, done.updates
-        );
+        progress.println(&format!(
+            "      {} done in {:.0}s: {} env steps, {} updates",
+            spec.name(),
+            done.wall_s,
+            done.env_steps,
+            done.updates
+        ));
         write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&done)?.as_bytes())?;
     }
 
+    progress.finish();
+    drop(progress);
     evaluate(&a.out, a.seeds, a.episodes)?;
     crate::report::write(&a.out)
 }

@@ -12,6 +12,7 @@ pub mod experiment;
 pub mod figures;
 pub mod ladder;
 pub mod probe;
+pub mod progress;
 pub mod report;
 pub mod sweep;
 pub mod table;

@@ -18,6 +18,7 @@
 //! to every running child, which checkpoints and stops; the sweep then stops too.
 
 use crate::experiment::{read_json, write_atomic};
+use crate::progress::{Progress, Unit};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{self, EvalRow, Evaluee};
@@ -245,13 +246,27 @@ pub fn points(grid: &[(String, Vec<toml::Value>)], listed: Vec<FilePoint>) -> Re
         pts.into_iter().map(|set| point_named(None, set)).collect()
     };
     for p in listed {
-        out.push(point_named(p.name, p.set.into_iter().collect()));
+        let mut set = Vec::new();
+        flatten("", p.set, &mut set);
+        out.push(point_named(p.name, set));
     }
     let mut seen = std::collections::HashSet::new();
     if let Some(p) = out.iter().find(|p| !seen.insert(p.name.clone())) {
         bail!("two points of the sweep are both named `{}`", p.name);
     }
     Ok(out)
+}
+
+/// A point's `set` as dotted keys: `{ learn = { bc_coef = 5 } }` and `{ "learn.bc_coef" = 5 }`
+/// both set `learn.bc_coef` (a section is never replaced whole).
+fn flatten(prefix: &str, t: toml::Table, out: &mut Vec<(String, toml::Value)>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
+        match v {
+            toml::Value::Table(inner) => flatten(&key, inner, out),
+            v => out.push((key, v)),
+        }
+    }
 }
 
 /// Set the dotted `key` of `table` to `value`, creating sections on the way.
@@ -363,7 +378,7 @@ fn catch_signals() {
 }
 
 /// Start run `r`: fresh, or continuing its checkpoint.
-fn spawn(a: &SweepArgs, r: &RunId) -> Result<Child> {
+fn spawn(a: &SweepArgs, r: &RunId, progress: &Progress) -> Result<Child> {
     let dir = a.out.join("runs").join(&r.name);
     let resume = dir.join("checkpoints/latest.json").exists()
         || dir.join(crate::train::teacher::TEACHER_DIR).join("checkpoints/latest.json").exists();
@@ -374,7 +389,7 @@ fn spawn(a: &SweepArgs, r: &RunId) -> Result<Child> {
             .unwrap_or(0);
         let aside = dir.with_extension(format!("interrupted-{t}"));
         std::fs::rename(&dir, &aside).with_context(|| format!("moving {} aside", dir.display()))?;
-        eprintln!("sweep: kept the unfinished attempt as {}", aside.display());
+        progress.println(&format!("sweep: kept the unfinished attempt as {}", aside.display()));
     }
     let log_path = a.out.join("logs").join(format!("{}.log", r.name));
     let log = std::fs::OpenOptions::new()
@@ -395,13 +410,13 @@ fn spawn(a: &SweepArgs, r: &RunId) -> Result<Child> {
     // Its own process group: a terminal's Ctrl-C reaches the sweep, which passes it on once.
     std::os::unix::process::CommandExt::process_group(&mut c, 0);
     let child = c.spawn().with_context(|| format!("cannot start {}", a.exe.display()))?;
-    eprintln!(
+    progress.println(&format!(
         "sweep: {} {} (budget {}, log {})",
         if resume { "continuing" } else { "training" },
         r.name,
         a.plan.budget,
         log_path.display()
-    );
+    ));
     Ok(child)
 }
 
@@ -665,6 +680,7 @@ pub fn sweep(a: SweepArgs) -> Result<()> {
         eprintln!("sweep: {skipped} of {} runs already trained their budget: skipped", runs.len());
     }
     catch_signals();
+    let progress = Progress::new(runs.len() as u64, Unit::Items, false);
     let started = Instant::now();
     let mut running: Vec<(usize, Child)> = Vec::new();
     let mut next = 0usize;
@@ -683,7 +699,11 @@ pub fn sweep(a: SweepArgs) -> Result<()> {
         }
         while sig == 0 && running.len() < a.parallel && next < runs.len() {
             if state[next] == State::Pending {
-                running.push((next, spawn(&a, &runs[next])?));
+                running.push((next, spawn(&a, &runs[next], &progress)?));
+                let done = state.iter().filter(|s| **s != State::Pending).count() as u64;
+                let names: Vec<&str> =
+                    running.iter().map(|(k, _)| runs[*k].name.as_str()).collect();
+                progress.update(done, &format!("sweep: running {}", names.join(", ")));
             }
             next += 1;
         }
@@ -697,11 +717,11 @@ pub fn sweep(a: SweepArgs) -> Result<()> {
                 } else if SIGNAL.load(Ordering::SeqCst) != 0 {
                     State::Interrupted
                 } else {
-                    eprintln!(
+                    progress.println(&format!(
                         "sweep: {} failed ({status}); see {}",
                         runs[k].name,
                         a.out.join("logs").join(format!("{}.log", runs[k].name)).display()
-                    );
+                    ));
                     State::Failed
                 };
                 if state[k] == State::Done {
@@ -720,6 +740,7 @@ pub fn sweep(a: SweepArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+    progress.finish();
 
     // Evaluate what is done, rank, write sweep.json.
     let mut per_run = Vec::new();
@@ -824,6 +845,18 @@ mod tests {
         assert!(e.contains("learn.bogus=1") && e.contains("bogus"), "{e}");
         let bad = points(&[parse_set("sim.max_steps=-5").unwrap()], Vec::new()).unwrap();
         assert!(point_config("", &bad[0]).is_err());
+        // A listed point's sections set keys, never replace the base's section.
+        let set: toml::Table =
+            toml::from_str("learn = { bc_coef = 2 }\n\"sim.max_steps\" = 80").unwrap();
+        let p = points(&[], vec![FilePoint { name: Some("x".into()), set }]).unwrap();
+        assert_eq!(p.len(), 1, "listed points alone: no base point");
+        let t: toml::Table =
+            toml::from_str(&point_config("[learn]\nhidden = 32\n", &p[0]).unwrap()).unwrap();
+        assert_eq!(
+            (t["learn"]["bc_coef"].as_integer(), t["learn"]["hidden"].as_integer()),
+            (Some(2), Some(32))
+        );
+        assert_eq!(t["sim"]["max_steps"].as_integer(), Some(80));
         // Names are unique.
         let listed = vec![
             FilePoint { name: Some("a".into()), set: toml::Table::new() },

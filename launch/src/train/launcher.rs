@@ -3,6 +3,7 @@
 //! metrics and summary.
 
 use super::serial::Recent;
+use crate::progress::Unit;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::{scenario_id, REGISTRY};
 use bodyguard_shared::ipc::{
@@ -444,6 +445,10 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let start = Instant::now();
     let mut last_report = Instant::now();
     let (mut last_steps, mut last_updates) = (0u64, 0u64);
+    let progress = match cfg.budget {
+        Budget::Seconds(s) => crate::progress::Progress::new(s.ceil() as u64, Unit::Seconds, quiet),
+        Budget::EnvSteps(n) => crate::progress::Progress::new(n, Unit::EnvSteps, quiet),
+    };
     let mut interrupted = false;
     let mut spent = false;
     let mut failure: Option<String> = None;
@@ -476,13 +481,15 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             write_summary(run, &run_id, &l.counters, &l.sup, elapsed, live)?;
             metrics_row(&mut metrics, wall, &l.counters, &l.recent)?;
             let (steps, updates) = (l.counters.learner.env_steps, l.counters.learner.updates);
-            if !quiet {
-                let rate = (
-                    steps.saturating_sub(last_steps) as f64 / dt,
-                    updates.saturating_sub(last_updates) as f64 / dt,
-                );
-                eprintln!("{}", l.progress(wall, scenarios, rate));
-            }
+            let rate = (
+                steps.saturating_sub(last_steps) as f64 / dt,
+                updates.saturating_sub(last_updates) as f64 / dt,
+            );
+            let position = match cfg.budget {
+                Budget::Seconds(_) => wall as u64,
+                Budget::EnvSteps(_) => steps,
+            };
+            progress.update(position, &l.progress(wall, scenarios, rate));
             (last_steps, last_updates) = (steps, updates);
             last_report = Instant::now();
         }
@@ -492,6 +499,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         }
     }
 
+    progress.finish();
     let stop = Instant::now();
     let learner_clean = l.stop(&control, &status);
     drop((episodes, status, control));

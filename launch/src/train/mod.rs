@@ -1,6 +1,7 @@
 //! `bodyguard train`: the serial trainer (actors and learner in one process) with a budget,
 //! periodic checkpoints and metrics, ending in the evaluation table against QLB and random.
 
+use crate::progress::{Progress, Unit};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
@@ -420,6 +421,10 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let mut metrics = metrics::Metrics::open(&run.dir, false)?;
     let names: Vec<&str> = scenarios.iter().map(|&i| REGISTRY[i].name).collect();
 
+    let progress = match budget {
+        Budget::Seconds(s) => Progress::new(s.ceil() as u64, Unit::Seconds, quiet),
+        Budget::EnvSteps(n) => Progress::new(n, Unit::EnvSteps, quiet),
+    };
     let start = Instant::now();
     let mut last_report = 0.0;
     let mut last_ckpt = 0.0;
@@ -439,18 +444,21 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
         if wall - last_report >= 2.0 {
             let dt = wall - last_report;
             let rts = metrics_row(&mut metrics, wall, &mut t, &scenarios)?;
-            if !quiet {
-                let rt_str: Vec<String> =
-                    names.iter().zip(&rts).map(|(n, r)| format!("{n} {r}")).collect();
-                eprintln!(
-                    "[{wall:6.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  recent RT: {}",
-                    t.env_steps,
-                    (t.env_steps - last_steps) as f64 / dt,
-                    t.learner.version(),
-                    (t.learner.version() - last_updates) as f64 / dt,
-                    rt_str.join(", ")
-                );
-            }
+            let rt_str: Vec<String> =
+                names.iter().zip(&rts).map(|(n, r)| format!("{n} {r}")).collect();
+            let line = format!(
+                "[{wall:6.0}s] env steps {:>9} ({:>6.0}/s)  updates {:>6} ({:>5.1}/s)  recent RT: {}",
+                t.env_steps,
+                (t.env_steps - last_steps) as f64 / dt,
+                t.learner.version(),
+                (t.learner.version() - last_updates) as f64 / dt,
+                rt_str.join(", ")
+            );
+            let position = match budget {
+                Budget::Seconds(_) => wall as u64,
+                Budget::EnvSteps(_) => t.env_steps,
+            };
+            progress.update(position, &line);
             last_report = wall;
             last_steps = t.env_steps;
             last_updates = t.learner.version();
@@ -460,6 +468,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
             last_ckpt = wall;
         }
     }
+    progress.finish();
     let wall = start.elapsed().as_secs_f64();
     metrics_row(&mut metrics, wall, &mut t, &scenarios)?;
     t.save(&run.dir, wall)?;
