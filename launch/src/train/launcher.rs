@@ -322,7 +322,8 @@ impl<'r> Launch<'r> {
                 }
             }
         }
-        if !exits.is_empty() {
+        // A restart after its back-off starts in a later poll, with no exit: its pid is new too.
+        if self.sup.take_started() || !exits.is_empty() {
             self.write_pids()?;
         }
         Ok(None)

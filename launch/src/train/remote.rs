@@ -206,7 +206,7 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
                 }
             }
         }
-        if !exits.is_empty() {
+        if sup.take_started() || !exits.is_empty() {
             write_pids(&sup)?;
         }
         if !sup.workers().iter().any(|w| w.running && is_actor(&w.kind)) {

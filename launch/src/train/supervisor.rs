@@ -177,6 +177,9 @@ pub struct Exited {
 pub struct Supervisor<K> {
     logs: PathBuf,
     workers: Vec<Worker<K>>,
+    /// Restarts started by [`Supervisor::poll`] (their back-off over) since
+    /// [`Supervisor::take_started`] last looked: their pids are new.
+    started: bool,
 }
 
 impl<K> Supervisor<K> {
@@ -184,7 +187,7 @@ impl<K> Supervisor<K> {
     pub fn new(logs: impl Into<PathBuf>) -> Result<Self> {
         let logs = logs.into();
         std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-        Ok(Self { logs, workers: Vec::new() })
+        Ok(Self { logs, workers: Vec::new(), started: false })
     }
 
     fn spawn(&self, exe: &Path, log: &str, args: &[String]) -> Result<Child> {
@@ -249,6 +252,7 @@ impl<K> Supervisor<K> {
                     let w = &mut self.workers[index];
                     w.child = child;
                     w.started = Instant::now();
+                    self.started = true;
                 }
                 Err(e) => {
                     tracing::error!("restarting {log}: {e:#}; it is not supervised any more");
@@ -268,6 +272,12 @@ impl<K> Supervisor<K> {
             }
         }
         out
+    }
+
+    /// Whether [`Supervisor::poll`] started a delayed restart since the last call: a worker's
+    /// pid changed without an exit to show for it (a caller that lists pids writes them again).
+    pub fn take_started(&mut self) -> bool {
+        std::mem::take(&mut self.started)
     }
 
     /// Start worker `index` again as its next generation, with the arguments `args` builds
@@ -387,6 +397,30 @@ mod tests {
         assert_eq!(&waits[..5], [100, 200, 400, 800, 1600]);
         assert_eq!(*waits.last().unwrap(), BACKOFF_MAX.as_millis(), "capped");
         assert_eq!(next_backoff(BACKOFF_MAX, STABLE), Duration::ZERO, "a stable run resets it");
+    }
+
+    #[test]
+    fn a_restart_started_after_its_back_off_says_its_pid_changed() {
+        let dir = crate::test_dir::TestDir::new("sup-started");
+        let mut s = Supervisor::new(dir.join("logs")).unwrap();
+        let sh = Path::new("/bin/sh");
+        let i = s.start("w", "w", sh, &["-c".into(), "exit 3".into()], Restart::Always).unwrap();
+        let old = s.worker(i).pid();
+        let _ = wait_exits(&mut s);
+        assert!(!s.take_started(), "an exit is not a start");
+        s.respawn(i, |_| vec!["-c".into(), "sleep 5".into()]).unwrap();
+        assert!(s.worker(i).waiting() && !s.take_started(), "waiting out its back-off");
+        let t = Instant::now();
+        while s.worker(i).waiting() {
+            assert!(s.poll().is_empty());
+            assert!(t.elapsed() < Duration::from_secs(2), "never started");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(s.take_started(), "poll started it: its pid is new");
+        assert!(!s.take_started(), "said once");
+        assert_ne!(s.worker(i).pid(), old);
+        s.signal(|_| true, libc::SIGKILL);
+        s.reap(|_| true, Duration::from_secs(1));
     }
 
     #[test]
