@@ -1,6 +1,9 @@
 //! `bodyguard report DIR`: the experiment report (`report.md` and its figures) from the files
 //! `bodyguard experiment paper` saved, without training or evaluating anything.
 
+use crate::compare::{
+    iqm, mean, median, poi_ci, probability_of_improvement, profile, stratified_ci, Scores,
+};
 use crate::experiment::{read_json, runs, Cell, Plan, RunDone, EVAL_SEED_BASE};
 use crate::figures::{self, Curve, Panel};
 use anyhow::{bail, Context, Result};
@@ -163,6 +166,7 @@ pub fn write(dir: &Path) -> Result<()> {
     rep.preamble(&mut md)?;
     rep.configuration(&mut md)?;
     let claim2 = rep.experiment2(&mut md)?;
+    rep.aggregates(&mut md)?;
     rep.per_seed(&mut md)?;
     let claim1 = rep.experiment1(&mut md)?;
     rep.claims(&mut md, &claim1, &claim2)?;
@@ -425,6 +429,92 @@ impl<'a> Report<'a> {
             "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
         )?;
         Ok(c)
+    }
+
+    /// Per seed and scenario, `method`'s score between no bodyguards (0) and QLB (1) on the
+    /// same episodes (`bodyguard compare`'s normalisation): `[seed][scenario]`, the seeds that
+    /// have every cell.
+    fn scores(&self, method: &str) -> Scores {
+        let cell = |c: &str, sc: &str, seed: u64| {
+            self.r
+                .cells
+                .get(&(c.to_string(), sc.to_string()))?
+                .iter()
+                .find(|x| x.seed == seed)
+                .map(|x| x.avg_rt)
+        };
+        (0..self.r.plan.seeds)
+            .filter_map(|seed| {
+                self.names
+                    .iter()
+                    .map(|sc| {
+                        let own = match method {
+                            "maddpg (own)" => format!("maddpg-{sc}"),
+                            m => m.to_string(),
+                        };
+                        let (rt, q, none) = (
+                            cell(&own, sc, seed)?,
+                            cell("qlb", sc, seed)?,
+                            cell("none", sc, seed)?,
+                        );
+                        Some((none - rt) / (none - q))
+                    })
+                    .collect::<Option<Vec<f64>>>()
+            })
+            .collect()
+    }
+
+    /// rliable's aggregates over seeds and scenarios (`crate::compare`'s code): IQM, mean and
+    /// median of the QLB-normalised scores with stratified bootstrap 95% CIs, and the
+    /// probability that MAUPG improves on each other method.
+    fn aggregates(&self, md: &mut String) -> Result<()> {
+        let methods = ["maupg", "mappo", "maddpg (own)"];
+        let scores: Vec<(&str, Scores)> =
+            methods.iter().map(|m| (*m, self.scores(m))).filter(|(_, s)| !s.is_empty()).collect();
+        if scores.is_empty() {
+            return Ok(());
+        }
+        writeln!(
+            md,
+            "### Aggregates over seeds and scenarios (rliable's statistics)
+"
+        )?;
+        writeln!(
+            md,
+            "Score = (RT_none - RT) / (RT_none - RT_QLB) per seed and scenario on the same episodes \
+             (no bodyguards 0, QLB 1, higher is better); stratified bootstrap 95% CIs, 50,000 \
+             replications (`bodyguard compare` computes the same).\n"
+        )?;
+        writeln!(md, "| method | seeds | IQM [95% CI] | mean [95% CI] | median [95% CI] | share of seed-scenarios above QLB |")?;
+        writeln!(md, "|---|---|---|---|---|---|")?;
+        let iv = |p: f64, c: (f64, f64)| format!("{p:.3} [{:.3}, {:.3}]", c.0, c.1);
+        for (k, (m, s)) in scores.iter().enumerate() {
+            let ci = stratified_ci(s, |x| vec![iqm(x), mean(x), median(x)], 50_000, 100 + k as u64);
+            writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {:.2} |",
+                m.to_uppercase(),
+                s.len(),
+                iv(iqm(s), ci[0]),
+                iv(mean(s), ci[1]),
+                iv(median(s), ci[2]),
+                profile(s, &[1.0])[0]
+            )?;
+        }
+        if let Some((_, u)) = scores.iter().find(|(m, _)| *m == "maupg") {
+            writeln!(md)?;
+            for (k, (m, s)) in scores.iter().enumerate().filter(|(_, (m, _))| *m != "maupg") {
+                let (lo, hi) = poi_ci(u, s, 2000, 200 + k as u64);
+                writeln!(
+                    md,
+                    "- P(MAUPG > {}) = {:.3} [{lo:.3}, {hi:.3}]",
+                    m.to_uppercase(),
+                    probability_of_improvement(u, s)
+                )?;
+            }
+        }
+        writeln!(md)?;
+        Ok(())
     }
 
     /// With several seeds (whose t interval is wide), each seed's own numbers (CI over its

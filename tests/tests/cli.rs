@@ -261,6 +261,8 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         "beside QLB",
         "MAPPO < QLB",
         "universal MAPPO",
+        "Aggregates over seeds and scenarios (rliable's statistics)",
+        "P(MAUPG > MADDPG (OWN)) = ",
     ] {
         assert!(report.contains(needle), "report lacks {needle}:\n{report}");
     }

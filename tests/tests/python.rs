@@ -150,6 +150,55 @@ fn a_trained_team_loaded_in_python_gives_bodyguard_evals_rows() {
     }
 }
 
+/// A new user's path: `pip install ./python` into a fresh virtual environment (the package's
+/// own maturin build, in the dev profile and a target directory of its own; pip fetches maturin
+/// and the package's dependencies), then `Policy.load` on the committed team
+/// `teams/maupg-2m-seed1` and `evaluate` give `bodyguard eval --controller policy`'s rows.
+#[test]
+fn a_fresh_venv_pip_installs_the_package_and_plays_the_committed_team_as_bodyguard_eval() {
+    let dir = temp_dir("py-fresh");
+    let venv = dir.join("venv");
+    run_ok(Command::new("python3").args(["-m", "venv"]).arg(&venv));
+    let mut pip = Command::new(venv.join("bin/pip"));
+    pip.args(["install", "--quiet", "./python"])
+        .current_dir(root())
+        .env("MATURIN_PEP517_ARGS", "--profile dev")
+        .env("CARGO_TARGET_DIR", root().join("target/pip-venv"));
+    // The test build's settings are for the workspace's own build, not this one.
+    for var in
+        ["RUSTC_WORKSPACE_WRAPPER", "CLIPPY_ARGS", "PYO3_PYTHON", "PYO3_BUILD_EXTENSION_MODULE"]
+    {
+        pip.env_remove(var);
+    }
+    run_ok(&mut pip);
+    let team = root().join("teams/maupg-2m-seed1");
+    let rows = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--controller", "policy", "--checkpoint"])
+            .arg(&team)
+            .args(["--scenario", "all", "--episodes", "8", "--seed", "5", "--json"]),
+    );
+    let path = dir.join("rows.json");
+    std::fs::write(&path, rows).expect("write rows");
+    // Not from the repository root: the installed package, not python/'s sources.
+    let out = run_script(
+        Command::new(venv.join("bin/python"))
+            .current_dir(&dir)
+            .arg(root().join("python/tests/match_policy.py"))
+            .arg(&path)
+            .arg("5")
+            .arg(&team),
+    );
+    println!("{out}");
+    assert!(out.contains("10 passed, 0 failed"), "{out}");
+    let origin = run_script(
+        Command::new(venv.join("bin/python"))
+            .current_dir(&dir)
+            .args(["-c", "import bodyguard_env; print(bodyguard_env.__file__)"]),
+    );
+    assert!(origin.contains(&venv.display().to_string()), "imported from {origin}");
+}
+
 /// An unknown scenario and bad config keys or values raise Python exceptions whose
 /// messages are the ones the CLI prints.
 #[test]
@@ -257,7 +306,10 @@ fn readme_python_examples_run() {
         .skip(1)
         .map(|b| &b[..b.find("```").expect("closed code block")])
         .collect();
-    assert!(blocks.len() >= 2, "the Python section shows a rollout and a gymnasium-style loop");
+    assert!(
+        blocks.len() >= 3,
+        "the Python section shows a rollout, a gymnasium-style loop and a team"
+    );
     for code in blocks {
         let out = run_script(python().arg("-c").arg(code));
         println!("{out}");
