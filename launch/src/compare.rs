@@ -286,6 +286,21 @@ pub struct Profile {
     pub high: Vec<f64>,
 }
 
+/// A run's score from its RT, the baseline's and no bodyguards' on the same episodes: 0 for no
+/// bodyguards, 1 for the baseline. An error where the baseline removes no threat at all (the
+/// scale is then undefined).
+pub fn score(rt: f64, baseline: f64, none: f64) -> Result<f64> {
+    let gap = none - baseline;
+    // NaN RTs fail this too.
+    if gap.is_nan() || gap <= 1e-12 * none.abs().max(1e-300) {
+        bail!(
+            "the baseline's RT ({baseline:.6}) is not below no bodyguards' ({none:.6}) on these \
+             episodes: evaluate more episodes, or pick --baseline qlb"
+        );
+    }
+    Ok((none - rt) / (none - baseline))
+}
+
 /// A scripted controller's row on `scenario` (the same episodes, `sim`).
 fn baseline_row(
     kind: ControllerKind,
@@ -344,7 +359,9 @@ pub fn compare(a: &CompareArgs) -> Result<Comparison> {
                     eval::run_episodes(s, &mut p, true, onehot, a.episodes, a.eval_seed, &sim);
                 let row = eval::summarise(s, &label, &eps, sim.layouts);
                 let (base, none) = b[t];
-                srow.push((none - row.avg_rt) / (none - base));
+                srow.push(score(row.avg_rt, base, none).with_context(|| {
+                    format!("{}: scores need the baseline to cut the threat", tasks[t])
+                })?);
                 rrow.push(row.avg_rt);
                 crow.push(row.avg_rt_ci95);
                 let run = raw
@@ -635,6 +652,10 @@ mod tests {
         let (lo, hi) = poi_ci(&better, &x, 500, 1);
         assert_eq!((lo, hi), (1.0, 1.0));
         assert_eq!(iqm(&x), 1.5);
+        assert!((score(0.02, 0.04, 0.1).unwrap() - 4.0 / 3.0).abs() < 1e-12);
+        assert_eq!((score(0.1, 0.04, 0.1).unwrap(), score(0.04, 0.04, 0.1).unwrap()), (0.0, 1.0));
+        let e = score(0.02, 0.1, 0.1).unwrap_err().to_string();
+        assert!(e.contains("not below no bodyguards'"), "{e}");
         let m = parse_method("maupg=runs/a,runs/b").unwrap();
         assert_eq!((m.name.as_str(), m.runs.len()), ("maupg", 2));
         assert_eq!(parse_method("runs/street-1/").unwrap().name, "street-1");
