@@ -332,11 +332,14 @@ pub fn compare(a: &CompareArgs) -> Result<Comparison> {
     let tasks: Vec<String> = a.scenarios.iter().map(|&s| SCENARIO_NAMES[s].to_string()).collect();
     for m in &a.methods {
         let (mut s_runs, mut rt_runs, mut ep_ci) = (Vec::new(), Vec::new(), Vec::new());
+        // The baselines of the method's first run's simulator (the same for every run, mostly).
+        let mut first_key: Option<String> = None;
         for (k, dir) in m.runs.iter().enumerate() {
             let mut p = PolicyController::load(dir)
                 .with_context(|| format!("method {}: loading {}", m.name, dir.display()))?;
             let sim = p.meta.sim.clone();
             let key = toml::to_string(&sim)?;
+            first_key.get_or_insert_with(|| key.clone());
             if !baselines.contains_key(&key) {
                 let b = a
                     .scenarios
@@ -387,9 +390,7 @@ pub fn compare(a: &CompareArgs) -> Result<Comparison> {
         for (t, name) in tasks.iter().enumerate() {
             let col: Vec<f64> = rt_runs.iter().map(|r: &Vec<f64>| r[t]).collect();
             let (rt, ci) = mean_ci95(&col);
-            // The baselines of the first run's simulator (the same for every run, mostly).
-            let first = PolicyController::load(&m.runs[0])?.meta.sim;
-            let (base, none) = baselines[&toml::to_string(&first)?][t];
+            let (base, none) = baselines[first_key.as_ref().expect("a method has runs")][t];
             cells.push(CellStats {
                 method: m.name.clone(),
                 scenario: name.clone(),
