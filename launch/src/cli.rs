@@ -301,9 +301,17 @@ struct SwapArgs {
 
 #[derive(Subcommand)]
 enum ExperimentCommand {
-    /// Train MADDPG per scenario and MAUPG on all, per seed; evaluate every policy on every
-    /// scenario beside QLB, random and none; write DIR/report.md.
+    /// The paper's two experiments, per seed: MAUPG, scenario-specific MADDPG (each by the
+    /// same recipe on its scenario alone) and the rows that explain the result; every policy
+    /// evaluated on every scenario beside QLB, random and none on held-out episodes; write
+    /// DIR/report.md.
     Paper(PaperArgs),
+    /// Regenerate an experiment's report.md and figures from its saved results (the same as
+    /// `bodyguard report DIR`).
+    Report {
+        /// The experiment directory (`--out` of `experiment paper`).
+        dir: PathBuf,
+    },
     /// The learnability ladder: (a) ring only, (b) fixed layouts, (c) the full task, each a
     /// short serial MADDPG run on one scenario with a pass mark; writes DIR/ladder.json.
     Ladder(LadderCliArgs),
@@ -383,15 +391,21 @@ struct LadderCliArgs {
 
 #[derive(Args)]
 struct PaperArgs {
-    /// Seeds (each trains 1 MAUPG run, 4 MADDPG runs and 1 universal MAPPO run).
+    /// Seeds (each trains MAUPG, the 4 scenario-specific MADDPG runs and the cloning-only
+    /// student; the first --extra-seeds also MAUPG without a teacher, MAUPG as SPEC states it
+    /// and universal MAPPO).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
-    /// Budget of each training run: wall time (5m) or env steps (1M); under the matched
-    /// budget rule, of the MAUPG and MAPPO runs.
-    #[arg(long, default_value = "1M")]
+    /// Seeds that also train the three extra rows.
+    #[arg(long, default_value_t = 1)]
+    extra_seeds: u64,
+    /// Budget of each training run: wall time (45m) or env steps (20M); under the matched
+    /// budget rule, of the universal runs (a specialist's follows its seed's MAUPG run).
+    #[arg(long, default_value = "45m")]
     budget_per_run: String,
-    /// `matched` (each scenario's MADDPG run gets as many env steps of its scenario as the
-    /// same seed's MAUPG run received of it) or `equal` (every run gets --budget-per-run).
+    /// `matched` (each stage of a scenario's MADDPG run gets as many env steps of its scenario
+    /// as the same stage of the same seed's MAUPG run received of it) or `equal` (every run
+    /// gets --budget-per-run).
     #[arg(long, default_value = "matched", value_parser = BudgetRule::parse)]
     budget_rule: BudgetRule,
     /// Output directory (results, report.md, figures).
@@ -403,8 +417,8 @@ struct PaperArgs {
     /// Actor processes per training run.
     #[arg(long)]
     actors: Option<usize>,
-    /// Evaluation episodes per cell (controller x scenario x seed).
-    #[arg(long, default_value_t = 100)]
+    /// Held-out evaluation episodes per cell (controller x scenario x seed).
+    #[arg(long, default_value_t = 1000)]
     episodes: u64,
 }
 
@@ -474,6 +488,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Actors(a) => crate::train::remote::actors(a),
         Command::Certs { what } => crate::certs::run(what),
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
+        Command::Experiment { what: ExperimentCommand::Report { dir } } => {
+            crate::report::write(&dir)
+        }
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Experiment { what: ExperimentCommand::Probe(a) } => probe(a),
         Command::Sweep(a) => sweep(a),
@@ -667,6 +684,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         cfg,
         config_file: a.config,
         episodes: a.episodes,
+        extra_seeds: a.extra_seeds,
         command,
     })
 }

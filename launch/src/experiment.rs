@@ -15,17 +15,25 @@
 use crate::progress::{Progress, Unit};
 use crate::train::{Fit, Run};
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::control::ControllerKind;
-use bodyguard_actor::eval::{self, Evaluee};
+use bodyguard_actor::control::{scripted, ControllerKind};
+use bodyguard_actor::eval;
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::REGISTRY;
-use bodyguard_shared::{Algo, BcPolicy, Budget, TeacherAlgo, TrainConfig};
+use bodyguard_shared::{Algo, Budget, TeacherAlgo, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Evaluation episodes of seed `S` use episode seeds derived from `EVAL_SEED_BASE + S`, never
-/// a training seed.
+/// The final, held-out evaluation of seed `S` plays episodes `0..episodes` of episode seed
+/// `HELDOUT_SEED_BASE + S`. Nothing has been chosen on these episodes: every seed used before
+/// they were fixed (2026-12-25) lies below 10,000,000 (training seeds; `train`'s own table at
+/// the run's seed plus one; the teacher's pick, 7,000,000 + S; sweeps, 3,000,000; this
+/// command's earlier episodes, 1,000,000 + S; the screening tables, 9000-9103), and nothing
+/// that selects (a teacher's pick, a sweep, a screen) may use seeds from 5,000,000,000 up.
+pub const HELDOUT_SEED_BASE: u64 = 5_000_000_000;
+
+/// The episode seed base of experiments planned before the held-out protocol (their
+/// `experiment.json` has no `eval_seed_base`): 1,000,000 + S.
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
 
 /// What an experiment directory was started with; a rerun must agree with it.
@@ -42,6 +50,13 @@ pub struct Plan {
     pub budget_rule: BudgetRule,
     /// Episodes per evaluation cell.
     pub episodes: u64,
+    /// Seeds below this also train the rows that cost a whole budget beside the paper's
+    /// (MAUPG without a teacher, MAUPG as SPEC states it, universal MAPPO).
+    #[serde(default)]
+    pub extra_seeds: u64,
+    /// Seed `S` is evaluated on episode seed `eval_seed_base + S` ([`HELDOUT_SEED_BASE`]).
+    #[serde(default = "old_eval_seed_base")]
+    pub eval_seed_base: u64,
     /// The training configuration (TOML of `TrainConfig`), before algo/scenarios/seed/budget.
     pub config: String,
     /// Path of the config file it came from, if any (for the report).
@@ -62,6 +77,10 @@ pub enum BudgetRule {
     /// Every run gets `budget_per_run` (a MADDPG run then sees four times MAUPG's data of
     /// its scenario under an env-step budget).
     Equal,
+}
+
+fn old_eval_seed_base() -> u64 {
+    EVAL_SEED_BASE
 }
 
 impl BudgetRule {
@@ -134,15 +153,67 @@ pub struct Cell {
     pub goal_reached: f64,
     /// Evaluation wall time, seconds.
     pub wall_s: f64,
+    /// Each episode's average residual threat (for the bootstrap over episodes; cells from
+    /// before it was kept have none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episode_rt: Vec<f32>,
+}
+
+/// What a training run of the plan is: a row of the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Row {
+    /// MAUPG with the experiment's configuration (the defaults: a universal MAPPO teacher,
+    /// then the MAUPG student cloning it where it beats QLB).
+    Maupg,
+    /// MADDPG on one scenario alone, by the same recipe: where the MAUPG run has a teacher
+    /// stage, this run trains its own MAPPO teacher on its scenario alone.
+    Specialist(usize),
+    /// The same seed's MAUPG student again with its critic's term switched off
+    /// (`learn.q_coef = 0`): pure cloning of the same teacher, on the same budget. What the
+    /// MADDPG updates add is MAUPG's distance to this row.
+    Cloning,
+    /// MAUPG without a teacher stage (`--teacher none`: it clones QLB).
+    NoTeacher,
+    /// MAUPG as SPEC states it (configs/reference.toml: no cloning, no teacher, the SPEC
+    /// reward and hyper-parameters).
+    Reference,
+    /// Universal MAPPO on the same budget (beside the paper's methods).
+    Mappo,
+}
+
+impl Row {
+    /// The evaluation label of the row's policy (and the report's name of the row).
+    pub fn controller(self) -> String {
+        match self {
+            Row::Maupg => "maupg".into(),
+            Row::Specialist(s) => format!("maddpg-{}", REGISTRY[s].name),
+            Row::Cloning => "maupg-cloning".into(),
+            Row::NoTeacher => "maupg-noteacher".into(),
+            Row::Reference => "maupg-reference".into(),
+            Row::Mappo => "mappo".into(),
+        }
+    }
+
+    /// The algorithm it trains.
+    pub fn algo(self) -> Algo {
+        match self {
+            Row::Specialist(_) => Algo::Maddpg,
+            Row::Mappo => Algo::Mappo,
+            _ => Algo::Maupg,
+        }
+    }
+
+    /// Rows trained on the first `extra_seeds` seeds only (each costs a whole budget).
+    pub fn extra(self) -> bool {
+        matches!(self, Row::NoTeacher | Row::Reference | Row::Mappo)
+    }
 }
 
 /// One training run of the plan.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 pub struct RunSpec {
-    /// MADDPG, MAUPG or universal MAPPO.
-    pub algo: Algo,
-    /// Scenario id trained on (MADDPG) or None (MAUPG, MAPPO: all four).
-    pub scenario: Option<usize>,
+    /// Which row.
+    pub row: Row,
     /// Seed.
     pub seed: u64,
 }
@@ -150,40 +221,56 @@ pub struct RunSpec {
 impl RunSpec {
     /// Directory name under `runs/`.
     pub fn name(&self) -> String {
-        match self.scenario {
-            Some(s) => format!("maddpg-{}-seed{}", REGISTRY[s].name, self.seed),
-            None => format!("{}-all-seed{}", self.algo, self.seed),
+        match self.row {
+            Row::Maupg | Row::Mappo => format!("{}-all-seed{}", self.row.algo(), self.seed),
+            _ => format!("{}-seed{}", self.row.controller(), self.seed),
         }
     }
 
     /// The evaluation label of its policy.
     pub fn controller(&self) -> String {
-        match self.scenario {
-            Some(s) => format!("maddpg-{}", REGISTRY[s].name),
-            None => self.algo.name().into(),
-        }
+        self.row.controller()
+    }
+
+    /// Trained on every scenario.
+    pub fn universal(&self) -> bool {
+        !matches!(self.row, Row::Specialist(_))
     }
 }
 
-/// Every training run, seed-major: MAUPG (first: under the matched budget rule its env steps
-/// per scenario set the MADDPG runs' budgets), MADDPG per scenario, then universal MAPPO
-/// (beside the paper's methods: the same config and seeds).
-pub fn runs(seeds: u64) -> Vec<RunSpec> {
+/// SPEC's MAUPG (configs/reference.toml), the `maupg-reference` row's configuration.
+pub const REFERENCE_TOML: &str = include_str!("../../configs/reference.toml");
+
+/// The reference configuration ([`REFERENCE_TOML`]).
+pub fn reference_config() -> Result<TrainConfig> {
+    Ok(TrainConfig::from_toml_str(REFERENCE_TOML, "configs/reference.toml")?)
+}
+
+/// Every training run, seed-major: MAUPG first (its teacher and its env steps per scenario
+/// set the specialists' budgets, and the cloning row is its student again), the four
+/// scenario-specific MADDPG runs, the cloning row, then, on seeds below `extra_seeds`, MAUPG
+/// without a teacher, MAUPG as SPEC states it and universal MAPPO.
+pub fn runs(seeds: u64, extra_seeds: u64) -> Vec<RunSpec> {
     let mut v = Vec::new();
     for seed in 0..seeds {
-        v.push(RunSpec { algo: Algo::Maupg, scenario: None, seed });
+        v.push(RunSpec { row: Row::Maupg, seed });
         for s in 0..REGISTRY.len() {
-            v.push(RunSpec { algo: Algo::Maddpg, scenario: Some(s), seed });
+            v.push(RunSpec { row: Row::Specialist(s), seed });
         }
-        v.push(RunSpec { algo: Algo::Mappo, scenario: None, seed });
+        v.push(RunSpec { row: Row::Cloning, seed });
+        if seed < extra_seeds {
+            for row in [Row::NoTeacher, Row::Reference, Row::Mappo] {
+                v.push(RunSpec { row, seed });
+            }
+        }
     }
     v
 }
 
-/// The env steps of scenario `scenario` that the finished MAUPG run `maupg` (a run
-/// directory) received: the matched budget of that scenario's MADDPG run.
-pub fn matched_env_steps(maupg: &Path, scenario: usize) -> Result<u64> {
-    let path = maupg.join("summary.json");
+/// The env steps of scenario `scenario` that the finished run `dir` (a run directory, or a
+/// teacher stage's) received: a matched budget of that scenario's specialist.
+pub fn matched_env_steps(dir: &Path, scenario: usize) -> Result<u64> {
+    let path = dir.join("summary.json");
     let summary: serde_json::Value = read_json(&path)?;
     let name = REGISTRY[scenario].name;
     match summary["learner"]["env_steps_by_scenario"][name].as_u64() {
@@ -196,29 +283,83 @@ pub fn matched_env_steps(maupg: &Path, scenario: usize) -> Result<u64> {
     }
 }
 
-/// A scenario-specific MADDPG run of `scenario` takes the same seed's MAUPG teacher (in
-/// `maupg`, a finished run directory) rather than training its own: it clones it where the
-/// MAUPG run did (that scenario's one-hot), at the same weight, and under the `equal` budget
-/// rule gets the MAUPG student's budget (the teacher's share is the teacher's). Without a
-/// MAUPG teacher it trains none either.
-pub fn specialist_teacher(
+/// The training configuration of run `spec`, from the experiment's `base` (with `algo`,
+/// `scenarios` and `seed` still to set) and the same seed's finished MAUPG run `maupg` (for
+/// the rows that depend on it).
+pub fn run_config(
+    base: &TrainConfig,
+    spec: &RunSpec,
+    budget_per_run: &str,
+    rule: BudgetRule,
+    maupg: &Path,
+) -> Result<TrainConfig> {
+    let budget = Budget::parse(budget_per_run)?;
+    let mut cfg = match spec.row {
+        Row::Reference => {
+            let mut c = reference_config()?;
+            c.actors = base.actors;
+            c
+        }
+        // The MAUPG student exactly as it trained (its budget, its cloning teachers), with
+        // the critic's term off.
+        Row::Cloning => {
+            let path = maupg.join("config.toml");
+            let mut c = TrainConfig::load(&path).with_context(|| {
+                format!("the cloning row repeats the MAUPG student of {}", maupg.display())
+            })?;
+            c.learn.q_coef = 0.0;
+            c.teacher.algo = TeacherAlgo::None;
+            c.teacher.budget = None;
+            if c.learn.bc_coef <= 0.0 {
+                bail!(
+                    "the MAUPG run in {} clones nothing (learn.bc_coef = 0): a cloning-only \
+                     student has nothing to learn from",
+                    maupg.display()
+                );
+            }
+            return Ok(c);
+        }
+        _ => base.clone(),
+    };
+    cfg.algo = spec.row.algo();
+    cfg.apply_algo_defaults();
+    cfg.seed = spec.seed;
+    cfg.budget = budget;
+    match spec.row {
+        Row::Specialist(s) => {
+            cfg.scenarios = REGISTRY[s].name.into();
+            specialist_budgets(&mut cfg, maupg, s, rule)?;
+        }
+        _ => cfg.scenarios = "all".into(),
+    }
+    if spec.row == Row::NoTeacher {
+        cfg.teacher.algo = TeacherAlgo::None;
+    }
+    Ok(cfg)
+}
+
+/// A specialist learns its scenario alone by the MAUPG run's recipe. Under the `equal` rule it
+/// has the whole budget and the same teacher rule (its teacher, if any, trains on its scenario
+/// alone: [`TrainConfig::teacher_config`] takes the run's scenarios). Under `matched`, each
+/// stage gets as many env steps of the scenario as the MAUPG run's same stage received of
+/// it: its MAPPO teacher those of the MAUPG teacher, its student those of the MAUPG student;
+/// where the MAUPG run had no teacher stage, neither does the specialist.
+pub fn specialist_budgets(
     cfg: &mut TrainConfig,
     maupg: &Path,
     scenario: usize,
     rule: BudgetRule,
 ) -> Result<()> {
-    cfg.teacher.algo = TeacherAlgo::None;
-    let Some((dir, pick)) = crate::train::teacher::finished_teacher(maupg) else {
-        return Ok(());
-    };
     if rule == BudgetRule::Equal {
-        cfg.budget = TrainConfig::load(&maupg.join("config.toml"))?.budget;
+        return Ok(());
     }
-    let name = REGISTRY[scenario].name;
-    if pick.cloned.iter().any(|c| c == name) {
-        cfg.learn.bc_coef = cfg.teacher.bc_coef;
-        let checkpoint = dir.canonicalize().with_context(|| format!("{}", dir.display()))?;
-        cfg.learn.bc_policy = Some(BcPolicy { checkpoint, scenarios: vec![name.into()] });
+    cfg.budget = Budget::EnvSteps(matched_env_steps(maupg, scenario)?);
+    match crate::train::teacher::finished_teacher(maupg) {
+        Some((dir, _)) => {
+            cfg.teacher.algo = TeacherAlgo::Mappo;
+            cfg.teacher.budget = Some(Budget::EnvSteps(matched_env_steps(&dir, scenario)?));
+        }
+        None => cfg.teacher.algo = TeacherAlgo::None,
     }
     Ok(())
 }
@@ -261,6 +402,8 @@ pub struct PaperArgs {
     pub config_file: Option<PathBuf>,
     /// Episodes per cell.
     pub episodes: u64,
+    /// Seeds that also train the extra rows ([`Plan::extra_seeds`]).
+    pub extra_seeds: u64,
     /// The command line, for the report.
     pub command: String,
 }
@@ -287,6 +430,12 @@ fn check_plan(dir: &Path, plan: &Plan) -> Result<()> {
     if old.episodes != plan.episodes {
         diffs.push(format!("--episodes {} (now {})", old.episodes, plan.episodes));
     }
+    if old.eval_seed_base != plan.eval_seed_base {
+        diffs.push(format!(
+            "episode seeds {} + seed, from before the held-out protocol (now {})",
+            old.eval_seed_base, plan.eval_seed_base
+        ));
+    }
     if old.config != plan.config {
         diffs.push("another training configuration".into());
     }
@@ -298,7 +447,7 @@ fn check_plan(dir: &Path, plan: &Plan) -> Result<()> {
             diffs.join(", ")
         );
     }
-    if old.seeds != plan.seeds {
+    if old.seeds != plan.seeds || old.extra_seeds != plan.extra_seeds {
         // More seeds extend the experiment; fewer only report on the first ones.
         write_atomic(&path, serde_json::to_string_pretty(plan)?.as_bytes())?;
     }
@@ -310,6 +459,9 @@ pub fn paper(a: PaperArgs) -> Result<()> {
     if a.seeds == 0 || a.episodes == 0 {
         bail!("--seeds and --episodes must be at least 1");
     }
+    if a.extra_seeds > a.seeds {
+        bail!("--extra-seeds {} is more than --seeds {}", a.extra_seeds, a.seeds);
+    }
     Budget::parse(&a.budget_per_run)?;
     a.cfg.validate()?;
     let plan = Plan {
@@ -317,6 +469,8 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         budget_per_run: a.budget_per_run.clone(),
         budget_rule: a.budget_rule,
         episodes: a.episodes,
+        extra_seeds: a.extra_seeds,
+        eval_seed_base: HELDOUT_SEED_BASE,
         config: a.cfg.to_toml(),
         config_file: a.config_file.as_ref().map(|p| p.display().to_string()),
         config_notes: a
@@ -338,30 +492,17 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         serde_json::to_string_pretty(&commands)?.as_bytes(),
     )?;
 
-    let all = runs(a.seeds);
+    let all = runs(a.seeds, a.extra_seeds);
     let progress = Progress::new(all.len() as u64, Unit::Items, false);
     for (n, spec) in all.iter().enumerate() {
         let dir = a.out.join("runs").join(spec.name());
         if dir.join("done.json").exists() {
             continue;
         }
-        let mut cfg = a.cfg.clone();
-        cfg.algo = spec.algo;
-        cfg.apply_algo_defaults();
-        cfg.scenarios = match spec.scenario {
-            Some(s) => REGISTRY[s].name.into(),
-            None => "all".into(),
-        };
-        cfg.seed = spec.seed;
-        let maupg = RunSpec { algo: Algo::Maupg, scenario: None, seed: spec.seed };
+        let maupg = RunSpec { row: Row::Maupg, seed: spec.seed };
         let maupg_dir = a.out.join("runs").join(maupg.name());
-        cfg.budget = match (a.budget_rule, spec.scenario) {
-            (BudgetRule::Matched, Some(s)) => Budget::EnvSteps(matched_env_steps(&maupg_dir, s)?),
-            _ => Budget::parse(&a.budget_per_run)?,
-        };
-        if let Some(s) = spec.scenario {
-            specialist_teacher(&mut cfg, &maupg_dir, s, a.budget_rule)?;
-        }
+        let cfg = run_config(&a.cfg, spec, &a.budget_per_run, a.budget_rule, &maupg_dir)
+            .with_context(|| format!("planning {}", spec.name()))?;
         // A run's own checkpoint, or its teacher stage's ([`crate::train::teacher`]).
         let resume = dir.join("checkpoints/latest.json").exists()
             || dir
@@ -381,7 +522,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
                 "[{}/{}] {} seed {}: {} on {} (budget {})",
                 n + 1,
                 all.len(),
-                spec.algo,
+                spec.controller(),
                 spec.seed,
                 if resume { "continuing from its checkpoint" } else { "training" },
                 cfg.scenarios,
@@ -422,18 +563,23 @@ pub fn paper(a: PaperArgs) -> Result<()> {
 
     progress.finish();
     drop(progress);
-    evaluate(&a.out, a.seeds, a.episodes)?;
+    evaluate(&a.out, &plan)?;
     crate::report::write(&a.out)
 }
 
-/// Every evaluation cell not yet on disk.
-fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
+/// Every evaluation cell not yet on disk: seed `S`'s policies and the scripted controllers
+/// (the latter in the experiment's `[sim]`) on episodes `0..episodes` of episode seed
+/// `plan.eval_seed_base + S`.
+fn evaluate(out: &Path, plan: &Plan) -> Result<()> {
     let n_sc = REGISTRY.len();
-    for seed in 0..seeds {
+    let sim = TrainConfig::from_toml_str(&plan.config, "experiment.json")
+        .map(|c| c.sim)
+        .with_context(|| format!("{}: the plan's configuration", out.display()))?;
+    for seed in 0..plan.seeds {
         let dir = out.join("eval").join(format!("seed{seed}"));
         std::fs::create_dir_all(&dir)?;
-        let eval_seed = EVAL_SEED_BASE + seed;
-        let mut todo: Vec<(String, Option<PathBuf>)> = runs(seeds)
+        let eval_seed = plan.eval_seed_base + seed;
+        let mut todo: Vec<(String, Option<PathBuf>)> = runs(plan.seeds, plan.extra_seeds)
             .into_iter()
             .filter(|r| r.seed == seed)
             .map(|r| (r.controller(), Some(out.join("runs").join(r.name()))))
@@ -460,13 +606,34 @@ fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
                 let t = Instant::now();
                 let sim = match &policy {
                     Some(p) => p.meta.sim.clone(),
-                    None => bodyguard_shared::SimConfig::default(),
+                    None => sim.clone(),
                 };
-                let who = match policy.as_mut() {
-                    Some(p) => Evaluee::Policy(p),
-                    None => Evaluee::Scripted(label.parse().map_err(anyhow::Error::msg)?),
+                let (eps, row) = match policy.as_mut() {
+                    Some(p) => {
+                        p.reseed(eval::controller_seed(eval_seed, s));
+                        let onehot = p.onehot();
+                        let eps =
+                            eval::run_episodes(s, p, true, onehot, plan.episodes, eval_seed, &sim);
+                        let row = eval::summarise(s, &label, &eps, sim.layouts);
+                        (eps, row)
+                    }
+                    None => {
+                        let kind: ControllerKind = label.parse().map_err(anyhow::Error::msg)?;
+                        let mut c = scripted(kind, &sim, eval::controller_seed(eval_seed, s));
+                        let g = kind.has_guards();
+                        let eps = eval::run_episodes(
+                            s,
+                            c.as_mut(),
+                            g,
+                            false,
+                            plan.episodes,
+                            eval_seed,
+                            &sim,
+                        );
+                        let row = eval::summarise(s, &label, &eps, sim.layouts);
+                        (eps, row)
+                    }
                 };
-                let row = eval::evaluate(s, who, &label, episodes, eval_seed, &sim);
                 let cell = Cell {
                     controller: label.clone(),
                     scenario: row.scenario.clone(),
@@ -478,9 +645,10 @@ fn evaluate(out: &Path, seeds: u64, episodes: u64) -> Result<()> {
                     avg_tt: row.avg_tt,
                     goal_reached: row.goal_reached,
                     wall_s: t.elapsed().as_secs_f64(),
+                    episode_rt: eps.iter().map(|e| e.avg_rt).collect(),
                 };
                 let path = dir.join(format!("{label}__{}.json", row.scenario));
-                write_atomic(&path, serde_json::to_string_pretty(&cell)?.as_bytes())?;
+                write_atomic(&path, serde_json::to_string(&cell)?.as_bytes())?;
             }
         }
     }
@@ -492,17 +660,31 @@ mod tests {
     use super::*;
     use crate::test_dir::TestDir;
     use crate::train::teacher::{Pick, TEACHER_DIR};
+    use bodyguard_shared::Placement;
 
-    #[test]
-    fn a_specialist_clones_its_seed_s_maupg_teacher_where_maupg_did() {
-        let d = TestDir::new("specialist-teacher");
+    fn summary(dir: &Path, per: [u64; 4]) {
+        std::fs::create_dir_all(dir).unwrap();
+        let by: serde_json::Map<String, serde_json::Value> =
+            REGISTRY.iter().zip(per).map(|(e, n)| (e.name.to_string(), n.into())).collect();
+        let v = serde_json::json!({ "learner": { "env_steps_by_scenario": by } });
+        std::fs::write(dir.join("summary.json"), v.to_string()).unwrap();
+    }
+
+    /// A finished MAUPG run with a teacher stage that cloned the teacher on Street only.
+    fn maupg_with_teacher(d: &TestDir) -> PathBuf {
         let maupg = d.join("maupg-all-seed0");
-        let mut cfg = TrainConfig { budget: Budget::EnvSteps(600_000), ..TrainConfig::default() };
-        // No MAUPG teacher: none for the specialist either, whatever its budget.
-        specialist_teacher(&mut cfg, &maupg, 2, BudgetRule::Matched).unwrap();
-        assert_eq!((cfg.teacher.algo, cfg.learn.bc_policy.is_none()), (TeacherAlgo::None, true));
-        std::fs::create_dir_all(maupg.join(TEACHER_DIR)).unwrap();
-        let student = TrainConfig { budget: Budget::Seconds(900.0), ..TrainConfig::default() };
+        summary(&maupg, [100, 200, 300, 400]);
+        summary(&maupg.join(TEACHER_DIR), [1000, 2000, 3000, 4000]);
+        let teacher = maupg.join(TEACHER_DIR).canonicalize().unwrap();
+        let plan = bodyguard_shared::TeacherPlan {
+            teacher: Budget::Seconds(2700.0),
+            student: Budget::Seconds(900.0),
+        };
+        let student = TrainConfig { algo: Algo::Maupg, ..TrainConfig::default() }.with_teacher(
+            teacher,
+            &["street".to_string()],
+            plan,
+        );
         std::fs::write(maupg.join("config.toml"), student.to_toml()).unwrap();
         let pick = Pick {
             episodes: 50,
@@ -514,19 +696,122 @@ mod tests {
         };
         let path = maupg.join(TEACHER_DIR).join("pick.json");
         std::fs::write(path, serde_json::to_string(&pick).unwrap()).unwrap();
-        // Street (id 2) was cloned: the specialist clones the same teacher, at its weight.
-        let mut street = TrainConfig::default();
-        specialist_teacher(&mut street, &maupg, 2, BudgetRule::Matched).unwrap();
-        let p = street.learn.bc_policy.as_ref().unwrap();
-        assert_eq!(p.checkpoint, maupg.join(TEACHER_DIR).canonicalize().unwrap());
-        assert_eq!((p.scenarios.clone(), street.learn.bc_coef), (vec!["street".into()], 20.0));
-        // Pie-in-the-Face (3) was not: QLB, at the run's weight.
-        let mut pf = TrainConfig::default();
-        specialist_teacher(&mut pf, &maupg, 3, BudgetRule::Matched).unwrap();
-        assert_eq!((pf.learn.bc_policy.is_none(), pf.learn.bc_coef), (true, 10.0));
-        // Under the equal rule: the MAUPG student's budget, not the pipeline's.
-        let mut eq = TrainConfig { budget: Budget::Seconds(3600.0), ..TrainConfig::default() };
-        specialist_teacher(&mut eq, &maupg, 3, BudgetRule::Equal).unwrap();
-        assert_eq!(eq.budget, Budget::Seconds(900.0));
+        maupg
+    }
+
+    #[test]
+    fn specialists_learn_their_scenario_alone_and_no_universal_policy_enters_them() {
+        let d = TestDir::new("specialists");
+        let maupg = maupg_with_teacher(&d);
+        let base = TrainConfig::default();
+        for (s, entry) in REGISTRY.iter().enumerate() {
+            let spec = RunSpec { row: Row::Specialist(s), seed: 0 };
+            let c = run_config(&base, &spec, "60m", BudgetRule::Matched, &maupg).unwrap();
+            let name = entry.name;
+            assert_eq!((c.algo, c.scenarios.as_str()), (Algo::Maddpg, name));
+            // Nothing of a universal policy: no cloned actor, no warm start.
+            assert!(c.learn.bc_policy.is_none() && c.learn.init_from.is_none(), "{name}");
+            assert!(c.learn.bc_teacher.is_empty());
+            // Its own MAPPO teacher on its scenario alone, each stage matched to MAUPG's.
+            let plan = c.teacher_plan(Placement::Distributed).unwrap().expect("a teacher stage");
+            let steps = (s as u64 + 1) * 100;
+            assert_eq!(plan.teacher, Budget::EnvSteps(steps * 10), "{name}");
+            assert_eq!(plan.student, Budget::EnvSteps(steps), "{name}");
+            let t = c.teacher_config(plan.teacher);
+            assert_eq!((t.algo, t.scenarios.as_str()), (Algo::Mappo, name));
+            assert!(t.learn.bc_policy.is_none() && t.learn.init_from.is_none());
+            // Under the equal rule: the whole budget, the same teacher rule, its scenario.
+            let e = run_config(&base, &spec, "60m", BudgetRule::Equal, &maupg).unwrap();
+            let plan = e.teacher_plan(Placement::Distributed).unwrap().expect("a teacher stage");
+            assert_eq!(plan.teacher, Budget::Seconds(2700.0));
+            assert_eq!(e.teacher_config(plan.teacher).scenarios, name);
+            assert!(e.learn.bc_policy.is_none());
+        }
+        // A MAUPG run without a teacher stage: specialists without one, matched in total.
+        let bare = d.join("bare");
+        summary(&bare, [10, 20, 30, 40]);
+        let spec = RunSpec { row: Row::Specialist(3), seed: 0 };
+        let c = run_config(&base, &spec, "1M", BudgetRule::Matched, &bare).unwrap();
+        assert_eq!(c.teacher_plan(Placement::Distributed).unwrap(), None);
+        assert_eq!(c.budget, Budget::EnvSteps(40));
+    }
+
+    #[test]
+    fn the_cloning_row_is_the_maupg_student_without_the_critic_s_term() {
+        let d = TestDir::new("cloning-row");
+        let maupg = maupg_with_teacher(&d);
+        let student = TrainConfig::load(&maupg.join("config.toml")).unwrap();
+        let spec = RunSpec { row: Row::Cloning, seed: 0 };
+        let c =
+            run_config(&TrainConfig::default(), &spec, "60m", BudgetRule::Matched, &maupg).unwrap();
+        assert_eq!(c.learn.q_coef, 0.0);
+        assert_eq!(c.teacher_plan(Placement::Distributed).unwrap(), None, "no second teacher");
+        // Everything else is the student's: budget, teacher, weights per scenario.
+        let again = TrainConfig {
+            learn: bodyguard_shared::LearnConfig { q_coef: 1.0, ..c.learn.clone() },
+            teacher: student.teacher.clone(),
+            ..c.clone()
+        };
+        assert_eq!(again.to_toml(), student.to_toml());
+        assert_eq!(c.budget, Budget::Seconds(900.0));
+        assert_eq!(c.learn.bc_policy.as_ref().unwrap().scenarios, ["street"]);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn the_plan_s_rows_and_seeds() {
+        let all = runs(3, 1);
+        let names: Vec<String> = all.iter().map(|r| r.name()).collect();
+        assert_eq!(all.len(), 3 * 6 + 3);
+        for want in [
+            "maupg-all-seed0",
+            "maddpg-street-seed2",
+            "maupg-cloning-seed1",
+            "maupg-noteacher-seed0",
+            "maupg-reference-seed0",
+            "mappo-all-seed0",
+        ] {
+            assert!(names.contains(&want.to_string()), "{want}: {names:?}");
+        }
+        assert!(!names.iter().any(|n| n == "mappo-all-seed1" || n == "maupg-noteacher-seed2"));
+        // MAUPG comes before every run that reads it.
+        assert_eq!(names.iter().position(|n| n == "maupg-all-seed1"), Some(9));
+        let r = run_config(
+            &TrainConfig::default(),
+            &RunSpec { row: Row::Reference, seed: 0 },
+            "1M",
+            BudgetRule::Matched,
+            Path::new("/nonexistent"),
+        )
+        .unwrap();
+        assert_eq!((r.algo, r.learn.bc_coef, r.scenarios.as_str()), (Algo::Maupg, 0.0, "all"));
+        assert_eq!(r.teacher_plan(Placement::Distributed).unwrap(), None);
+        let n = run_config(
+            &TrainConfig::default(),
+            &RunSpec { row: Row::NoTeacher, seed: 0 },
+            "60m",
+            BudgetRule::Matched,
+            Path::new("/nonexistent"),
+        )
+        .unwrap();
+        assert_eq!(n.teacher_plan(Placement::Distributed).unwrap(), None);
+        assert_eq!(n.learn.bc_coef, bodyguard_shared::config::DEFAULT_BC_COEF);
+        let m = run_config(
+            &TrainConfig::default(),
+            &RunSpec { row: Row::Maupg, seed: 0 },
+            "60m",
+            BudgetRule::Matched,
+            Path::new("/nonexistent"),
+        )
+        .unwrap();
+        assert!(m.teacher_plan(Placement::Distributed).unwrap().is_some(), "the defaults teach");
+    }
+
+    #[test]
+    fn held_out_episodes_lie_apart_from_every_seed_that_chose_anything() {
+        use bodyguard_shared::config::TEACHER_PICK_SEED_BASE;
+        for used in [EVAL_SEED_BASE, crate::sweep::SWEEP_EVAL_SEED, TEACHER_PICK_SEED_BASE, 9103] {
+            assert!(used + 1_000_000 < HELDOUT_SEED_BASE, "{used}");
+        }
     }
 }

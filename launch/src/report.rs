@@ -9,13 +9,48 @@ use crate::figures::{self, Curve, Panel};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_actor::stats::mean_ci95;
-use bodyguard_shared::TrainConfig;
+use bodyguard_shared::config::TEACHER_PICK_SEED_BASE;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Methods of the comparison, in table order.
-const METHODS: [&str; 6] = ["maupg", "mappo", "maddpg (own)", "qlb", "random", "none"];
+/// Methods of the comparison, in table order: the report's rows.
+const METHODS: [&str; 9] = [
+    "maupg",
+    "maupg-noteacher",
+    "maupg-reference",
+    "maupg-cloning",
+    "maddpg (own)",
+    "mappo",
+    "qlb",
+    "random",
+    "none",
+];
+
+/// What each row is, for the report's legend.
+const LEGEND: [(&str, &str); 9] = [
+    ("MAUPG", "the defaults: a universal MAPPO teacher, then the MAUPG student"),
+    ("MAUPG-NOTEACHER", "MAUPG without a teacher stage (it clones QLB), `--teacher none`"),
+    ("MAUPG-REFERENCE", "MAUPG as SPEC states it (configs/reference.toml)"),
+    (
+        "MAUPG-CLONING",
+        "the MAUPG student again with the critic's term off (`learn.q_coef = 0`): cloning alone",
+    ),
+    ("MADDPG (OWN)", "the specialist of the column's scenario, by the same recipe on it alone"),
+    ("MAPPO", "universal MAPPO on the same budget"),
+    ("QLB", "quadrant load balancing"),
+    ("RANDOM", "random bodyguards"),
+    ("NONE", "no bodyguards"),
+];
+
+/// "MAUPG no worse than MADDPG" holds on a scenario when the upper 95% bound of the mean
+/// paired difference MAUPG - MADDPG (own) is below this share of MADDPG's mean RT (a
+/// non-inferiority margin); it is "worse" when the lower bound is above 0, and inconclusive
+/// otherwise.
+pub const NONINFERIORITY_MARGIN: f64 = 0.10;
+
+/// Bootstrap replications of the per-cell intervals over episodes.
+const EPISODE_REPS: usize = 2000;
 
 /// Mean over seeds with a 95% CI; with one seed, that seed's CI over episodes.
 #[derive(Debug, Clone, Copy)]
@@ -51,6 +86,67 @@ impl Stat {
     }
 }
 
+/// The 95% interval of the mean over seeds of each seed's mean RT, from a stratified
+/// bootstrap over episodes (each seed's episodes resampled on their own): the spread that
+/// the finite number of evaluation episodes leaves. None where a cell kept no episodes or
+/// the seeds played different numbers of them.
+pub fn episode_interval(cells: &[&Cell], reps: usize, seed: u64) -> Option<(f64, f64)> {
+    let n = cells.first()?.episode_rt.len();
+    if n == 0 || cells.iter().any(|c| c.episode_rt.len() != n) {
+        return None;
+    }
+    // `[episode][seed]`: the seeds are the strata.
+    let s: Scores =
+        (0..n).map(|e| cells.iter().map(|c| f64::from(c.episode_rt[e])).collect()).collect();
+    Some(stratified_ci(&s, |x| vec![mean(x)], reps, seed)[0])
+}
+
+/// The paired difference of two rows' RTs on one scenario (same seeds, same episodes).
+#[derive(Debug, Clone, Copy)]
+pub struct Diff {
+    /// Mean difference, `a - b`.
+    pub mean: f64,
+    /// Its 95% interval.
+    pub lo: f64,
+    /// Upper bound.
+    pub hi: f64,
+    /// Seeds paired; with one, the interval is over its episodes' paired differences.
+    pub n: usize,
+}
+
+/// `a - b` over the seeds both have: Student t over the per-seed differences; with one
+/// seed, over its episodes' paired differences (both rows played the same episodes).
+pub fn paired_diff(a: &[Cell], b: &[Cell]) -> Option<Diff> {
+    let pairs: Vec<(&Cell, &Cell)> =
+        a.iter().filter_map(|x| b.iter().find(|y| y.seed == x.seed).map(|y| (x, y))).collect();
+    let d: Vec<f64> = match pairs.as_slice() {
+        [] => return None,
+        [(x, y)] if !x.episode_rt.is_empty() && x.episode_rt.len() == y.episode_rt.len() => {
+            x.episode_rt.iter().zip(&y.episode_rt).map(|(p, q)| f64::from(p - q)).collect()
+        }
+        [(x, y)] => {
+            let half = (x.avg_rt_ci95.powi(2) + y.avg_rt_ci95.powi(2)).sqrt();
+            let m = x.avg_rt - y.avg_rt;
+            return Some(Diff { mean: m, lo: m - half, hi: m + half, n: 1 });
+        }
+        many => many.iter().map(|(x, y)| x.avg_rt - y.avg_rt).collect(),
+    };
+    let (m, half) = mean_ci95(&d);
+    Some(Diff { mean: m, lo: m - half, hi: m + half, n: pairs.len() })
+}
+
+/// The verdict of the non-inferiority test of `d` (MAUPG - MADDPG) against MADDPG's mean RT
+/// `reference` ([`NONINFERIORITY_MARGIN`]).
+pub fn noninferiority(d: &Diff, reference: f64) -> &'static str {
+    if d.hi < NONINFERIORITY_MARGIN * reference {
+        "no worse"
+    } else if d.lo > 0.0 {
+        "worse"
+    } else {
+        "inconclusive"
+    }
+}
+
 /// Everything saved under an experiment directory.
 pub struct Results {
     /// The plan.
@@ -80,7 +176,7 @@ pub fn load(dir: &Path) -> Result<Results> {
             }
         }
     }
-    for r in runs(plan.seeds) {
+    for r in runs(plan.seeds, plan.extra_seeds) {
         let p = dir.join("runs").join(r.name()).join("done.json");
         if p.exists() {
             runs_done.insert(r.name(), read_json::<RunDone>(&p)?);
@@ -98,10 +194,22 @@ impl Results {
     }
 
     fn method(&self, method: &str, scenario: &str) -> Option<Stat> {
-        match method {
-            "maddpg (own)" => self.stat(&format!("maddpg-{scenario}"), scenario),
-            m => self.stat(m, scenario),
-        }
+        self.stat(&controller_of(method, scenario), scenario)
+    }
+
+    /// The cells of `method` on `scenario`, seeds in order (empty where none).
+    fn cells_of(&self, method: &str, scenario: &str) -> &[Cell] {
+        let key = (controller_of(method, scenario), scenario.to_string());
+        self.cells.get(&key).map_or(&[], Vec::as_slice)
+    }
+}
+
+/// The evaluation label of a report method on `scenario` (the specialist of that scenario
+/// for `maddpg (own)`).
+fn controller_of(method: &str, scenario: &str) -> String {
+    match method {
+        "maddpg (own)" => format!("maddpg-{scenario}"),
+        m => m.to_string(),
     }
 }
 
@@ -117,12 +225,18 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
-/// Keys whose value in `cfg` differs from the SPEC defaults (`TrainConfig::default()`),
-/// ignoring what the experiment sets per run.
+/// Keys whose value in `cfg` differs from SPEC's MAUPG (configs/reference.toml, the
+/// `maupg-reference` row), ignoring what the experiment sets per run.
 fn changed_defaults(cfg: &str) -> Vec<(String, String, String)> {
-    let per_run = ["algo", "scenarios", "seed", "budget", "eval_episodes"];
+    let per_run = ["algo", "scenarios", "seed", "budget", "eval_episodes", "actors"];
     let ours: toml::Table = toml::from_str(cfg).unwrap_or_default();
-    let spec: toml::Table = toml::from_str(&TrainConfig::default().to_toml()).unwrap_or_default();
+    let reference = crate::experiment::reference_config().map(|mut c| {
+        c.algo = bodyguard_shared::Algo::Maupg;
+        c.apply_algo_defaults();
+        c.to_toml()
+    });
+    let spec: toml::Table =
+        reference.ok().and_then(|t| toml::from_str(&t).ok()).unwrap_or_default();
     let mut out = Vec::new();
     fn walk(
         prefix: &str,
@@ -164,6 +278,7 @@ pub fn write(dir: &Path) -> Result<()> {
     let frames = team_frames(dir)?;
     let mut md = String::new();
     rep.preamble(&mut md)?;
+    rep.headline(&mut md)?;
     rep.configuration(&mut md)?;
     let claim2 = rep.experiment2(&mut md)?;
     rep.aggregates(&mut md)?;
@@ -185,11 +300,14 @@ struct Report<'a> {
     matrix: Vec<Vec<Stat>>,
 }
 
-/// Experiment 1's claim: off-diagonal cells worse than their column's diagonal.
+/// Experiment 1's claim: off-diagonal cells worse than their column's diagonal, and the
+/// columns whose own specialist is lowest with CIs apart from every other.
 struct Claim1 {
     off: usize,
     worse: usize,
     clearly: usize,
+    columns: usize,
+    own_best: Vec<String>,
 }
 
 /// Experiment 2's claim, counted over scenarios.
@@ -289,25 +407,23 @@ impl<'a> Report<'a> {
         Panel { title: name.to_string(), y_label: "recent avg RT".into(), curves, levels }
     }
 
-    /// Title, command, machine, seeds and error bars.
+    /// Title, command, machine, seeds, the episodes and what chose what, error bars.
     fn preamble(&self, md: &mut String) -> Result<()> {
         let r = self.r;
         let train_wall: f64 = r.runs.values().map(|d| d.wall_s).sum();
         let eval_wall: f64 = r.cells.values().flatten().map(|c| c.wall_s).sum();
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+        let planned = runs(r.plan.seeds, r.plan.extra_seeds);
         let seeds_done = (0..r.plan.seeds)
             .filter(|s| {
-                runs(r.plan.seeds)
-                    .iter()
-                    .filter(|x| x.seed == *s)
-                    .all(|x| r.runs.contains_key(&x.name()))
+                planned.iter().filter(|x| x.seed == *s).all(|x| r.runs.contains_key(&x.name()))
             })
             .count();
         writeln!(md, "# The paper's experiments on this implementation\n")?;
         writeln!(
             md,
-            "Generated by `bodyguard report` from the results of `bodyguard experiment paper` in \
-             this directory. Lower average residual threat (RT) is better.\n"
+            "Generated by `bodyguard experiment report` from the results of `bodyguard experiment \
+             paper` in this directory. Lower average residual threat (RT) is better.\n"
         )?;
         writeln!(
             md,
@@ -316,33 +432,102 @@ impl<'a> Report<'a> {
         )?;
         writeln!(
             md,
-            "- Machine: {cores} cores ({}). Wall time: {:.1} min training ({} runs), {:.1} min evaluation.",
+            "- Machine: {cores} cores ({}). Wall time: {:.1} min training ({} of {} runs), {:.1} min evaluation.",
             cpu_model(),
             train_wall / 60.0,
             r.runs.len(),
+            planned.len(),
             eval_wall / 60.0
         )?;
         writeln!(
             md,
-            "- Seeds: {} planned, {seeds_done} complete; budget per training run `{}`{}; {} \
-             episodes per evaluation cell; episode seeds `{EVAL_SEED_BASE} + seed`, the same \
-             for every controller.",
+            "- Seeds: {} planned, {seeds_done} complete; the rows MAUPG-NOTEACHER, \
+             MAUPG-REFERENCE and MAPPO on the first {} (each costs a whole budget); budget per \
+             training run `{}`{}.",
             r.plan.seeds,
+            r.plan.extra_seeds,
             r.plan.budget_per_run,
             match r.plan.budget_rule {
                 crate::experiment::BudgetRule::Matched => {
-                    " (MAUPG and MAPPO; budget rule `matched`: each scenario's MADDPG run gets as \
-                     many env steps of its scenario as the same seed's MAUPG run received of it)"
+                    " (the universal runs; budget rule `matched`: each stage of a scenario's \
+                     MADDPG run, its own MAPPO teacher and its student, gets as many env steps of \
+                     its scenario as the same stage of the same seed's MAUPG run received of it; \
+                     MAUPG-CLONING repeats the MAUPG student's budget)"
                 }
                 crate::experiment::BudgetRule::Equal => " (every run; budget rule `equal`)",
             },
-            r.plan.episodes
+        )?;
+        let base = r.plan.eval_seed_base;
+        if base == EVAL_SEED_BASE {
+            writeln!(
+                md,
+                "- Episodes: {} per cell, episode seed `{base} + seed`, the same for every \
+                 controller. This experiment was planned before the held-out protocol: these \
+                 episodes are not held out in its sense.",
+                r.plan.episodes
+            )?;
+        } else {
+            writeln!(
+                md,
+                "- Held-out episodes: {} per scenario per seed, episodes `0..{}` of episode seed \
+                 `{base} + seed`, the same for every controller. Nothing was ever chosen on them: \
+                 every seed used to choose anything (training seeds, `train`'s own tables, the \
+                 teachers' picks, sweeps, the screening tables of the lab notebook) lies below \
+                 10,000,000.",
+                r.plan.episodes, r.plan.episodes
+            )?;
+        }
+        writeln!(
+            md,
+            "- What chose what: inside this experiment only the teachers' picks choose (which \
+             scenarios a student clones its teacher on, where the teacher beats QLB), each on its \
+             own episodes, seed `{TEACHER_PICK_SEED_BASE} + seed`. The defaults themselves were \
+             chosen earlier, on the screening episodes the lab notebook names \
+             (docs/experiments)."
         )?;
         writeln!(
             md,
-            "- Error bars: 95% CI of the mean over seeds (Student t); where only one seed is in, \
-             the CI over that seed's episodes.\n"
+            "- Error bars: `±` is the 95% CI of the mean over seeds (Student t); where only one \
+             seed is in, the CI over that seed's episodes. `[lo, hi]` over episodes: a \
+             stratified bootstrap ({EPISODE_REPS} replications, each seed's episodes resampled \
+             on their own).\n"
         )?;
+        writeln!(md, "Rows:\n")?;
+        for (m, what) in LEGEND {
+            writeln!(md, "- **{m}**: {what}.")?;
+        }
+        writeln!(md)?;
+        Ok(())
+    }
+
+    /// The four-row headline: MAUPG beside QLB and the scenario's specialist.
+    fn headline(&self, md: &mut String) -> Result<()> {
+        writeln!(
+            md,
+            "## Headline
+"
+        )?;
+        writeln!(
+            md,
+            "| scenario | MAUPG | QLB | MAUPG / QLB | MADDPG (own) |
+|---|---|---|---|---|"
+        )?;
+        for name in &self.names {
+            let m = |x: &str| self.r.method(x, name);
+            let show = |x: Option<Stat>| x.map_or("-".into(), |x| x.show());
+            let ratio = match (m("maupg"), m("qlb")) {
+                (Some(u), Some(q)) => format!("{:.2}", u.mean / q.mean),
+                _ => "-".into(),
+            };
+            writeln!(
+                md,
+                "| {name} | {} | {} | {ratio} | {} |",
+                show(m("maupg")),
+                show(m("qlb")),
+                show(m("maddpg (own)"))
+            )?;
+        }
+        writeln!(md)?;
         Ok(())
     }
 
@@ -350,11 +535,15 @@ impl<'a> Report<'a> {
     fn configuration(&self, md: &mut String) -> Result<()> {
         let plan = &self.r.plan;
         let changed = changed_defaults(&plan.config);
-        writeln!(md, "## Training configuration: changes from SPEC\n")?;
+        writeln!(
+            md,
+            "## Training configuration: changes from SPEC\n\nThe configuration of every row but \
+             MAUPG-REFERENCE, against SPEC's MAUPG (configs/reference.toml).\n"
+        )?;
         if changed.is_empty() {
-            writeln!(md, "None: the SPEC/reference defaults.\n")?;
+            writeln!(md, "None: SPEC's reference.\n")?;
         } else {
-            writeln!(md, "| key | SPEC default | here |\n|---|---|---|")?;
+            writeln!(md, "| key | SPEC | here |\n|---|---|---|")?;
             for (k, a, b) in &changed {
                 writeln!(md, "| `{k}` | {a} | {b} |")?;
             }
@@ -370,64 +559,110 @@ impl<'a> Report<'a> {
         Ok(())
     }
 
-    /// Experiment 2's table: every method per scenario, and the claim's verdict per row.
+    /// Experiment 2's tables: every row per scenario (over seeds, then over episodes), and the
+    /// claim's tests per scenario.
     fn experiment2(&self, md: &mut String) -> Result<Claim2> {
-        writeln!(
-            md,
-            "## Experiment 2: MAUPG vs scenario-specific MADDPG vs QLB (and universal MAPPO)\n"
-        )?;
+        writeln!(md, "## Experiment 2: MAUPG against scenario-specific MADDPG, QLB and the rows that explain it\n")?;
         writeln!(md, "![comparison](comparison.png)\n")?;
+        writeln!(md, "Average RT, mean ± 95% CI over seeds (seeds in brackets):\n")?;
+        writeln!(md, "| row | {} |", self.names.join(" | "))?;
+        writeln!(md, "|---|{}", "---|".repeat(self.names.len()))?;
+        for m in METHODS {
+            let cells: Vec<String> = (self.names.iter())
+                .map(|sc| match self.r.method(m, sc) {
+                    Some(x) => format!("{} ({})", x.show(), x.n),
+                    None => "-".into(),
+                })
+                .collect();
+            if cells.iter().all(|c| c == "-") {
+                continue;
+            }
+            writeln!(md, "| {} | {} |", m.to_uppercase(), cells.join(" | "))?;
+        }
+        writeln!(md, "\nThe same means with their 95% interval over episodes:\n")?;
+        writeln!(md, "| row | {} |", self.names.join(" | "))?;
+        writeln!(md, "|---|{}", "---|".repeat(self.names.len()))?;
+        for (k, m) in METHODS.iter().enumerate() {
+            let cells: Vec<String> = (self.names.iter().enumerate())
+                .map(|(t, sc)| {
+                    let c: Vec<&Cell> = self.r.cells_of(m, sc).iter().collect();
+                    match (Stat::of(&c), episode_interval(&c, EPISODE_REPS, (k * 16 + t) as u64)) {
+                        (Some(x), Some((lo, hi))) => format!("{:.4} [{lo:.4}, {hi:.4}]", x.mean),
+                        (Some(x), None) => format!("{:.4}", x.mean),
+                        _ => "-".into(),
+                    }
+                })
+                .collect();
+            if cells.iter().all(|c| c == "-") {
+                continue;
+            }
+            writeln!(md, "| {} | {} |", m.to_uppercase(), cells.join(" | "))?;
+        }
         writeln!(
             md,
-            "| scenario | {} | MAUPG < QLB (CIs apart) | MAUPG <= MADDPG (own) | MAPPO < QLB (CIs apart) |",
-            METHODS.iter().map(|m| m.to_uppercase()).collect::<Vec<_>>().join(" | ")
+            "\nThe claim's tests per scenario. *MAUPG < QLB*: the two CIs over seeds apart. \
+             *MAUPG - MADDPG (own)*: the mean paired difference over seeds (the same seed's \
+             runs on the same episodes) with its 95% CI (Student t; with one seed, over the \
+             paired episodes); the rule: **no worse** when the upper bound is below {:.0}% of \
+             MADDPG's mean RT (a non-inferiority margin), **worse** when the lower bound is \
+             above 0, **inconclusive** otherwise. *MAUPG - CLONING*: what the MADDPG updates \
+             add to cloning the same teacher (negative: they lower the threat).\n",
+            100.0 * NONINFERIORITY_MARGIN
         )?;
-        writeln!(md, "|---|{}---|---|---|", "---|".repeat(METHODS.len()))?;
+        writeln!(
+            md,
+            "| scenario | MAUPG < QLB | MAUPG - MADDPG (own) [95% CI] | verdict | MAUPG - CLONING [95% CI] | MAPPO < QLB |"
+        )?;
+        writeln!(md, "|---|---|---|---|---|---|")?;
         let mut c = Claim2 {
             beats_qlb: 0,
             not_worse_than_maddpg: 0,
             mappo_beats_qlb: 0,
             lines: Vec::new(),
         };
+        let show = |d: &Diff| format!("{:+.4} [{:+.4}, {:+.4}] ({})", d.mean, d.lo, d.hi, d.n);
         for name in &self.names {
-            let s: Vec<Option<Stat>> = METHODS.iter().map(|m| self.r.method(m, name)).collect();
-            let cells: Vec<String> =
-                s.iter().map(|x| x.map(|x| x.show()).unwrap_or("-".into())).collect();
-            let mappo_vs_qlb = match (s[1], s[3]) {
+            let (u, q) = (self.r.method("maupg", name), self.r.method("qlb", name));
+            let vs_qlb = match (u, q) {
+                (Some(u), Some(q)) => {
+                    c.beats_qlb += u.clearly_below(&q) as usize;
+                    yes_no(u.clearly_below(&q))
+                }
+                _ => "-",
+            };
+            let maupg = self.r.cells_of("maupg", name);
+            let own = self.r.cells_of("maddpg (own)", name);
+            let (diff, verdict) =
+                match (paired_diff(maupg, own), self.r.method("maddpg (own)", name)) {
+                    (Some(d), Some(o)) => {
+                        let v = noninferiority(&d, o.mean);
+                        c.not_worse_than_maddpg += (v == "no worse") as usize;
+                        (show(&d), v)
+                    }
+                    _ => ("-".into(), "-"),
+                };
+            let cloning = paired_diff(maupg, self.r.cells_of("maupg-cloning", name))
+                .map_or("-".into(), |d| show(&d));
+            let mappo = match (self.r.method("mappo", name), q) {
                 (Some(p), Some(q)) => {
                     c.mappo_beats_qlb += p.clearly_below(&q) as usize;
                     yes_no(p.clearly_below(&q))
                 }
                 _ => "-",
             };
-            let (vs_qlb, vs_own) = match (s[0], s[2], s[3]) {
-                (Some(u), Some(d), Some(q)) => {
-                    let a = u.clearly_below(&q);
-                    let b = !d.clearly_below(&u);
-                    c.beats_qlb += a as usize;
-                    c.not_worse_than_maddpg += b as usize;
-                    c.lines.push(format!(
-                        "{name}: MAUPG {:.4} vs QLB {:.4} ({:+.0}%), vs MADDPG (own) {:.4} ({:+.0}%)",
-                        u.mean,
-                        q.mean,
-                        100.0 * (u.mean / q.mean - 1.0),
-                        d.mean,
-                        100.0 * (u.mean / d.mean - 1.0)
-                    ));
-                    (yes_no(a), if b { "yes" } else { "no (MADDPG CI-below)" })
-                }
-                _ => ("-", "-"),
-            };
-            writeln!(
-                md,
-                "| {name} | {} | {vs_qlb} | {vs_own} | {mappo_vs_qlb} |",
-                cells.join(" | ")
-            )?;
+            if let (Some(u), Some(q), Some(d)) = (u, q, self.r.method("maddpg (own)", name)) {
+                c.lines.push(format!(
+                    "{name}: MAUPG {:.4} vs QLB {:.4} ({:+.0}%), vs MADDPG (own) {:.4} ({:+.0}%): {verdict}",
+                    u.mean,
+                    q.mean,
+                    100.0 * (u.mean / q.mean - 1.0),
+                    d.mean,
+                    100.0 * (u.mean / d.mean - 1.0)
+                ));
+            }
+            writeln!(md, "| {name} | {vs_qlb} | {diff} | {verdict} | {cloning} | {mappo} |")?;
         }
-        writeln!(
-            md,
-            "\n\"MAUPG <= MADDPG (own)\" is yes unless MADDPG's CI lies entirely below MAUPG's.\n"
-        )?;
+        writeln!(md)?;
         Ok(c)
     }
 
@@ -448,12 +683,8 @@ impl<'a> Report<'a> {
                 self.names
                     .iter()
                     .map(|sc| {
-                        let own = match method {
-                            "maddpg (own)" => format!("maddpg-{sc}"),
-                            m => m.to_string(),
-                        };
                         let (rt, q, none) = (
-                            cell(&own, sc, seed)?,
+                            cell(&controller_of(method, sc), sc, seed)?,
                             cell("qlb", sc, seed)?,
                             cell("none", sc, seed)?,
                         );
@@ -466,26 +697,24 @@ impl<'a> Report<'a> {
 
     /// rliable's aggregates over seeds and scenarios (`crate::compare`'s code): IQM, mean and
     /// median of the QLB-normalised scores with stratified bootstrap 95% CIs, and the
-    /// probability that MAUPG improves on each other method.
+    /// probability that MAUPG improves on each other row and on QLB.
     fn aggregates(&self, md: &mut String) -> Result<()> {
-        let methods = ["maupg", "mappo", "maddpg (own)"];
-        let scores: Vec<(&str, Scores)> =
-            methods.iter().map(|m| (*m, self.scores(m))).filter(|(_, s)| !s.is_empty()).collect();
+        let scores: Vec<(&str, Scores)> = METHODS[..6]
+            .iter()
+            .map(|m| (*m, self.scores(m)))
+            .filter(|(_, s)| !s.is_empty())
+            .collect();
         if scores.is_empty() {
             return Ok(());
         }
-        writeln!(
-            md,
-            "### Aggregates over seeds and scenarios (rliable's statistics)
-"
-        )?;
+        writeln!(md, "### Aggregates over seeds and scenarios (rliable's statistics)\n")?;
         writeln!(
             md,
             "Score = (RT_none - RT) / (RT_none - RT_QLB) per seed and scenario on the same episodes \
              (no bodyguards 0, QLB 1, higher is better); stratified bootstrap 95% CIs, 50,000 \
              replications (`bodyguard compare` computes the same).\n"
         )?;
-        writeln!(md, "| method | seeds | IQM [95% CI] | mean [95% CI] | median [95% CI] | share of seed-scenarios above QLB |")?;
+        writeln!(md, "| row | seeds | IQM [95% CI] | mean [95% CI] | median [95% CI] | share of seed-scenarios above QLB |")?;
         writeln!(md, "|---|---|---|---|---|---|")?;
         let iv = |p: f64, c: (f64, f64)| format!("{p:.3} [{:.3}, {:.3}]", c.0, c.1);
         for (k, (m, s)) in scores.iter().enumerate() {
@@ -503,7 +732,9 @@ impl<'a> Report<'a> {
         }
         if let Some((_, u)) = scores.iter().find(|(m, _)| *m == "maupg") {
             writeln!(md)?;
-            for (k, (m, s)) in scores.iter().enumerate().filter(|(_, (m, _))| *m != "maupg") {
+            let qlb = ("qlb", self.scores("qlb"));
+            let others = scores.iter().filter(|(m, _)| *m != "maupg").chain([&qlb]);
+            for (k, (m, s)) in others.enumerate().filter(|(_, (_, s))| !s.is_empty()) {
                 let (lo, hi) = poi_ci(u, s, 2000, 200 + k as u64);
                 writeln!(
                     md,
@@ -528,22 +759,22 @@ impl<'a> Report<'a> {
         let seeds: Vec<u64> = (0..plan.seeds).collect();
         writeln!(
             md,
-            "| scenario | method | {} |",
+            "| scenario | row | {} |",
             seeds.iter().map(|s| format!("seed {s}")).collect::<Vec<_>>().join(" | ")
         )?;
         writeln!(md, "|---|---|{}", "---|".repeat(seeds.len()))?;
         for name in &self.names {
             for m in METHODS {
-                let c = match m {
-                    "maddpg (own)" => format!("maddpg-{name}"),
-                    other => other.to_string(),
-                };
-                let cells = self.r.cells.get(&(c, name.clone()));
+                let cells = self.r.cells_of(m, name);
+                if cells.is_empty() {
+                    continue;
+                }
                 let row: Vec<String> = seeds
                     .iter()
                     .map(|&sd| {
                         cells
-                            .and_then(|v| v.iter().find(|x| x.seed == sd))
+                            .iter()
+                            .find(|x| x.seed == sd)
                             .map(|x| format!("{:.4} ± {:.4}", x.avg_rt, x.avg_rt_ci95))
                             .unwrap_or("-".into())
                     })
@@ -560,7 +791,11 @@ impl<'a> Report<'a> {
         let names = &self.names;
         writeln!(md, "## Experiment 1: confusion matrix of scenario-specific MADDPG\n")?;
         writeln!(md, "![confusion](confusion.png)\n")?;
-        writeln!(md, "Rows: trained on; columns: evaluated on.\n")?;
+        writeln!(
+            md,
+            "Rows: trained on (each specialist alone on its scenario, its own teacher included); \
+             columns: evaluated on. Mean ± 95% CI over seeds.\n"
+        )?;
         writeln!(md, "| trained on \\ evaluated on | {} |", names.join(" | "))?;
         writeln!(md, "|---|{}", "---|".repeat(names.len()))?;
         for (i, tr) in names.iter().enumerate() {
@@ -582,16 +817,24 @@ impl<'a> Report<'a> {
             writeln!(md, "| *{m} (reference)* | {} |", cells.join(" | "))?;
         }
         writeln!(md)?;
-        let mut c = Claim1 { off: 0, worse: 0, clearly: 0 };
-        for (i, row) in self.matrix.iter().enumerate() {
-            for (j, cell) in row.iter().enumerate() {
-                let diag = &self.matrix[j][j];
-                if i == j || cell.n == 0 || diag.n == 0 {
-                    continue;
-                }
+        let mut c = Claim1 { off: 0, worse: 0, clearly: 0, columns: 0, own_best: Vec::new() };
+        for j in 0..names.len() {
+            let diag = &self.matrix[j][j];
+            let others: Vec<&Stat> = (0..names.len())
+                .filter(|&i| i != j && self.matrix[i][j].n > 0)
+                .map(|i| &self.matrix[i][j])
+                .collect();
+            if diag.n == 0 || others.is_empty() {
+                continue;
+            }
+            for cell in &others {
                 c.off += 1;
                 c.worse += (cell.mean > diag.mean) as usize;
                 c.clearly += diag.clearly_below(cell) as usize;
+            }
+            if others.iter().all(|o| diag.clearly_below(o)) {
+                c.columns += 1;
+                c.own_best.push(names[j].clone());
             }
         }
         Ok(c)
@@ -603,12 +846,16 @@ impl<'a> Report<'a> {
         writeln!(md, "## The paper's claims, checked\n")?;
         writeln!(
             md,
-            "1. *Specialists do not transfer* (off-diagonal worse than the diagonal of its column): \
-             {} of {} off-diagonal cells are worse than the diagonal, {} of them with CIs apart. {}",
+            "1. *Specialists do not transfer*: in {} of {n} columns the scenario's own \
+             specialist is the lowest, CIs apart from every other specialist ({}); {} of {} \
+             off-diagonal cells are worse than their column's diagonal, {} of them with CIs \
+             apart. {}",
+            c1.columns,
+            if c1.own_best.is_empty() { "none".into() } else { c1.own_best.join(", ") },
             c1.worse,
             c1.off,
             c1.clearly,
-            if c1.off > 0 && c1.worse == c1.off {
+            if c1.off > 0 && c1.columns == n {
                 "The claim holds."
             } else {
                 "The claim holds only in part."
@@ -617,8 +864,8 @@ impl<'a> Report<'a> {
         writeln!(
             md,
             "2. *MAUPG at least as good as scenario-specific MADDPG and better than QLB, on every \
-             scenario*: MAUPG is not worse than MADDPG (own) on {} of {n} scenarios and below QLB \
-             with CIs apart on {} of {n}. {}",
+             scenario*: MAUPG is no worse than MADDPG (own) by the difference test on {} of {n} \
+             scenarios and below QLB with CIs apart on {} of {n}. {}",
             c2.not_worse_than_maddpg,
             c2.beats_qlb,
             if c2.beats_qlb == n && c2.not_worse_than_maddpg == n {
@@ -633,8 +880,8 @@ impl<'a> Report<'a> {
         writeln!(
             md,
             "3. *Beyond the paper*: universal MAPPO (one shared actor on observation, scenario \
-             one-hot and guard index; centralised value), trained with the same budget and seeds, \
-             is below QLB with CIs apart on {} of {n} scenarios.",
+             one-hot and guard index; centralised value), trained with the same budget, is below \
+             QLB with CIs apart on {} of {n} scenarios.",
             c2.mappo_beats_qlb
         )?;
         Ok(())
@@ -715,15 +962,77 @@ fn team_frames(dir: &Path) -> Result<bool> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bodyguard_shared::TrainConfig;
 
     #[test]
-    fn changed_defaults_lists_only_differences() {
-        let mut c = TrainConfig::default();
-        c.learn.lr = 0.001;
-        c.seed = 7; // set per run: not a change of defaults
-        let d = changed_defaults(&c.to_toml());
-        assert_eq!(d.len(), 1, "{d:?}");
-        assert_eq!(d[0].0, "learn.lr");
+    fn changed_settings_are_against_spec_s_reference() {
+        // SPEC's reference itself (whatever its seed and budget): no change.
+        let mut r = crate::experiment::reference_config().unwrap();
+        r.seed = 7;
+        r.budget = bodyguard_shared::Budget::EnvSteps(123);
+        assert_eq!(changed_defaults(&r.to_toml()), Vec::new());
+        r.learn.lr = 0.001;
+        let d = changed_defaults(&r.to_toml());
+        assert_eq!(d, [("learn.lr".to_string(), "0.01".to_string(), "0.001".to_string())]);
+        // The defaults differ from SPEC where the README says they do.
+        let keys: Vec<String> =
+            changed_defaults(&TrainConfig::default().to_toml()).into_iter().map(|c| c.0).collect();
+        for k in ["learn.bc_coef", "sim.credit", "sim.ring_inner", "teacher.algo"] {
+            assert!(keys.iter().any(|x| x == k), "{k}: {keys:?}");
+        }
+    }
+
+    fn cell(seed: u64, rt: f64, eps: &[f32]) -> Cell {
+        Cell {
+            controller: "x".into(),
+            scenario: "street".into(),
+            seed,
+            eval_seed: 0,
+            episodes: eps.len() as u64,
+            avg_rt: rt,
+            avg_rt_ci95: 0.001,
+            avg_tt: 0.0,
+            goal_reached: 0.0,
+            wall_s: 0.0,
+            episode_rt: eps.to_vec(),
+        }
+    }
+
+    #[test]
+    fn the_difference_test_pairs_seeds_and_can_fail_both_ways() {
+        // Three seeds, MAUPG 0.010 below MADDPG's 0.030 on each, give or take: no worse.
+        let maupg = [cell(0, 0.010, &[]), cell(1, 0.012, &[]), cell(2, 0.011, &[])];
+        let maddpg = [cell(0, 0.030, &[]), cell(1, 0.031, &[]), cell(2, 0.029, &[])];
+        let d = paired_diff(&maupg, &maddpg).unwrap();
+        assert_eq!(d.n, 3);
+        assert!((d.mean + 0.019).abs() < 1e-12 && d.hi < 0.0);
+        assert_eq!(noninferiority(&d, 0.030), "no worse");
+        // Clearly above: worse.
+        let d = paired_diff(&maddpg, &maupg).unwrap();
+        assert_eq!(noninferiority(&d, 0.011), "worse");
+        // Level, but with seeds that disagree: the margin is not met, nor is it worse.
+        let wide = [cell(0, 0.020, &[]), cell(1, 0.040, &[]), cell(2, 0.030, &[])];
+        let d = paired_diff(&wide, &maddpg).unwrap();
+        assert_eq!(noninferiority(&d, 0.030), "inconclusive");
+        // Only seeds both rows have are paired.
+        assert_eq!(paired_diff(&maupg[..2], &maddpg[1..]).unwrap().n, 1);
+        // One seed with its episodes: paired episode by episode.
+        let a = [cell(0, 0.2, &[0.1, 0.2, 0.3])];
+        let b = [cell(0, 0.3, &[0.2, 0.3, 0.4])];
+        let d = paired_diff(&a, &b).unwrap();
+        assert!((d.mean + 0.1).abs() < 1e-6 && (d.hi - d.lo) < 1e-5, "{d:?}");
+    }
+
+    #[test]
+    fn the_interval_over_episodes_resamples_each_seed_s_episodes() {
+        let a = cell(0, 0.5, &[0.0, 1.0, 0.0, 1.0]);
+        let b = cell(1, 0.5, &[0.5; 4]);
+        let (lo, hi) = episode_interval(&[&a, &b], 2000, 1).unwrap();
+        // Seed 1 is constant; seed 0's mean ranges over 0..1, halved in the mean of seeds.
+        assert!(lo >= 0.25 - 1e-12 && hi <= 0.75 + 1e-12 && lo < 0.45 && hi > 0.55, "{lo} {hi}");
+        let c = cell(2, 0.5, &[0.5; 3]);
+        assert_eq!(episode_interval(&[&a, &c], 10, 1), None, "different episode counts");
+        assert_eq!(episode_interval(&[&cell(0, 0.1, &[])], 10, 1), None);
     }
 
     #[test]

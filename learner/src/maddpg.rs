@@ -614,7 +614,9 @@ impl Maddpg {
             None => q_pi,
         };
         let reg = logits.pow_tensor_scalar(2).mean_dim(&[1, 2][..], false, Kind::Float);
-        let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) + reg * self.cfg.logit_reg;
+        // `q_coef` 0 (the cloning-only ablation) leaves the cloning term alone.
+        let q_term = -q_pi.mean_dim(&[1][..], false, Kind::Float) * self.cfg.q_coef
+            + reg * self.cfg.logit_reg;
         // Behaviour cloning towards QLB (or a scenario's `bc_teacher`): the squared distance
         // between the forces the policy's movement softmax (its evaluated action) and the
         // teacher's action give, / 25.
@@ -1298,9 +1300,15 @@ mod tests {
     /// whose teacher always pushes guard g along +x (g even) or -y (g odd), rewards 0, with
     /// behaviour-cloning weight `bc`.
     fn cloned_forces(bc: f64) -> Vec<[f32; 2]> {
+        trained(LearnConfig { bc_coef: bc, ..tiny().1 }, 0.0).0
+    }
+
+    /// [`cloned_forces`] under `cfg` with every reward `rew`: the forces, and the actor loss
+    /// of each update.
+    fn trained(cfg: LearnConfig, rew: f32) -> (Vec<[f32; 2]>, Vec<f64>) {
         use rand::{Rng, SeedableRng};
-        let (layout, cfg) = tiny();
-        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, bc_coef: bc, ..cfg }, 2);
+        let (layout, _) = tiny();
+        let mut m = Maddpg::new(layout, LearnConfig { lr: 1e-2, ..cfg }, 2);
         let mut r = Replay::new(256, 4, 6, 9, 1).with_teacher();
         let mut teach = [0.0f32; 36];
         for g in 0..4 {
@@ -1313,7 +1321,7 @@ mod tests {
             r.push(&Transition {
                 obs: &obs,
                 act: &act,
-                rew: &[0.0; 4],
+                rew: &[rew; 4],
                 ind: &[],
                 teach: &teach,
                 next_obs: &obs,
@@ -1321,13 +1329,33 @@ mod tests {
                 scenario: 0,
             });
         }
+        let mut losses = Vec::new();
         for _ in 0..200 {
-            assert!(m.update(&r.sample(32)).applied);
+            let u = m.update(&r.sample(32));
+            assert!(u.applied);
+            losses.push(u.actor_loss);
         }
         let obs: Vec<f32> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut out = [0.0f32; 36];
         m.act(&obs, None, &mut out);
-        out.chunks_exact(9).map(|a| [a[1] - a[2], a[3] - a[4]]).collect()
+        (out.chunks_exact(9).map(|a| [a[1] - a[2], a[3] - a[4]]).collect(), losses)
+    }
+
+    #[test]
+    fn without_the_critic_s_term_the_actors_only_clone() {
+        // Rewards of 50 make every Q large; with the critic's term the actor loss follows -Q.
+        let with_q = trained(LearnConfig { bc_coef: 5.0, ..tiny().1 }, 50.0).1;
+        assert!(*with_q.last().unwrap() < -1.0, "{:?}", &with_q[190..]);
+        // With q_coef = 0 the loss is the cloning distance and the logit regulariser alone
+        // (never negative), and the actors still learn the teacher's forces.
+        let cfg = LearnConfig { bc_coef: 5.0, q_coef: 0.0, ..tiny().1 };
+        let (forces, losses) = trained(cfg, 50.0);
+        assert!(losses.iter().all(|l| *l >= 0.0), "{losses:?}");
+        for (g, f) in forces.iter().enumerate() {
+            let want = if g % 2 == 0 { [1.0, 0.0] } else { [0.0, -1.0] };
+            let err = (f[0] - want[0]).abs() + (f[1] - want[1]).abs();
+            assert!(err < 0.3, "guard {g}: force {f:?}, teacher {want:?}");
+        }
     }
 
     #[test]

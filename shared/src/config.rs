@@ -526,6 +526,11 @@ pub struct LearnConfig {
     /// `coef * mean |f(mu_i(o_i)) - f_QLB|^2 / 25`, f the force a movement part gives
     /// (0: none, the reference). MADDPG and MAUPG, with `n_step = 1`.
     pub bc_coef: f64,
+    /// Weight of the critic's term (`-Q_i`) in each actor's loss: 1 the reference; 0 leaves
+    /// the actors only the cloning term (with `bc_coef > 0`): pure behaviour cloning of the
+    /// same teacher while the critics still train, the ablation that shows what the MADDPG
+    /// updates add (`experiment paper`'s `maupg-cloning` row). MADDPG and MAUPG.
+    pub q_coef: f64,
     /// The BC weight falls linearly from `bc_coef` to 0 over the run's first this many env
     /// steps (0: it holds for the whole run).
     pub bc_anneal_steps: u64,
@@ -608,6 +613,7 @@ impl LearnConfig {
             demo_fraction: 0.0,
             demo_anneal_steps: 0,
             bc_coef: 0.0,
+            q_coef: 1.0,
             bc_anneal_steps: 0,
             bc_coef_by_scenario: BTreeMap::new(),
             bc_teacher: BTreeMap::new(),
@@ -688,6 +694,20 @@ impl LearnConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(k, v));
             }
+        }
+        if !(self.q_coef.is_finite() && self.q_coef >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "learn.q_coef",
+                message: format!("must be >= 0, got {}", self.q_coef),
+            });
+        }
+        if self.q_coef == 0.0 && self.bc_coef <= 0.0 {
+            return Err(ConfigError::Invalid {
+                key: "learn.q_coef",
+                message: "0 leaves the actors nothing to learn from without cloning \
+                          (learn.bc_coef > 0)"
+                    .into(),
+            });
         }
         if !(self.explore_noise_end.is_finite() && self.explore_noise_end >= 0.0) {
             return Err(ConfigError::Invalid {
@@ -1149,9 +1169,15 @@ impl TrainConfig {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Read { path: p.clone(), source })?;
-        let mut cfg: TrainConfig = toml::from_str(&text)
-            .map_err(|e| ConfigError::Parse { path: p, message: e.to_string() })?;
-        let table: toml::Table = toml::from_str(&text).unwrap_or_default();
+        Self::from_toml_str(&text, &p)
+    }
+
+    /// Parse a TOML document (`path` names it in errors), remembering which `[sim]` and
+    /// `[learn]` keys it set.
+    pub fn from_toml_str(text: &str, path: &str) -> Result<Self, ConfigError> {
+        let mut cfg: TrainConfig = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        let table: toml::Table = toml::from_str(text).unwrap_or_default();
         if let Some(toml::Value::Table(sim)) = table.get("sim") {
             cfg.sim_keys_set = sim.keys().cloned().collect();
         }
@@ -2034,6 +2060,7 @@ mod committed_configs {
             demo_fraction: 0.0,
             demo_anneal_steps: 0,
             bc_coef: 0.0,
+            q_coef: 1.0,
             bc_anneal_steps: 0,
             bc_coef_by_scenario: BTreeMap::new(),
             bc_teacher: BTreeMap::new(),

@@ -263,6 +263,13 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         "universal MAPPO",
         "Aggregates over seeds and scenarios (rliable's statistics)",
         "P(MAUPG > MADDPG (OWN)) = ",
+        "P(MAUPG > QLB) = ",
+        "## Headline",
+        "Held-out episodes: 2 per scenario per seed",
+        "MAUPG-CLONING",
+        "MAUPG-REFERENCE",
+        "MAUPG - MADDPG (own) [95% CI] | verdict",
+        "changes from SPEC",
     ] {
         assert!(report.contains(needle), "report lacks {needle}:\n{report}");
     }
@@ -283,9 +290,31 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         let c = bodyguard_shared::TrainConfig::load(&run).unwrap();
         assert_eq!(c.budget, bodyguard_shared::Budget::EnvSteps(n), "{sc}");
     }
-    // 6 runs (4 MADDPG, MAUPG, MAPPO) and 9 controllers x 4 scenarios of cells.
-    let cells = std::fs::read_dir(out.join("eval/seed0")).unwrap().count();
-    assert_eq!(cells, 36);
+    // Each specialist learned its scenario alone: nothing universal was cloned or loaded.
+    for sc in bodyguard_shared::SCENARIO_NAMES {
+        let c = bodyguard_shared::TrainConfig::load(
+            &out.join(format!("runs/maddpg-{sc}-seed0/config.toml")),
+        )
+        .unwrap();
+        assert_eq!(c.scenarios, sc);
+        assert!(c.learn.bc_policy.is_none() && c.learn.init_from.is_none(), "{sc}");
+    }
+    // The cloning row is the MAUPG student with the critic's term off.
+    let cloning =
+        bodyguard_shared::TrainConfig::load(&out.join("runs/maupg-cloning-seed0/config.toml"))
+            .unwrap();
+    assert_eq!(cloning.learn.q_coef, 0.0);
+    // 9 runs (MAUPG, 4 MADDPG, the cloning row, MAUPG without a teacher and as SPEC states
+    // it, MAPPO) and 12 controllers x 4 scenarios of cells, on the held-out episodes.
+    let cells: Vec<_> =
+        std::fs::read_dir(out.join("eval/seed0")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(cells.len(), 48);
+    let cell: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("eval/seed0/maupg-reference__street.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(cell["eval_seed"].as_u64(), Some(5_000_000_000));
+    assert_eq!(cell["episode_rt"].as_array().unwrap().len(), 2);
     let mappo: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out.join("runs/mappo-all-seed0/summary.json")).unwrap(),
     )
@@ -316,4 +345,8 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     std::fs::remove_file(out.join("report.md")).unwrap();
     run_ok(bin("bodyguard").arg("report").arg(&out));
     assert!(out.join("report.md").exists());
+    // And as `experiment report`, the same file from the same results.
+    let first = std::fs::read_to_string(out.join("report.md")).unwrap();
+    run_ok(bin("bodyguard").args(["experiment", "report"]).arg(&out));
+    assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), first);
 }
