@@ -332,7 +332,9 @@ pub fn run_config(
         }
         _ => cfg.scenarios = "all".into(),
     }
-    if spec.row == Row::NoTeacher {
+    // MAPPO trains no teacher: an experiment whose config asks for one (`[teacher] algo =
+    // "mappo"`) means it for the off-policy rows.
+    if matches!(spec.row, Row::NoTeacher | Row::Mappo) {
         cfg.teacher.algo = TeacherAlgo::None;
     }
     Ok(cfg)
@@ -805,6 +807,18 @@ mod tests {
         )
         .unwrap();
         assert!(m.teacher_plan(Placement::Distributed).unwrap().is_some(), "the defaults teach");
+        // A config that always trains a teacher still plans a MAPPO row (without one).
+        let mut always = TrainConfig::default();
+        always.teacher.algo = TeacherAlgo::Mappo;
+        let p = run_config(
+            &always,
+            &RunSpec { row: Row::Mappo, seed: 0 },
+            "60m",
+            BudgetRule::Matched,
+            Path::new("/nonexistent"),
+        )
+        .unwrap();
+        assert_eq!((p.algo, p.teacher_plan(Placement::Distributed).unwrap()), (Algo::Mappo, None));
     }
 
     #[test]

@@ -234,7 +234,8 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         &cfg,
         "# tiny: for the test\nenvs_per_actor = 2\ncheckpoint_every_s = 1.0\n[learn]\n\
          batch_size = 64\nlearning_starts = 256\nreplay_ratio = 1.0\nhidden = 16\n\
-         [ppo]\nrollout = 256\nepochs = 2\n[sim]\nmax_steps = 40\n",
+         [ppo]\nrollout = 256\nepochs = 2\n[sim]\nmax_steps = 40\n\
+         [teacher]\nalgo = \"mappo\"\nbudget = \"2000\"\npick_episodes = 4\n",
     )
     .unwrap();
     let out = dir.join("exp");
@@ -290,14 +291,25 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         let c = bodyguard_shared::TrainConfig::load(&run).unwrap();
         assert_eq!(c.budget, bodyguard_shared::Budget::EnvSteps(n), "{sc}");
     }
-    // Each specialist learned its scenario alone: nothing universal was cloned or loaded.
+    // Each specialist learned its scenario alone, with a MAPPO teacher of its own on it
+    // (matched to the env steps of its scenario the MAUPG teacher received): nothing
+    // universal was cloned or loaded.
+    let maupg_teacher: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("runs/maupg-all-seed0/teacher/summary.json")).unwrap(),
+    )
+    .unwrap();
     for sc in bodyguard_shared::SCENARIO_NAMES {
-        let c = bodyguard_shared::TrainConfig::load(
-            &out.join(format!("runs/maddpg-{sc}-seed0/config.toml")),
-        )
-        .unwrap();
+        let run = out.join(format!("runs/maddpg-{sc}-seed0"));
+        let c = bodyguard_shared::TrainConfig::load(&run.join("config.toml")).unwrap();
         assert_eq!(c.scenarios, sc);
-        assert!(c.learn.bc_policy.is_none() && c.learn.init_from.is_none(), "{sc}");
+        assert!(c.learn.init_from.is_none(), "{sc}");
+        if let Some(p) = &c.learn.bc_policy {
+            assert_eq!(p.checkpoint, run.join("teacher").canonicalize().unwrap(), "{sc}");
+        }
+        let t = bodyguard_shared::TrainConfig::load(&run.join("teacher/config.toml")).unwrap();
+        assert_eq!((t.algo, t.scenarios.as_str()), (bodyguard_shared::Algo::Mappo, sc));
+        let n = maupg_teacher["learner"]["env_steps_by_scenario"][sc].as_u64().unwrap();
+        assert_eq!(t.budget, bodyguard_shared::Budget::EnvSteps(n), "{sc}");
     }
     // The cloning row is the MAUPG student with the critic's term off.
     let cloning =
