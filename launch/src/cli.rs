@@ -312,6 +312,16 @@ enum ExperimentCommand {
         /// The experiment directory (`--out` of `experiment paper`).
         dir: PathBuf,
     },
+    /// Copy an experiment's results, report and teams (each run's latest actor alone, a few
+    /// hundred kB) into a new directory small enough to commit; `experiment report` and
+    /// `eval --checkpoint TO/runs/RUN` work on it.
+    Export {
+        /// The experiment directory.
+        dir: PathBuf,
+        /// The new directory.
+        #[arg(long)]
+        to: PathBuf,
+    },
     /// The learnability ladder: (a) ring only, (b) fixed layouts, (c) the full task, each a
     /// short serial MADDPG run on one scenario with a pass mark; writes DIR/ladder.json.
     Ladder(LadderCliArgs),
@@ -490,6 +500,17 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiment { what: ExperimentCommand::Paper(a) } => paper(a),
         Command::Experiment { what: ExperimentCommand::Report { dir } } => {
             crate::report::write(&dir)
+        }
+        Command::Experiment { what: ExperimentCommand::Export { dir, to } } => {
+            let e = crate::experiment::export(&dir, &to)?;
+            eprintln!(
+                "exported {} teams, {} files, {:.1} MB into {}",
+                e.teams,
+                e.files,
+                e.bytes as f64 / 1e6,
+                to.display()
+            );
+            Ok(())
         }
         Command::Experiment { what: ExperimentCommand::Ladder(a) } => ladder(a),
         Command::Experiment { what: ExperimentCommand::Probe(a) } => probe(a),

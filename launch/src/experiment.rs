@@ -657,6 +657,140 @@ fn evaluate(out: &Path, plan: &Plan) -> Result<()> {
     Ok(())
 }
 
+/// Rows of a run's `metrics.csv` an export keeps at most (evenly spaced, the last always):
+/// enough for the report's learning curves.
+pub const EXPORT_METRICS_ROWS: usize = 400;
+
+/// What `export` wrote.
+#[derive(Debug, Default)]
+pub struct Exported {
+    /// Runs (and teacher stages) whose team was written.
+    pub teams: usize,
+    /// Files written.
+    pub files: usize,
+    /// Bytes written.
+    pub bytes: u64,
+}
+
+/// Copy what the report and the teams need out of the experiment in `dir` into `to` (a new
+/// directory), small enough to commit: the plan, the commands, every evaluation cell, the
+/// report and its figures, and per training run (and its teacher stage) `done.json`,
+/// `summary.json`, `config.toml` (paths inside the experiment made relative to it),
+/// `pick.json`, `metrics.csv` thinned to [`EXPORT_METRICS_ROWS`] rows and the latest
+/// checkpoint's actor alone ([`bodyguard_shared::checkpoint::write_actor_only`]). `bodyguard
+/// experiment report TO` then makes the same report, and `bodyguard eval --checkpoint
+/// TO/runs/RUN` plays the team; the exported runs cannot be resumed.
+pub fn export(dir: &Path, to: &Path) -> Result<Exported> {
+    let plan: Plan = read_json(&dir.join("experiment.json"))
+        .with_context(|| format!("{} is not an experiment directory", dir.display()))?;
+    if to.exists() {
+        bail!("{} exists: export into a new directory", to.display());
+    }
+    let src = dir.canonicalize().with_context(|| format!("{}", dir.display()))?;
+    let mut done = Exported::default();
+    let put = |done: &mut Exported, path: &Path, bytes: &[u8]| -> Result<()> {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
+        }
+        write_atomic(path, bytes)?;
+        done.files += 1;
+        done.bytes += bytes.len() as u64;
+        Ok(())
+    };
+    let copy = |name: &str| -> Option<Vec<u8>> { std::fs::read(dir.join(name)).ok() };
+    for name in ["experiment.json", "commands.json", "report.md"] {
+        if let Some(b) = copy(name) {
+            put(&mut done, &to.join(name), &b)?;
+        }
+    }
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let p = entry?.path();
+        if p.extension().is_some_and(|e| e == "png") {
+            put(&mut done, &to.join(p.file_name().expect("a file")), &std::fs::read(&p)?)?;
+        }
+    }
+    for seed in 0..plan.seeds {
+        let rel = Path::new("eval").join(format!("seed{seed}"));
+        let Ok(rd) = std::fs::read_dir(dir.join(&rel)) else { continue };
+        for entry in rd {
+            let p = entry?.path();
+            if p.extension().is_some_and(|e| e == "json") {
+                put(
+                    &mut done,
+                    &to.join(&rel).join(p.file_name().expect("a file")),
+                    &std::fs::read(&p)?,
+                )?;
+            }
+        }
+    }
+    for spec in runs(plan.seeds, plan.extra_seeds) {
+        let run = Path::new("runs").join(spec.name());
+        let stages = [run.clone(), run.join(crate::train::teacher::TEACHER_DIR)];
+        for stage in stages.iter().filter(|s| dir.join(s).join("config.toml").exists()) {
+            for name in ["done.json", "summary.json", "pick.json"] {
+                if let Ok(b) = std::fs::read(dir.join(stage).join(name)) {
+                    put(&mut done, &to.join(stage).join(name), &b)?;
+                }
+            }
+            let cfg = TrainConfig::load(&dir.join(stage).join("config.toml"))?;
+            put(
+                &mut done,
+                &to.join(stage).join("config.toml"),
+                relative_paths(cfg, &src).to_toml().as_bytes(),
+            )?;
+            if let Ok(text) = std::fs::read_to_string(dir.join(stage).join("metrics.csv")) {
+                put(
+                    &mut done,
+                    &to.join(stage).join("metrics.csv"),
+                    thin_csv(&text, EXPORT_METRICS_ROWS).as_bytes(),
+                )?;
+            }
+            if dir.join(stage).join("checkpoints/latest.json").exists() {
+                let bytes = bodyguard_shared::checkpoint::write_actor_only(
+                    &dir.join(stage),
+                    &to.join(stage),
+                )
+                .with_context(|| format!("exporting the team of {}", stage.display()))?;
+                done.teams += 1;
+                done.files += 2;
+                done.bytes += bytes;
+            }
+        }
+    }
+    Ok(done)
+}
+
+/// `cfg` with the paths that point into the experiment `root` (a cloning teacher, a warm
+/// start) made relative to it, so an exported config names no machine's directories.
+fn relative_paths(mut cfg: TrainConfig, root: &Path) -> TrainConfig {
+    let rel = |p: &Path| p.strip_prefix(root).map(Path::to_path_buf).unwrap_or_else(|_| p.into());
+    if let Some(b) = cfg.learn.bc_policy.as_mut() {
+        b.checkpoint = rel(&b.checkpoint);
+    }
+    if let Some(p) = cfg.learn.init_from.as_mut() {
+        *p = rel(p);
+    }
+    cfg
+}
+
+/// The header and at most `rows` of the data rows of a CSV text, evenly spaced, the last kept.
+fn thin_csv(text: &str, rows: usize) -> String {
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default();
+    let data: Vec<&str> = lines.collect();
+    let step = data.len().div_ceil(rows.max(1)).max(1);
+    let mut out = String::from(header);
+    out.push('\n');
+    for (i, l) in data.iter().enumerate() {
+        if i % step == 0 || i + 1 == data.len() {
+            out.push_str(l);
+            out.push('\n');
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -819,6 +953,30 @@ mod tests {
         )
         .unwrap();
         assert_eq!((p.algo, p.teacher_plan(Placement::Distributed).unwrap()), (Algo::Mappo, None));
+    }
+
+    #[test]
+    fn an_export_keeps_few_metrics_rows_and_no_machine_s_paths() {
+        let csv: String = std::iter::once("t,x\n".to_string())
+            .chain((0..1000).map(|i| format!("{i},{}\n", i * 2)))
+            .collect();
+        let thin = thin_csv(&csv, 400);
+        let lines: Vec<&str> = thin.lines().collect();
+        assert_eq!(lines[0], "t,x");
+        let kept = lines.len() - 1;
+        assert!((300..=401).contains(&kept), "{kept}");
+        assert_eq!((lines[1], *lines.last().unwrap()), ("0,0", "999,1998"));
+        assert_eq!(thin_csv("t,x\n1,2\n", 400), "t,x\n1,2\n");
+        let mut cfg = TrainConfig::default();
+        cfg.learn.bc_policy = Some(bodyguard_shared::BcPolicy {
+            checkpoint: "/data/exp/runs/maupg-all-seed0/teacher".into(),
+            scenarios: vec!["street".into()],
+        });
+        cfg.learn.init_from = Some("/elsewhere/run".into());
+        let c = relative_paths(cfg, Path::new("/data/exp"));
+        let p = c.learn.bc_policy.unwrap().checkpoint;
+        assert_eq!(p, Path::new("runs/maupg-all-seed0/teacher"));
+        assert_eq!(c.learn.init_from.unwrap(), Path::new("/elsewhere/run"), "outside: as it was");
     }
 
     #[test]

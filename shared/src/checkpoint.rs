@@ -234,6 +234,39 @@ pub fn read_actor(run_dir: &Path) -> Result<(CheckpointMeta, Vec<f32>), Checkpoi
     Ok((meta, flat))
 }
 
+/// Write a copy of the run's latest checkpoint into `dst_run` that holds only what evaluating
+/// its team needs: `checkpoints/latest.json` and a tensor file of the actor's tensors (no
+/// critics, targets or optimiser state, so it cannot be resumed). Returns the tensor file's
+/// size in bytes.
+pub fn write_actor_only(src_run: &Path, dst_run: &Path) -> Result<u64, CheckpointError> {
+    let meta = load_meta(src_run)?;
+    let wanted = meta.layout().actor_tensors();
+    let values = read_tensors(src_run, &wanted)?;
+    let bytes: Vec<Vec<u8>> =
+        values.iter().map(|v| v.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
+    let mut views = Vec::with_capacity(wanted.len());
+    for ((name, shape), b) in wanted.iter().zip(&bytes) {
+        let view = safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), b)
+            .map_err(|e| CheckpointError::Corrupt { path: name.clone(), message: e.to_string() })?;
+        views.push((name.clone(), view));
+    }
+    let dir = checkpoint_dir(dst_run);
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let file = safetensors::tensor::serialize(views, &None).map_err(|e| {
+        CheckpointError::Corrupt { path: meta.tensors.clone(), message: e.to_string() }
+    })?;
+    let len = file.len() as u64;
+    for (name, content) in [
+        (meta.tensors.clone(), file),
+        ("latest.json".to_string(), serde_json::to_vec_pretty(&meta).expect("plain data")),
+    ] {
+        let (tmp, path) = (dir.join(format!("{name}.tmp")), dir.join(&name));
+        std::fs::write(&tmp, content).map_err(io(&tmp))?;
+        std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    }
+    Ok(len)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -326,5 +359,27 @@ mod tests {
         let err = read_actor(&run).unwrap_err().to_string();
         assert!(err.starts_with("corrupt checkpoint"), "{err}");
         std::fs::remove_dir_all(&run).unwrap();
+    }
+
+    #[test]
+    fn an_actor_only_copy_reads_back_the_same_actor_and_holds_nothing_else() {
+        let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let (run, copy) = (temp("full"), temp("actor-only"));
+        write(&run, &spec, |_, s| s);
+        let full = std::fs::metadata(checkpoint_dir(&run).join("tensors-0000000001.safetensors"));
+        let len = write_actor_only(&run, &copy).unwrap();
+        assert_eq!(read_actor(&copy).unwrap(), read_actor(&run).unwrap());
+        assert!(len < full.unwrap().len() / 2, "{len}");
+        // No critic tensor in it.
+        let critic = spec.layout().critic_tensors();
+        let err = read_tensors(&copy, &critic[..1]).unwrap_err().to_string();
+        assert!(err.contains(&critic[0].0), "{err}");
+        // A missing source is an error naming it, and writes nothing.
+        let none = temp("none");
+        assert!(matches!(
+            write_actor_only(&none, &none.join("x")),
+            Err(CheckpointError::Missing(_))
+        ));
+        assert!(!none.join("x").exists());
     }
 }

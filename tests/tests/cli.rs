@@ -361,4 +361,33 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     let first = std::fs::read_to_string(out.join("report.md")).unwrap();
     run_ok(bin("bodyguard").args(["experiment", "report"]).arg(&out));
     assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), first);
+    // Exported: the same report from the copy, and its teams play without their critics.
+    let copy = dir.join("copy");
+    run_ok(bin("bodyguard").args(["experiment", "export"]).arg(&out).arg("--to").arg(&copy));
+    run_ok(bin("bodyguard").args(["experiment", "report"]).arg(&copy));
+    let again = std::fs::read_to_string(copy.join("report.md")).unwrap();
+    assert_eq!(again, first, "the exported results make the same report");
+    let team = copy.join("runs/maupg-all-seed0");
+    let full = std::fs::metadata(out.join("runs/maupg-all-seed0/checkpoints/latest.json"));
+    assert!(full.is_ok() && team.join("checkpoints/latest.json").exists());
+    let cfg = std::fs::read_to_string(team.join("config.toml")).unwrap();
+    assert!(!cfg.contains(&*dir.to_string_lossy()), "no path of this machine: {cfg}");
+    let eval = |run: &std::path::Path| {
+        run_ok(
+            bin("bodyguard")
+                .args(["eval", "--controller", "policy", "--scenario", "street"])
+                .args(["--episodes", "3", "--seed", "11", "--checkpoint"])
+                .arg(run),
+        )
+    };
+    assert_eq!(eval(&team), eval(&out.join("runs/maupg-all-seed0")));
+    // Into an existing directory: refused, nothing touched.
+    let o = bin("bodyguard")
+        .args(["experiment", "export"])
+        .arg(&out)
+        .arg("--to")
+        .arg(&copy)
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));
 }
