@@ -21,6 +21,8 @@ phase fmt cargo fmt --check
 # Licences, sources, bans and known advisories of Cargo.lock, offline (deny.toml; installs the
 # pinned cargo-deny if missing).
 phase deps ./deploy/deps.sh
+# The documentation book (installs the pinned mdbook if missing).
+phase book ./deploy/book.sh
 
 # Clippy is the workspace crates' compiler for the build and the tests, set up as `cargo
 # clippy` sets it up for `cargo check`: the lints and `-D warnings` of `cargo clippy

@@ -15,7 +15,7 @@
 //! The learner host also answers `bodyguard/<run>/learner/config` with the run's config.toml,
 //! so an actor host needs nothing but the run id, an address and its certificate files.
 //!
-//! Security (see the README's threat model). Links are mutual TLS by default: both sides
+//! Security (see the book's threat model, docs/book/src/operations/threat-model.md). Links are mutual TLS by default: both sides
 //! present a certificate of the deployment's CA (`bodyguard certs`), whose common name is
 //! `<role>@<host>`. Authorisation has two layers:
 //! - Zenoh's access control on the learner host, by certificate common name: the actor host

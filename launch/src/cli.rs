@@ -275,7 +275,7 @@ struct TrainArgs {
     #[arg(long)]
     no_eval: bool,
     /// Multi-host: a TOML file naming the run id, this host's Zenoh listen endpoint, its
-    /// local actors and the actor hosts (see README, Multi-host).
+    /// local actors and the actor hosts (see the book, operations/multi-host.md).
     #[arg(long, value_name = "FILE", conflicts_with = "serial")]
     hosts: Option<PathBuf>,
     /// Multi-host without TLS: a `tcp/` listen endpoint, no certificates (warns).

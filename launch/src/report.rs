@@ -974,7 +974,7 @@ mod tests {
         r.learn.lr = 0.001;
         let d = changed_defaults(&r.to_toml());
         assert_eq!(d, [("learn.lr".to_string(), "0.01".to_string(), "0.001".to_string())]);
-        // The defaults differ from SPEC where the README says they do.
+        // The defaults differ from SPEC where the book says they do (design/deviations.md).
         let keys: Vec<String> =
             changed_defaults(&TrainConfig::default().to_toml()).into_iter().map(|c| c.0).collect();
         for k in ["learn.bc_coef", "sim.credit", "sim.ring_inner", "teacher.algo"] {

@@ -420,7 +420,7 @@ mod tests {
 }
 
 /// Number format of the learner's matrix products. The default stays fp32 until bf16 has
-/// been shown to learn no worse (that needs a CPU with bf16 hardware, see the README).
+/// been shown to learn no worse (that needs a CPU with bf16 hardware; the book's Performance page).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {

@@ -2,7 +2,7 @@
 //! `target/py` by `deploy/setup.sh`): its own checks (PettingZoo's API and seed tests on
 //! every scenario, the VecEnv's arrays, seeding, errors, the GIL), and what it must share
 //! with the `bodyguard` binary: evaluation figures (QLB, random, none) bit for bit, error
-//! messages, the rendered frames. The README's Python examples and the benchmark run too.
+//! messages, the rendered frames. The Python examples of the book and the benchmark run too.
 
 use bodyguard_tests::{bin, run_ok, temp_dir, venv_python};
 use std::path::{Path, PathBuf};
@@ -294,13 +294,12 @@ np.stack(frames).tofile(out)
     }
 }
 
-/// The ```python blocks of the README's Python section run as they stand.
+/// The ```python blocks of the book's Python page (docs/book/src/guide/python.md) run as they
+/// stand.
 #[test]
-fn readme_python_examples_run() {
-    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
-    let start = readme.find("\n## Python\n").expect("a `## Python` section in the README");
-    let section = &readme[start + 1..];
-    let section = &section[..section[3..].find("\n## ").map_or(section.len(), |e| e + 3)];
+fn the_book_s_python_examples_run() {
+    let section = std::fs::read_to_string(root().join("docs/book/src/guide/python.md"))
+        .expect("the book's Python page");
     let blocks: Vec<&str> = section
         .split("```python\n")
         .skip(1)
@@ -316,7 +315,7 @@ fn readme_python_examples_run() {
     }
 }
 
-/// `python/bench.py` runs (tiny sizes; its numbers are for the README, not for a test).
+/// `python/bench.py` runs (tiny sizes; its numbers are for the book's Python page, not for a test).
 #[test]
 fn python_benchmark_runs() {
     let out = run_script(python().args(["python/bench.py", "--quick", "--json"]));
