@@ -567,7 +567,7 @@ pub struct LearnConfig {
 
 impl Default for LearnConfig {
     /// SPEC's reference ([`LearnConfig::reference`]) with behaviour cloning towards QLB,
-    /// `bc_coef = 10` (issue 12's session-16 screens and 10-minute runs, docs/experiments;
+    /// `bc_coef = 10` (issue 12's 2026-12-18 screens and 10-minute runs, docs/experiments;
     /// on-policy runs get 0, [`TrainConfig::apply_algo_defaults`]).
     fn default() -> Self {
         Self { bc_coef: DEFAULT_BC_COEF, ..Self::reference() }
@@ -800,7 +800,7 @@ pub struct PpoConfig {
     /// Passes over each rollout. The MAPPO paper uses 5 to 15 (10 on MPE, 5 on its hard
     /// SMAC maps); 5 here halves the learner's time per env step (it is the learner that
     /// bounds MAPPO's throughput on 2 cores), and learned about as well in the same wall
-    /// time (one 10-minute seed: docs/experiments, 2026-12-15 session 4).
+    /// time (one 10-minute seed: docs/experiments, 2026-12-15).
     pub epochs: usize,
     /// Minibatches per pass (the rollout's team steps split at random).
     pub minibatches: usize,
@@ -943,7 +943,7 @@ impl TeacherAlgo {
 /// then evaluated beside QLB on `pick_episodes` episodes per scenario (episode seeds
 /// [`TEACHER_PICK_SEED_BASE`] + seed, never an evaluation's), and the run (the student) clones
 /// its frozen actor (`[learn.bc_policy]`, weight `bc_coef`) on the scenarios where it protects
-/// better than QLB, QLB elsewhere. Issue 12, session 27: MAUPG cloning a 40M-env-step MAPPO team
+/// better than QLB, QLB elsewhere. Issue 12, 2026-12-24: MAUPG cloning a 40M-env-step MAPPO team
 /// on all four scenarios at `bc_coef = 20` is below QLB with CIs apart on all four.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -1,8 +1,8 @@
 //! The documentation against the repository: the lab notebook's citations (every
-//! configuration file an entry of docs/experiments/README.md cites is either in the repository
-//! or listed in its section "Configs cited here that the repository does not hold", whose runs
-//! are marked not reproducible there, and every script of docs/experiments it cites is
-//! committed); every relative link of the README and the book resolves; the book's
+//! configuration file an entry of the notebook (docs/experiments/*.md, one file per month)
+//! cites is either in the repository or listed in the index's section "Configs cited here that
+//! the repository does not hold", whose runs are marked not reproducible there, and every
+//! script of docs/experiments it cites is committed); every relative link of the README and the book resolves; the book's
 //! command-line reference is what the binary's `--help` says.
 
 use bodyguard_tests::bin;
@@ -29,13 +29,25 @@ fn cited(text: &str, prefixes: &[&str], ext: &str) -> Vec<String> {
 
 #[test]
 fn every_config_and_script_the_notebook_cites_is_committed_or_marked_not_reproducible() {
-    let text = std::fs::read_to_string(root().join("docs/experiments/README.md")).unwrap();
+    let index = std::fs::read_to_string(root().join("docs/experiments/README.md")).unwrap();
     let section = "## Configs cited here that the repository does not hold";
-    let start = text.find(section).expect("the notebook lists the configs it cannot hold");
-    let end = text[start + section.len()..]
+    let start = index.find(section).expect("the notebook lists the configs it cannot hold");
+    let end = index[start + section.len()..]
         .find("\n## ")
-        .map_or(text.len(), |k| start + section.len() + k);
-    let listed = &text[start..end];
+        .map_or(index.len(), |k| start + section.len() + k);
+    let listed = &index[start..end];
+    // The index and every month's entries.
+    let mut text = index.clone();
+    let mut months: Vec<PathBuf> = std::fs::read_dir(root().join("docs/experiments"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "md") && !p.ends_with("README.md"))
+        .collect();
+    months.sort();
+    assert!(!months.is_empty(), "the notebook has its entries in month files");
+    for m in &months {
+        text.push_str(&std::fs::read_to_string(m).unwrap());
+    }
     let configs = cited(&text, &["experiments/", "docs/experiments/", "configs/"], ".toml");
     assert!(configs.len() > 10, "the notebook cites configs: {configs:?}");
     let mut missing = Vec::new();
@@ -70,7 +82,7 @@ fn doc_files() -> Vec<PathBuf> {
             }
         }
     }
-    let mut v = vec![root().join("README.md")];
+    let mut v = vec![root().join("README.md"), root().join("docs/experiments/README.md")];
     walk(&root().join("docs/book/src"), &mut v);
     v
 }
