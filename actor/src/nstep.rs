@@ -1,4 +1,4 @@
-//! n-step transitions for the off-policy learners (issue 12's lever `[learn] n_step`): a row
+//! n-step transitions for the off-policy learners (the lever `[learn] n_step`): a row
 //! `o_t | a_t | R_t | o_{t+n} | terminal` with `R_t = sum_{m<n} gamma^m r_{t+m}`, so the
 //! learner bootstraps with `gamma^n Q'(o_{t+n}, mu'(o_{t+n}))` and a reward reaches the value
 //! of the action n steps before it in one update instead of n.

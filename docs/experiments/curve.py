@@ -3,7 +3,7 @@
 
     python3 docs/experiments/curve.py RUN/metrics.csv [bin, default 1e6]
 
-(The lab notebook's "training curve" lines; sessions 22-25 used a copy under experiments/.)
+(The lab notebook's "training curve" lines; 2026-12-19 to 2026-12-20 used a copy under experiments/.)
 """
 import csv
 import sys

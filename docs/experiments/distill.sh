@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# MAUPG cloning a long universal MAPPO team on all four scenarios (session 27, lab notebook):
+# MAUPG cloning a long universal MAPPO team on all four scenarios (2026-12-24, lab notebook):
 #   docs/experiments/distill.sh "TEACHER_SEED:STUDENT_SEED ..." [TEACHER_STEPS [STUDENT_STEPS]]
 # e.g. `docs/experiments/distill.sh "3:2 1:1"`. For each pair, the teacher
 # (`train --algo mappo --budget TEACHER_STEPS --seed T`, default 40M env steps) goes to

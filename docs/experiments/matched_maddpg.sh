@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Scenario-specific MADDPG beside a finished universal (MAUPG) run, one run per scenario:
 #   docs/experiments/matched_maddpg.sh MAUPG_RUN_DIR [SCENARIOS] [extra train flags...]
-# The budget rule (issue 12): each MADDPG gets as many env steps of its scenario as the MAUPG
+# The budget rule: each MADDPG gets as many env steps of its scenario as the MAUPG
 # run received of it (its summary.json, learner.env_steps_by_scenario), with the MAUPG run's
 # config.toml otherwise (same seed, reward and learner settings; algo maddpg, one scenario).
 # Its final table is on the same episodes as the MAUPG run's row of that scenario (episode

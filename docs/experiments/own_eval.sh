@@ -5,7 +5,7 @@
 # per scenario of episode seed = run seed + 1, on the scenarios it trained on, in its own
 # simulator, QLB and random on the same episodes), written over RUN_DIR/eval/table.md; the
 # table train wrote is kept once as RUN_DIR/eval/table.train.md. For records made before an
-# evaluation change (session 19: a policy's draws restart per scenario). It owns both cores
+# evaluation change (2026-12-18: a policy's draws restart per scenario). It owns both cores
 # while it runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -70,7 +70,7 @@ pub struct Plan {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum BudgetRule {
-    /// The fair default (issue 12): as many env steps of its scenario as the same seed's MAUPG
+    /// The fair default: as many env steps of its scenario as the same seed's MAUPG
     /// run received of it (MAUPG's `summary.json`, `learner.env_steps_by_scenario`), so both
     /// methods see the same data of every scenario; MAUPG and MAPPO get `budget_per_run`.
     Matched,

@@ -1,4 +1,4 @@
-//! `bodyguard experiment ladder`: the learnability ladder (issue 12). Each rung is a short
+//! `bodyguard experiment ladder`: the learnability ladder. Each rung is a short
 //! serial MADDPG run on one scenario with a pass mark a working learner must reach, so an
 //! optimisation failure can be told from task difficulty:
 //!

@@ -1,6 +1,6 @@
 //! `bodyguard experiment probe`: what a trained MADDPG / MAUPG critic makes of QLB's actions.
 //!
-//! Issue 12's open question: the off-policy learner holds the ring and screens little, even
+//! An open question of the learning work: the off-policy learner holds the ring and screens little, even
 //! with QLB's transitions in its replay buffer and a reward under which QLB's return is far
 //! better. Is it the critic (it does not value QLB's moves above the policy's own) or the
 //! deterministic policy gradient (it does, but `dQ/da` at the policy's action does not lead

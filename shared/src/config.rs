@@ -1,5 +1,5 @@
 //! Simulator and training configuration. Every field has the SPEC default except the
-//! training reward's two shaping levers (`credit`, `soft_cover`, chosen by issue 12's runs);
+//! training reward's two shaping levers (`credit`, `soft_cover`, chosen by the lever screens and runs);
 //! `configs/reference.toml` is SPEC's reference in full. A TOML file may
 //! override any field, and an unknown key is an error (a typo must not silently fall back
 //! to a default).
@@ -127,7 +127,7 @@ pub struct RewardWeights {
 }
 
 /// Everything the simulator needs; defaults are SPEC's, except the training reward's
-/// `credit = 1` and `soft_cover = 0.02` (chosen by the lever screens of issue 12; SPEC's
+/// `credit = 1` and `soft_cover = 0.02` (chosen by the lever screens; SPEC's
 /// reward is `credit = 0, soft_cover = 0`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -567,7 +567,7 @@ pub struct LearnConfig {
 
 impl Default for LearnConfig {
     /// SPEC's reference ([`LearnConfig::reference`]) with behaviour cloning towards QLB,
-    /// `bc_coef = 10` (issue 12's 2026-12-18 screens and 10-minute runs, docs/experiments;
+    /// `bc_coef = 10` (the 2026-12-18 screens and 10-minute runs, docs/experiments;
     /// on-policy runs get 0, [`TrainConfig::apply_algo_defaults`]).
     fn default() -> Self {
         Self { bc_coef: DEFAULT_BC_COEF, ..Self::reference() }
@@ -943,7 +943,7 @@ impl TeacherAlgo {
 /// then evaluated beside QLB on `pick_episodes` episodes per scenario (episode seeds
 /// [`TEACHER_PICK_SEED_BASE`] + seed, never an evaluation's), and the run (the student) clones
 /// its frozen actor (`[learn.bc_policy]`, weight `bc_coef`) on the scenarios where it protects
-/// better than QLB, QLB elsewhere. Issue 12, 2026-12-24: MAUPG cloning a 40M-env-step MAPPO team
+/// better than QLB, QLB elsewhere. 2026-12-24: MAUPG cloning a 40M-env-step MAPPO team
 /// on all four scenarios at `bc_coef = 20` is below QLB with CIs apart on all four.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -1191,10 +1191,10 @@ impl TrainConfig {
     /// set: MAPPO and IPPO train on SPEC's shared team term (`credit = 0`, `soft_cover = 0`,
     /// which their centralised value is made for) weighted `alpha = 20` in every scenario
     /// (SPEC's 2-4 let the ring penalty win: the team settles in the ring and stops screening;
-    /// issue 13's screens in docs/experiments), with SPEC's ring (`ring_inner = 0.2`) and no
+    /// the MAPPO screens in docs/experiments), with SPEC's ring (`ring_inner = 0.2`) and no
     /// behaviour cloning (`bc_coef = 0`: an on-policy update needs the policy's own actions);
     /// MADDPG and MAUPG keep the defaults (`credit = 1`, `soft_cover = 0.02`, `ring_inner =
-    /// 0.15`, `bc_coef = 10`, the scenarios' own alpha, chosen for them by issue 12's runs).
+    /// 0.15`, `bc_coef = 10`, the scenarios' own alpha, chosen for them by the lever screens and runs).
     /// Call it once the algorithm is final (after command-line flags).
     pub fn apply_algo_defaults(&mut self) {
         if !self.algo.on_policy() {
@@ -2025,7 +2025,7 @@ mod committed_configs {
 
     #[test]
     fn the_paper_config_is_the_defaults() {
-        // Deliver 5 of issue 12: the winning settings are the defaults and the paper's config.
+        // the winning settings are the defaults and the paper's config.
         let c = load("paper.toml");
         assert_eq!(c.learn, TrainConfig::default().learn);
         assert_eq!(c.sim, TrainConfig::default().sim);

@@ -6,6 +6,9 @@
 //! policy's logits, the wire formats, and the checkpoint files: a mismatch between two
 //! processes must be impossible to express, so they live here and nowhere else. No tch, no
 //! rapier.
+//!
+//! Comments across the workspace cite "SPEC section N": the project's specification of the
+//! domain, stated section by section in the book's docs/book/src/design/domain.md.
 
 pub mod action;
 pub mod checkpoint;

@@ -666,7 +666,7 @@ fn bad_training_input_is_refused_with_a_clear_error() {
 /// guard), so RT falls well below random's too.
 ///
 /// Not asserted: beating random on the full reward at this budget (rung (c)); that gap is
-/// issue 12's (docs/experiments).
+/// the lab notebook's (docs/experiments).
 #[test]
 fn the_ladder_s_first_rung_passes() {
     let dir = temp_dir("ladder");
