@@ -441,16 +441,8 @@ EVAL_ENVS = 16
 
 
 def _t975(df: int) -> float:
-    """Student's t, two-sided 97.5% quantile (actor/src/stats.rs's table and expansion)."""
-    table = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
-             2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074,
-             2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]  # fmt: skip
-    if df == 0:
-        return float("inf")
-    if df <= 30:
-        return table[df - 1]
-    z, d = 1.959964, float(df)
-    return z + (z**3 + z) / (4.0 * d) + (5.0 * z**5 + 16.0 * z**3 + 3.0 * z) / (96.0 * d * d)
+    """Student's t, two-sided 97.5% quantile: actor/src/stats.rs's, computed in Rust."""
+    return _core.t975(df)
 
 
 def _mean_ci95(xs: list[float]) -> tuple[float, float]:

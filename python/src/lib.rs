@@ -986,6 +986,13 @@ fn fixed_actions(a: &mut [f32]) {
 }
 
 /// `bodyguard_shared::episode_seed`: the scene seed of episode `episode` of seed `base`.
+/// Student's t 97.5% quantile with `df` degrees of freedom (`bodyguard_actor::stats::t_975`),
+/// so Python's intervals are the binary's.
+#[pyfunction]
+fn t975(df: usize) -> f64 {
+    bodyguard_actor::stats::t_975(df)
+}
+
 #[pyfunction]
 fn episode_seed(base: u64, episode: u64) -> u64 {
     bodyguard_shared::episode_seed(base, episode)
@@ -1007,6 +1014,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(qlb_actions, m)?)?;
     m.add_function(wrap_pyfunction!(rust_loop_seconds, m)?)?;
     m.add_function(wrap_pyfunction!(episode_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(t975, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add("UnknownScenario", py.get_type::<UnknownScenario>())?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;

@@ -220,6 +220,12 @@ fn bench_all_runs_every_part_and_emits_one_json_object() {
     let out = run_ok(bin("bodyguard").args(["bench", "learner", "--quick", "--json"]));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["learner"].is_object() && v.get("sim").is_none() && v.get("e2e").is_none());
+    // MAPPO's round beside MADDPG's update, with its counted work and roofline.
+    let m = &v["learner"]["mappo"];
+    for k in ["team_steps_per_s", "achieved_gflop_per_s", "fraction_of_roofline"] {
+        assert!(m[k].as_f64().unwrap() > 0.0, "{k}: {m}");
+    }
+    assert!(m["roofline_gflop_per_s"]["fp32"].as_f64().unwrap() > 0.0, "{m}");
     // The cloning updates ran: towards QLB, and with a learned teacher on a quarter of the rows.
     for k in ["qlb", "bc_teacher"] {
         assert!(v["learner"]["cloning_update_ms"][k].as_f64().unwrap() > 0.0, "{k}: {v}");

@@ -3,7 +3,8 @@
 //! (`Maddpg::update`) against the reference implementation's per-agent loop of the same
 //! maths (`PerAgentMaddpg::update`), on the same batches, in the same run; the counted
 //! GFLOP per update and the roofline measured in the same run (the update's matrix
-//! products as plain GEMMs of the same shapes, in each precision); plus sampling.
+//! products as plain GEMMs of the same shapes, in each precision); plus sampling; and universal
+//! MAPPO's update round at its defaults, with its own counted GFLOP and roofline.
 
 use super::{Opts, Part};
 use anyhow::Result;
@@ -112,6 +113,144 @@ fn products_seconds(layout: &NetLayout, batch: i64, kind: tch::Kind, reps: usize
             s * times as f64 * a as f64
         })
         .sum()
+}
+
+/// Universal MAPPO's update round at `bodyguard train --algo mappo`'s defaults (`[ppo]`:
+/// rollout, epochs, minibatches), one libtorch thread: a rollout of random rows (K = 8 envs
+/// per batch, episodes that do not end) through `Mappo::update`, its team steps per second
+/// through an epoch, the counted GFLOP and the fp32 roofline of its matrix products measured
+/// in the same run (and bf16's, for what a bf16 path could reach: MAPPO trains in fp32).
+fn mappo(o: &Opts) -> Result<(String, Value)> {
+    use bodyguard_learner::ppo::Mappo;
+    use bodyguard_shared::{Algo, TrainConfig, TrainSpec};
+    let mut cfg = TrainConfig { algo: Algo::Mappo, ..TrainConfig::default() };
+    cfg.apply_algo_defaults();
+    if o.quick {
+        (cfg.ppo.rollout, cfg.ppo.epochs) = (256, 1);
+    }
+    let layout = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?.layout();
+    let ppo = cfg.ppo.clone();
+    let (a, d, h) = (layout.agents, layout.obs_dim, layout.hidden);
+    let envs = 8;
+    let fill = |m: &mut Mappo| {
+        tch::manual_seed(7);
+        let n = a * d;
+        let act = {
+            let mut v = vec![0f32; a * ACT_DIM];
+            for g in v.chunks_exact_mut(ACT_DIM) {
+                (g[1], g[5]) = (1.0, 1.0);
+            }
+            v
+        };
+        let (rew, logp) = ([-0.1f32; N_GUARDS], [-2.0f32; N_GUARDS]);
+        let mut step = 0;
+        while m.rollout.len() < ppo.rollout {
+            let obs: Vec<f32> = Vec::from(&tch::Tensor::rand(
+                &[(envs * n) as i64],
+                (tch::Kind::Float, tch::Device::Cpu),
+            ));
+            let rows: Vec<bodyguard_shared::Row<'_>> = obs
+                .chunks_exact(n)
+                .map(|o| bodyguard_shared::Row {
+                    obs: o,
+                    act: &act,
+                    rew: &rew,
+                    ind: &[],
+                    teach: &[],
+                    next_obs: o,
+                    terminal: false,
+                    logp: &logp,
+                    done: false,
+                })
+                .collect();
+            m.rollout.push_batch(0, step > 0, &rows);
+            step += 1;
+        }
+    };
+    let mut m = Mappo::new(layout, ppo.clone(), 0);
+    let rounds = if o.quick { 1 } else { 3 };
+    let mut round_s = f64::INFINITY;
+    for r in 0..=rounds {
+        fill(&mut m);
+        let t = Instant::now();
+        let u = m.update();
+        anyhow::ensure!(u.applied, "the MAPPO round was not applied: {u:?}");
+        if r > 0 {
+            // The first round warms up; the best of the others.
+            round_s = round_s.min(t.elapsed().as_secs_f64());
+        }
+    }
+    let steps = ppo.epochs * ppo.minibatches;
+    let mb = ppo.rollout.div_ceil(ppo.minibatches);
+    // Multiply-adds per team step: the shared actor on each guard's (observation, index) and
+    // the central value (the observations of the team as one product, then each guard's rows).
+    let actor_macs = a * ((d + a) * h + h * h + h * ACT_DIM);
+    let value_macs = a * d * h + a * (h * h + h);
+    // An epoch step: forward and backward, counted as three forward products; the round's
+    // start: the actor and the value of every row and the value of the next observations.
+    let flops = 2.0
+        * (steps as f64 * 3.0 * ((actor_macs + value_macs) * mb) as f64
+            + ((actor_macs + 2 * value_macs) * ppo.rollout) as f64);
+    // The same products as plain GEMMs of the minibatch's shapes.
+    let rows = (a * mb) as i64;
+    let shapes: [(i64, i64, i64); 6] = [
+        (rows, (d + a) as i64, h as i64),
+        (rows, h as i64, h as i64),
+        (rows, h as i64, ACT_DIM as i64),
+        (mb as i64, (a * d) as i64, h as i64),
+        (rows, h as i64, h as i64),
+        (rows, h as i64, 1),
+    ];
+    let reps = if o.quick { 2 } else { 20 };
+    let roof = |kind: tch::Kind| {
+        let (mut f, mut t) = (0.0, 0.0);
+        for &(mm, k, n) in &shapes {
+            let x = tch::Tensor::rand(&[mm, k], (tch::Kind::Float, tch::Device::Cpu)).to_kind(kind);
+            let w = tch::Tensor::rand(&[k, n], (tch::Kind::Float, tch::Device::Cpu)).to_kind(kind);
+            let _ = x.mm(&w);
+            let start = Instant::now();
+            for _ in 0..reps {
+                let _ = x.mm(&w);
+            }
+            t += start.elapsed().as_secs_f64() / reps as f64;
+            f += 2.0 * (mm * k * n) as f64;
+        }
+        f / t / 1e9
+    };
+    let (roof32, roof16) = (roof(tch::Kind::Float), roof(tch::Kind::BFloat16));
+    let g = flops / round_s / 1e9;
+    let team_steps_per_s = (ppo.rollout * ppo.epochs) as f64 / round_s;
+    let table = format!(
+        "mappo: shared actor + central value, hidden {h}, one thread, fp32; a round = {} epochs x {} \
+         minibatch(es) over a {}-team-step rollout\n\
+         round {:.0} ms ({:.1} ms per minibatch step), {team_steps_per_s:.0} team steps/s through \
+         an epoch ({:.0} guard samples/s); counted {:.3} GFLOP per round: {g:.1} GFLOP/s, fp32 \
+         roofline {roof32:.1} ({:.0}%); the bf16 roofline of the same products {roof16:.1}\n",
+        ppo.epochs,
+        ppo.minibatches,
+        ppo.rollout,
+        round_s * 1e3,
+        round_s * 1e3 / steps as f64,
+        team_steps_per_s * a as f64,
+        flops / 1e9,
+        100.0 * g / roof32,
+    );
+    let json = json!({
+        "unit": "team steps per second through an epoch (rollout x epochs / round seconds); GFLOP counts the matrix products, forward and backward as three forward products",
+        "rollout": ppo.rollout,
+        "epochs": ppo.epochs,
+        "minibatches": ppo.minibatches,
+        "precision": "fp32",
+        "round_ms": round_s * 1e3,
+        "minibatch_step_ms": round_s * 1e3 / steps as f64,
+        "team_steps_per_s": team_steps_per_s,
+        "guard_samples_per_s": team_steps_per_s * a as f64,
+        "gflop_per_round": flops / 1e9,
+        "achieved_gflop_per_s": g,
+        "roofline_gflop_per_s": { "fp32": roof32, "bf16": roof16 },
+        "fraction_of_roofline": g / roof32,
+    });
+    Ok((table, json))
 }
 
 /// The learner part.
@@ -254,9 +393,12 @@ pub fn run(o: Opts) -> Result<Part> {
         bc_ms["qlb"],
         bc_ms["bc_teacher"],
     );
+    let (mappo_table, mappo_json) = mappo(&o)?;
+    table += &mappo_table;
     Ok(Part {
         key: "learner",
         json: json!({
+            "mappo": mappo_json,
             "unit": "updates per second (one update = one critic and one actor gradient step of all 4 agents on one batch, plus sampling it); sampled transitions per second = updates/s x batch; GFLOP/s counts the matrix products only",
             "batch_size": big,
             "agents": N_GUARDS,
