@@ -621,7 +621,7 @@ fn train(a: TrainArgs) -> Result<()> {
             return Ok(());
         }
         let rows = crate::train::train(&run, false, a.quiet)?;
-        return print_rows(&rows, a.json);
+        return print_run(&run.dir, &rows, a.json);
     }
     let mut cfg = match &a.config {
         Some(p) => bodyguard_shared::TrainConfig::load(p)?,
@@ -673,7 +673,16 @@ fn train(a: TrainArgs) -> Result<()> {
         return Ok(());
     }
     let rows = crate::train::train(&run, a.serial, a.quiet)?;
-    print_rows(&rows, a.json)
+    print_run(&run.dir, &rows, a.json)
+}
+
+/// A trained run's final table, and (not with --json) its time to QLB where it measured one.
+fn print_run(dir: &Path, rows: &[EvalRow], json: bool) -> Result<()> {
+    print_rows(rows, json)?;
+    if let (false, Some(line)) = (json, crate::train::ttq::line(dir)) {
+        println!("{line}");
+    }
+    Ok(())
 }
 
 fn print_rows(rows: &[EvalRow], json: bool) -> Result<()> {

@@ -28,8 +28,8 @@ use std::time::Instant;
 /// `HELDOUT_SEED_BASE + S`. Nothing has been chosen on these episodes: every seed used before
 /// they were fixed (2026-12-25) lies below 10,000,000 (training seeds; `train`'s own table at
 /// the run's seed plus one; the teacher's pick, 7,000,000 + S; sweeps, 3,000,000; this
-/// command's earlier episodes, 1,000,000 + S; the screening tables, 9000-9103), and nothing
-/// that selects (a teacher's pick, a sweep, a screen) may use seeds from 5,000,000,000 up.
+/// command's earlier episodes, 1,000,000 + S; `train`'s time-to-QLB evaluations, 8,000,000 +
+/// S; the screening tables, 9000-9103), and nothing that selects (a teacher's pick, a sweep, a screen) may use seeds from 5,000,000,000 up.
 pub const HELDOUT_SEED_BASE: u64 = 5_000_000_000;
 
 /// The episode seed base of experiments planned before the held-out protocol (their
@@ -982,7 +982,10 @@ mod tests {
     #[test]
     fn held_out_episodes_lie_apart_from_every_seed_that_chose_anything() {
         use bodyguard_shared::config::TEACHER_PICK_SEED_BASE;
-        for used in [EVAL_SEED_BASE, crate::sweep::SWEEP_EVAL_SEED, TEACHER_PICK_SEED_BASE, 9103] {
+        let ttq = bodyguard_shared::config::TIME_TO_QLB_SEED_BASE;
+        for used in
+            [EVAL_SEED_BASE, crate::sweep::SWEEP_EVAL_SEED, TEACHER_PICK_SEED_BASE, ttq, 9103]
+        {
             assert!(used + 1_000_000 < HELDOUT_SEED_BASE, "{used}");
         }
     }

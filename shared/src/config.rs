@@ -992,6 +992,10 @@ pub const TEACHER_AUTO_MIN_ENV_STEPS: u64 = 15_000_000;
 /// use the run's seed + 1, `experiment paper` 1,000,000 + seed, the held-out tables 9101-9103).
 pub const TEACHER_PICK_SEED_BASE: u64 = 7_000_000;
 
+/// Episode seeds of the time-to-QLB evaluations during training
+/// ([`TrainConfig::time_to_qlb_every_s`]): this plus the run's seed. They choose nothing.
+pub const TIME_TO_QLB_SEED_BASE: u64 = 8_000_000;
+
 /// Where a run trains, as far as its teacher stage cares ([`TrainConfig::teacher_plan`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Placement {
@@ -1059,6 +1063,14 @@ pub struct TrainConfig {
     pub checkpoint_every_s: f64,
     /// Episodes per scenario and controller in the final evaluation table.
     pub eval_episodes: u64,
+    /// Time to QLB: every this many seconds of training the run's newest checkpoint is
+    /// evaluated beside QLB on `time_to_qlb_episodes` episodes per scenario (episode seed
+    /// [`TIME_TO_QLB_SEED_BASE`] + seed), into `RUN/eval.csv`; the first wall time and env
+    /// steps at which it is below QLB on every scenario go into summary.json and the final
+    /// table (0: off). Distributed runs of the learned policy only.
+    pub time_to_qlb_every_s: f64,
+    /// Episodes per scenario of each time-to-QLB evaluation.
+    pub time_to_qlb_episodes: u64,
     /// Learning hyper-parameters (MADDPG / MAUPG; `hidden` for every algorithm).
     pub learn: LearnConfig,
     /// MAPPO / IPPO hyper-parameters.
@@ -1089,6 +1101,8 @@ impl Default for TrainConfig {
             seed: 0,
             checkpoint_every_s: 60.0,
             eval_episodes: 50,
+            time_to_qlb_every_s: 120.0,
+            time_to_qlb_episodes: 50,
             learn: LearnConfig::default(),
             ppo: PpoConfig::default(),
             sim: SimConfig::default(),
@@ -1303,6 +1317,8 @@ impl TrainConfig {
             seed: self.seed,
             checkpoint_every_s: self.checkpoint_every_s,
             eval_episodes: self.eval_episodes,
+            time_to_qlb_every_s: self.time_to_qlb_every_s,
+            time_to_qlb_episodes: self.time_to_qlb_episodes,
             ppo: self.ppo.clone(),
             sim: self.sim.clone(),
             teacher: TeacherConfig { algo: TeacherAlgo::None, ..TeacherConfig::default() },
@@ -1358,6 +1374,18 @@ impl TrainConfig {
         self.learn.validate()?;
         self.ppo.validate()?;
         self.teacher.validate()?;
+        if !(self.time_to_qlb_every_s.is_finite() && self.time_to_qlb_every_s >= 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "time_to_qlb_every_s",
+                message: format!("must be >= 0 (0: off), got {}", self.time_to_qlb_every_s),
+            });
+        }
+        if self.time_to_qlb_every_s > 0.0 && self.time_to_qlb_episodes == 0 {
+            return Err(ConfigError::Invalid {
+                key: "time_to_qlb_episodes",
+                message: "must be at least 1 while time_to_qlb_every_s > 0".into(),
+            });
+        }
         if self.algo.on_policy() && self.learn.n_step != 1 {
             return Err(ConfigError::Invalid {
                 key: "learn.n_step",

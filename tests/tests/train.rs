@@ -20,6 +20,8 @@ envs_per_actor = 2
 publish_every = 2
 checkpoint_every_s = 1.0
 eval_episodes = 2
+time_to_qlb_every_s = 2.0
+time_to_qlb_episodes = 2
 [learn]
 batch_size = 64
 learning_starts = 256
@@ -43,7 +45,7 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
     let dir = temp_dir("e2e-train");
     let cfg = tiny_config(&dir, "policy");
     let run = dir.join("run");
-    run_ok(
+    let table = run_ok(
         bin("bodyguard")
             .args(["train", "--config"])
             .arg(&cfg)
@@ -52,6 +54,26 @@ fn learner_and_two_actors_exchange_transitions_and_weights() {
             .arg(&run),
     );
     let s = summary(&run);
+    // Time to QLB: the checkpoints were evaluated beside QLB while the run trained, one row of
+    // eval.csv each, and the final table says where the run stands.
+    let t = &s["time_to_qlb"];
+    assert!(t["evaluations"].as_u64().unwrap() >= 1, "{t}");
+    assert_eq!(
+        (t["episodes_per_scenario"].as_u64(), t["episode_seed"].as_u64()),
+        (Some(2), Some(8_000_000))
+    );
+    let rows = csv_column(&run.join("eval.csv"), "rt_street");
+    assert_eq!(rows.len() as u64, t["evaluations"].as_u64().unwrap());
+    assert!(csv_column(&run.join("eval.csv"), "qlb_pie-in-the-face").iter().all(|q| *q >= 0.0));
+    let below = csv_column(&run.join("eval.csv"), "below_qlb");
+    match t["reached"].as_object() {
+        Some(r) => {
+            assert!(below.contains(&1.0), "{t}");
+            assert!(r["wall_s"].as_f64().unwrap() <= s["training_wall_s"].as_f64().unwrap());
+        }
+        None => assert!(below.iter().all(|b| *b == 0.0), "{t}"),
+    }
+    assert!(table.contains("time to QLB: "), "{table}");
     let sent = s["batches_sent"].as_u64().unwrap();
     let dropped = s["batches_dropped"].as_u64().unwrap();
     let received = s["learner"]["batches_received"].as_u64().unwrap();

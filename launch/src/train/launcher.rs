@@ -441,6 +441,11 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
 
     let mut l = Launch::start(run, run_id.clone(), scenarios, epoch)?;
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
+    let mut ttq = if run.hosts.is_none() {
+        super::ttq::TimeToQlb::open(&run.dir, cfg, scenarios, run.resume, wall_before)?
+    } else {
+        None
+    };
     // Training wall time when the loop last looked (the final metrics row's time).
     let mut end_wall = wall_before;
     let start = Instant::now();
@@ -477,7 +482,14 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
             let dt = last_report.elapsed().as_secs_f64();
             // A live summary (what the processes reported so far), so a running run can be
             // inspected; the final one below replaces it.
-            let live = l.launch_json(true, wall);
+            let mut live = l.launch_json(true, wall);
+            if let Some(t) = ttq.as_mut() {
+                // An evaluation that fails (a checkpoint being replaced) waits for the next.
+                if let Err(e) = t.poll(&run.dir, wall) {
+                    tracing::warn!("time-to-QLB evaluation: {e:#}");
+                }
+                live["time_to_qlb"] = t.json();
+            }
             let elapsed = start.elapsed().as_secs_f64();
             write_summary(run, &run_id, &l.counters, &l.sup, elapsed, live)?;
             metrics_row(&mut metrics, wall, &l.counters, &l.recent)?;
@@ -523,6 +535,9 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         o.insert("iceoryx2_leftovers".into(), leftovers);
         // Whether this run trained its whole budget (what `bodyguard sweep` skips a run on):
         // not interrupted, no failure, the learner stopped cleanly.
+        if let Some(t) = &ttq {
+            o.insert("time_to_qlb".into(), t.json());
+        }
         o.insert("budget".into(), json!(cfg.budget.to_string()));
         o.insert("budget_spent".into(), json!(spent && failure.is_none() && learner_clean));
     }

@@ -19,6 +19,7 @@ pub mod remote;
 pub mod serial;
 pub mod supervisor;
 pub mod teacher;
+pub mod ttq;
 
 /// The resolved inputs of one run.
 pub struct Run {
