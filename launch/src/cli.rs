@@ -2,7 +2,7 @@
 
 use crate::experiment::BudgetRule;
 use crate::progress::{Progress, Unit};
-use crate::table;
+use crate::table::eval_table;
 use crate::train::launcher;
 use anyhow::{anyhow, bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
@@ -706,6 +706,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         .chain(std::env::args().skip(1))
         .collect::<Vec<_>>()
         .join(" ");
+    let out = a.out.clone();
     crate::experiment::paper(crate::experiment::PaperArgs {
         seeds: a.seeds,
         budget_per_run: a.budget_per_run,
@@ -716,7 +717,8 @@ fn paper(a: PaperArgs) -> Result<()> {
         episodes: a.episodes,
         extra_seeds: a.extra_seeds,
         command,
-    })
+    })?;
+    crate::report::write(&out)
 }
 
 fn probe(a: ProbeCliArgs) -> Result<()> {
@@ -842,46 +844,6 @@ fn rows_json(rows: &[EvalRow]) -> serde_json::Value {
             })
         })
         .collect()
-}
-
-pub fn eval_table(rows: &[EvalRow]) -> String {
-    let body: Vec<Vec<String>> = rows
-        .iter()
-        .map(|r| {
-            vec![
-                r.scenario.clone(),
-                r.controller.clone(),
-                // With fixed layouts the CIs are over the layouts: say how many.
-                if r.ci_units == r.episodes {
-                    r.episodes.to_string()
-                } else {
-                    format!("{} ({} layouts)", r.episodes, r.ci_units)
-                },
-                format!("{:.4} ± {:.4}", r.avg_rt, r.avg_rt_ci95),
-                format!("{:.4}", r.avg_tt),
-                format!("{:.2}", r.goal_reached),
-                format!("{:.1}", r.mean_len),
-                format!("{:.2}", r.ring_frac),
-                format!("{:.2}", r.cover_frac),
-                format!("{:.1} ± {:.1}", r.mean_return, r.mean_return_ci95),
-            ]
-        })
-        .collect();
-    table::render(
-        &[
-            "scenario",
-            "controller",
-            "episodes",
-            "avg RT (95% CI)",
-            "avg TT",
-            "goal",
-            "mean len",
-            "ring",
-            "cover",
-            "return (95% CI)",
-        ],
-        &body,
-    )
 }
 
 fn render(a: RenderArgs) -> Result<()> {

@@ -13,7 +13,7 @@
 //! `launch/fixtures/rliable.json` (point estimates exactly; bootstrap intervals up to Monte
 //! Carlo error).
 
-use crate::experiment::write_atomic;
+use crate::files::write_atomic;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::{scripted, ControllerKind};
 use bodyguard_actor::eval::{self, controller_seed, EvalRow};

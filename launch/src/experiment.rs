@@ -12,6 +12,7 @@
 //! - `report.md`, `confusion.png`, `comparison.png`, `learning_curves.png`: made by
 //!   [`crate::report::write`] from the files above (`bodyguard report DIR` redoes only that).
 
+use crate::files::{read_json, write_atomic};
 use crate::progress::{Progress, Unit};
 use crate::train::{Fit, Run};
 use anyhow::{bail, Context, Result};
@@ -366,21 +367,6 @@ pub fn specialist_budgets(
     Ok(())
 }
 
-/// Write `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
-}
-
-/// Read a JSON file.
-pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
-}
-
 fn unix_time() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -456,7 +442,8 @@ fn check_plan(dir: &Path, plan: &Plan) -> Result<()> {
     Ok(())
 }
 
-/// Run (or continue) the experiment and write its report.
+/// Run (or continue) the experiment: train what is not trained, evaluate what is not
+/// evaluated (the report is [`crate::report::write`]'s).
 pub fn paper(a: PaperArgs) -> Result<()> {
     if a.seeds == 0 || a.episodes == 0 {
         bail!("--seeds and --episodes must be at least 1");
@@ -565,8 +552,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
 
     progress.finish();
     drop(progress);
-    evaluate(&a.out, &plan)?;
-    crate::report::write(&a.out)
+    evaluate(&a.out, &plan)
 }
 
 /// Every evaluation cell not yet on disk: seed `S`'s policies and the scripted controllers

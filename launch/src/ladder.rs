@@ -222,7 +222,7 @@ pub fn ladder(a: &LadderArgs) -> Result<Value> {
         "wall_s": start.elapsed().as_secs_f64(),
         "rungs": out,
     });
-    crate::experiment::write_atomic(
+    crate::files::write_atomic(
         &a.out.join("ladder.json"),
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;

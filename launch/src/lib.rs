@@ -10,6 +10,7 @@ pub mod cli;
 pub mod compare;
 pub mod experiment;
 pub mod figures;
+pub mod files;
 pub mod ladder;
 pub mod probe;
 pub mod progress;

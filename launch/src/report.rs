@@ -4,8 +4,9 @@
 use crate::compare::{
     iqm, mean, median, poi_ci, probability_of_improvement, profile, stratified_ci, Scores,
 };
-use crate::experiment::{read_json, runs, Cell, Plan, RunDone, EVAL_SEED_BASE};
+use crate::experiment::{runs, Cell, Plan, RunDone, EVAL_SEED_BASE};
 use crate::figures::{self, Curve, Panel};
+use crate::files::read_json;
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_actor::stats::mean_ci95;

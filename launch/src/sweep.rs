@@ -17,7 +17,7 @@
 //! cut short before its first checkpoint (kept aside). SIGINT or SIGTERM to the sweep is passed
 //! to every running child, which checkpoints and stops; the sweep then stops too.
 
-use crate::experiment::{read_json, write_atomic};
+use crate::files::{read_json, write_atomic};
 use crate::progress::{Progress, Unit};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::ControllerKind;

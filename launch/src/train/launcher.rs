@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::counters::Counters;
+use super::procs::{actor_args, assign, names, sibling};
 use super::supervisor::{describe, Restart, Supervisor};
 use super::Run;
 use crate::bridge::Nonce;
@@ -35,20 +36,6 @@ fn new_run_id(dir: &Path) -> String {
         .map(|d| d.subsec_nanos())
         .unwrap_or(0);
     format!("{name}-{}-{nanos:08x}", std::process::id())
-}
-
-/// A sibling executable of the running one (`learner`, `actor`).
-pub(crate) fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the bodyguard executable")?;
-    let p = exe.with_file_name(format!("{name}{}", std::env::consts::EXE_SUFFIX));
-    if !p.exists() {
-        bail!(
-            "{} not found beside {} (build with `cargo build --bins`)",
-            p.display(),
-            exe.display()
-        );
-    }
-    Ok(p)
 }
 
 fn learner_args(run: &Run, run_id: &str, epoch: u64, resume: bool) -> Vec<String> {
@@ -114,44 +101,8 @@ pub(crate) enum Role {
     },
 }
 
-/// Scenarios of actor `i` of `n`: round-robin, so every scenario has an actor and, with fewer
-/// actors than scenarios, an actor steps several.
-pub fn assign(scenarios: &[usize], i: usize, n: usize) -> Vec<usize> {
-    if scenarios.len() <= n {
-        vec![scenarios[i % scenarios.len()]]
-    } else {
-        scenarios.iter().copied().skip(i).step_by(n).collect()
-    }
-}
-
-fn names(ids: &[usize]) -> String {
-    ids.iter().map(|&i| REGISTRY[i].name).collect::<Vec<_>>().join(",")
-}
-
 fn from_mask(mask: u32) -> Vec<usize> {
     (0..REGISTRY.len()).filter(|&i| mask & (1 << i) != 0).collect()
-}
-
-/// The command line of actor `id` (generation `generation`) of run `run_id`.
-pub(crate) fn actor_args(
-    config: &Path,
-    run_id: &str,
-    id: usize,
-    scenarios: &[usize],
-    generation: u32,
-) -> Vec<String> {
-    vec![
-        "--run-id".into(),
-        run_id.into(),
-        "--config".into(),
-        config.display().to_string(),
-        "--actor-id".into(),
-        id.to_string(),
-        "--scenarios".into(),
-        names(scenarios),
-        "--generation".into(),
-        generation.to_string(),
-    ]
 }
 
 /// Learner crashes survived per run before the launcher gives up.

@@ -15,6 +15,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 mod counters;
 pub mod launcher;
 pub mod metrics;
+pub mod procs;
 pub mod remote;
 pub mod serial;
 pub mod supervisor;
@@ -181,7 +182,7 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
     let rows =
         evaluate_against_baselines(&run.dir, &scenarios, run.cfg.eval_episodes, run.cfg.seed + 1)?;
     std::fs::create_dir_all(run.dir.join("eval"))?;
-    std::fs::write(run.dir.join("eval").join("table.md"), crate::cli::eval_table(&rows))?;
+    std::fs::write(run.dir.join("eval").join("table.md"), crate::table::eval_table(&rows))?;
     Ok(rows)
 }
 

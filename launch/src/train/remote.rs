@@ -3,7 +3,7 @@
 //! scenarios the learner host would have given them), restarts any that die, and stops when
 //! the learner host says STOP (all actors exit) or on Ctrl-C / SIGTERM.
 
-use super::launcher::{actor_args, assign, sibling};
+use super::procs::{actor_args, assign, sibling};
 use super::supervisor::{describe, Restart, Supervisor};
 use anyhow::{bail, Context, Result};
 use bodyguard_actor::scenario::parse_scenarios;

@@ -88,7 +88,7 @@ pub fn stage(
     let dir = run.dir.join(TEACHER_DIR);
     let pick_path = dir.join("pick.json");
     let pick: Pick = if pick_path.exists() {
-        crate::experiment::read_json(&pick_path)?
+        crate::files::read_json(&pick_path)?
     } else {
         let resume = dir.join("checkpoints").join("latest.json").exists();
         // The teacher's own config.toml ([`super::fit`] writes it first); the budget is the
@@ -109,10 +109,7 @@ pub fn stage(
             return Ok(None);
         }
         let pick = compare(&dir, &run.cfg)?;
-        crate::experiment::write_atomic(
-            &pick_path,
-            serde_json::to_string_pretty(&pick)?.as_bytes(),
-        )?;
+        crate::files::write_atomic(&pick_path, serde_json::to_string_pretty(&pick)?.as_bytes())?;
         pick
     };
     if !quiet {
@@ -169,7 +166,7 @@ fn compare(dir: &Path, student: &TrainConfig) -> Result<Pick> {
 /// had one.
 pub fn finished_teacher(run_dir: &Path) -> Option<(PathBuf, Pick)> {
     let dir = run_dir.join(TEACHER_DIR);
-    let pick = crate::experiment::read_json(&dir.join("pick.json")).ok()?;
+    let pick = crate::files::read_json(&dir.join("pick.json")).ok()?;
     Some((dir, pick))
 }
 
