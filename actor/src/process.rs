@@ -10,7 +10,7 @@ use crate::nstep::NStep;
 use crate::policy::{acting_rng, gumbel_softmax_scaled, sample_from_logits, Mlp};
 use crate::scenario::{parse_scenarios, N_SCENARIOS};
 use crate::{VecEnv, VecEnvConfig};
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use bodyguard_shared::ipc::{
     self as wire, ActorStatus, Control, ControlMsg, CreditMsg, EpisodeMsg, TransitionHeader,
     WeightsHeader,
@@ -56,11 +56,6 @@ pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     Ok((cfg, spec))
 }
 
-/// An iceoryx2 error string as an anyhow error, with context.
-fn ipc<T>(r: std::result::Result<T, wire::IpcError>, what: &str) -> Result<T> {
-    r.with_context(|| what.to_string())
-}
-
 /// Batches an actor may send before any grant of the learner reached it.
 fn initial_allowance(actors: usize) -> u64 {
     (wire::TRANSITION_BUFFER / 2 / actors.max(1)).max(1) as u64
@@ -78,56 +73,8 @@ fn make_env(scenario: usize, k: usize, onehot: bool, sim: &SimConfig, seed: u64)
     v
 }
 
-/// The actor's iceoryx2 ports: rows and episodes and status out; weights, control and
-/// credit in. Publishers discard rather than block ([`wire::BACKPRESSURE`]).
-struct Ports {
-    node: wire::IpcNode,
-    transitions: wire::Pub<[f32], TransitionHeader>,
-    weights: wire::Sub<[f32], WeightsHeader>,
-    control: wire::Sub<ControlMsg>,
-    episodes: wire::Pub<EpisodeMsg>,
-    credit: wire::Sub<CreditMsg>,
-    status: wire::Pub<ActorStatus>,
-}
-
-impl Ports {
-    /// Open (or create) the run's services and this actor's ports; a transitions sample holds
-    /// up to `max_floats`.
-    fn open(a: &ActorArgs, actors: usize, max_floats: usize) -> Result<Self> {
-        let sizing = wire::Sizing { actors };
-        let id = &a.run_id;
-        let node = ipc(wire::run_node(id, &format!("actor-{}", a.actor_id)), "actor node")?;
-        let transitions = ipc(wire::transitions(&node, id, sizing), "open transitions")?
-            .publisher_builder()
-            .initial_max_slice_len(max_floats)
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|e| anyhow::anyhow!("transitions publisher: {e:?}"))?;
-        let weights = ipc(wire::weights(&node, id, sizing), "open weights")?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("weights subscriber: {e:?}"))?;
-        let control = ipc(wire::control(&node, id, sizing), "open control")?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("control subscriber: {e:?}"))?;
-        let episodes = ipc(wire::episodes(&node, id, sizing), "open episodes")?
-            .publisher_builder()
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|e| anyhow::anyhow!("episodes publisher: {e:?}"))?;
-        let credit = ipc(wire::credit(&node, id, sizing), "open credit")?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("credit subscriber: {e:?}"))?;
-        let status = ipc(wire::actor_status(&node, id, sizing), "open actor status")?
-            .publisher_builder()
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
-        Ok(Self { node, transitions, weights, control, episodes, credit, status })
-    }
-}
+/// The actor's iceoryx2 ports ([`wire::ActorPorts`]).
+type Ports = wire::ActorPorts;
 
 /// The fault an actor injects for the fault tests (`--fault`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -403,8 +350,8 @@ impl Actor {
         if windows.is_some() && fault == Fault::Short {
             bail!("--fault short needs [learn] n_step = 1");
         }
-        let ports =
-            Ports::open(a, cfg.actors, NStep::step_capacity(windows.as_ref(), k) * rl.len())?;
+        let max_floats = NStep::step_capacity(windows.as_ref(), k) * rl.len();
+        let ports = Ports::open(&a.run_id, a.actor_id, cfg.actors, max_floats)?;
         let seed = cfg.seed ^ (0x00AC_7000 + ((a.actor_id as u64) << 8) + a.generation as u64);
         let hash = layout.hash() ^ u64::from(fault == Fault::WrongLayout);
         let st = ActorStatus {

@@ -9,10 +9,8 @@ use crate::credit::{headroom_batches, Credit};
 use crate::learn::{Learner, Pushed};
 use crate::maddpg::DiagSum;
 use crate::ppo::stream_key;
-use anyhow::{bail, Context, Result};
-use bodyguard_shared::ipc::{
-    self as wire, CreditMsg, LearnerStatus, TransitionHeader, WeightsHeader,
-};
+use anyhow::{bail, Result};
+use bodyguard_shared::ipc::{self as wire, LearnerStatus, TransitionHeader, WeightsHeader};
 use bodyguard_shared::{Budget, RowLayout, TrainConfig, TrainSpec, N_SCENARIOS};
 use clap::Parser;
 use std::collections::HashMap;
@@ -43,11 +41,6 @@ pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     cfg.validate()?;
     let spec = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?;
     Ok((cfg, spec))
-}
-
-/// An iceoryx2 error string as an anyhow error, with context.
-fn ipc<T>(r: std::result::Result<T, wire::IpcError>, what: &str) -> Result<T> {
-    r.with_context(|| what.to_string())
 }
 
 /// Consecutive updates with a non-finite loss after which the learner gives up: the
@@ -212,41 +205,8 @@ fn save(
 /// Updates run before the learner looks for new transitions again.
 const UPDATES_PER_POLL: u32 = 1;
 
-/// The learner's iceoryx2 ports: transitions in; weights, credit and status out.
-struct Ports {
-    node: wire::IpcNode,
-    transitions: wire::Sub<[f32], TransitionHeader>,
-    weights: wire::Pub<[f32], WeightsHeader>,
-    credit: wire::Pub<CreditMsg>,
-    status: wire::Pub<LearnerStatus>,
-}
-
-impl Ports {
-    fn open(a: &LearnerArgs, actors: usize, actor_len: usize) -> Result<Self> {
-        let sizing = wire::Sizing { actors };
-        let id = &a.run_id;
-        let node = ipc(wire::run_node(id, "learner"), "learner node")?;
-        let transitions = ipc(wire::transitions(&node, id, sizing), "open transitions")?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("transitions subscriber: {e:?}"))?;
-        let weights = ipc(wire::weights(&node, id, sizing), "open weights")?
-            .publisher_builder()
-            .initial_max_slice_len(actor_len)
-            .create()
-            .map_err(|e| anyhow::anyhow!("weights publisher: {e:?}"))?;
-        let credit = ipc(wire::credit(&node, id, sizing), "open credit")?
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("credit publisher: {e:?}"))?;
-        let status = ipc(wire::learner_status(&node, id, sizing), "open learner status")?
-            .publisher_builder()
-            .backpressure_strategy(wire::BACKPRESSURE)
-            .create()
-            .map_err(|e| anyhow::anyhow!("status publisher: {e:?}"))?;
-        Ok(Self { node, transitions, weights, credit, status })
-    }
-}
+/// The learner's iceoryx2 ports ([`wire::LearnerPorts`]).
+type Ports = wire::LearnerPorts;
 
 /// The learner's view of every actor's batches: sequence gaps (lost batches) per actor
 /// generation, whether a stream's batch continues its previous one, and the rejections. Its
@@ -354,7 +314,7 @@ impl LearnerProc {
     fn new(a: LearnerArgs) -> Result<Self> {
         let (cfg, spec) = load_run_config(&a.run_dir.join("config.toml"))?;
         let layout = spec.layout();
-        let ports = Ports::open(&a, cfg.actors, layout.actor_len())?;
+        let ports = Ports::open(&a.run_id, cfg.actors, layout.actor_len())?;
         // The replay buffer is not checkpointed: it refills, and updates wait for
         // `learning_starts` transitions again. Its sampling stream differs per incarnation.
         let mut m = Learner::new(&spec, cfg.seed.wrapping_add(a.epoch.wrapping_mul(0x9E37_79B9)));

@@ -371,6 +371,16 @@ pub enum IpcError {
         /// What iceoryx2 said.
         detail: String,
     },
+    /// A publisher or subscriber of one of the run's services could not be created.
+    #[error("cannot create the {port} of the iceoryx2 {service} service: {detail}")]
+    Port {
+        /// Which service.
+        service: &'static str,
+        /// `publisher` or `subscriber`.
+        port: &'static str,
+        /// What iceoryx2 said.
+        detail: String,
+    },
     /// iceoryx2's root directory is not this user's own.
     #[error("iceoryx2's root directory {path}: {detail}")]
     Root {
@@ -672,6 +682,161 @@ pub fn learner_status(
 /// Publishers never block: a full subscriber buffer refuses the sample (and the sender
 /// counts it), so a slow learner slows nobody down.
 pub const BACKPRESSURE: BackpressureStrategy = BackpressureStrategy::DiscardData;
+
+fn port_error(service: &'static str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Port { service, port, detail: format!("{e:?}") }
+}
+
+/// An actor's ports: rows, episodes and status out; weights, control and credit in.
+/// Publishers of data discard rather than block ([`BACKPRESSURE`]).
+pub struct ActorPorts {
+    /// The actor's node.
+    pub node: IpcNode,
+    /// Batches of transition rows out (samples of up to the `max_floats` it was opened with).
+    pub transitions: Pub<[f32], TransitionHeader>,
+    /// The learner's weights in.
+    pub weights: Sub<[f32], WeightsHeader>,
+    /// Swap, pause, resume, stop in.
+    pub control: Sub<ControlMsg>,
+    /// Finished episodes out.
+    pub episodes: Pub<EpisodeMsg>,
+    /// The learner's send grants in.
+    pub credit: Sub<CreditMsg>,
+    /// The actor's status out.
+    pub status: Pub<ActorStatus>,
+}
+
+impl ActorPorts {
+    /// Open (or create) run `run_id`'s services for `actors` actors and actor `actor_id`'s
+    /// ports on them.
+    pub fn open(
+        run_id: &str,
+        actor_id: u32,
+        actors: usize,
+        max_floats: usize,
+    ) -> Result<Self, IpcError> {
+        let s = Sizing { actors };
+        let node = run_node(run_id, &format!("actor-{actor_id}"))?;
+        Ok(Self {
+            transitions: transitions(&node, run_id, s)?
+                .publisher_builder()
+                .initial_max_slice_len(max_floats)
+                .backpressure_strategy(BACKPRESSURE)
+                .create()
+                .map_err(|x| port_error("transitions", "publisher", x))?,
+            weights: weights(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("weights", "subscriber", x))?,
+            control: control(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("control", "subscriber", x))?,
+            episodes: episodes(&node, run_id, s)?
+                .publisher_builder()
+                .backpressure_strategy(BACKPRESSURE)
+                .create()
+                .map_err(|x| port_error("episodes", "publisher", x))?,
+            credit: credit(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("credit", "subscriber", x))?,
+            status: actor_status(&node, run_id, s)?
+                .publisher_builder()
+                .backpressure_strategy(BACKPRESSURE)
+                .create()
+                .map_err(|x| port_error("actor-status", "publisher", x))?,
+            node,
+        })
+    }
+}
+
+/// The learner's ports: rows in; weights, send grants and status out.
+pub struct LearnerPorts {
+    /// The learner's node.
+    pub node: IpcNode,
+    /// Batches of transition rows in.
+    pub transitions: Sub<[f32], TransitionHeader>,
+    /// Weights out (samples of `actor_len` floats).
+    pub weights: Pub<[f32], WeightsHeader>,
+    /// Send grants out.
+    pub credit: Pub<CreditMsg>,
+    /// The learner's status out.
+    pub status: Pub<LearnerStatus>,
+}
+
+impl LearnerPorts {
+    /// Open (or create) run `run_id`'s services for `actors` actors and the learner's ports.
+    pub fn open(run_id: &str, actors: usize, actor_len: usize) -> Result<Self, IpcError> {
+        let s = Sizing { actors };
+        let node = run_node(run_id, "learner")?;
+        Ok(Self {
+            transitions: transitions(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("transitions", "subscriber", x))?,
+            weights: weights(&node, run_id, s)?
+                .publisher_builder()
+                .initial_max_slice_len(actor_len)
+                .create()
+                .map_err(|x| port_error("weights", "publisher", x))?,
+            credit: credit(&node, run_id, s)?
+                .publisher_builder()
+                .create()
+                .map_err(|x| port_error("credit", "publisher", x))?,
+            status: learner_status(&node, run_id, s)?
+                .publisher_builder()
+                .backpressure_strategy(BACKPRESSURE)
+                .create()
+                .map_err(|x| port_error("learner-status", "publisher", x))?,
+            node,
+        })
+    }
+}
+
+/// A monitor's ports (the launcher's, an actor host's): episodes and both status services in;
+/// control out (few messages that must arrive: its publisher keeps iceoryx2's default,
+/// retrying until delivered).
+pub struct MonitorPorts {
+    /// The monitor's node.
+    pub node: IpcNode,
+    /// Finished episodes in.
+    pub episodes: Sub<EpisodeMsg>,
+    /// The actors' status in.
+    pub actors: Sub<ActorStatus>,
+    /// The learner's status in.
+    pub learner: Sub<LearnerStatus>,
+    /// Swap, pause, resume, stop out.
+    pub control: Pub<ControlMsg>,
+}
+
+impl MonitorPorts {
+    /// Open (or create) run `run_id`'s services for `actors` actors and the ports of the
+    /// monitor node `role`.
+    pub fn open(run_id: &str, role: &str, actors: usize) -> Result<Self, IpcError> {
+        let s = Sizing { actors };
+        let node = run_node(run_id, role)?;
+        Ok(Self {
+            episodes: episodes(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("episodes", "subscriber", x))?,
+            actors: actor_status(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("actor-status", "subscriber", x))?,
+            learner: learner_status(&node, run_id, s)?
+                .subscriber_builder()
+                .create()
+                .map_err(|x| port_error("learner-status", "subscriber", x))?,
+            control: control(&node, run_id, s)?
+                .publisher_builder()
+                .create()
+                .map_err(|x| port_error("control", "publisher", x))?,
+            node,
+        })
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -377,18 +377,9 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     } else {
         (0.0, 0)
     };
-    let sizing = wire::Sizing { actors: cfg.actors };
-    let node = wire::run_node(&run_id, "launcher").map_err(anyhow::Error::msg)?;
-    let ep = wire::episodes(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let episodes = ep.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let ast = wire::actor_status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let lst = wire::learner_status(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let status = Status {
-        actors: ast.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        learner: lst.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?,
-    };
-    let ctl = wire::control(&node, &run_id, sizing).map_err(anyhow::Error::msg)?;
-    let control = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let wire::MonitorPorts { node, episodes, actors, learner, control } =
+        wire::MonitorPorts::open(&run_id, "launcher", cfg.actors)?;
+    let status = Status { actors, learner };
 
     let mut l = Launch::start(run, run_id.clone(), scenarios, epoch)?;
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
@@ -467,7 +458,6 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     let stop = Instant::now();
     let learner_clean = l.stop(&control, &status);
     drop((episodes, status, control));
-    drop((ep, ast, lst, ctl));
     drop(node);
     l.dead_cleaned += wire::clean_dead_nodes();
     let (nodes_left, services_left) = wire::leftovers(&run_id);
