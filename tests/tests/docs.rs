@@ -279,3 +279,28 @@ fn the_config_reference_is_the_config_s_doc_comments() {
         assert!(want.contains(key), "{key}");
     }
 }
+
+#[test]
+fn the_notebook_s_index_lists_every_entry() {
+    let index = std::fs::read_to_string(root().join("docs/experiments/README.md")).unwrap();
+    let mut entries = 0;
+    for e in std::fs::read_dir(root().join("docs/experiments")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "md") || p.ends_with("README.md") {
+            continue;
+        }
+        let month = p.file_name().unwrap().to_string_lossy().into_owned();
+        for line in std::fs::read_to_string(&p).unwrap().lines() {
+            let Some(h) = line.strip_prefix("## ") else { continue };
+            let (date_commit, title) = h.split_once(": ").expect("`## DATE, COMMIT: title`");
+            let date = date_commit.split(", ").next().unwrap();
+            assert!(date.starts_with("20") && date.len() >= 10, "{month}: {h}");
+            assert!(
+                index.contains(&format!("[{}]({month}#", title.replace('|', "/"))),
+                "{month}: {h} is not in the index"
+            );
+            entries += 1;
+        }
+    }
+    assert!(entries > 90, "{entries} entries");
+}
