@@ -294,20 +294,22 @@ np.stack(frames).tofile(out)
     }
 }
 
-/// The ```python blocks of the book's Python page (docs/book/src/guide/python.md) run as they
-/// stand.
+/// The ```python blocks of the book's Python page (docs/book/src/guide/python.md) and of the
+/// README run as they stand.
 #[test]
 fn the_book_s_python_examples_run() {
-    let section = std::fs::read_to_string(root().join("docs/book/src/guide/python.md"))
+    let page = std::fs::read_to_string(root().join("docs/book/src/guide/python.md"))
         .expect("the book's Python page");
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let section = format!("{page}\n{readme}");
     let blocks: Vec<&str> = section
         .split("```python\n")
         .skip(1)
         .map(|b| &b[..b.find("```").expect("closed code block")])
         .collect();
     assert!(
-        blocks.len() >= 3,
-        "the Python section shows a rollout, a gymnasium-style loop and a team"
+        blocks.len() >= 4,
+        "the Python page shows a rollout, a gymnasium-style loop and a team; the README a team"
     );
     for code in blocks {
         let out = run_script(python().arg("-c").arg(code));
