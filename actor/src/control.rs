@@ -45,13 +45,15 @@ impl fmt::Display for ControllerKind {
 }
 
 impl FromStr for ControllerKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = bodyguard_shared::UnknownName;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "none" => Ok(Self::None),
             "random" => Ok(Self::Random),
             "qlb" => Ok(Self::Qlb),
-            _ => Err(format!("unknown controller `{s}`; valid controllers: none, random, qlb")),
+            _ => {
+                Err(bodyguard_shared::UnknownName::new("controller", s, &["none", "random", "qlb"]))
+            }
         }
     }
 }
@@ -164,7 +166,7 @@ mod tests {
         for k in ControllerKind::ALL {
             assert_eq!(k.to_string().parse::<ControllerKind>().unwrap(), k);
         }
-        let err = "qbl".parse::<ControllerKind>().unwrap_err();
+        let err = "qbl".parse::<ControllerKind>().unwrap_err().to_string();
         assert!(err.contains("qbl") && err.contains("qlb"), "{err}");
     }
 }

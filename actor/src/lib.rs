@@ -22,5 +22,23 @@ pub mod scene;
 pub mod stats;
 pub mod threat;
 
+/// What this crate's fallible calls refuse that no other error type already names
+/// (checkpoints are [`bodyguard_shared::checkpoint::CheckpointError`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Error {
+    /// A scenario's one-hot asked of a policy trained without one.
+    #[error(
+        "the {algo} policy was trained without the scenario one-hot: it acts the same on every \
+         scenario"
+    )]
+    NoOnehot {
+        /// The policy's algorithm.
+        algo: String,
+    },
+    /// A scenario id past the registry.
+    #[error("no scenario with id {0}")]
+    NoScenario(usize),
+}
+
 pub use env::{Ending, Env, EpisodeStats, VecEnv, VecEnvConfig};
 pub use scenario::{parse_scenarios, scenario_id, valid_names, Scenario, N_SCENARIOS, REGISTRY};

@@ -320,11 +320,11 @@ pub enum ActingMode {
 
 impl ActingMode {
     /// `mean` or `sample`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, bodyguard_shared::UnknownName> {
         match s {
             "mean" => Ok(Self::Mean),
             "sample" => Ok(Self::Sample),
-            _ => Err(format!("unknown acting `{s}`; valid: mean, sample")),
+            _ => Err(bodyguard_shared::UnknownName::new("acting", s, &["mean", "sample"])),
         }
     }
 }
@@ -377,16 +377,12 @@ impl PolicyController {
     /// replaced by `scenario`'s before the actor sees it (a universal policy's behaviour of
     /// one scenario played in another; `eval --as-scenario`). Refused for a policy trained
     /// without the one-hot.
-    pub fn with_scenario_onehot(mut self, scenario: usize) -> Result<Self, String> {
+    pub fn with_scenario_onehot(mut self, scenario: usize) -> Result<Self, crate::Error> {
         if !self.meta.onehot {
-            return Err(format!(
-                "the {} policy was trained without the scenario one-hot: it acts the same on \
-                 every scenario",
-                self.meta.algo
-            ));
+            return Err(crate::Error::NoOnehot { algo: self.meta.algo.clone() });
         }
         if scenario >= bodyguard_shared::N_SCENARIOS {
-            return Err(format!("no scenario with id {scenario}"));
+            return Err(crate::Error::NoScenario(scenario));
         }
         self.as_scenario = Some(scenario);
         Ok(self)

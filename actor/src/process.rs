@@ -52,7 +52,7 @@ pub struct ActorArgs {
 pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     let cfg = TrainConfig::load(path)?;
     cfg.validate()?;
-    let spec = TrainSpec::from_config(&cfg).map_err(anyhow::Error::msg)?;
+    let spec = TrainSpec::from_config(&cfg)?;
     Ok((cfg, spec))
 }
 

@@ -514,7 +514,7 @@ def evaluate(
     else:
         name = controller if isinstance(controller, str) else "policy"
         if name not in ("qlb", "random", "none", "policy"):
-            raise ValueError(f"unknown controller `{name}`; valid controllers: none, random, qlb")
+            raise ValueError(f"unknown controller `{name}`; valid: none, random, qlb")
     v = VecEnv(scenario, k, seed=seed, config=config, onehot=onehot, with_guards=name != "none")
     obs = v.reset(max_episodes=episodes)
     rand = RandomController(_controller_seed(seed, v.scenario_id)) if name == "random" else None

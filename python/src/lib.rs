@@ -798,7 +798,7 @@ impl PyPolicy {
     #[staticmethod]
     #[pyo3(signature = (run_dir, acting = "sample", as_scenario = None))]
     fn load(run_dir: PathBuf, acting: &str, as_scenario: Option<&str>) -> PyResult<Self> {
-        let acting = ActingMode::parse(acting).map_err(PyValueError::new_err)?;
+        let acting = ActingMode::parse(acting).map_err(|e| PyValueError::new_err(e.to_string()))?;
         let mut p = PolicyController::load(&run_dir)
             .map_err(|e| CheckpointError::new_err(e.to_string()))?
             .with_acting(acting);

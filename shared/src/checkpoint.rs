@@ -152,7 +152,10 @@ pub fn load_meta(run_dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         });
     }
     if let Err(e) = Algo::parse(&meta.algo) {
-        return Err(CheckpointError::Corrupt { path: path.display().to_string(), message: e });
+        return Err(CheckpointError::Corrupt {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        });
     }
     // The tensor file is a file of this folder, never a path elsewhere.
     let t = &meta.tensors;

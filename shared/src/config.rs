@@ -928,12 +928,12 @@ pub enum TeacherAlgo {
 
 impl TeacherAlgo {
     /// `auto`, `mappo` or `none` (`train --teacher`).
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, crate::UnknownName> {
         match s {
             "auto" => Ok(TeacherAlgo::Auto),
             "mappo" => Ok(TeacherAlgo::Mappo),
             "none" => Ok(TeacherAlgo::None),
-            _ => Err(format!("unknown teacher `{s}`; valid: auto, mappo, none")),
+            _ => Err(crate::UnknownName::new("teacher", s, &["auto", "mappo", "none"])),
         }
     }
 }

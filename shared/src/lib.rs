@@ -28,6 +28,26 @@ pub use layout::{Critic, NetLayout, Row, RowLayout};
 pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};
 pub use spec::{Algo, TrainSpec};
 
+/// A name that is none of the known ones: an algorithm, a teacher, a controller, an acting
+/// mode. It says which were valid.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} `{name}`; valid: {}", valid.join(", "))]
+pub struct UnknownName {
+    /// What kind of name.
+    pub what: &'static str,
+    /// What was asked for.
+    pub name: String,
+    /// The valid names.
+    pub valid: &'static [&'static str],
+}
+
+impl UnknownName {
+    /// `name` is not a valid `what`.
+    pub fn new(what: &'static str, name: &str, valid: &'static [&'static str]) -> Self {
+        Self { what, name: name.to_string(), valid }
+    }
+}
+
 /// Number of robot bodyguards (the learning agents) in every scene.
 pub const N_GUARDS: usize = 4;
 /// Number of bystanders in every scene.

@@ -2,10 +2,10 @@
 //! the network layout and transition rows they imply. Actors and the learner both derive
 //! their layout here, so they cannot disagree about it.
 
-use crate::scenario::{parse_scenarios, N_SCENARIOS};
+use crate::scenario::{parse_scenarios, UnknownScenario, N_SCENARIOS};
 use crate::{
-    Critic, LearnConfig, NetLayout, PpoConfig, RowLayout, SimConfig, TrainConfig, ACT_DIM,
-    N_GUARDS, OBS_DIM,
+    Critic, LearnConfig, NetLayout, PpoConfig, RowLayout, SimConfig, TrainConfig, UnknownName,
+    ACT_DIM, N_GUARDS, OBS_DIM,
 };
 
 /// Which algorithm. In config files and on the command line by its name ([`Algo::NAMES`]);
@@ -39,13 +39,13 @@ impl Algo {
     }
 
     /// Parse a name of [`Algo::NAMES`].
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, UnknownName> {
         match s {
             "maddpg" => Ok(Algo::Maddpg),
             "maupg" => Ok(Algo::Maupg),
             "mappo" => Ok(Algo::Mappo),
             "ippo" => Ok(Algo::Ippo),
-            _ => Err(format!("unknown algorithm `{s}`; valid: {}", Self::NAMES.join(", "))),
+            _ => Err(UnknownName::new("algorithm", s, &Self::NAMES)),
         }
     }
 
@@ -90,10 +90,10 @@ pub struct TrainSpec {
 
 impl TrainSpec {
     /// The spec a run configuration describes.
-    pub fn from_config(cfg: &TrainConfig) -> Result<Self, String> {
+    pub fn from_config(cfg: &TrainConfig) -> Result<Self, UnknownScenario> {
         Ok(Self {
             algo: cfg.algo,
-            scenarios: parse_scenarios(&cfg.scenarios).map_err(|e| e.to_string())?,
+            scenarios: parse_scenarios(&cfg.scenarios)?,
             envs_per_actor: cfg.envs_per_actor,
             seed: cfg.seed,
             learn: cfg.learn.clone(),
@@ -131,8 +131,8 @@ impl std::fmt::Display for Algo {
 }
 
 impl TryFrom<String> for Algo {
-    type Error = String;
-    fn try_from(s: String) -> Result<Self, String> {
+    type Error = UnknownName;
+    fn try_from(s: String) -> Result<Self, UnknownName> {
         Algo::parse(&s)
     }
 }
@@ -159,9 +159,10 @@ mod tests {
             assert_eq!(l.shared, algo.on_policy(), "{name}: shared only by default for PPO");
             assert_eq!(spec.rows().on_policy, algo.on_policy());
         }
-        let err = Algo::parse("dqn").unwrap_err();
+        let err = Algo::parse("dqn").unwrap_err().to_string();
         assert!(err.contains("`dqn`") && err.contains("maupg, maddpg, mappo, ippo"), "{err}");
         let bad = TrainConfig { scenarios: "street,mall".into(), ..TrainConfig::default() };
-        assert!(TrainSpec::from_config(&bad).unwrap_err().contains("unknown scenario `mall`"));
+        let err = TrainSpec::from_config(&bad).unwrap_err().to_string();
+        assert!(err.contains("unknown scenario `mall`"), "{err}");
     }
 }

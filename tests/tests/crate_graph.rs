@@ -1,6 +1,7 @@
 //! The workspace's structure, checked on what cargo and the linker actually see: the crates
-//! depend on each other one way only (`shared` <- `actor`, `shared` <- `learner`, everything
-//! <- `launch`), and the `actor` executable links no libtorch.
+//! depend on each other one way only (`shared` <- `actor`, `learner` <- `run` <- `lab`,
+//! `bench` <- the `bodyguard` binary; `net` beside `run`), the binary crate is thin, and the
+//! `actor` executable links no libtorch.
 
 use bodyguard_tests::bin_path;
 use serde_json::Value;
@@ -11,6 +12,12 @@ use std::process::Command;
 /// Workspace packages and the workspace packages each one depends on (any kind: normal,
 /// build or dev), from `cargo metadata`.
 fn workspace_graph() -> BTreeMap<String, BTreeSet<String>> {
+    direct_dependencies(true)
+}
+
+/// Workspace packages and every package each one names in its manifest (any kind), or only
+/// the workspace's own with `workspace_only`, from `cargo metadata`.
+fn direct_dependencies(workspace_only: bool) -> BTreeMap<String, BTreeSet<String>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
@@ -31,7 +38,7 @@ fn workspace_graph() -> BTreeMap<String, BTreeSet<String>> {
                 .unwrap()
                 .iter()
                 .map(|d| d["name"].as_str().unwrap().to_string())
-                .filter(|d| names.contains(d))
+                .filter(|d| !workspace_only || names.contains(d))
                 .collect();
             (p["name"].as_str().unwrap().to_string(), deps)
         })
@@ -39,23 +46,77 @@ fn workspace_graph() -> BTreeMap<String, BTreeSet<String>> {
 }
 
 #[test]
-fn actor_and_learner_meet_only_through_shared_and_nothing_depends_on_launch() {
+fn the_crates_depend_on_each_other_by_role_one_way_only() {
     let g = workspace_graph();
-    let deps = |p: &str| g.get(p).unwrap_or_else(|| panic!("no package {p} in {g:?}")).clone();
-    let shared = BTreeSet::from(["bodyguard-shared".to_string()]);
-    assert!(
-        deps("bodyguard-shared").is_empty(),
-        "shared depends on {:?}",
-        deps("bodyguard-shared")
-    );
-    assert_eq!(deps("bodyguard-actor"), shared, "actor");
-    assert_eq!(deps("bodyguard-learner"), shared, "learner");
-    // `bodyguard` is the launch crate, the composition root.
-    assert!(deps("bodyguard").contains("bodyguard-actor"));
-    assert!(deps("bodyguard").contains("bodyguard-learner"));
-    for (p, d) in &g {
-        assert!(!d.contains("bodyguard"), "{p} depends on the launch crate: {d:?}");
+    let want: &[(&str, &[&str])] = &[
+        ("bodyguard-shared", &[]),
+        // The actor and the learner meet only through shared (and the bytes on the wire).
+        ("bodyguard-actor", &["shared"]),
+        ("bodyguard-learner", &["shared"]),
+        // Other hosts: the bridge sizes its messages by the actor's n-step windows.
+        ("bodyguard-net", &["shared", "actor"]),
+        // One run: its processes, and a bridge for actors on other hosts.
+        ("bodyguard-run", &["shared", "actor", "learner", "net"]),
+        // Experiments are made of runs; benchmarks time their parts. Neither knows the other.
+        ("bodyguard-lab", &["shared", "actor", "learner", "run"]),
+        ("bodyguard-bench", &["shared", "actor", "learner", "run"]),
+        // The binary: clap and dispatch into the floors below; nothing depends on it.
+        ("bodyguard", &["shared", "actor", "run", "net", "lab", "bench"]),
+        ("bodyguard-python", &["shared", "actor"]),
+        ("bodyguard-tests", &["shared"]),
+    ];
+    let name = |d: &str| if d == "bodyguard" { d.to_string() } else { format!("bodyguard-{d}") };
+    for (p, deps) in want {
+        let got = g.get(*p).unwrap_or_else(|| panic!("no package {p} in {g:?}"));
+        let want: BTreeSet<String> = deps.iter().map(|d| name(d)).collect();
+        assert_eq!(got, &want, "{p}'s workspace dependencies");
     }
+    let listed: BTreeSet<&str> = want.iter().map(|(p, _)| *p).collect();
+    let all: BTreeSet<&str> = g.keys().map(String::as_str).collect();
+    assert_eq!(all, listed, "a workspace package this test does not place");
+}
+
+#[test]
+fn only_the_net_crate_speaks_zenoh_and_makes_certificates() {
+    for (p, deps) in direct_dependencies(false) {
+        for other in ["zenoh", "rcgen", "x509-parser"] {
+            assert!(
+                p == "bodyguard-net" || !deps.contains(other),
+                "{p} depends on {other}: what crosses hosts belongs in launch/net"
+            );
+        }
+    }
+    let net = &direct_dependencies(false)["bodyguard-net"];
+    assert!(net.contains("zenoh") && net.contains("rcgen"), "{net:?}");
+}
+
+/// Lines of Rust under `dir`.
+fn rust_lines(dir: &Path) -> usize {
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() && p.file_name().is_some_and(|f| f != "target") {
+            n += rust_lines(&p);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            n += std::fs::read_to_string(&p).unwrap().lines().count();
+        }
+    }
+    n
+}
+
+#[test]
+fn the_binary_crate_is_thin_under_a_tenth_of_the_workspace() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root");
+    let members = ["shared", "actor", "learner", "launch", "tests", "python"]
+        .map(|m| rust_lines(&root.join(m)));
+    let total: usize = members.iter().sum();
+    let bin = rust_lines(&root.join("launch/bodyguard"));
+    assert!(total > 20_000, "the workspace's Rust: {total} lines");
+    assert!(
+        bin * 10 < total,
+        "the bodyguard binary crate holds {bin} of {total} lines (at least 10%): move work into \
+         the run, net, lab or bench crate"
+    );
 }
 
 #[test]

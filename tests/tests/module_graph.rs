@@ -288,14 +288,17 @@ fn show(c: &[Module]) -> String {
 
 #[test]
 fn no_crate_has_an_import_circle_between_its_modules() {
+    // The crates at the top level and the launch floor's under launch/.
     let mut crates = Vec::new();
-    for e in std::fs::read_dir(root()).unwrap() {
-        let p = e.unwrap().path();
-        if p.join("Cargo.toml").exists() && p.join("src").is_dir() {
-            crates.push(p);
+    for dir in [root().to_path_buf(), root().join("launch")] {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.join("Cargo.toml").exists() && p.join("src").is_dir() {
+                crates.push(p);
+            }
         }
     }
-    assert!(crates.len() >= 5, "the workspace's crates: {crates:?}");
+    assert!(crates.len() >= 10, "the workspace's crates: {crates:?}");
     let mut circles = Vec::new();
     for c in &crates {
         let e = edges(&c.join("src"));
