@@ -4,7 +4,7 @@
 //! (here in the same process, drained outside the timed region). Street, MAUPG layout.
 
 use super::{Opts, Part};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use bodyguard_actor::env::write_rows;
 use bodyguard_actor::policy::{acting_rng, gumbel_softmax, Mlp, Pcg64};
 use bodyguard_actor::scenario::scenario_id;
@@ -55,7 +55,7 @@ impl Loop {
         let t1 = Instant::now();
         let out = self.venv.step(&self.actions);
         let t2 = Instant::now();
-        let mut sample = publisher.loan_slice(k * row).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mut sample = publisher.loan_slice(k * row).context("loaning a sample")?;
         *sample.user_header_mut() = TransitionHeader {
             layout_hash: self.layout.hash(),
             rows: k as u32,
@@ -66,7 +66,7 @@ impl Loop {
         };
         let rl = bodyguard_shared::RowLayout::new(&self.layout, false);
         write_rows(&rl, sample.payload_mut(), &self.prev, &self.actions, &[], &[], &out);
-        sample.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        sample.send().context("sending a sample")?;
         let t3 = Instant::now();
         t[0] += t1 - t0;
         t[1] += t2 - t1;
@@ -105,8 +105,8 @@ fn measure(k: usize, steps: u64, run_id: &str) -> Result<Row> {
         .initial_max_slice_len(k * row)
         .backpressure_strategy(wire::BACKPRESSURE)
         .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let subscriber = svc.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .context("creating a publisher")?;
+    let subscriber = svc.subscriber_builder().create().context("creating a subscriber")?;
     let mut lp = Loop {
         prev: vec![0.0f32; k * N_GUARDS * d],
         actions: vec![0.0f32; k * N_GUARDS * ACT_DIM],

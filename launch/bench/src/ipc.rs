@@ -75,7 +75,7 @@ pub fn peer(a: PeerArgs) -> Result<()> {
                 .initial_max_slice_len(ROWS * row())
                 .backpressure_strategy(wire::BACKPRESSURE)
                 .create()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                .context("creating a publisher")?;
             let mut sent = 0u64;
             let period =
                 if a.rate > 0.0 { Duration::from_secs_f64(1.0 / a.rate) } else { Duration::ZERO };
@@ -83,7 +83,7 @@ pub fn peer(a: PeerArgs) -> Result<()> {
             let end = next + window;
             // At least two batches, so the receiver always has an interval to time.
             while sent < 2 || Instant::now() < end {
-                let mut s = p.loan_slice(ROWS * row()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                let mut s = p.loan_slice(ROWS * row()).context("loaning a sample")?;
                 s.payload_mut().fill(0.5);
                 *s.user_header_mut() = TransitionHeader {
                     seq: sent,
@@ -93,7 +93,7 @@ pub fn peer(a: PeerArgs) -> Result<()> {
                     row_len: row() as u32,
                     ..TransitionHeader::default()
                 };
-                s.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                s.send().context("sending a sample")?;
                 sent += 1;
                 if a.rate > 0.0 {
                     next += period;
@@ -106,7 +106,7 @@ pub fn peer(a: PeerArgs) -> Result<()> {
         }
         "weights-subscriber" => {
             let svc = wire::weights(&node, &a.run_id, sizing)?;
-            let s = svc.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let s = svc.subscriber_builder().create().context("creating a subscriber")?;
             let end = Instant::now() + window;
             let started = monotonic_ns();
             let mut lat = Vec::new();
@@ -156,7 +156,7 @@ fn throughput(tag: &str, publishers: usize, seconds: f64, rate: f64) -> Result<(
     let run_id = format!("bench-ipc-{}-{tag}", std::process::id());
     let node = wire::run_node(&run_id, "sub")?;
     let svc = wire::transitions(&node, &run_id, wire::Sizing { actors: 4 })?;
-    let sub = svc.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub = svc.subscriber_builder().create().context("creating a subscriber")?;
     let peers: Vec<Child> = (0..publishers)
         .map(|i| spawn_peer(&run_id, "publisher", seconds, rate, i as u32))
         .collect::<Result<_>>()?;
@@ -218,7 +218,7 @@ fn weights_latency(seconds: f64) -> Result<Vec<f64>> {
         .publisher_builder()
         .initial_max_slice_len(len)
         .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .context("creating a publisher")?;
     let peers: Vec<Child> = (0..2)
         .map(|i| spawn_peer(&run_id, "weights-subscriber", seconds + 1.0, 0.0, i))
         .collect::<Result<_>>()?;
@@ -226,11 +226,11 @@ fn weights_latency(seconds: f64) -> Result<Vec<f64>> {
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let flat = vec![0.25f32; len];
     while Instant::now() < end {
-        let mut s = p.loan_slice(len).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mut s = p.loan_slice(len).context("loaning a sample")?;
         s.payload_mut().copy_from_slice(&flat);
         *s.user_header_mut() =
             WeightsHeader { layout_hash: 0, version: monotonic_ns(), len: len as u64, epoch: 0 };
-        s.send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        s.send().context("sending a sample")?;
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut lat = Vec::new();

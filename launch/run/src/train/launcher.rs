@@ -671,13 +671,13 @@ pub fn swap(run_dir: &Path, actor: u32, scenario: &str) -> Result<()> {
     wire::quiet_logs();
     let node = wire::run_node(run_id.trim(), "swap")?;
     let ctl = wire::control(&node, run_id.trim(), wire::Sizing { actors: cfg.actors })?;
-    let p = ctl.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let p = ctl.publisher_builder().create().context("the control publisher")?;
     let sizing = wire::Sizing { actors: cfg.actors };
     let ast = wire::actor_status(&node, run_id.trim(), sizing)?;
-    let status = ast.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let status = ast.subscriber_builder().create().context("the actor-status subscriber")?;
     let n = p
         .send_copy(ControlMsg::new(actor, Control::Swap(id as u32)))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        .context("sending the swap")?;
     if n == 0 {
         bail!("no actor is listening on run {}: is it still running?", run_id.trim());
     }
