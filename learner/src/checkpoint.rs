@@ -439,11 +439,7 @@ mod tests {
     fn a_cloning_teacher_is_another_run_s_actor_that_reads_the_student_s_observations() {
         use bodyguard_shared::Algo;
         let dir = tempfile::Builder::new().prefix("bg-ckpt-teacher-").tempdir().unwrap().keep();
-        let spec_of = |algo| {
-            let mut cfg = TrainConfig { algo, ..TrainConfig::default() };
-            cfg.apply_algo_defaults();
-            TrainSpec::from_config(&cfg).unwrap()
-        };
+        let spec_of = |algo| TrainSpec::from_config(&TrainConfig::defaults_for(algo)).unwrap();
         let (mappo, maupg, maddpg) =
             (spec_of(Algo::Mappo), spec_of(Algo::Maupg), spec_of(Algo::Maddpg));
         let teacher = Mappo::new(mappo.layout(), mappo.ppo.clone(), 7);

@@ -20,8 +20,8 @@ pub mod scenario;
 pub mod spec;
 
 pub use config::{
-    BcPolicy, Behaviour, Budget, ConfigError, CoverModel, LearnConfig, PieConfig, Placement,
-    PpoConfig, Precision, QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig,
+    BcPolicy, Behaviour, Budget, ConfigError, ConfigLayer, CoverModel, LearnConfig, PieConfig,
+    Placement, PpoConfig, Precision, QlbForce, RewardWeights, RingShaping, SimConfig, StreetConfig,
     TeacherAlgo, TeacherConfig, TeacherPlan, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};

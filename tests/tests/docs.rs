@@ -201,9 +201,14 @@ fn the_cli_reference_is_what_the_binary_says() {
 }
 
 /// The configuration reference: per section of the TOML file, each key with its default and
-/// the doc comment of its field in shared/src/config.rs.
+/// the doc comment of its field in shared/src/config/ (one file per section).
 fn config_reference() -> String {
-    let src = std::fs::read_to_string(root().join("shared/src/config.rs")).unwrap();
+    let mut files: Vec<_> = std::fs::read_dir(root().join("shared/src/config"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let src: String = files.iter().map(|f| std::fs::read_to_string(f).unwrap()).collect();
     let defaults: toml::Table =
         toml::from_str(&bodyguard_shared::TrainConfig::default().to_toml()).unwrap();
     let sections = [
@@ -221,7 +226,7 @@ fn config_reference() -> String {
         "# Configuration reference\n\nEvery key of a `bodyguard train --config FILE` file, by \
          section, with its default (`bodyguard train`'s, before the per-algorithm defaults that \
          MAPPO and IPPO apply) and what it means. Generated from the doc comments of \
-         shared/src/config.rs: `BODYGUARD_UPDATE_DOCS=1 cargo test --test docs` rewrites this \
+         shared/src/config/: `BODYGUARD_UPDATE_DOCS=1 cargo test --test docs` rewrites this \
          page, and the test fails while it differs.\n",
     );
     for (name, section) in sections {

@@ -9,7 +9,7 @@ use super::{rss_mb, Opts, Part};
 use anyhow::{bail, Context, Result};
 use bodyguard_run::figures::{self, Curve, Panel};
 use bodyguard_run::table;
-use bodyguard_shared::{Algo, Budget, TrainConfig};
+use bodyguard_shared::{Algo, Budget, ConfigLayer, TrainConfig};
 use serde_json::{json, Value};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -157,8 +157,7 @@ pub fn run(o: Opts) -> Result<Part> {
     let serial = measure(&dir, &cfg, None, budget)?;
     // Universal MAPPO at its defaults (the MAPPO paper's MPE values), the default process
     // layout (2 actors), beside MAUPG's row of the same layout above.
-    let mut mappo_cfg = TrainConfig { algo: Algo::Mappo, ..cfg.clone() };
-    mappo_cfg.apply_algo_defaults();
+    let mappo_cfg = ConfigLayer::default().switch(&cfg, Algo::Mappo);
     let mappo = measure(&dir, &mappo_cfg, Some(TrainConfig::default().actors), budget)?;
     let maupg_same = rows
         .iter()

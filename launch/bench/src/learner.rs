@@ -123,8 +123,7 @@ fn products_seconds(layout: &NetLayout, batch: i64, kind: tch::Kind, reps: usize
 fn mappo(o: &Opts) -> Result<(String, Value)> {
     use bodyguard_learner::ppo::Mappo;
     use bodyguard_shared::{Algo, TrainConfig, TrainSpec};
-    let mut cfg = TrainConfig { algo: Algo::Mappo, ..TrainConfig::default() };
-    cfg.apply_algo_defaults();
+    let mut cfg = TrainConfig::defaults_for(Algo::Mappo);
     if o.quick {
         (cfg.ppo.rollout, cfg.ppo.epochs) = (256, 1);
     }

@@ -10,7 +10,7 @@ use bodyguard_lab::experiment::BudgetRule;
 use bodyguard_run::progress::{Progress, Unit};
 use bodyguard_run::table::eval_table;
 use bodyguard_run::train::launcher;
-use bodyguard_shared::{Algo, Budget, SimConfig, TeacherAlgo};
+use bodyguard_shared::{Algo, Budget, ConfigLayer, SimConfig, TeacherAlgo};
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -608,14 +608,16 @@ fn train(a: TrainArgs) -> Result<()> {
         if !path.exists() {
             bail!("{} is not a run directory (no config.toml)", dir.display());
         }
-        let mut cfg = bodyguard_shared::TrainConfig::load(&path)?;
+        let layer = ConfigLayer::load(&path)?;
+        let mut cfg = layer.resolve()?;
         if let Some(v) = a.budget {
             cfg.budget = v;
         }
         if let Some(v) = a.eval_episodes {
             cfg.eval_episodes = v;
         }
-        let run = bodyguard_run::train::Run { cfg, dir: dir.clone(), resume: true, hosts: None };
+        let run =
+            bodyguard_run::train::Run { cfg, layer, dir: dir.clone(), resume: true, hosts: None };
         if a.no_eval {
             bodyguard_run::train::fit(&run, false, a.quiet)?;
             return Ok(());
@@ -623,13 +625,15 @@ fn train(a: TrainArgs) -> Result<()> {
         let rows = bodyguard_run::train::train(&run, false, a.quiet)?;
         return print_run(&run.dir, &rows, a.json);
     }
-    let mut cfg = match &a.config {
-        Some(p) => bodyguard_shared::TrainConfig::load(p)?,
-        None => bodyguard_shared::TrainConfig::default(),
+    // The file, and the flag that chooses the algorithm (and so its defaults), as one layer.
+    let mut layer = match &a.config {
+        Some(p) => ConfigLayer::load(p)?,
+        None => ConfigLayer::default(),
     };
     if let Some(v) = a.algo {
-        cfg.algo = v;
+        layer = layer.with_algo(v);
     }
+    let mut cfg = layer.resolve()?;
     if let Some(v) = a.scenarios {
         cfg.scenarios = v;
     }
@@ -657,7 +661,6 @@ fn train(a: TrainArgs) -> Result<()> {
     if let Some(v) = a.teacher_budget {
         cfg.teacher.budget = Some(v);
     }
-    cfg.apply_algo_defaults();
     let dir =
         a.run_dir.unwrap_or_else(|| bodyguard_run::train::default_run_dir(Path::new("runs"), &cfg));
     let hosts = match &a.hosts {
@@ -668,7 +671,7 @@ fn train(a: TrainArgs) -> Result<()> {
         }
         None => None,
     };
-    let run = bodyguard_run::train::Run { cfg, dir, resume: false, hosts };
+    let run = bodyguard_run::train::Run { cfg, layer, dir, resume: false, hosts };
     if a.no_eval {
         bodyguard_run::train::fit(&run, a.serial, a.quiet)?;
         return Ok(());
@@ -696,10 +699,11 @@ fn print_rows(rows: &[EvalRow], json: bool) -> Result<()> {
 }
 
 fn paper(a: PaperArgs) -> Result<()> {
-    let mut cfg = match &a.config {
-        Some(p) => bodyguard_shared::TrainConfig::load(p)?,
-        None => bodyguard_shared::TrainConfig::default(),
+    let layer = match &a.config {
+        Some(p) => ConfigLayer::load(p)?,
+        None => ConfigLayer::default(),
     };
+    let mut cfg = layer.resolve()?;
     if let Some(n) = a.actors {
         cfg.actors = n;
     }
@@ -714,6 +718,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         budget_rule: a.budget_rule,
         out: a.out,
         cfg,
+        layer,
         config_file: a.config,
         episodes: a.episodes,
         extra_seeds: a.extra_seeds,

@@ -20,7 +20,7 @@ use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_run::files::{read_json, write_atomic};
 use bodyguard_run::progress::{Progress, Unit};
 use bodyguard_run::train::{Fit, Run};
-use bodyguard_shared::{Algo, Budget, TeacherAlgo, TrainConfig};
+use bodyguard_shared::{Algo, Budget, ConfigLayer, TeacherAlgo, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -289,6 +289,7 @@ pub fn matched_env_steps(dir: &Path, scenario: usize) -> Result<u64> {
 /// the rows that depend on it).
 pub fn run_config(
     base: &TrainConfig,
+    layer: &ConfigLayer,
     spec: &RunSpec,
     budget_per_run: &str,
     rule: BudgetRule,
@@ -320,10 +321,10 @@ pub fn run_config(
             }
             return Ok(c);
         }
-        _ => base.clone(),
+        // The base as a run of the row's algorithm: where its layer said nothing, that
+        // algorithm's defaults.
+        _ => layer.switch(base, spec.row.algo()),
     };
-    cfg.algo = spec.row.algo();
-    cfg.apply_algo_defaults();
     cfg.seed = spec.seed;
     cfg.budget = budget;
     match spec.row {
@@ -386,6 +387,9 @@ pub struct PaperArgs {
     pub out: PathBuf,
     /// Training configuration (file, with flags applied).
     pub cfg: TrainConfig,
+    /// The layer `cfg` was resolved from (`--config`): each row's algorithm, and its teacher's,
+    /// take their defaults where it says nothing.
+    pub layer: ConfigLayer,
     /// Config file path, for the report.
     pub config_file: Option<PathBuf>,
     /// Episodes per cell.
@@ -490,7 +494,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         }
         let maupg = RunSpec { row: Row::Maupg, seed: spec.seed };
         let maupg_dir = a.out.join("runs").join(maupg.name());
-        let cfg = run_config(&a.cfg, spec, &a.budget_per_run, a.budget_rule, &maupg_dir)
+        let cfg = run_config(&a.cfg, &a.layer, spec, &a.budget_per_run, a.budget_rule, &maupg_dir)
             .with_context(|| format!("planning {}", spec.name()))?;
         // A run's own checkpoint, or its teacher stage's ([`bodyguard_run::train::teacher`]).
         let resume = dir.join("checkpoints/latest.json").exists()
@@ -519,7 +523,7 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             ),
         );
         let fit: Fit = bodyguard_run::train::fit(
-            &Run { cfg, dir: dir.clone(), resume, hosts: None },
+            &Run { cfg, layer: a.layer.clone(), dir: dir.clone(), resume, hosts: None },
             false,
             true,
         )?;
@@ -831,7 +835,15 @@ mod tests {
         let base = TrainConfig::default();
         for (s, entry) in REGISTRY.iter().enumerate() {
             let spec = RunSpec { row: Row::Specialist(s), seed: 0 };
-            let c = run_config(&base, &spec, "60m", BudgetRule::Matched, &maupg).unwrap();
+            let c = run_config(
+                &base,
+                &ConfigLayer::default(),
+                &spec,
+                "60m",
+                BudgetRule::Matched,
+                &maupg,
+            )
+            .unwrap();
             let name = entry.name;
             assert_eq!((c.algo, c.scenarios.as_str()), (Algo::Maddpg, name));
             // Nothing of a universal policy: no cloned actor, no warm start.
@@ -842,21 +854,24 @@ mod tests {
             let steps = (s as u64 + 1) * 100;
             assert_eq!(plan.teacher, Budget::EnvSteps(steps * 10), "{name}");
             assert_eq!(plan.student, Budget::EnvSteps(steps), "{name}");
-            let t = c.teacher_config(plan.teacher);
+            let t = c.teacher_config(&ConfigLayer::default(), plan.teacher);
             assert_eq!((t.algo, t.scenarios.as_str()), (Algo::Mappo, name));
             assert!(t.learn.bc_policy.is_none() && t.learn.init_from.is_none());
             // Under the equal rule: the whole budget, the same teacher rule, its scenario.
-            let e = run_config(&base, &spec, "60m", BudgetRule::Equal, &maupg).unwrap();
+            let e =
+                run_config(&base, &ConfigLayer::default(), &spec, "60m", BudgetRule::Equal, &maupg)
+                    .unwrap();
             let plan = e.teacher_plan(Placement::Distributed).unwrap().expect("a teacher stage");
             assert_eq!(plan.teacher, Budget::Seconds(2700.0));
-            assert_eq!(e.teacher_config(plan.teacher).scenarios, name);
+            assert_eq!(e.teacher_config(&ConfigLayer::default(), plan.teacher).scenarios, name);
             assert!(e.learn.bc_policy.is_none());
         }
         // A MAUPG run without a teacher stage: specialists without one, matched in total.
         let bare = d.join("bare");
         summary(&bare, [10, 20, 30, 40]);
         let spec = RunSpec { row: Row::Specialist(3), seed: 0 };
-        let c = run_config(&base, &spec, "1M", BudgetRule::Matched, &bare).unwrap();
+        let c = run_config(&base, &ConfigLayer::default(), &spec, "1M", BudgetRule::Matched, &bare)
+            .unwrap();
         assert_eq!(c.teacher_plan(Placement::Distributed).unwrap(), None);
         assert_eq!(c.budget, Budget::EnvSteps(40));
     }
@@ -868,8 +883,15 @@ mod tests {
         let maupg = maupg_with_teacher(d);
         let student = TrainConfig::load(&maupg.join("config.toml")).unwrap();
         let spec = RunSpec { row: Row::Cloning, seed: 0 };
-        let c =
-            run_config(&TrainConfig::default(), &spec, "60m", BudgetRule::Matched, &maupg).unwrap();
+        let c = run_config(
+            &TrainConfig::default(),
+            &ConfigLayer::default(),
+            &spec,
+            "60m",
+            BudgetRule::Matched,
+            &maupg,
+        )
+        .unwrap();
         assert_eq!(c.learn.q_coef, 0.0);
         assert_eq!(c.teacher_plan(Placement::Distributed).unwrap(), None, "no second teacher");
         // Everything else is the student's: budget, teacher, weights per scenario.
@@ -904,6 +926,7 @@ mod tests {
         assert_eq!(names.iter().position(|n| n == "maupg-all-seed1"), Some(9));
         let r = run_config(
             &TrainConfig::default(),
+            &ConfigLayer::default(),
             &RunSpec { row: Row::Reference, seed: 0 },
             "1M",
             BudgetRule::Matched,
@@ -914,6 +937,7 @@ mod tests {
         assert_eq!(r.teacher_plan(Placement::Distributed).unwrap(), None);
         let n = run_config(
             &TrainConfig::default(),
+            &ConfigLayer::default(),
             &RunSpec { row: Row::NoTeacher, seed: 0 },
             "60m",
             BudgetRule::Matched,
@@ -924,6 +948,7 @@ mod tests {
         assert_eq!(n.learn.bc_coef, bodyguard_shared::config::DEFAULT_BC_COEF);
         let m = run_config(
             &TrainConfig::default(),
+            &ConfigLayer::default(),
             &RunSpec { row: Row::Maupg, seed: 0 },
             "60m",
             BudgetRule::Matched,
@@ -936,6 +961,7 @@ mod tests {
         always.teacher.algo = TeacherAlgo::Mappo;
         let p = run_config(
             &always,
+            &ConfigLayer::default(),
             &RunSpec { row: Row::Mappo, seed: 0 },
             "60m",
             BudgetRule::Matched,

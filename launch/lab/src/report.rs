@@ -231,11 +231,7 @@ fn cpu_model() -> String {
 fn changed_defaults(cfg: &str) -> Vec<(String, String, String)> {
     let per_run = ["algo", "scenarios", "seed", "budget", "eval_episodes", "actors"];
     let ours: toml::Table = toml::from_str(cfg).unwrap_or_default();
-    let reference = crate::experiment::reference_config().map(|mut c| {
-        c.algo = bodyguard_shared::Algo::Maupg;
-        c.apply_algo_defaults();
-        c.to_toml()
-    });
+    let reference = crate::experiment::reference_config().map(|c| c.to_toml());
     let spec: toml::Table =
         reference.ok().and_then(|t| toml::from_str(&t).ok()).unwrap_or_default();
     let mut out = Vec::new();

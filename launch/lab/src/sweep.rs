@@ -292,8 +292,7 @@ pub fn point_config(base: &str, p: &Point) -> Result<String> {
     let text = toml::to_string(&t)?;
     let tmp = tempfile::NamedTempFile::new()?;
     std::fs::write(tmp.path(), &text)?;
-    let mut cfg = TrainConfig::load(tmp.path()).with_context(|| format!("point `{}`", p.name))?;
-    cfg.apply_algo_defaults();
+    let cfg = TrainConfig::load(tmp.path()).with_context(|| format!("point `{}`", p.name))?;
     cfg.validate().with_context(|| format!("point `{}`", p.name))?;
     Ok(text)
 }

@@ -7,7 +7,7 @@ use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
-use bodyguard_shared::{Budget, TrainConfig, TrainSpec};
+use bodyguard_shared::{Budget, ConfigLayer, TrainConfig, TrainSpec};
 use serial::Trainer;
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -26,6 +26,9 @@ pub mod ttq;
 pub struct Run {
     /// The configuration (file, then flags).
     pub cfg: TrainConfig,
+    /// The layer `cfg` was resolved from (the file and the flags that choose defaults): a
+    /// teacher stage of another algorithm resolves its `[sim]` from it.
+    pub layer: ConfigLayer,
     /// Where everything goes.
     pub dir: PathBuf,
     /// Continue the run in `dir` from its latest checkpoint (`train --resume`).
@@ -256,7 +259,7 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     // The teacher's configuration first: a resumed run's own config.toml sets every key, so
     // the teacher's defaults could not be told from this run's choices there.
     if !teacher_dir.join("config.toml").exists() {
-        let cfg = run.cfg.teacher_config(plan.teacher);
+        let cfg = run.cfg.teacher_config(&run.layer, plan.teacher);
         std::fs::write(teacher_dir.join("config.toml"), cfg.to_toml())?;
     }
     // The plan in absolute budgets, so that `--resume` continues either stage from here; the
@@ -269,7 +272,8 @@ pub fn fit(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     if !quiet {
         eprintln!("student: {} on {}, {}", cfg.algo, cfg.scenarios, cfg.budget);
     }
-    let student = Run { cfg, dir: run.dir.clone(), resume: false, hosts: None };
+    let student =
+        Run { cfg, layer: run.layer.clone(), dir: run.dir.clone(), resume: false, hosts: None };
     let fit = fit_one(&student, serial, quiet)?;
     Ok(Fit { interrupted: fit.interrupted, wall_s: start.elapsed().as_secs_f64() })
 }

@@ -15,7 +15,7 @@ use bodyguard_actor::eval::{evaluate, Evaluee};
 use bodyguard_actor::policy::PolicyController;
 use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
 use bodyguard_shared::config::TEACHER_PICK_SEED_BASE;
-use bodyguard_shared::{TeacherPlan, TrainConfig};
+use bodyguard_shared::{ConfigLayer, TeacherPlan, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -103,8 +103,12 @@ pub fn stage(
                 dir.display()
             );
         }
-        let fit = fit_one(&Run { cfg, dir: dir.clone(), resume, hosts: None }, serial, quiet)
-            .context("the teacher stage ([teacher])")?;
+        let fit = fit_one(
+            &Run { cfg, layer: ConfigLayer::default(), dir: dir.clone(), resume, hosts: None },
+            serial,
+            quiet,
+        )
+        .context("the teacher stage ([teacher])")?;
         if fit.interrupted {
             return Ok(None);
         }
