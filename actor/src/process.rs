@@ -52,7 +52,7 @@ pub struct ActorArgs {
 pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     let cfg = TrainConfig::load(path)?;
     cfg.validate()?;
-    let spec = TrainSpec::from_config(&cfg)?;
+    let spec = TrainSpec::from_config(&cfg);
     Ok((cfg, spec))
 }
 
@@ -627,7 +627,7 @@ mod tests {
             ..TrainConfig::default()
         };
         cfg.validate().unwrap();
-        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let spec = TrainSpec::from_config(&cfg);
         let rl = spec.rows();
         let k = cfg.envs_per_actor;
         let mut acting = Acting::new(&cfg, &spec, 3);
@@ -649,7 +649,7 @@ mod tests {
         // Without bc_coef there is no teacher and nothing extra in a row.
         let learn = LearnConfig { bc_coef: 0.0, ..LearnConfig::default() };
         let plain_cfg = TrainConfig { learn, ..TrainConfig::default() };
-        let plain = Acting::new(&plain_cfg, &TrainSpec::from_config(&plain_cfg).unwrap(), 3);
+        let plain = Acting::new(&plain_cfg, &TrainSpec::from_config(&plain_cfg), 3);
         assert!(plain.teacher.is_none() && plain.teach.is_empty());
     }
 
@@ -660,7 +660,7 @@ mod tests {
             ..TrainConfig::default()
         };
         cfg.validate().unwrap();
-        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let spec = TrainSpec::from_config(&cfg);
         let k = cfg.envs_per_actor;
         let demos = cfg.learn.demo_envs(0, k);
         assert!(demos > 0 && demos < k);

@@ -370,7 +370,7 @@ mod tests {
             learn: LearnConfig { decomposed_critics: true, ..LearnConfig::default() },
             ..TrainConfig::default()
         };
-        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let spec = TrainSpec::from_config(&cfg);
         let m = Maddpg::new(spec.layout(), spec.learn.clone(), 1);
         save(&dir, &m, &meta_for(&spec, &m, 10, 0.0)).unwrap();
         let mut back = Maddpg::new(spec.layout(), spec.learn.clone(), 2);
@@ -383,7 +383,7 @@ mod tests {
         resume(&dir, &mut back).unwrap();
         assert!(!differs(&m, &back), "resumed local critics are the saved ones");
         // A plain run's checkpoint lacks them: a decomposed resume names what is missing.
-        let plain = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let plain = TrainSpec::from_config(&TrainConfig::default());
         let p = Maddpg::new(plain.layout(), plain.learn.clone(), 3);
         save(&dir, &p, &meta_for(&plain, &p, 20, 0.0)).unwrap();
         let err = resume(&dir, &mut back).unwrap_err().to_string();
@@ -394,7 +394,7 @@ mod tests {
     #[test]
     fn a_warm_start_takes_the_networks_and_leaves_the_optimiser_and_counters_fresh() {
         let dir = tempfile::Builder::new().prefix("bg-ckpt-init-").tempdir().unwrap().keep();
-        let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let spec = TrainSpec::from_config(&TrainConfig::default());
         let mut m = Maddpg::new(spec.layout(), spec.learn.clone(), 1);
         // A trained source: moments and counters that a warm start must not take.
         tch::no_grad(|| {
@@ -425,7 +425,7 @@ mod tests {
             learn: LearnConfig { hidden: 32, ..LearnConfig::default() },
             ..TrainConfig::default()
         };
-        let small = TrainSpec::from_config(&cfg).unwrap();
+        let small = TrainSpec::from_config(&cfg);
         let mut other = Maddpg::new(small.layout(), small.learn.clone(), 3);
         let err = init_from(&dir, &mut other).unwrap_err().to_string();
         assert!(err.contains("cannot initialise from") && err.contains("hidden: 32"), "{err}");
@@ -439,7 +439,7 @@ mod tests {
     fn a_cloning_teacher_is_another_run_s_actor_that_reads_the_student_s_observations() {
         use bodyguard_shared::Algo;
         let dir = tempfile::Builder::new().prefix("bg-ckpt-teacher-").tempdir().unwrap().keep();
-        let spec_of = |algo| TrainSpec::from_config(&TrainConfig::defaults_for(algo)).unwrap();
+        let spec_of = |algo| TrainSpec::from_config(&TrainConfig::defaults_for(algo));
         let (mappo, maupg, maddpg) =
             (spec_of(Algo::Mappo), spec_of(Algo::Maupg), spec_of(Algo::Maddpg));
         let teacher = Mappo::new(mappo.layout(), mappo.ppo.clone(), 7);

@@ -39,7 +39,7 @@ pub struct LearnerArgs {
 pub fn load_run_config(path: &Path) -> Result<(TrainConfig, TrainSpec)> {
     let cfg = TrainConfig::load(path)?;
     cfg.validate()?;
-    let spec = TrainSpec::from_config(&cfg)?;
+    let spec = TrainSpec::from_config(&cfg);
     Ok((cfg, spec))
 }
 

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn spec() -> TrainSpec {
-    TrainSpec::from_config(&TrainConfig::default()).unwrap()
+    TrainSpec::from_config(&TrainConfig::default())
 }
 
 fn fill(m: &mut Maddpg, v: f64) {

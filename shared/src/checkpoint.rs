@@ -339,7 +339,7 @@ mod tests {
 
     #[test]
     fn the_actor_reads_back_in_layout_order_and_bad_files_name_what_is_wrong() {
-        let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let spec = TrainSpec::from_config(&TrainConfig::default());
         let run = temp("read");
         assert!(matches!(read_actor(&run), Err(CheckpointError::Missing(_))));
         write(&run, &spec, |_, s| s);
@@ -366,7 +366,7 @@ mod tests {
 
     #[test]
     fn an_actor_only_copy_reads_back_the_same_actor_and_holds_nothing_else() {
-        let spec = TrainSpec::from_config(&TrainConfig::default()).unwrap();
+        let spec = TrainSpec::from_config(&TrainConfig::default());
         let (run, copy) = (temp("full"), temp("actor-only"));
         write(&run, &spec, |_, s| s);
         let full = std::fs::metadata(checkpoint_dir(&run).join("tensors-0000000001.safetensors"));

@@ -25,7 +25,7 @@ pub use config::{
     TeacherAlgo, TeacherConfig, TeacherPlan, TrainConfig,
 };
 pub use layout::{Critic, NetLayout, Row, RowLayout};
-pub use scenario::{N_SCENARIOS, SCENARIO_NAMES};
+pub use scenario::{Scenarios, N_SCENARIOS, SCENARIO_NAMES};
 pub use spec::{Algo, TrainSpec};
 
 /// A name that is none of the known ones: an algorithm, a teacher, a controller, an acting

@@ -42,6 +42,81 @@ pub fn write_onehot(row: &mut [f32], id: usize) {
     }
 }
 
+/// A run's scenarios, parsed once when the file or flag is read: ids into [`SCENARIO_NAMES`]
+/// in the order given. Written (config files, `--scenarios`, `config.toml`) as `all` or a
+/// comma-separated list of names.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Scenarios {
+    ids: Vec<usize>,
+    /// Written `all`.
+    all: bool,
+}
+
+impl Scenarios {
+    /// Every scenario (`all`).
+    pub fn all() -> Self {
+        Self { ids: (0..N_SCENARIOS).collect(), all: true }
+    }
+
+    /// Scenario `id` alone.
+    pub fn one(id: usize) -> Self {
+        assert!(id < N_SCENARIOS, "no scenario with id {id}");
+        Self { ids: vec![id], all: false }
+    }
+
+    /// `all` or a comma-separated list of names.
+    pub fn parse(spec: &str) -> Result<Self, UnknownScenario> {
+        Ok(Self { ids: parse_scenarios(spec)?, all: spec.trim() == "all" })
+    }
+
+    /// The ids, in the order given.
+    pub fn ids(&self) -> &[usize] {
+        &self.ids
+    }
+
+    /// Does the run train on scenario `id`?
+    pub fn contains(&self, id: usize) -> bool {
+        self.ids.contains(&id)
+    }
+}
+
+impl Default for Scenarios {
+    fn default() -> Self {
+        Self::all()
+    }
+}
+
+impl std::fmt::Display for Scenarios {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.all {
+            return f.write_str("all");
+        }
+        let names: Vec<&str> = self.ids.iter().map(|&i| SCENARIO_NAMES[i]).collect();
+        f.write_str(&names.join(","))
+    }
+}
+
+impl std::str::FromStr for Scenarios {
+    type Err = UnknownScenario;
+    fn from_str(s: &str) -> Result<Self, UnknownScenario> {
+        Self::parse(s)
+    }
+}
+
+impl TryFrom<String> for Scenarios {
+    type Error = UnknownScenario;
+    fn try_from(s: String) -> Result<Self, UnknownScenario> {
+        Self::parse(&s)
+    }
+}
+
+impl From<Scenarios> for String {
+    fn from(s: Scenarios) -> String {
+        s.to_string()
+    }
+}
+
 /// Parse `all` or a comma-separated list of names into ids (in the order given).
 pub fn parse_scenarios(spec: &str) -> Result<Vec<usize>, UnknownScenario> {
     if spec.trim() == "all" {
@@ -67,6 +142,18 @@ mod tests {
         assert_eq!(parse_scenarios("all").unwrap(), vec![0, 1, 2, 3]);
         assert_eq!(parse_scenarios("street, shopping-mall").unwrap(), vec![2, 1]);
         assert!(parse_scenarios("street,nope").is_err());
+        // Typed once: written back as given (names trimmed), `all` as `all`.
+        let s = Scenarios::parse("street, shopping-mall").unwrap();
+        assert_eq!((s.ids(), s.to_string().as_str()), (&[2, 1][..], "street,shopping-mall"));
+        assert_eq!(Scenarios::parse("all").unwrap(), Scenarios::all());
+        assert_eq!(Scenarios::all().to_string(), "all");
+        let every = Scenarios::parse(&SCENARIO_NAMES.join(",")).unwrap();
+        assert_eq!(
+            (every.ids(), every.to_string()),
+            (Scenarios::all().ids(), SCENARIO_NAMES.join(","))
+        );
+        assert_eq!(Scenarios::one(3).to_string(), SCENARIO_NAMES[3]);
+        assert!(Scenarios::parse("").is_err() && Scenarios::parse("all,street").is_err());
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! the network layout and transition rows they imply. Actors and the learner both derive
 //! their layout here, so they cannot disagree about it.
 
-use crate::scenario::{parse_scenarios, UnknownScenario, N_SCENARIOS};
+use crate::scenario::N_SCENARIOS;
 use crate::{
     Critic, LearnConfig, NetLayout, PpoConfig, RowLayout, SimConfig, TrainConfig, UnknownName,
     ACT_DIM, N_GUARDS, OBS_DIM,
@@ -90,16 +90,16 @@ pub struct TrainSpec {
 
 impl TrainSpec {
     /// The spec a run configuration describes.
-    pub fn from_config(cfg: &TrainConfig) -> Result<Self, UnknownScenario> {
-        Ok(Self {
+    pub fn from_config(cfg: &TrainConfig) -> Self {
+        Self {
             algo: cfg.algo,
-            scenarios: parse_scenarios(&cfg.scenarios)?,
+            scenarios: cfg.scenarios.ids().to_vec(),
             envs_per_actor: cfg.envs_per_actor,
             seed: cfg.seed,
             learn: cfg.learn.clone(),
             ppo: cfg.ppo.clone(),
             sim: cfg.sim.clone(),
-        })
+        }
     }
 
     /// The network layout this spec trains.
@@ -153,7 +153,7 @@ mod tests {
             let algo = Algo::parse(name).unwrap();
             assert_eq!(algo.name(), name);
             let cfg = TrainConfig { algo, ..TrainConfig::default() };
-            let spec = TrainSpec::from_config(&cfg).unwrap();
+            let spec = TrainSpec::from_config(&cfg);
             let l = spec.layout();
             assert_eq!(l.obs_dim, if name == "maddpg" { OBS_DIM } else { OBS_DIM + N_SCENARIOS });
             assert_eq!(l.shared, algo.on_policy(), "{name}: shared only by default for PPO");
@@ -161,8 +161,8 @@ mod tests {
         }
         let err = Algo::parse("dqn").unwrap_err().to_string();
         assert!(err.contains("`dqn`") && err.contains("maupg, maddpg, mappo, ippo"), "{err}");
-        let bad = TrainConfig { scenarios: "street,mall".into(), ..TrainConfig::default() };
-        let err = TrainSpec::from_config(&bad).unwrap_err().to_string();
-        assert!(err.contains("unknown scenario `mall`"), "{err}");
+        let bad = TrainConfig::from_toml_str("scenarios = \"street,mall\"\n", "t.toml");
+        let err = bad.unwrap_err().to_string();
+        assert!(err.contains("unknown scenario `mall`") && err.contains("t.toml"), "{err}");
     }
 }

@@ -307,13 +307,13 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     for sc in bodyguard_shared::SCENARIO_NAMES {
         let run = out.join(format!("runs/maddpg-{sc}-seed0"));
         let c = bodyguard_shared::TrainConfig::load(&run.join("config.toml")).unwrap();
-        assert_eq!(c.scenarios, sc);
+        assert_eq!(c.scenarios.to_string(), sc);
         assert!(c.learn.init_from.is_none(), "{sc}");
         if let Some(p) = &c.learn.bc_policy {
             assert_eq!(p.checkpoint, run.join("teacher").canonicalize().unwrap(), "{sc}");
         }
         let t = bodyguard_shared::TrainConfig::load(&run.join("teacher/config.toml")).unwrap();
-        assert_eq!((t.algo, t.scenarios.as_str()), (bodyguard_shared::Algo::Mappo, sc));
+        assert_eq!((t.algo, t.scenarios.to_string().as_str()), (bodyguard_shared::Algo::Mappo, sc));
         let n = maupg_teacher["learner"]["env_steps_by_scenario"][sc].as_u64().unwrap();
         assert_eq!(t.budget, bodyguard_shared::Budget::EnvSteps(n), "{sc}");
     }

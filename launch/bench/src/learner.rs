@@ -127,7 +127,7 @@ fn mappo(o: &Opts) -> Result<(String, Value)> {
     if o.quick {
         (cfg.ppo.rollout, cfg.ppo.epochs) = (256, 1);
     }
-    let layout = TrainSpec::from_config(&cfg)?.layout();
+    let layout = TrainSpec::from_config(&cfg).layout();
     let ppo = cfg.ppo.clone();
     let (a, d, h) = (layout.agents, layout.obs_dim, layout.hidden);
     let envs = 8;

@@ -635,7 +635,7 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     let mut cfg = layer.resolve()?;
     if let Some(v) = a.scenarios {
-        cfg.scenarios = v;
+        cfg.scenarios = v.parse()?;
     }
     if let Some(v) = a.actors {
         cfg.actors = v;

@@ -20,7 +20,7 @@ use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_run::files::{read_json, write_atomic};
 use bodyguard_run::progress::{Progress, Unit};
 use bodyguard_run::train::{Fit, Run};
-use bodyguard_shared::{Algo, Budget, ConfigLayer, TeacherAlgo, TrainConfig};
+use bodyguard_shared::{Algo, Budget, ConfigLayer, Scenarios, TeacherAlgo, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -329,10 +329,10 @@ pub fn run_config(
     cfg.budget = budget;
     match spec.row {
         Row::Specialist(s) => {
-            cfg.scenarios = REGISTRY[s].name.into();
+            cfg.scenarios = Scenarios::one(s);
             specialist_budgets(&mut cfg, maupg, s, rule)?;
         }
-        _ => cfg.scenarios = "all".into(),
+        _ => cfg.scenarios = Scenarios::all(),
     }
     // MAPPO trains no teacher: an experiment whose config asks for one (`[teacher] algo =
     // "mappo"`) means it for the off-policy rows.
@@ -845,7 +845,7 @@ mod tests {
             )
             .unwrap();
             let name = entry.name;
-            assert_eq!((c.algo, c.scenarios.as_str()), (Algo::Maddpg, name));
+            assert_eq!((c.algo, c.scenarios.to_string().as_str()), (Algo::Maddpg, name));
             // Nothing of a universal policy: no cloned actor, no warm start.
             assert!(c.learn.bc_policy.is_none() && c.learn.init_from.is_none(), "{name}");
             assert!(c.learn.bc_teacher.is_empty());
@@ -855,7 +855,7 @@ mod tests {
             assert_eq!(plan.teacher, Budget::EnvSteps(steps * 10), "{name}");
             assert_eq!(plan.student, Budget::EnvSteps(steps), "{name}");
             let t = c.teacher_config(&ConfigLayer::default(), plan.teacher);
-            assert_eq!((t.algo, t.scenarios.as_str()), (Algo::Mappo, name));
+            assert_eq!((t.algo, t.scenarios.to_string().as_str()), (Algo::Mappo, name));
             assert!(t.learn.bc_policy.is_none() && t.learn.init_from.is_none());
             // Under the equal rule: the whole budget, the same teacher rule, its scenario.
             let e =
@@ -863,7 +863,10 @@ mod tests {
                     .unwrap();
             let plan = e.teacher_plan(Placement::Distributed).unwrap().expect("a teacher stage");
             assert_eq!(plan.teacher, Budget::Seconds(2700.0));
-            assert_eq!(e.teacher_config(&ConfigLayer::default(), plan.teacher).scenarios, name);
+            assert_eq!(
+                e.teacher_config(&ConfigLayer::default(), plan.teacher).scenarios.to_string(),
+                name
+            );
             assert!(e.learn.bc_policy.is_none());
         }
         // A MAUPG run without a teacher stage: specialists without one, matched in total.
@@ -933,7 +936,10 @@ mod tests {
             Path::new("/nonexistent"),
         )
         .unwrap();
-        assert_eq!((r.algo, r.learn.bc_coef, r.scenarios.as_str()), (Algo::Maupg, 0.0, "all"));
+        assert_eq!(
+            (r.algo, r.learn.bc_coef, r.scenarios.to_string().as_str()),
+            (Algo::Maupg, 0.0, "all")
+        );
         assert_eq!(r.teacher_plan(Placement::Distributed).unwrap(), None);
         let n = run_config(
             &TrainConfig::default(),

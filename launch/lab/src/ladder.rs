@@ -54,7 +54,7 @@ struct Rung {
 fn rungs(a: &LadderArgs) -> Result<Vec<Rung>> {
     let mut base = a.cfg.clone();
     base.algo = Algo::Maddpg;
-    base.scenarios = a.scenario.clone();
+    base.scenarios = a.scenario.parse()?;
     base.budget = a.budget;
     base.seed = a.seed;
     base.eval_episodes = a.episodes;

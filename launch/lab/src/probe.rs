@@ -223,12 +223,15 @@ pub fn probe(a: &ProbeArgs) -> Result<Vec<ProbeRow>> {
             cfg.algo
         );
     }
-    let spec = TrainSpec::from_config(&cfg)?;
+    let spec = TrainSpec::from_config(&cfg);
     bodyguard_learner::init_torch_threads();
     let mut m = Maddpg::new(spec.layout(), spec.learn.clone(), 0);
     let meta = checkpoint::resume(&a.run, &mut m)
         .with_context(|| format!("cannot probe {}", a.run.display()))?;
-    let scenarios = parse_scenarios(a.scenarios.as_deref().unwrap_or(&cfg.scenarios))?;
+    let scenarios = match &a.scenarios {
+        Some(s) => parse_scenarios(s)?,
+        None => cfg.scenarios.ids().to_vec(),
+    };
     let mut rows = Vec::new();
     for &id in &scenarios {
         for &driver in &a.drivers {
@@ -530,11 +533,11 @@ mod tests {
     fn fresh(scenario: &str) -> (Maddpg, bodyguard_shared::SimConfig, usize) {
         let cfg = TrainConfig {
             algo: Algo::Maddpg,
-            scenarios: scenario.into(),
+            scenarios: scenario.parse().unwrap(),
             learn: LearnConfig { hidden: 16, ..LearnConfig::default() },
             ..TrainConfig::default()
         };
-        let spec = TrainSpec::from_config(&cfg).unwrap();
+        let spec = TrainSpec::from_config(&cfg);
         let id = parse_scenarios(scenario).unwrap()[0];
         (Maddpg::new(spec.layout(), spec.learn.clone(), 3), cfg.sim, id)
     }

@@ -233,7 +233,7 @@ impl Default for Limits {
 /// The largest message an actor host of the run `cfg` sends: a transition batch's header and
 /// its most rows (envs_per_actor, times n_step with n-step windows), or a fixed message.
 pub fn largest_message(cfg: &bodyguard_shared::TrainConfig) -> Result<usize> {
-    let spec = bodyguard_shared::TrainSpec::from_config(cfg)?;
+    let spec = bodyguard_shared::TrainSpec::from_config(cfg);
     let rl = spec.rows();
     let windows = bodyguard_actor::nstep::NStep::for_run(rl, &cfg.learn, cfg.envs_per_actor);
     let rows = bodyguard_actor::nstep::NStep::step_capacity(windows.as_ref(), cfg.envs_per_actor);
@@ -1691,7 +1691,7 @@ mod tests {
     fn the_learner_host_takes_messages_no_larger_than_the_runs_largest_batch() {
         let mut cfg = bodyguard_shared::TrainConfig::default();
         let one = largest_message(&cfg).unwrap();
-        let rl = bodyguard_shared::TrainSpec::from_config(&cfg).unwrap().rows();
+        let rl = bodyguard_shared::TrainSpec::from_config(&cfg).rows();
         let want = Nonce::LEN + size_of::<TransitionHeader>() + 4 * cfg.envs_per_actor * rl.len();
         assert_eq!(one, want);
         cfg.envs_per_actor *= 4;

@@ -46,7 +46,7 @@ fn checkpoint_dir() -> &'static Path {
             tempfile::Builder::new().prefix("bg-decoders-").tempdir().unwrap().keep().join("run");
         let mut cfg = TrainConfig::default();
         cfg.learn.hidden = 8;
-        let s = TrainSpec::from_config(&cfg).unwrap();
+        let s = TrainSpec::from_config(&cfg);
         let m = Maddpg::new(s.layout(), s.learn.clone(), 0);
         checkpoint::save(&dir, &m, &meta_for(&s, &m, 100, 1.0)).unwrap();
         dir

@@ -57,7 +57,7 @@ fn temp_run(tag: &str) -> PathBuf {
 /// A fresh MADDPG / MAUPG learner of `cfg` (seeded with its seed), saved as the checkpoint of a
 /// temporary run directory named by `tag`.
 fn saved_maddpg(cfg: TrainConfig, tag: &str) -> (TrainSpec, Maddpg, PathBuf) {
-    let spec = TrainSpec::from_config(&cfg).unwrap();
+    let spec = TrainSpec::from_config(&cfg);
     let m = Maddpg::new(spec.layout(), spec.learn.clone(), cfg.seed);
     let run = temp_run(tag);
     checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();
@@ -116,7 +116,7 @@ fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_ac
 #[test]
 fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
     let cfg = TrainConfig { algo: Algo::Mappo, seed: 4, ..TrainConfig::default() };
-    let spec = TrainSpec::from_config(&cfg).unwrap();
+    let spec = TrainSpec::from_config(&cfg);
     let m = Mappo::new(spec.layout(), spec.ppo.clone(), 4);
     let run = temp_run("mappo");
     checkpoint::save(&run, &m, &meta_for(&spec, &m, 0, 0.0)).unwrap();

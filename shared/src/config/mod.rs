@@ -4,6 +4,7 @@
 //! override any field, and an unknown key is an error (a typo must not silently fall back
 //! to a default).
 
+use crate::scenario::Scenarios;
 use crate::spec::Algo;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -11,7 +11,7 @@ pub struct TrainConfig {
     /// (universal MAPPO: shared actor, centralised value) or `ippo` (its local-value twin).
     pub algo: Algo,
     /// `all` or a comma-separated list of scenario names.
-    pub scenarios: String,
+    pub scenarios: Scenarios,
     /// Actor processes (scenarios are assigned round-robin).
     pub actors: usize,
     /// Environments each actor steps together (K). In serial mode: per scenario.
@@ -51,7 +51,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             algo: Algo::Maupg,
-            scenarios: "all".into(),
+            scenarios: Scenarios::all(),
             actors: 2,
             envs_per_actor: 8,
             publish_every: 10,
@@ -288,8 +288,8 @@ impl TrainConfig {
         }
         let qlb_coef = c.learn.bc_coef;
         c.learn.bc_coef = c.teacher.bc_coef;
-        if let Ok(ids) = crate::scenario::parse_scenarios(&c.scenarios) {
-            for id in ids {
+        {
+            for &id in c.scenarios.ids() {
                 let name = crate::scenario::SCENARIO_NAMES[id].to_string();
                 if !cloned.contains(&name) {
                     c.learn.bc_coef_by_scenario.entry(name).or_insert(qlb_coef);
@@ -481,9 +481,7 @@ impl TrainConfig {
                 )));
             }
         }
-        let ids = crate::scenario::parse_scenarios(&self.scenarios)
-            .map_err(|e| invalid(e.to_string()))?;
-        if !self.algo.onehot() && !ids.iter().all(|id| taught.contains(id)) {
+        if !self.algo.onehot() && !self.scenarios.ids().iter().all(|id| taught.contains(id)) {
             return Err(invalid(format!(
                 "algo {} sees no scenario one-hot, so its rows cannot be told apart: name every \
                  scenario of the run (`{}`) or train maupg",
@@ -495,9 +493,8 @@ impl TrainConfig {
 
     /// The id of scenario `name`, which must be among the run's (the message otherwise).
     fn run_scenario(&self, name: &str) -> Result<usize, String> {
-        let ids = crate::scenario::parse_scenarios(&self.scenarios).map_err(|e| e.to_string())?;
         let id = crate::scenario::scenario_id(name).map_err(|e| e.to_string())?;
-        if !ids.contains(&id) {
+        if !self.scenarios.contains(id) {
             return Err(format!(
                 "`{name}` is not among this run's scenarios (`{}`)",
                 self.scenarios
@@ -675,10 +672,14 @@ mod train_tests {
         assert!(s.learn.bc_coef_by_scenario.is_empty() && s.learn.bc_coef == 20.0);
         // The teacher: MAPPO's own defaults, the run's scenarios, seed and sim choices.
         let layer = ConfigLayer::parse("[sim]\nmax_steps = 123\nsoft_cover = 0.5\n", "t").unwrap();
-        let mut c = TrainConfig { seed: 7, scenarios: "street".into(), ..layer.resolve().unwrap() };
+        let mut c = TrainConfig {
+            seed: 7,
+            scenarios: "street".parse().unwrap(),
+            ..layer.resolve().unwrap()
+        };
         c.sim.beta = Some(3.0);
         let t = c.teacher_config(&layer, plan.teacher);
-        assert_eq!((t.algo, t.seed, t.scenarios.as_str()), (Algo::Mappo, 7, "street"));
+        assert_eq!((t.algo, t.seed, t.scenarios.to_string()), (Algo::Mappo, 7, "street".into()));
         assert_eq!((t.learn.bc_coef, t.sim.credit, t.sim.max_steps), (0.0, 0.0, 123));
         assert_eq!((t.sim.soft_cover, t.sim.beta), (0.5, Some(3.0)), "the run's own [sim] choices");
         assert_eq!((t.sim.alpha, t.sim.ring_inner), (Some(MAPPO_ALPHA), SPEC_RING_INNER));
@@ -725,7 +726,7 @@ mod train_tests {
         }
         let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
         maupg.validate().unwrap();
-        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).unwrap().rows();
+        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).rows();
         assert!(rows(&maupg).teacher, "its rows carry QLB's actions");
         assert!(rows(&TrainConfig::default()).teacher, "cloning is MAUPG's default");
         let none = LearnConfig { bc_coef: 0.0, ..LearnConfig::default() };
@@ -750,7 +751,7 @@ mod train_tests {
         assert!(!TrainConfig::default().to_toml().contains("bc_teacher"), "absent when empty");
         let with = |algo, scenarios: &str, bc_coef, pairs: &[(&str, &str)]| TrainConfig {
             algo,
-            scenarios: scenarios.into(),
+            scenarios: scenarios.parse().unwrap(),
             learn: LearnConfig {
                 bc_coef,
                 bc_teacher: pairs.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
@@ -790,7 +791,7 @@ mod train_tests {
         assert_eq!(LearnConfig::default().bc_scale("street"), 1.0, "empty: bc_coef everywhere");
         let with = |algo, scenarios: &str, bc_coef, pairs: &[(&str, f64)]| TrainConfig {
             algo,
-            scenarios: scenarios.into(),
+            scenarios: scenarios.parse().unwrap(),
             learn: LearnConfig {
                 bc_coef,
                 bc_coef_by_scenario: pairs.iter().map(|(a, c)| (a.to_string(), *c)).collect(),
@@ -835,7 +836,7 @@ mod train_tests {
         let with = |algo, scenarios: &str, bc_coef, names: &[&str], teacher: &[(&str, &str)]| {
             TrainConfig {
                 algo,
-                scenarios: scenarios.into(),
+                scenarios: scenarios.parse().unwrap(),
                 learn: LearnConfig {
                     bc_coef,
                     bc_policy: Some(BcPolicy {
@@ -877,7 +878,7 @@ mod train_tests {
         let l = LearnConfig { decomposed_critics: true, ..LearnConfig::default() };
         let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
         maupg.validate().unwrap();
-        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).unwrap().rows();
+        let rows = |c: &TrainConfig| crate::TrainSpec::from_config(c).rows();
         assert!(rows(&maupg).individual, "its rows carry the individual reward");
         assert!(!rows(&TrainConfig::default()).individual);
         for bad in [

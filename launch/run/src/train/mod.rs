@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, EvalRow, Evaluee};
 use bodyguard_actor::policy::PolicyController;
-use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
+use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_shared::{Budget, ConfigLayer, TrainConfig, TrainSpec};
 use serial::Trainer;
 use std::path::{Path, PathBuf};
@@ -157,7 +157,7 @@ impl Hosts {
 /// `runs/{scenarios}__{algo}__{seed}__{unix time}` under `root`.
 pub fn default_run_dir(root: &Path, cfg: &TrainConfig) -> PathBuf {
     let t = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let sc = cfg.scenarios.replace(',', "+");
+    let sc = cfg.scenarios.to_string().replace(',', "+");
     root.join(format!("{sc}__{}__{}__{t}", cfg.algo, cfg.seed))
 }
 
@@ -172,7 +172,7 @@ pub struct Fit {
 
 /// Train (distributed unless `serial`), checkpoint, evaluate. Returns the evaluation rows.
 pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
-    let scenarios = parse_scenarios(&run.cfg.scenarios)?;
+    let scenarios = run.cfg.scenarios.ids().to_vec();
     let fit = fit(run, serial, quiet)?;
     if fit.interrupted && !run.dir.join("checkpoints").join("latest.json").exists() {
         bail!(
@@ -194,7 +194,7 @@ pub fn train(run: &Run, serial: bool, quiet: bool) -> Result<Vec<EvalRow>> {
 /// critics. Returns its absolute path, which the run's config.toml records (the learner
 /// process loads it from there).
 fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
-    let want = TrainSpec::from_config(cfg)?.layout();
+    let want = TrainSpec::from_config(cfg).layout();
     let meta = bodyguard_learner::checkpoint::warm_start_meta(src, want)
         .with_context(|| format!("[learn] init_from = {}", src.display()))?;
     for (key, theirs, ours) in [
@@ -216,7 +216,7 @@ fn warm_start_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
 /// (missing or corrupt: its error) whose actor reads this run's observations. Returns its
 /// absolute path, which the run's config.toml records.
 fn teacher_source(src: &Path, cfg: &TrainConfig) -> Result<PathBuf> {
-    let spec = TrainSpec::from_config(cfg)?;
+    let spec = TrainSpec::from_config(cfg);
     bodyguard_learner::checkpoint::teacher_meta(src, spec.layout(), spec.scenarios.len())
         .with_context(|| format!("[learn.bc_policy] checkpoint = {}", src.display()))?;
     Ok(src.canonicalize()?)
@@ -325,14 +325,14 @@ fn refuse_existing(dir: &Path) -> Result<()> {
 fn fit_one(run: &Run, serial: bool, quiet: bool) -> Result<Fit> {
     let cfg = &run.cfg;
     cfg.validate()?;
-    let scenarios = parse_scenarios(&cfg.scenarios)?;
+    let scenarios = cfg.scenarios.ids().to_vec();
     if run.resume {
         if serial {
             bail!("--resume continues a distributed run; serial runs cannot be resumed");
         }
         // Fails with a clear error (missing, corrupt, other shapes) before anything starts.
         let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
-        let want = TrainSpec::from_config(cfg)?.layout();
+        let want = TrainSpec::from_config(cfg).layout();
         if meta.layout() != want {
             bail!(
                 "cannot resume {}: its checkpoint holds networks {:?}, its config.toml asks for \
@@ -417,7 +417,7 @@ fn train_serial(run: &Run, quiet: bool) -> Result<()> {
     let budget = cfg.budget;
     bodyguard_learner::init_torch_threads();
 
-    let spec = TrainSpec::from_config(cfg)?;
+    let spec = TrainSpec::from_config(cfg);
     let scenarios = spec.scenarios.clone();
     let mut t = Trainer::new(spec);
     if let Some(src) = &cfg.learn.init_from {

@@ -6,7 +6,6 @@
 use super::procs::{actor_args, assign, sibling};
 use super::supervisor::{describe, Restart, Supervisor};
 use anyhow::{bail, Context, Result};
-use bodyguard_actor::scenario::parse_scenarios;
 use bodyguard_shared::ipc as wire;
 use bodyguard_shared::TrainConfig;
 use serde_json::json;
@@ -116,7 +115,7 @@ pub fn actors(a: ActorsArgs) -> Result<()> {
         a.dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("remote-{}", a.run)));
     std::fs::create_dir_all(dir.join("logs"))?;
     std::fs::write(dir.join("config.toml"), &text)?;
-    let scenarios = parse_scenarios(&cfg.scenarios)?;
+    let scenarios = cfg.scenarios.ids().to_vec();
     // This host's own iceoryx2 namespace: only the bridge connects it to the run.
     let local = format!("{}-h{}", a.run, std::process::id());
     let exe = std::env::current_exe()?;

@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, Evaluee};
 use bodyguard_actor::policy::PolicyController;
-use bodyguard_actor::scenario::{parse_scenarios, REGISTRY};
+use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_shared::config::TEACHER_PICK_SEED_BASE;
 use bodyguard_shared::{ConfigLayer, TeacherPlan, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -140,7 +140,7 @@ pub fn stage(
 /// The finished teacher in `dir` beside QLB on `student`'s scenarios, on the pick episodes.
 fn compare(dir: &Path, student: &TrainConfig) -> Result<Pick> {
     let t = &student.teacher;
-    let scenarios = parse_scenarios(&student.scenarios)?;
+    let scenarios = student.scenarios.ids().to_vec();
     let mut policy = PolicyController::load(dir)
         .with_context(|| format!("loading the teacher in {}", dir.display()))?;
     let sim = policy.meta.sim.clone();
