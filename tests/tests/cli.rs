@@ -212,6 +212,8 @@ fn bench_all_runs_every_part_and_emits_one_json_object() {
     for r in v["e2e"]["runs"].as_array().unwrap() {
         assert!(r["env_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["max_actor_rss_mb"].as_f64().unwrap() > 0.0, "RSS is read: {r}");
+        let u = r["learner_update_fraction"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&u), "the learner's share of the run in updates: {r}");
     }
     assert!(v["e2e"]["serial"]["env_steps_per_s"].as_f64().unwrap() > 0.0);
     assert!(v["ipc"]["throughput"][2]["transitions_per_s"].as_f64().unwrap() > 0.0);

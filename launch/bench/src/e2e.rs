@@ -99,17 +99,19 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         bail!("{name}: train failed: {}", String::from_utf8_lossy(&out.stderr));
     }
     let (env_s, upd_s, _) = metrics_window(&run.join("metrics.csv"), budget_s * 0.4)?;
-    let (dropped, sent, learner_s_per_step) = if actors.is_some() {
+    let (dropped, sent, learner_s_per_step, in_updates) = if actors.is_some() {
         let s: Value = serde_json::from_str(&std::fs::read_to_string(run.join("summary.json"))?)?;
         let busy = s["learner"]["update_busy_s"].as_f64().unwrap_or(0.0);
         let steps = s["learner"]["env_steps_received"].as_f64().unwrap_or(0.0);
+        let wall = s["wall_s"].as_f64().unwrap_or(0.0);
         (
             s["batches_dropped"].as_u64().unwrap_or(0),
             s["batches_sent"].as_u64().unwrap_or(0),
             if steps > 0.0 { busy / steps } else { 0.0 },
+            if wall > 0.0 { (busy / wall).min(1.0) } else { 0.0 },
         )
     } else {
-        (0, 0, 0.0)
+        (0, 0, 0.0, 0.0)
     };
     let ratio = if env_s > 0.0 { upd_s * cfg.learn.batch_size as f64 / env_s } else { 0.0 };
     Ok(json!({
@@ -117,6 +119,9 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         "algo": cfg.algo,
         // Learner seconds in updates per env step received, over the whole run.
         "learner_s_per_env_step": learner_s_per_step,
+        // The fraction of the run's wall time the learner spent in updates; the rest is
+        // receiving, granting credit, broadcasting, checkpointing and waiting for rows.
+        "learner_update_fraction": in_updates,
         "actors": actors,
         "env_steps_per_s": env_s,
         "updates_per_s": upd_s,
@@ -205,7 +210,13 @@ pub fn run(o: Opts) -> Result<Part> {
         cfg.ppo.epochs,
         cfg.ppo.minibatches,
         table::render(
-            &["algo", "env steps/s", "learner ms per 1000 env steps", "learner RSS MB"],
+            &[
+                "algo",
+                "env steps/s",
+                "learner ms per 1000 env steps",
+                "learner in updates %",
+                "learner RSS MB",
+            ],
             &[&maupg_same, &mappo]
                 .iter()
                 .map(|r| {
@@ -213,6 +224,10 @@ pub fn run(o: Opts) -> Result<Part> {
                         r["algo"].as_str().unwrap_or("").to_string(),
                         format!("{:.0}", rate(r)),
                         format!("{:.1}", 1e6 * r["learner_s_per_env_step"].as_f64().unwrap_or(0.0)),
+                        format!(
+                            "{:.1}",
+                            100.0 * r["learner_update_fraction"].as_f64().unwrap_or(0.0)
+                        ),
                         format!("{:.0}", r["learner_rss_mb"].as_f64().unwrap_or(0.0)),
                     ]
                 })
