@@ -78,7 +78,8 @@ fn the_crates_depend_on_each_other_by_role_one_way_only() {
 
 #[test]
 fn only_the_net_crate_speaks_zenoh_and_makes_certificates() {
-    for (p, deps) in direct_dependencies(false) {
+    let all = direct_dependencies(false);
+    for (p, deps) in &all {
         for other in ["zenoh", "rcgen", "x509-parser"] {
             assert!(
                 p == "bodyguard-net" || !deps.contains(other),
@@ -86,7 +87,7 @@ fn only_the_net_crate_speaks_zenoh_and_makes_certificates() {
             );
         }
     }
-    let net = &direct_dependencies(false)["bodyguard-net"];
+    let net = &all["bodyguard-net"];
     assert!(net.contains("zenoh") && net.contains("rcgen"), "{net:?}");
 }
 

@@ -368,13 +368,6 @@ pub fn specialist_budgets(
     Ok(())
 }
 
-fn unix_time() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0)
-}
-
 /// Arguments of `experiment paper`.
 pub struct PaperArgs {
     /// Seeds.
@@ -497,16 +490,10 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         let cfg = run_config(&a.cfg, &a.layer, spec, &a.budget_per_run, a.budget_rule, &maupg_dir)
             .with_context(|| format!("planning {}", spec.name()))?;
         // A run's own checkpoint, or its teacher stage's ([`bodyguard_run::train::teacher`]).
-        let resume = dir.join("checkpoints/latest.json").exists()
-            || dir
-                .join(bodyguard_run::train::teacher::TEACHER_DIR)
-                .join("checkpoints/latest.json")
-                .exists();
+        let resume = bodyguard_run::train::resumable(&dir);
         if dir.exists() && !resume {
             // An attempt cut short before its first checkpoint: keep it aside, start again.
-            let aside = dir.with_extension(format!("interrupted-{}", unix_time()));
-            std::fs::rename(&dir, &aside)
-                .with_context(|| format!("moving {} aside", dir.display()))?;
+            let aside = bodyguard_run::train::set_aside(&dir)?;
             eprintln!("kept the unfinished attempt as {}", aside.display());
         }
         progress.update(

@@ -379,18 +379,9 @@ fn catch_signals() {
 /// Start run `r`: fresh, or continuing its checkpoint.
 fn spawn(a: &SweepArgs, r: &RunId, progress: &Progress) -> Result<Child> {
     let dir = a.out.join("runs").join(&r.name);
-    let resume = dir.join("checkpoints/latest.json").exists()
-        || dir
-            .join(bodyguard_run::train::teacher::TEACHER_DIR)
-            .join("checkpoints/latest.json")
-            .exists();
+    let resume = bodyguard_run::train::resumable(&dir);
     if dir.exists() && !resume {
-        let t = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs())
-            .unwrap_or(0);
-        let aside = dir.with_extension(format!("interrupted-{t}"));
-        std::fs::rename(&dir, &aside).with_context(|| format!("moving {} aside", dir.display()))?;
+        let aside = bodyguard_run::train::set_aside(&dir)?;
         progress.println(&format!("sweep: kept the unfinished attempt as {}", aside.display()));
     }
     let log_path = a.out.join("logs").join(format!("{}.log", r.name));

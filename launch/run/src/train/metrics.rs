@@ -9,7 +9,7 @@
 
 use super::serial::Recent;
 use crate::tfevents::EventWriter;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use bodyguard_actor::scenario::REGISTRY;
 use bodyguard_shared::ipc::LearnDiag;
 use std::io::Write;
@@ -69,16 +69,7 @@ impl Metrics {
                 );
             }
         }
-        let mut csv = std::fs::OpenOptions::new()
-            .create(true)
-            .append(append)
-            .write(true)
-            .truncate(!append)
-            .open(&path)
-            .with_context(|| format!("cannot open {}", path.display()))?;
-        if !append {
-            writeln!(csv, "{}", header())?;
-        }
+        let csv = crate::files::open_csv(&path, &header(), append)?;
         // TensorBoard is a convenience: a run goes on without it (the CSV has everything).
         let tb = match EventWriter::create(&run_dir.join("tb")) {
             Ok(w) => Some(w),

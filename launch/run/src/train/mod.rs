@@ -161,6 +161,22 @@ pub fn default_run_dir(root: &Path, cfg: &TrainConfig) -> PathBuf {
     root.join(format!("{sc}__{}__{}__{t}", cfg.algo, cfg.seed))
 }
 
+/// Does the run directory `dir`, or its teacher stage, hold a checkpoint to continue from
+/// (`train --resume`)?
+pub fn resumable(dir: &Path) -> bool {
+    let latest = |d: &Path| d.join("checkpoints").join("latest.json").exists();
+    latest(dir) || latest(&dir.join(teacher::TEACHER_DIR))
+}
+
+/// Move the run directory `dir`, cut short before its first checkpoint, aside to
+/// `DIR.interrupted-UNIXTIME`, so that the run can start again there; returns where it went.
+pub fn set_aside(dir: &Path) -> Result<PathBuf> {
+    let t = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let aside = dir.with_extension(format!("interrupted-{t}"));
+    std::fs::rename(dir, &aside).with_context(|| format!("moving {} aside", dir.display()))?;
+    Ok(aside)
+}
+
 /// How a training phase ended.
 #[derive(Debug, Clone, Copy)]
 pub struct Fit {

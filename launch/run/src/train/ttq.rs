@@ -11,7 +11,7 @@
 //! table). A separate file, not columns of metrics.csv, so runs begun before it resume as they
 //! were.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use bodyguard_actor::control::ControllerKind;
 use bodyguard_actor::eval::{evaluate, Evaluee};
 use bodyguard_actor::policy::PolicyController;
@@ -95,16 +95,7 @@ impl TimeToQlb {
         let old = if resume { std::fs::read_to_string(&path).ok() } else { None };
         let append =
             old.as_ref().is_some_and(|t| t.lines().next() == Some(header(scenarios).as_str()));
-        let mut csv = std::fs::OpenOptions::new()
-            .create(true)
-            .append(append)
-            .write(true)
-            .truncate(!append)
-            .open(&path)
-            .with_context(|| format!("cannot open {}", path.display()))?;
-        if !append {
-            writeln!(csv, "{}", header(scenarios))?;
-        }
+        let csv = crate::files::open_csv(&path, &header(scenarios), append)?;
         Ok(Some(Self {
             every_s: cfg.time_to_qlb_every_s,
             episodes: cfg.time_to_qlb_episodes,
