@@ -97,7 +97,7 @@ impl TrainSpec {
             envs_per_actor: cfg.envs_per_actor,
             seed: cfg.seed,
             learn: cfg.learn.clone(),
-            ppo: cfg.ppo.clone(),
+            ppo: cfg.ppo().clone(),
             sim: cfg.sim.clone(),
         }
     }
@@ -152,7 +152,7 @@ mod tests {
         for name in Algo::NAMES {
             let algo = Algo::parse(name).unwrap();
             assert_eq!(algo.name(), name);
-            let cfg = TrainConfig { algo, ..TrainConfig::default() };
+            let cfg = TrainConfig::defaults_for(algo);
             let spec = TrainSpec::from_config(&cfg);
             let l = spec.layout();
             assert_eq!(l.obs_dim, if name == "maddpg" { OBS_DIM } else { OBS_DIM + N_SCENARIOS });

@@ -243,7 +243,7 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         "# tiny: for the test\nenvs_per_actor = 2\ncheckpoint_every_s = 1.0\n[learn]\n\
          batch_size = 64\nlearning_starts = 256\nreplay_ratio = 1.0\nhidden = 16\n\
          [ppo]\nrollout = 256\nepochs = 2\n[sim]\nmax_steps = 40\n\
-         [teacher]\nalgo = \"mappo\"\nbudget = \"2000\"\npick_episodes = 4\n",
+         [teacher]\nalgo = \"mappo\"\nbudget = \"2000\"\npick = false\npick_episodes = 4\n",
     )
     .unwrap();
     let out = dir.join("exp");
@@ -398,4 +398,46 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         .output()
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));
+    // Carried on from the copy, as from a fresh clone of committed results: a run missing
+    // there trains again from the exported runs it needs (the MAUPG student's config and its
+    // teacher's actor), and nothing else trains or is evaluated again.
+    std::fs::remove_dir_all(copy.join("runs/maupg-cloning-seed0")).unwrap();
+    let cloning_cells: Vec<_> = bodyguard_shared::SCENARIO_NAMES
+        .iter()
+        .map(|sc| copy.join(format!("eval/seed0/maupg-cloning__{sc}.json")))
+        .collect();
+    for c in &cloning_cells {
+        std::fs::remove_file(c).unwrap();
+    }
+    let kept = copy.join("eval/seed0/qlb__street.json");
+    let before = std::fs::metadata(&kept).unwrap().modified().unwrap();
+    let o = bin("bodyguard")
+        .args(["experiment", "paper", "--seeds", "1", "--budget-per-run", "1500"])
+        .args(["--episodes", "2", "--config"])
+        .arg(dir.join("tiny.toml"))
+        .arg("--out")
+        .arg(&copy)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.matches("training on").count(), 1, "only the missing run: {err}");
+    assert!(err.contains("maupg-cloning seed 0: training"), "{err}");
+    assert!(copy.join("runs/maupg-cloning-seed0/done.json").exists());
+    assert!(cloning_cells.iter().all(|c| c.exists()), "its cells evaluated again");
+    assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), before);
+    let c = bodyguard_shared::TrainConfig::load(&copy.join("runs/maupg-cloning-seed0/config.toml"))
+        .unwrap();
+    let student =
+        bodyguard_shared::TrainConfig::load(&copy.join("runs/maupg-all-seed0/config.toml")).unwrap();
+    // Where the MAUPG student cloned its teacher (the tiny pick may choose none), the cloning
+    // row clones the exported teacher.
+    match (student.learn.bc_policy, c.learn.bc_policy) {
+        (None, None) => {}
+        (Some(s), Some(p)) => {
+            assert_eq!(s.checkpoint, std::path::Path::new("runs/maupg-all-seed0/teacher"));
+            assert_eq!(p.checkpoint, copy.join("runs/maupg-all-seed0/teacher"));
+        }
+        (s, p) => panic!("the cloning row clones what its student cloned: {s:?}, {p:?}"),
+    }
 }

@@ -212,7 +212,7 @@ fn config_reference() -> String {
     let defaults: toml::Table =
         toml::from_str(&bodyguard_shared::TrainConfig::default().to_toml()).unwrap();
     let sections = [
-        ("TrainConfig", ""),
+        ("TrainFile", ""),
         ("SimConfig", "sim"),
         ("StreetConfig", "sim.street"),
         ("PieConfig", "sim.pie"),

@@ -149,8 +149,8 @@ pub fn run(o: Opts) -> Result<Part> {
         cfg.learn.batch_size = 64;
         cfg.learn.learning_starts = 256;
         cfg.learn.hidden = 16;
-        cfg.ppo.rollout = 256;
-        cfg.ppo.epochs = 2;
+        cfg.ppo_mut().rollout = 256;
+        cfg.ppo_mut().epochs = 2;
         (5.0, &ACTORS[..2])
     } else {
         (30.0, &ACTORS)
@@ -206,9 +206,9 @@ pub fn run(o: Opts) -> Result<Part> {
          its defaults: rollout {} team steps, {} epochs x {} minibatch)\n{}\
          MAPPO trains on {mappo_vs_maupg:.2}x MAUPG's env steps per second\n",
         TrainConfig::default().actors,
-        cfg.ppo.rollout,
-        cfg.ppo.epochs,
-        cfg.ppo.minibatches,
+        cfg.ppo().rollout,
+        cfg.ppo().epochs,
+        cfg.ppo().minibatches,
         table::render(
             &[
                 "algo",

@@ -13,7 +13,7 @@ use super::{monotonic_ns, percentile, Opts, Part};
 use anyhow::{Context, Result};
 use bodyguard_run::table;
 use bodyguard_shared::ipc::{self as wire, TransitionHeader, WeightsHeader};
-use bodyguard_shared::{NetLayout, ACT_DIM, N_GUARDS, OBS_DIM};
+use bodyguard_shared::{LearnConfig, NetLayout, TrainConfig, TrainSpec, ACT_DIM, N_GUARDS};
 use serde_json::{json, Value};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -21,15 +21,11 @@ use std::time::{Duration, Instant};
 /// Rows per batch (the default `envs_per_actor`).
 pub const ROWS: usize = 8;
 
-fn layout() -> NetLayout {
-    NetLayout {
-        agents: N_GUARDS,
-        obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
-        act_dim: ACT_DIM,
-        hidden: 64,
-        shared: false,
-        critic: bodyguard_shared::Critic::Q,
-    }
+/// MAUPG's networks at the reference config (SPEC's: hidden 64, one network per guard), the
+/// layout the IPC and learner benches measure.
+pub(crate) fn layout() -> NetLayout {
+    let cfg = TrainConfig { learn: LearnConfig::reference(), ..TrainConfig::default() };
+    TrainSpec::from_config(&cfg).layout()
 }
 
 fn row() -> usize {

@@ -12,7 +12,7 @@ use bodyguard_learner::maddpg::{update_flops, update_products, Maddpg};
 use bodyguard_learner::per_agent::PerAgentMaddpg;
 use bodyguard_learner::precision::{cpu_bf16_flags, resolve, time_bmm};
 use bodyguard_learner::replay::{Batch, Replay, Transition};
-use bodyguard_shared::{LearnConfig, NetLayout, Precision, ACT_DIM, N_GUARDS, OBS_DIM};
+use bodyguard_shared::{LearnConfig, NetLayout, Precision, ACT_DIM, N_GUARDS};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::ffi::CStr;
@@ -125,10 +125,10 @@ fn mappo(o: &Opts) -> Result<(String, Value)> {
     use bodyguard_shared::{Algo, TrainConfig, TrainSpec};
     let mut cfg = TrainConfig::defaults_for(Algo::Mappo);
     if o.quick {
-        (cfg.ppo.rollout, cfg.ppo.epochs) = (256, 1);
+        (cfg.ppo_mut().rollout, cfg.ppo_mut().epochs) = (256, 1);
     }
     let layout = TrainSpec::from_config(&cfg).layout();
-    let ppo = cfg.ppo.clone();
+    let ppo = cfg.ppo().clone();
     let (a, d, h) = (layout.agents, layout.obs_dim, layout.hidden);
     let envs = 8;
     let fill = |m: &mut Mappo| {
@@ -258,14 +258,7 @@ pub fn run(o: Opts) -> Result<Part> {
     let batches: &[usize] = if o.quick { &[64] } else { &[256, 1024] };
     let big = *batches.last().unwrap();
     let (warm, n) = if o.quick { (1, 3) } else { (3, 30) };
-    let layout = NetLayout {
-        agents: N_GUARDS,
-        obs_dim: OBS_DIM + bodyguard_actor::N_SCENARIOS,
-        act_dim: ACT_DIM,
-        hidden: 64,
-        shared: false,
-        critic: bodyguard_shared::Critic::Q,
-    };
+    let layout = super::ipc::layout();
     let (default, why) = resolve(LearnConfig::default().precision);
     let (_, auto_why) = resolve(Precision::Auto);
     let mut replay = filled_replay(layout, if o.quick { 512 } else { 20_000 }, false);

@@ -633,6 +633,12 @@ fn train(a: TrainArgs) -> Result<()> {
     if let Some(v) = a.algo {
         layer = layer.with_algo(v);
     }
+    if let Some(v) = a.teacher {
+        layer = layer.with(&["teacher", "algo"], v);
+    }
+    if let Some(v) = a.teacher_budget {
+        layer = layer.with(&["teacher", "budget"], v);
+    }
     let mut cfg = layer.resolve()?;
     if let Some(v) = a.scenarios {
         cfg.scenarios = v.parse()?;
@@ -654,12 +660,6 @@ fn train(a: TrainArgs) -> Result<()> {
     }
     if let Some(v) = a.init_from {
         cfg.learn.init_from = Some(v);
-    }
-    if let Some(v) = a.teacher {
-        cfg.teacher.algo = v;
-    }
-    if let Some(v) = a.teacher_budget {
-        cfg.teacher.budget = Some(v);
     }
     let dir =
         a.run_dir.unwrap_or_else(|| bodyguard_run::train::default_run_dir(Path::new("runs"), &cfg));

@@ -309,9 +309,17 @@ pub fn run_config(
             let mut c = TrainConfig::load(&path).with_context(|| {
                 format!("the cloning row repeats the MAUPG student of {}", maupg.display())
             })?;
+            // An exported MAUPG run names its teacher relative to the experiment.
+            if let Some(root) = maupg.parent().and_then(Path::parent) {
+                if let Some(b) = c.learn.bc_policy.as_mut().filter(|b| b.checkpoint.is_relative()) {
+                    b.checkpoint = root.join(&b.checkpoint);
+                }
+            }
             c.learn.q_coef = 0.0;
-            c.teacher.algo = TeacherAlgo::None;
-            c.teacher.budget = None;
+            if let Some(t) = c.teacher_mut() {
+                t.algo = TeacherAlgo::None;
+                t.budget = None;
+            }
             if c.learn.bc_coef <= 0.0 {
                 bail!(
                     "the MAUPG run in {} clones nothing (learn.bc_coef = 0): a cloning-only \
@@ -334,10 +342,10 @@ pub fn run_config(
         }
         _ => cfg.scenarios = Scenarios::all(),
     }
-    // MAPPO trains no teacher: an experiment whose config asks for one (`[teacher] algo =
-    // "mappo"`) means it for the off-policy rows.
-    if matches!(spec.row, Row::NoTeacher | Row::Mappo) {
-        cfg.teacher.algo = TeacherAlgo::None;
+    // Without a teacher stage, whatever the experiment's config asks (MAPPO has none: a
+    // `[teacher]` there is the off-policy rows').
+    if let (Row::NoTeacher, Some(t)) = (spec.row, cfg.teacher_mut()) {
+        t.algo = TeacherAlgo::None;
     }
     Ok(cfg)
 }
@@ -358,12 +366,17 @@ pub fn specialist_budgets(
         return Ok(());
     }
     cfg.budget = Budget::EnvSteps(matched_env_steps(maupg, scenario)?);
-    match bodyguard_run::train::teacher::finished_teacher(maupg) {
-        Some((dir, _)) => {
-            cfg.teacher.algo = TeacherAlgo::Mappo;
-            cfg.teacher.budget = Some(Budget::EnvSteps(matched_env_steps(&dir, scenario)?));
+    let teacher_steps = match bodyguard_run::train::teacher::finished_teacher(maupg) {
+        Some((dir, _)) => Some(matched_env_steps(&dir, scenario)?),
+        None => None,
+    };
+    let t = cfg.teacher_mut().context("a scenario-specific MADDPG run has a [teacher]")?;
+    match teacher_steps {
+        Some(n) => {
+            t.algo = TeacherAlgo::Mappo;
+            t.budget = Some(Budget::EnvSteps(n));
         }
-        None => cfg.teacher.algo = TeacherAlgo::None,
+        None => t.algo = TeacherAlgo::None,
     }
     Ok(())
 }
@@ -478,6 +491,8 @@ pub fn paper(a: PaperArgs) -> Result<()> {
         serde_json::to_string_pretty(&commands)?.as_bytes(),
     )?;
 
+    // What an earlier sitting finished and did not evaluate.
+    evaluate(&a.out, &plan)?;
     let all = runs(a.seeds, a.extra_seeds);
     let progress = Progress::new(all.len() as u64, Unit::Items, false);
     for (n, spec) in all.iter().enumerate() {
@@ -542,6 +557,9 @@ pub fn paper(a: PaperArgs) -> Result<()> {
             done.updates
         ));
         write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&done)?.as_bytes())?;
+        // Its cells now, so that what is finished is whole (an experiment committed run by
+        // run carries its evaluations).
+        evaluate(&a.out, &plan)?;
     }
 
     progress.finish();
@@ -549,9 +567,9 @@ pub fn paper(a: PaperArgs) -> Result<()> {
     evaluate(&a.out, &plan)
 }
 
-/// Every evaluation cell not yet on disk: seed `S`'s policies and the scripted controllers
-/// (the latter in the experiment's `[sim]`) on episodes `0..episodes` of episode seed
-/// `plan.eval_seed_base + S`.
+/// Every evaluation cell not yet on disk: seed `S`'s finished policies (`done.json`) and the
+/// scripted controllers (the latter in the experiment's `[sim]`) on episodes `0..episodes` of
+/// episode seed `plan.eval_seed_base + S`.
 fn evaluate(out: &Path, plan: &Plan) -> Result<()> {
     let n_sc = REGISTRY.len();
     let sim = TrainConfig::from_toml_str(&plan.config, "experiment.json")
@@ -564,7 +582,9 @@ fn evaluate(out: &Path, plan: &Plan) -> Result<()> {
         let mut todo: Vec<(String, Option<PathBuf>)> = runs(plan.seeds, plan.extra_seeds)
             .into_iter()
             .filter(|r| r.seed == seed)
-            .map(|r| (r.controller(), Some(out.join("runs").join(r.name()))))
+            .map(|r| (r.controller(), out.join("runs").join(r.name())))
+            .filter(|(_, d)| d.join("done.json").exists())
+            .map(|(c, d)| (c, Some(d)))
             .collect();
         for k in [ControllerKind::Qlb, ControllerKind::Random, ControllerKind::None] {
             todo.push((k.to_string(), None));
@@ -659,7 +679,10 @@ pub struct Exported {
 /// `pick.json`, `metrics.csv` thinned to [`EXPORT_METRICS_ROWS`] rows and the latest
 /// checkpoint's actor alone ([`bodyguard_shared::checkpoint::write_actor_only`]). `bodyguard
 /// experiment report TO` then makes the same report, and `bodyguard eval --checkpoint
-/// TO/runs/RUN` plays the team; the exported runs cannot be resumed.
+/// TO/runs/RUN` plays the team. Only finished runs (`done.json`) are copied, and they need no
+/// resuming: `experiment paper --out TO` continues the experiment from the copy, training
+/// what is not finished (so an experiment longer than one sitting can be committed run by run
+/// and carried on from a fresh clone).
 pub fn export(dir: &Path, to: &Path) -> Result<Exported> {
     let plan: Plan = read_json(&dir.join("experiment.json"))
         .with_context(|| format!("{} is not an experiment directory", dir.display()))?;
@@ -706,6 +729,11 @@ pub fn export(dir: &Path, to: &Path) -> Result<Exported> {
     }
     for spec in runs(plan.seeds, plan.extra_seeds) {
         let run = Path::new("runs").join(spec.name());
+        // An unfinished run is no result, and an actor alone cannot be resumed: `experiment
+        // paper` on the copy trains it afresh.
+        if !dir.join(&run).join("done.json").exists() {
+            continue;
+        }
         let stages = [run.clone(), run.join(bodyguard_run::train::teacher::TEACHER_DIR)];
         for stage in stages.iter().filter(|s| dir.join(s).join("config.toml").exists()) {
             for name in ["done.json", "summary.json", "pick.json"] {
@@ -887,7 +915,7 @@ mod tests {
         // Everything else is the student's: budget, teacher, weights per scenario.
         let again = TrainConfig {
             learn: bodyguard_shared::LearnConfig { q_coef: 1.0, ..c.learn.clone() },
-            teacher: student.teacher.clone(),
+            family: student.family.clone(),
             ..c.clone()
         };
         assert_eq!(again.to_toml(), student.to_toml());
@@ -951,7 +979,7 @@ mod tests {
         assert!(m.teacher_plan(Placement::Distributed).unwrap().is_some(), "the defaults teach");
         // A config that always trains a teacher still plans a MAPPO row (without one).
         let mut always = TrainConfig::default();
-        always.teacher.algo = TeacherAlgo::Mappo;
+        always.teacher_mut().unwrap().algo = TeacherAlgo::Mappo;
         let p = run_config(
             &always,
             &ConfigLayer::default(),
@@ -962,6 +990,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!((p.algo, p.teacher_plan(Placement::Distributed).unwrap()), (Algo::Mappo, None));
+        assert!(p.teacher().is_none(), "MAPPO has no [teacher]");
     }
 
     #[test]

@@ -115,7 +115,7 @@ fn a_maupg_checkpoint_evaluates_through_the_safetensors_reader_as_the_learner_ac
 
 #[test]
 fn a_mappo_checkpoint_draws_what_the_learner_draws_from_the_same_seed() {
-    let cfg = TrainConfig { algo: Algo::Mappo, seed: 4, ..TrainConfig::default() };
+    let cfg = TrainConfig { algo: Algo::Mappo, seed: 4, ..TrainConfig::defaults_for(Algo::Mappo) };
     let spec = TrainSpec::from_config(&cfg);
     let m = Mappo::new(spec.layout(), spec.ppo.clone(), 4);
     let run = temp_run("mappo");

@@ -43,6 +43,26 @@ impl ConfigLayer {
         self
     }
 
+    /// This layer with the key at `path` (`["teacher", "algo"]`) set to `value` over whatever it
+    /// said (a command-line flag).
+    pub fn with(mut self, path: &[&str], value: impl Serialize) -> Self {
+        let value = toml::Value::try_from(value).expect("a flag's value serialises");
+        let (last, sections) = path.split_last().expect("a key");
+        let mut t = &mut self.table;
+        for k in sections {
+            let entry = t.entry(k.to_string()).or_insert_with(|| toml::Table::new().into());
+            t = entry.as_table_mut().expect("a section of the schema is a table");
+        }
+        t.insert(last.to_string(), value);
+        self
+    }
+
+    /// What this layer says at `path`, if anything.
+    fn at(&self, path: &[String]) -> Option<&toml::Value> {
+        let (first, rest) = path.split_first()?;
+        rest.iter().try_fold(self.table.get(first)?, |v, k| v.get(k))
+    }
+
     /// Does this layer set the key at `path` (`["sim", "credit"]`)?
     pub fn sets(&self, path: &[&str]) -> bool {
         let mut t = &self.table;
@@ -77,10 +97,28 @@ impl ConfigLayer {
             }
         }
         merge(&mut base, &self.table);
-        toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+        let parse = |e: toml::de::Error| ConfigError::Parse {
             path: "the resolved configuration".into(),
             message: e.to_string(),
-        })
+        };
+        let cfg: TrainConfig = toml::Value::Table(base).try_into().map_err(parse)?;
+        // A MAPPO or IPPO run has no teacher stage: a `[teacher]` here (a file shared with
+        // off-policy runs) is not part of it, but it must still be valid and not ask for one.
+        if let (true, Some(t)) = (cfg.algo.on_policy(), self.table.get("teacher")) {
+            let t: TeacherConfig = t.clone().try_into().map_err(parse)?;
+            t.validate()?;
+            if t.algo == TeacherAlgo::Mappo {
+                return Err(ConfigError::Invalid {
+                    key: "teacher.algo",
+                    message: format!(
+                        "\"mappo\": no teacher stage here: algo {} is on-policy and clones \
+                         nothing; set [teacher] algo = \"none\"",
+                        cfg.algo
+                    ),
+                });
+            }
+        }
+        Ok(cfg)
     }
 }
 
@@ -116,6 +154,15 @@ impl ConfigLayer {
                     Some(toml::Value::Table(o)),
                     Some(toml::Value::Table(x)),
                 ) => self.switch_table(x, o, t, path),
+                // A section `cfg`'s family has not (`[teacher]` of a MAPPO run, switched to
+                // MAUPG): `to`'s defaults under what this layer says there.
+                (toml::Value::Table(t), _, None) => {
+                    let mut t = t.clone();
+                    if let Some(toml::Value::Table(mine)) = self.at(path) {
+                        merge(&mut t, mine);
+                    }
+                    out.insert(k.clone(), t.into());
+                }
                 _ if ours.get(k) != Some(v) && !keep(self, path) => {
                     out.insert(k.clone(), v.clone());
                 }

@@ -39,6 +39,7 @@ pub enum ConfigError {
     },
 }
 
+mod file;
 mod layer;
 mod learn;
 mod ppo;
@@ -46,6 +47,7 @@ mod sim;
 mod teacher;
 mod train;
 
+pub use file::*;
 pub use layer::*;
 pub use learn::*;
 pub use ppo::*;

@@ -2,49 +2,113 @@
 
 use super::*;
 
-/// A training run's configuration file (`bodyguard train --config FILE`); command-line flags
-/// override it. The run directory gets the resolved copy.
+/// A training run's configuration, resolved and typed: what `bodyguard train` runs and the run
+/// directory's `config.toml` holds. Its file form, key by key, is [`TrainFile`]; a file is read
+/// through [`ConfigLayer::resolve`], and command-line flags override it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "TrainFile", into = "TrainFile")]
 pub struct TrainConfig {
-    /// `maupg` (one policy, scenario one-hot), `maddpg` (scenario-specific), `mappo`
-    /// (universal MAPPO: shared actor, centralised value) or `ippo` (its local-value twin).
+    /// The algorithm ([`TrainFile::algo`]); its family is [`TrainConfig::family`]'s.
     pub algo: Algo,
-    /// `all` or a comma-separated list of scenario names.
+    /// The scenarios it trains on.
     pub scenarios: Scenarios,
-    /// Actor processes (scenarios are assigned round-robin).
+    /// Actor processes.
     pub actors: usize,
-    /// Environments each actor steps together (K). In serial mode: per scenario.
+    /// Environments each actor steps together (K).
     pub envs_per_actor: usize,
     /// Learner updates between weight broadcasts.
     pub publish_every: u64,
-    /// Who chooses the actors' actions: `policy` (the learned one, exploring), or a scripted
-    /// controller, `qlb` or `random` (to test the pipeline or seed the replay).
+    /// Who chooses the actors' actions.
     pub behaviour: Behaviour,
-    /// Wall time (`90s`, `10m`, `1h`) or env steps (`500k`, `5M`, `200000`).
+    /// Wall time or env steps.
     pub budget: Budget,
     /// Run seed.
     pub seed: u64,
-    /// Seconds between checkpoints (one is always written at the end).
+    /// Seconds between checkpoints.
     pub checkpoint_every_s: f64,
     /// Episodes per scenario and controller in the final evaluation table.
     pub eval_episodes: u64,
-    /// Time to QLB: every this many seconds of training the run's newest checkpoint is
-    /// evaluated beside QLB on `time_to_qlb_episodes` episodes per scenario (episode seed
-    /// [`TIME_TO_QLB_SEED_BASE`] + seed), into `RUN/eval.csv`; the first wall time and env
-    /// steps at which it is below QLB on every scenario go into summary.json and the final
-    /// table (0: off). Distributed runs of the learned policy only.
+    /// Seconds between time-to-QLB evaluations (0: off).
     pub time_to_qlb_every_s: f64,
     /// Episodes per scenario of each time-to-QLB evaluation.
     pub time_to_qlb_episodes: u64,
-    /// Learning hyper-parameters (MADDPG / MAUPG; `hidden` for every algorithm).
+    /// `[learn]`: the networks (every algorithm) and the replay learner (MADDPG, MAUPG).
     pub learn: LearnConfig,
-    /// MAPPO / IPPO hyper-parameters.
-    pub ppo: PpoConfig,
-    /// Simulator parameters.
+    /// `[sim]`: simulator and reward.
     pub sim: SimConfig,
-    /// The teacher stage of a MADDPG or MAUPG run (`[teacher]`).
-    pub teacher: TeacherConfig,
+    /// What only the algorithm's family has: `[ppo]` for MAPPO and IPPO; the teacher stage
+    /// for MADDPG and MAUPG.
+    pub family: Family,
+}
+
+/// The settings of one family of algorithms: a resolved configuration holds its algorithm's
+/// family's alone ([`Family::of`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Family {
+    /// MADDPG and MAUPG: the teacher stage (`[teacher]`), whose universal MAPPO team trains by
+    /// `[ppo]`.
+    OffPolicy {
+        /// `[teacher]`.
+        teacher: TeacherConfig,
+        /// `[ppo]`: the teacher's.
+        teacher_ppo: PpoConfig,
+    },
+    /// MAPPO and IPPO: their update (`[ppo]`). They train no teacher.
+    OnPolicy {
+        /// `[ppo]`.
+        ppo: PpoConfig,
+    },
+}
+
+impl Family {
+    /// The defaults of `algo`'s family.
+    pub fn of(algo: Algo) -> Self {
+        if algo.on_policy() {
+            Family::OnPolicy { ppo: PpoConfig::default() }
+        } else {
+            Family::OffPolicy {
+                teacher: TeacherConfig::default(),
+                teacher_ppo: PpoConfig::default(),
+            }
+        }
+    }
+
+    /// The family of on-policy algorithms?
+    pub fn on_policy(&self) -> bool {
+        matches!(self, Family::OnPolicy { .. })
+    }
+}
+
+impl TrainConfig {
+    /// `[ppo]`: the run's own update (MAPPO, IPPO) or its teacher's (MADDPG, MAUPG).
+    pub fn ppo(&self) -> &PpoConfig {
+        match &self.family {
+            Family::OffPolicy { teacher_ppo: p, .. } | Family::OnPolicy { ppo: p } => p,
+        }
+    }
+
+    /// `[ppo]`, to change.
+    pub fn ppo_mut(&mut self) -> &mut PpoConfig {
+        match &mut self.family {
+            Family::OffPolicy { teacher_ppo: p, .. } | Family::OnPolicy { ppo: p } => p,
+        }
+    }
+
+    /// `[teacher]`: MADDPG and MAUPG have one, MAPPO and IPPO none.
+    pub fn teacher(&self) -> Option<&TeacherConfig> {
+        match &self.family {
+            Family::OffPolicy { teacher, .. } => Some(teacher),
+            Family::OnPolicy { .. } => None,
+        }
+    }
+
+    /// `[teacher]`, to change.
+    pub fn teacher_mut(&mut self) -> Option<&mut TeacherConfig> {
+        match &mut self.family {
+            Family::OffPolicy { teacher, .. } => Some(teacher),
+            Family::OnPolicy { .. } => None,
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -63,9 +127,8 @@ impl Default for TrainConfig {
             time_to_qlb_every_s: 120.0,
             time_to_qlb_episodes: 50,
             learn: LearnConfig::default(),
-            ppo: PpoConfig::default(),
             sim: SimConfig::default(),
-            teacher: TeacherConfig::default(),
+            family: Family::of(Algo::Maupg),
         }
     }
 }
@@ -156,7 +219,7 @@ impl TrainConfig {
     /// 0.15`, `bc_coef = 10`, the scenarios' own alpha, chosen for them by the lever screens
     /// and runs).
     pub fn defaults_for(algo: Algo) -> TrainConfig {
-        let mut c = TrainConfig { algo, ..TrainConfig::default() };
+        let mut c = TrainConfig { algo, family: Family::of(algo), ..TrainConfig::default() };
         if algo.on_policy() {
             c.sim.credit = 0.0;
             c.sim.soft_cover = 0.0;
@@ -168,13 +231,13 @@ impl TrainConfig {
     }
 
     /// The budgets of the teacher stage (`[teacher]`), where the run has one: `None` for
-    /// `algo = "none"`, an on-policy run, a run that names its teacher in `[learn.bc_policy]`,
-    /// and, under `auto`, a run that does not clone (`bc_coef = 0`), a scripted `behaviour`, a
-    /// serial or multi-host run (`placement`) or a teacher budget below the auto minimum. With
-    /// `algo = "mappo"`, a run that cannot train one (on-policy, scripted, serial, multi-host)
-    /// is an error naming why.
+    /// `algo = "none"`, an on-policy run (which has no `[teacher]`), a run that names its
+    /// teacher in `[learn.bc_policy]`, and, under `auto`, a run that does not clone (`bc_coef =
+    /// 0`), a scripted `behaviour`, a serial or multi-host run (`placement`) or a teacher
+    /// budget below the auto minimum. With `algo = "mappo"`, a run that cannot train one
+    /// (scripted, serial, multi-host) is an error naming why.
     pub fn teacher_plan(&self, placement: Placement) -> Result<Option<TeacherPlan>, ConfigError> {
-        let t = &self.teacher;
+        let Some(t) = self.teacher() else { return Ok(None) };
         let auto = match t.algo {
             TeacherAlgo::None => return Ok(None),
             TeacherAlgo::Auto => true,
@@ -183,9 +246,7 @@ impl TrainConfig {
         if self.learn.bc_policy.is_some() {
             return Ok(None);
         }
-        let cannot = if self.algo.on_policy() {
-            Some(format!("algo {} is on-policy and clones nothing", self.algo))
-        } else if self.behaviour != Behaviour::Policy {
+        let cannot = if self.behaviour != Behaviour::Policy {
             Some(format!("behaviour = {:?} acts scripted", self.behaviour).to_lowercase())
         } else if placement == Placement::MultiHost {
             Some(
@@ -253,9 +314,8 @@ impl TrainConfig {
             eval_episodes: self.eval_episodes,
             time_to_qlb_every_s: self.time_to_qlb_every_s,
             time_to_qlb_episodes: self.time_to_qlb_episodes,
-            ppo: self.ppo.clone(),
             sim: layer.switch(self, Algo::Mappo).sim,
-            teacher: TeacherConfig { algo: TeacherAlgo::None, ..TeacherConfig::default() },
+            family: Family::OnPolicy { ppo: self.ppo().clone() },
             ..TrainConfig::defaults_for(Algo::Mappo)
         };
         t.learn.precision = self.learn.precision;
@@ -267,8 +327,10 @@ impl TrainConfig {
     pub fn with_plan(&self, plan: TeacherPlan) -> TrainConfig {
         let mut c = self.clone();
         c.budget = plan.student;
-        c.teacher.algo = TeacherAlgo::Mappo;
-        c.teacher.budget = Some(plan.teacher);
+        if let Some(t) = c.teacher_mut() {
+            t.algo = TeacherAlgo::Mappo;
+            t.budget = Some(plan.teacher);
+        }
         c
     }
 
@@ -287,7 +349,7 @@ impl TrainConfig {
             return c;
         }
         let qlb_coef = c.learn.bc_coef;
-        c.learn.bc_coef = c.teacher.bc_coef;
+        c.learn.bc_coef = c.teacher().map_or(qlb_coef, |t| t.bc_coef);
         {
             for &id in c.scenarios.ids() {
                 let name = crate::scenario::SCENARIO_NAMES[id].to_string();
@@ -304,8 +366,20 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.sim.validate()?;
         self.learn.validate()?;
-        self.ppo.validate()?;
-        self.teacher.validate()?;
+        self.ppo().validate()?;
+        if let Some(t) = self.teacher() {
+            t.validate()?;
+        }
+        if self.algo.on_policy() != self.family.on_policy() {
+            return Err(ConfigError::Invalid {
+                key: "algo",
+                message: format!(
+                    "algo {} holds the settings of the other family of algorithms (built as \
+                     TrainConfig::defaults_for of another algorithm, then changed?)",
+                    self.algo
+                ),
+            });
+        }
         if !(self.time_to_qlb_every_s.is_finite() && self.time_to_qlb_every_s >= 0.0) {
             return Err(ConfigError::Invalid {
                 key: "time_to_qlb_every_s",
@@ -575,7 +649,7 @@ mod train_tests {
         let run = |algo, budget: &str| TrainConfig {
             algo,
             budget: Budget::parse(budget).unwrap(),
-            ..TrainConfig::default()
+            ..TrainConfig::defaults_for(algo)
         };
         let plan = |c: &TrainConfig| c.teacher_plan(Placement::Distributed).unwrap();
         // auto: from a 30-minute (20M-env-step) run on, three quarters to the teacher.
@@ -589,7 +663,7 @@ mod train_tests {
         }
         // The teacher's own budget: the student gets the run's.
         let mut c = run(Algo::Maupg, "2570000");
-        c.teacher.budget = Some(Budget::EnvSteps(40_000_000));
+        c.teacher_mut().unwrap().budget = Some(Budget::EnvSteps(40_000_000));
         let p = plan(&c).unwrap();
         assert_eq!((p.teacher, p.student), (Budget::EnvSteps(40_000_000), c.budget));
         // No stage: on-policy, cloning off, a named teacher, `none`, scripted, multi-host.
@@ -602,7 +676,7 @@ mod train_tests {
             Some(BcPolicy { checkpoint: "t".into(), scenarios: vec!["street".into()] });
         assert_eq!(plan(&named), None);
         let mut none = run(Algo::Maupg, "1h");
-        none.teacher.algo = TeacherAlgo::None;
+        none.teacher_mut().unwrap().algo = TeacherAlgo::None;
         assert_eq!(plan(&none), None);
         let mut qlb = run(Algo::Maupg, "1h");
         qlb.behaviour = Behaviour::Qlb;
@@ -611,30 +685,41 @@ mod train_tests {
         assert_eq!(run(Algo::Maupg, "1h").teacher_plan(Placement::Serial).unwrap(), None);
         // `mappo` always trains one, or says why it cannot.
         let mut short = run(Algo::Maupg, "3m");
-        short.teacher.algo = TeacherAlgo::Mappo;
+        short.teacher_mut().unwrap().algo = TeacherAlgo::Mappo;
         assert_eq!(plan(&short).unwrap().teacher, Budget::Seconds(135.0));
         let err = short.teacher_plan(Placement::MultiHost).unwrap_err().to_string();
         assert!(err.contains("teacher.algo") && err.contains("--hosts"), "{err}");
         let err = short.teacher_plan(Placement::Serial).unwrap_err().to_string();
         assert!(err.contains("drop --serial"), "{err}");
-        short.algo = Algo::Mappo;
-        assert!(short
-            .teacher_plan(Placement::Distributed)
-            .unwrap_err()
-            .to_string()
-            .contains("on-policy"));
+        // MAPPO has no teacher stage, and a layer that asks it for one is refused.
+        assert!(TrainConfig::defaults_for(Algo::Mappo).teacher().is_none());
+        let ask =
+            ConfigLayer::parse("algo = \"mappo\"\n[teacher]\nalgo = \"mappo\"\n", "t").unwrap();
+        let err = ask.resolve().unwrap_err().to_string();
+        assert!(err.contains("teacher.algo") && err.contains("on-policy"), "{err}");
+        let auto = ConfigLayer::parse("algo = \"ippo\"\n[teacher]\nshare = 0.5\n", "t").unwrap();
+        assert_eq!(
+            auto.resolve().unwrap(),
+            TrainConfig::defaults_for(Algo::Ippo),
+            "not part of it"
+        );
+        let bad = ConfigLayer::parse("algo = \"mappo\"\n[teacher]\nshare = 2.0\n", "t").unwrap();
+        assert!(bad.resolve().unwrap_err().to_string().contains("teacher.share"));
         // Bad values name their key.
         for (t, key) in [
             (TeacherConfig { share: 1.0, ..TeacherConfig::default() }, "teacher.share"),
             (TeacherConfig { bc_coef: 0.0, ..TeacherConfig::default() }, "teacher.bc_coef"),
             (TeacherConfig { pick_episodes: 0, ..TeacherConfig::default() }, "pick_episodes"),
         ] {
-            let c = TrainConfig { teacher: t, ..TrainConfig::default() };
+            let c = TrainConfig {
+                family: Family::OffPolicy { teacher: t, teacher_ppo: PpoConfig::default() },
+                ..TrainConfig::default()
+            };
             assert!(c.validate().unwrap_err().to_string().contains(key), "{key}");
         }
         let text = "[teacher]\nalgo = \"mappo\"\nbudget = \"40M\"\n";
         let c: TrainConfig = toml::from_str(text).unwrap();
-        assert_eq!(c.teacher.budget, Some(Budget::EnvSteps(40_000_000)));
+        assert_eq!(c.teacher().unwrap().budget, Some(Budget::EnvSteps(40_000_000)));
         assert!(toml::from_str::<TrainConfig>("[teacher]\nalgo = \"ppo\"\n").is_err());
     }
 
@@ -645,7 +730,8 @@ mod train_tests {
         let c = TrainConfig { budget: Budget::Seconds(3600.0), ..TrainConfig::default() };
         let s = c.with_teacher("/runs/t".into(), &["street".into()], plan);
         assert_eq!(s.budget, plan.student);
-        assert_eq!((s.teacher.algo, s.teacher.budget), (TeacherAlgo::Mappo, Some(plan.teacher)));
+        let st = s.teacher().unwrap();
+        assert_eq!((st.algo, st.budget), (TeacherAlgo::Mappo, Some(plan.teacher)));
         let p = s.learn.bc_policy.as_ref().unwrap();
         assert_eq!(
             (p.checkpoint.to_str(), &p.scenarios[..]),
@@ -683,7 +769,7 @@ mod train_tests {
         assert_eq!((t.learn.bc_coef, t.sim.credit, t.sim.max_steps), (0.0, 0.0, 123));
         assert_eq!((t.sim.soft_cover, t.sim.beta), (0.5, Some(3.0)), "the run's own [sim] choices");
         assert_eq!((t.sim.alpha, t.sim.ring_inner), (Some(MAPPO_ALPHA), SPEC_RING_INNER));
-        assert_eq!(t.teacher.algo, TeacherAlgo::None);
+        assert!(t.teacher().is_none(), "MAPPO trains no teacher of its own");
         t.validate().unwrap();
     }
 
@@ -707,7 +793,8 @@ mod train_tests {
         }
         let maupg = TrainConfig { learn: l.clone(), ..TrainConfig::default() };
         maupg.validate().unwrap();
-        let mappo = TrainConfig { algo: Algo::Mappo, learn: l, ..TrainConfig::default() };
+        let mappo =
+            TrainConfig { algo: Algo::Mappo, learn: l, ..TrainConfig::defaults_for(Algo::Mappo) };
         let err = mappo.validate().unwrap_err().to_string();
         assert!(err.contains("learn.n_step") && err.contains("gae_lambda"), "{err}");
     }
@@ -732,7 +819,11 @@ mod train_tests {
         let none = LearnConfig { bc_coef: 0.0, ..LearnConfig::default() };
         assert!(!rows(&TrainConfig { learn: none, ..TrainConfig::default() }).teacher);
         for bad in [
-            TrainConfig { algo: Algo::Mappo, learn: l.clone(), ..TrainConfig::default() },
+            TrainConfig {
+                algo: Algo::Mappo,
+                learn: l.clone(),
+                ..TrainConfig::defaults_for(Algo::Mappo)
+            },
             TrainConfig { learn: LearnConfig { n_step: 3, ..l }, ..TrainConfig::default() },
         ] {
             let err = bad.validate().unwrap_err().to_string();
@@ -757,7 +848,7 @@ mod train_tests {
                 bc_teacher: pairs.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
                 ..LearnConfig::default()
             },
-            ..TrainConfig::default()
+            ..TrainConfig::defaults_for(algo)
         };
         let rl_pf = [("random-landmark", "pie-in-the-face")];
         with(Algo::Maupg, "random-landmark,pie-in-the-face", 10.0, &rl_pf).validate().unwrap();
@@ -797,7 +888,7 @@ mod train_tests {
                 bc_coef_by_scenario: pairs.iter().map(|(a, c)| (a.to_string(), *c)).collect(),
                 ..LearnConfig::default()
             },
-            ..TrainConfig::default()
+            ..TrainConfig::defaults_for(algo)
         };
         let rl = [("random-landmark", 20.0)];
         with(Algo::Maupg, "random-landmark,street", 10.0, &rl).validate().unwrap();
@@ -849,7 +940,7 @@ mod train_tests {
                         .collect(),
                     ..LearnConfig::default()
                 },
-                ..TrainConfig::default()
+                ..TrainConfig::defaults_for(algo)
             }
         };
         with(Algo::Maddpg, "street", 10.0, &["street"], &[]).validate().unwrap();
@@ -882,7 +973,11 @@ mod train_tests {
         assert!(rows(&maupg).individual, "its rows carry the individual reward");
         assert!(!rows(&TrainConfig::default()).individual);
         for bad in [
-            TrainConfig { algo: Algo::Mappo, learn: l.clone(), ..TrainConfig::default() },
+            TrainConfig {
+                algo: Algo::Mappo,
+                learn: l.clone(),
+                ..TrainConfig::defaults_for(Algo::Mappo)
+            },
             TrainConfig { learn: LearnConfig { n_step: 3, ..l }, ..TrainConfig::default() },
         ] {
             let err = bad.validate().unwrap_err().to_string();
@@ -909,7 +1004,11 @@ mod train_tests {
         let demo = LearnConfig { demo_fraction: 0.25, ..LearnConfig::default() };
         TrainConfig { learn: demo.clone(), ..TrainConfig::default() }.validate().unwrap();
         let demo = LearnConfig { bc_coef: 0.0, ..demo };
-        let mappo = TrainConfig { algo: Algo::Mappo, learn: demo, ..TrainConfig::default() };
+        let mappo = TrainConfig {
+            algo: Algo::Mappo,
+            learn: demo,
+            ..TrainConfig::defaults_for(Algo::Mappo)
+        };
         let err = mappo.validate().unwrap_err().to_string();
         assert!(err.contains("learn.demo_fraction") && err.contains("mappo"), "{err}");
     }
@@ -1042,7 +1141,7 @@ mod committed_configs {
         };
         assert_eq!(c.sim, sim);
         // Trained on its own, whatever the budget: no teacher stage.
-        assert_eq!(c.teacher.algo, TeacherAlgo::None);
+        assert_eq!(c.teacher().unwrap().algo, TeacherAlgo::None);
         let long = TrainConfig { budget: Budget::Seconds(3600.0), ..c };
         assert_eq!(long.teacher_plan(Placement::Distributed).unwrap(), None);
     }

@@ -139,7 +139,7 @@ pub fn stage(
 
 /// The finished teacher in `dir` beside QLB on `student`'s scenarios, on the pick episodes.
 fn compare(dir: &Path, student: &TrainConfig) -> Result<Pick> {
-    let t = &student.teacher;
+    let t = student.teacher().context("an on-policy run has no teacher to compare")?;
     let scenarios = student.scenarios.ids().to_vec();
     let mut policy = PolicyController::load(dir)
         .with_context(|| format!("loading the teacher in {}", dir.display()))?;
