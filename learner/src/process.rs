@@ -500,27 +500,42 @@ impl LearnerProc {
     }
 
     fn checkpoint(&mut self) -> Result<()> {
+        let t0 = Instant::now();
         let wall = self.wall_before + self.started.elapsed().as_secs_f64();
         save(&self.a, &self.spec, &self.m, &self.st, wall)?;
         self.last_ckpt = Instant::now();
+        self.st.checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
-    /// Until SIGINT/SIGTERM: receive, update, grant, broadcast, report, checkpoint.
+    /// Until SIGINT/SIGTERM: receive, update, grant, broadcast, report, checkpoint. Where the
+    /// time goes is counted in the status (`LearnerStatus::receive_s` and on).
     fn run(&mut self) -> Result<()> {
         self.publish()?;
         let _ = self.ports.credit.send_copy(self.grants.initial());
+        let secs = |t: Instant| t.elapsed().as_secs_f64();
         while self.ports.node.wait(Duration::ZERO).is_ok() {
+            let t = Instant::now();
             let got = self.receive();
+            self.st.receive_s += secs(t);
             let ran = self.train()?;
+            let t = Instant::now();
             self.grant(got > 0 || ran > 0);
+            self.st.credit_s += secs(t);
+            let t = Instant::now();
             self.publish_when_due()?;
+            self.st.broadcast_s += secs(t);
             self.status(false);
             if self.last_ckpt.elapsed().as_secs_f64() >= self.cfg.checkpoint_every_s {
                 self.checkpoint()?;
             }
-            if got == 0 && ran == 0 && self.ports.node.wait(Duration::from_millis(1)).is_err() {
-                break;
+            if got == 0 && ran == 0 {
+                let t = Instant::now();
+                let stop = self.ports.node.wait(Duration::from_millis(1)).is_err();
+                self.st.idle_s += secs(t);
+                if stop {
+                    break;
+                }
             }
         }
         self.finish()

@@ -318,6 +318,17 @@ pub struct LearnerStatus {
     pub uptime_s: f64,
     /// Seconds spent in updates.
     pub busy_s: f64,
+    /// Seconds spent taking batches in (checks, the replay or rollout push).
+    pub receive_s: f64,
+    /// Seconds spent granting credit to the actors.
+    pub credit_s: f64,
+    /// Seconds spent broadcasting weights.
+    pub broadcast_s: f64,
+    /// Seconds spent writing checkpoints.
+    pub checkpoint_s: f64,
+    /// Seconds waiting with nothing to do: no batch queued and no update due (the learner
+    /// waits for data).
+    pub idle_s: f64,
     /// Batches' rows that arrived after the env-step budget was reached (not trained on).
     pub over_budget: u64,
     /// On-policy: rows dropped because the policy that acted was more than
@@ -862,7 +873,7 @@ mod tests {
         // The bridge sends them as their raw bytes: no byte may be padding.
         assert_eq!(size_of::<ActorStatus>(), 4 * 4 + 10 * 8);
         let diag = size_of::<LearnDiag>();
-        assert_eq!(size_of::<LearnerStatus>(), 2 * 4 + 8 * 8 + 8 * 8 + 4 * 8 + diag);
+        assert_eq!(size_of::<LearnerStatus>(), 2 * 4 + 8 * 8 + 8 * 8 + 9 * 8 + diag);
     }
 
     #[test]

@@ -213,6 +213,11 @@ fn bench_all_runs_every_part_and_emits_one_json_object() {
         assert!(r["env_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["max_actor_rss_mb"].as_f64().unwrap() > 0.0, "RSS is read: {r}");
         let u = r["learner_update_fraction"].as_f64().unwrap();
+        let parts = r["learner_time_fractions"].as_object().unwrap();
+        let sum: f64 = parts.values().map(|v| v.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 0.02, "the learner's uptime adds up: {parts:?}");
+        assert!(parts["updates"].as_f64().unwrap() > 0.0, "{parts:?}");
+        assert!(parts.contains_key("waiting_for_data"), "{parts:?}");
         assert!((0.0..=1.0).contains(&u), "the learner's share of the run in updates: {r}");
     }
     assert!(v["e2e"]["serial"]["env_steps_per_s"].as_f64().unwrap() > 0.0);

@@ -99,19 +99,30 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         bail!("{name}: train failed: {}", String::from_utf8_lossy(&out.stderr));
     }
     let (env_s, upd_s, _) = metrics_window(&run.join("metrics.csv"), budget_s * 0.4)?;
-    let (dropped, sent, learner_s_per_step, in_updates) = if actors.is_some() {
+    let (dropped, sent, learner_s_per_step, in_updates, split) = if actors.is_some() {
         let s: Value = serde_json::from_str(&std::fs::read_to_string(run.join("summary.json"))?)?;
         let busy = s["learner"]["update_busy_s"].as_f64().unwrap_or(0.0);
         let steps = s["learner"]["env_steps_received"].as_f64().unwrap_or(0.0);
         let wall = s["wall_s"].as_f64().unwrap_or(0.0);
+        // The learner's uptime, part by part, as fractions of it.
+        let t = &s["learner"]["time_s"];
+        let up = t["uptime"].as_f64().unwrap_or(0.0).max(1e-9);
+        let split: serde_json::Map<String, Value> = t
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(k, _)| *k != "uptime")
+            .map(|(k, v)| (k.clone(), json!(v.as_f64().unwrap_or(0.0) / up)))
+            .collect();
         (
             s["batches_dropped"].as_u64().unwrap_or(0),
             s["batches_sent"].as_u64().unwrap_or(0),
             if steps > 0.0 { busy / steps } else { 0.0 },
             if wall > 0.0 { (busy / wall).min(1.0) } else { 0.0 },
+            Value::Object(split),
         )
     } else {
-        (0, 0, 0.0, 0.0)
+        (0, 0, 0.0, 0.0, Value::Null)
     };
     let ratio = if env_s > 0.0 { upd_s * cfg.learn.batch_size as f64 / env_s } else { 0.0 };
     Ok(json!({
@@ -122,6 +133,9 @@ fn measure(dir: &Path, cfg: &TrainConfig, actors: Option<usize>, budget_s: f64) 
         // The fraction of the run's wall time the learner spent in updates; the rest is
         // receiving, granting credit, broadcasting, checkpointing and waiting for rows.
         "learner_update_fraction": in_updates,
+        // The learner's uptime by part (updates, receive, credit, broadcast, checkpoint,
+        // waiting_for_data, other), as fractions of it.
+        "learner_time_fractions": split,
         "actors": actors,
         "env_steps_per_s": env_s,
         "updates_per_s": upd_s,
@@ -171,6 +185,7 @@ pub fn run(o: Opts) -> Result<Part> {
         .unwrap_or(Value::Null);
     let rate = |r: &Value| r["env_steps_per_s"].as_f64().unwrap_or(0.0);
     let mappo_vs_maupg = rate(&mappo) / rate(&maupg_same).max(1e-9);
+    let part = |r: &Value, k: &str| r["learner_time_fractions"][k].as_f64().unwrap_or(0.0);
     let best = rows.iter().filter_map(|r| r["env_steps_per_s"].as_f64()).fold(0.0, f64::max);
     let with_most = rows.last().and_then(|r| r["env_steps_per_s"].as_f64()).unwrap_or(0.0);
     let fmt_row = |r: &Value| {
@@ -215,6 +230,8 @@ pub fn run(o: Opts) -> Result<Part> {
                 "env steps/s",
                 "learner ms per 1000 env steps",
                 "learner in updates %",
+                "learner waiting for data %",
+                "learner receive / credit / broadcast %",
                 "learner RSS MB",
             ],
             &[&maupg_same, &mappo]
@@ -227,6 +244,13 @@ pub fn run(o: Opts) -> Result<Part> {
                         format!(
                             "{:.1}",
                             100.0 * r["learner_update_fraction"].as_f64().unwrap_or(0.0)
+                        ),
+                        format!("{:.1}", 100.0 * part(r, "waiting_for_data")),
+                        format!(
+                            "{:.1} / {:.1} / {:.1}",
+                            100.0 * part(r, "receive"),
+                            100.0 * part(r, "credit"),
+                            100.0 * part(r, "broadcast")
                         ),
                         format!("{:.0}", r["learner_rss_mb"].as_f64().unwrap_or(0.0)),
                     ]

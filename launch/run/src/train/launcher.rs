@@ -628,6 +628,20 @@ fn write_summary(
             "updates": l.updates,
             "updates_skipped": l.skipped,
             "update_busy_s": l.busy_s,
+            // Where the learner's time went, seconds: updates, taking batches in, credit,
+            // broadcasts, checkpoints, waiting for data (nothing queued, no update due), and
+            // the rest of its uptime (status messages, the loop itself).
+            "time_s": {
+                "uptime": l.uptime_s,
+                "updates": l.busy_s,
+                "receive": l.receive_s,
+                "credit": l.credit_s,
+                "broadcast": l.broadcast_s,
+                "checkpoint": l.checkpoint_s,
+                "waiting_for_data": l.idle_s,
+                "other": (l.uptime_s - l.busy_s - l.receive_s - l.credit_s - l.broadcast_s
+                    - l.checkpoint_s - l.idle_s).max(0.0),
+            },
             "replay_len": l.replay_len,
             "env_steps_by_scenario": per,
             "rows_over_budget_or_after_stop": l.over_budget,
