@@ -66,7 +66,9 @@ pub struct TeacherConfig {
     /// episodes; `false`: on every scenario of the run.
     pub pick: bool,
     /// Episodes per scenario and controller of that comparison (with `pick = false` it is only
-    /// reported; 0 skips it).
+    /// reported; 0 skips it). 2026-12-25: 50 episodes picked wrongly on Pie-in-the-Face twice
+    /// (a 45-minute run's teacher, 0.0148 against QLB's 0.0125 on 50, was 0.0121 against
+    /// 0.0152 on 1000 episodes of another seed), so 1000 (about a minute for four scenarios).
     pub pick_episodes: u64,
 }
 
@@ -78,7 +80,7 @@ impl Default for TeacherConfig {
             budget: None,
             bc_coef: 20.0,
             pick: true,
-            pick_episodes: 50,
+            pick_episodes: 1000,
         }
     }
 }
