@@ -635,6 +635,18 @@ fn a_teacher_stage_trains_mappo_first_and_the_student_clones_it_and_resumes() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(steps(&run) >= 5000);
     assert_eq!(steps(&teacher), teacher_steps);
+    // Resumed with its budget already spent (as a teacher whose pick was lost is): it stops at
+    // once, before its learner reports, and its summary still says what it trained.
+    let out = bin("bodyguard")
+        .args(["train", "--resume"])
+        .arg(&teacher)
+        .args(["--budget", "1s", "--quiet", "--no-eval"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(steps(&teacher), teacher_steps, "{}", summary(&teacher));
+    let by = &summary(&teacher)["learner"]["env_steps_by_scenario"];
+    assert!(by["street"].as_u64().unwrap() > 0, "{by}");
     // A teacher stage cannot run serially; refused before anything is made.
     let serial = dir.join("serial");
     let out = bin("bodyguard")

@@ -372,17 +372,19 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     std::fs::write(run.dir.join("run_id"), &run_id)?;
     // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
     // budget and the learner's incarnation count.
-    let (wall_before, epoch) = if run.resume {
-        let meta = bodyguard_learner::checkpoint::load_meta(&run.dir)?;
-        (meta.wall_s, meta.epoch + 1)
-    } else {
-        (0.0, 0)
-    };
+    let meta = run.resume.then(|| bodyguard_learner::checkpoint::load_meta(&run.dir)).transpose()?;
+    let (wall_before, epoch) = meta.as_ref().map_or((0.0, 0), |m| (m.wall_s, m.epoch + 1));
     let wire::MonitorPorts { node, episodes, actors, learner, control } =
         wire::MonitorPorts::open(&run_id, "launcher", cfg.actors)?;
     let status = Status { actors, learner };
 
     let mut l = Launch::start(run, run_id.clone(), scenarios, epoch)?;
+    if let Some(m) = &meta {
+        // What the checkpoint holds, until the resumed learner reports (it continues these
+        // counters): a run resumed with its budget already spent stops before it does, and
+        // its summary must still say what it trained.
+        l.counters.resume_from(m);
+    }
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
     let mut ttq = if run.hosts.is_none() {
         super::ttq::TimeToQlb::open(&run.dir, cfg, scenarios, run.resume, wall_before)?
