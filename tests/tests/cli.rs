@@ -446,3 +446,25 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
         (s, p) => panic!("the cloning row clones what its student cloned: {s:?}, {p:?}"),
     }
 }
+
+/// The committed teams of the paper's report play as reported, from a fresh clone with no
+/// training: `bodyguard eval` of the committed MAUPG seed-0 team (its actor alone) on its
+/// held-out cell's episodes gives that cell's mean residual threat.
+#[test]
+fn a_committed_team_replays_its_reported_cell() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let exp = root.join("docs/results/paper");
+    let path = exp.join("eval/seed0/maupg__shopping-mall.json");
+    let cell: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let (n, seed) = (cell["episodes"].as_u64().unwrap(), cell["eval_seed"].as_u64().unwrap());
+    let out = run_ok(
+        bin("bodyguard")
+            .args(["eval", "--controller", "policy", "--scenario", "shopping-mall", "--json"])
+            .args(["--episodes", &n.to_string(), "--seed", &seed.to_string(), "--checkpoint"])
+            .arg(exp.join("runs/maupg-all-seed0")),
+    );
+    let rows: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let (got, want) = (rows[0]["avg_rt"].as_f64().unwrap(), cell["avg_rt"].as_f64().unwrap());
+    assert!((got - want).abs() <= 1e-9 * want.abs().max(1e-12), "{got} against {want}");
+}
