@@ -434,7 +434,8 @@ fn the_paper_experiment_runs_small_resumes_and_reports() {
     let c = bodyguard_shared::TrainConfig::load(&copy.join("runs/maupg-cloning-seed0/config.toml"))
         .unwrap();
     let student =
-        bodyguard_shared::TrainConfig::load(&copy.join("runs/maupg-all-seed0/config.toml")).unwrap();
+        bodyguard_shared::TrainConfig::load(&copy.join("runs/maupg-all-seed0/config.toml"))
+            .unwrap();
     // Where the MAUPG student cloned its teacher (the tiny pick may choose none), the cloning
     // row clones the exported teacher.
     match (student.learn.bc_policy, c.learn.bc_policy) {

@@ -372,7 +372,8 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
     std::fs::write(run.dir.join("run_id"), &run_id)?;
     // Resuming: the learner continues from the checkpoint, and so do the wall clock of a time
     // budget and the learner's incarnation count.
-    let meta = run.resume.then(|| bodyguard_learner::checkpoint::load_meta(&run.dir)).transpose()?;
+    let meta =
+        run.resume.then(|| bodyguard_learner::checkpoint::load_meta(&run.dir)).transpose()?;
     let (wall_before, epoch) = meta.as_ref().map_or((0.0, 0), |m| (m.wall_s, m.epoch + 1));
     let wire::MonitorPorts { node, episodes, actors, learner, control } =
         wire::MonitorPorts::open(&run_id, "launcher", cfg.actors)?;
