@@ -644,7 +644,10 @@ fn a_teacher_stage_trains_mappo_first_and_the_student_clones_it_and_resumes() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(steps(&teacher), teacher_steps, "{}", summary(&teacher));
+    // (What its checkpoint holds: the summary before counted rows that arrived past the budget.)
+    let (kept, _) = read_actor(&teacher).unwrap();
+    assert!(kept.env_steps >= 2000, "{kept:?}");
+    assert_eq!(steps(&teacher), kept.env_steps, "{}", summary(&teacher));
     let by = &summary(&teacher)["learner"]["env_steps_by_scenario"];
     assert!(by["street"].as_u64().unwrap() > 0, "{by}");
     // A teacher stage cannot run serially; refused before anything is made.
