@@ -322,11 +322,7 @@ impl LearnerProc {
         let mut wall_before = 0.0;
         if a.resume {
             let meta = m.resume(&a.run_dir)?;
-            st.env_steps = meta.env_steps;
-            st.batches = meta.batches_received;
-            for (d, s) in st.per_scenario.iter_mut().zip(&meta.env_steps_by_scenario) {
-                *d = *s;
-            }
+            st = LearnerStatus { epoch: a.epoch, ..meta.learner_status() };
             wall_before = meta.wall_s;
             tracing::info!(
                 "learner: resumed from update {} at {} env steps (epoch {})",

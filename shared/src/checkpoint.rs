@@ -110,6 +110,23 @@ fn legacy_tensor_file() -> String {
 }
 
 impl CheckpointMeta {
+    /// The learner's counters this checkpoint holds (updates, env steps, batches received,
+    /// env steps per scenario), in the incarnation that wrote it: what a resumed learner
+    /// continues, and what its launcher reports until that learner does.
+    pub fn learner_status(&self) -> crate::ipc::LearnerStatus {
+        let mut st = crate::ipc::LearnerStatus {
+            epoch: self.epoch,
+            updates: self.updates,
+            env_steps: self.env_steps,
+            batches: self.batches_received,
+            ..Default::default()
+        };
+        for (d, s) in st.per_scenario.iter_mut().zip(&self.env_steps_by_scenario) {
+            *d = *s;
+        }
+        st
+    }
+
     /// The layout this checkpoint's networks have.
     pub fn layout(&self) -> NetLayout {
         NetLayout {

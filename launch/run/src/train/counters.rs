@@ -50,18 +50,6 @@ pub(crate) struct Counters {
 }
 
 impl Counters {
-    /// The learner counters a checkpoint holds (its updates, env steps, batches, env steps per
-    /// scenario), as of the incarnation that wrote it: the resumed learner's first report
-    /// (a later incarnation) replaces them.
-    pub fn resume_from(&mut self, m: &bodyguard_shared::checkpoint::CheckpointMeta) {
-        let l = &mut self.learner;
-        (l.epoch, l.updates, l.env_steps, l.batches) =
-            (m.epoch, m.updates, m.env_steps, m.batches_received);
-        for (d, s) in l.per_scenario.iter_mut().zip(&m.env_steps_by_scenario) {
-            *d = *s;
-        }
-    }
-
     /// Take one learner status message, whatever the order it arrives in.
     pub fn absorb_learner(&mut self, s: LearnerStatus) {
         // A restarted learner reports counters continued from its checkpoint; a late message

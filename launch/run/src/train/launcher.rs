@@ -384,7 +384,7 @@ pub fn launch(run: &Run, scenarios: &[usize], quiet: bool) -> Result<bool> {
         // What the checkpoint holds, until the resumed learner reports (it continues these
         // counters): a run resumed with its budget already spent stops before it does, and
         // its summary must still say what it trained.
-        l.counters.resume_from(m);
+        l.counters.learner = m.learner_status();
     }
     let mut metrics = super::metrics::Metrics::open(&run.dir, run.resume)?;
     let mut ttq = if run.hosts.is_none() {
